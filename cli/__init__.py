@@ -1,0 +1,1 @@
+"""The ``crossloco`` command line (installed as ``crossloco.cli``)."""

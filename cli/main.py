@@ -1,0 +1,46 @@
+"""``crossloco``: the command line. Each subcommand group lives in its own module of this package."""
+
+from __future__ import annotations
+
+import click
+
+from .asset import asset
+from .sim import sim
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(package_name="crossloco")
+def cli():
+    """CrossLoco: human motion capture -> control of a Unitree Aliengo, simulated with Newton on Warp.
+
+    \b
+    crossloco asset build   convert the Aliengo URDF into assets/aliengo.usda
+    crossloco sim bench     environment-step and bare-physics throughput
+    crossloco train         train a policy (PPO + R2H/H2R mappers)        [not built yet]
+    crossloco eval          ACR, DIV, RTR of a trained policy             [not built yet]
+    crossloco export        USD trajectories, deployable policies, videos [not built yet]
+    """
+
+
+def _not_built(name: str, issue: int, what: str):
+    @click.command(name, context_settings={"ignore_unknown_options": True, "allow_extra_args": True},
+                   help=f"{what} Not built yet: tracked in issue {issue}.")
+    def command():
+        raise click.ClickException(f"`crossloco {name}` is not built yet ({what[0].lower() + what[1:-1]}; issue {issue}).")
+
+    return command
+
+
+cli.add_command(asset)
+cli.add_command(sim)
+cli.add_command(_not_built("train", 4, "Train a CrossLoco policy with co-trained R2H/H2R mappers."))
+cli.add_command(_not_built("eval", 5, "Evaluate a trained policy: ACR, DIV, RTR and baselines."))
+cli.add_command(_not_built("export", 6, "Export USD trajectories, ONNX/TorchScript policies and previews."))
+
+
+def main():
+    cli()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,389 @@
+"""The batched Aliengo environment: N robots on a ground plane, Newton + MuJoCo Warp, state on the device.
+
+One policy step (50 Hz) is::
+
+    actions (torch, N x 12) --joint_targets--> PD targets --SolverMuJoCo x decimation--> state
+        --robot_observations--> p_r (N x 17), s_r (N x 47), root (N x 5)
+        --ground_contacts / check_state--> termination bits
+        [correspondence(p_r) -> r_cpd (torch), if set]
+        --fused_reward--> r_root, r_tor, r_lim, total --reset_envs--> envs that ended start again
+
+On CUDA both halves (before and after the torch correspondence hook) are captured as CUDA graphs
+and launched on torch's current stream, so a step costs two graph launches and no host sync.
+Arrays are shared with torch zero-copy (``wp.to_torch``): the tensors returned by :meth:`step` are
+views of the env's buffers and are overwritten by the next step (clone what you keep).
+
+PD control runs inside MuJoCo as position actuators (implicit in velocity, so kd is stable at
+dt = 5 ms), clipped at the joints' effort limits (``forcerange``); the torques that enter r_tor are
+the actuator forces MuJoCo applied in the last physics substep (``qfrc_actuator``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import warp as wp
+
+import mujoco_warp
+import newton
+from crossloco.kernels import observations as obs_k
+from crossloco.kernels import rewards as rew_k
+from crossloco.kernels import terminations as term_k
+
+from .config import EnvConfig, default_asset
+from .urdf import JOINT_KINDS, LEG_ORDER
+
+JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
+COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
+
+
+@dataclass
+class StepResult:
+    """What :meth:`AliengoEnv.step` returns, as torch views on the env's device."""
+
+    obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5)
+    rewards: dict[str, torch.Tensor]  # "total", "r_cpd", "r_root", "r_tor", "r_lim" (N,)
+    dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset
+    info: dict[str, torch.Tensor]  # "term_bits" (N,) int32, "time_outs" (N,) bool, ...
+
+    def __iter__(self):  # allows ``obs, rewards, dones, info = env.step(a)``
+        return iter((self.obs, self.rewards, self.dones, self.info))
+
+
+class AliengoEnv:
+    """``AliengoEnv(num_envs, device="cpu" | "cuda:0", cfg=EnvConfig(...))``.
+
+    Joint order everywhere (actions, ``p_r``, ``s_r``): FR, FL, RR, RL x hip, thigh, calf
+    (the URDF's and the Unitree SDK's), whatever order Newton's importer gives its DOFs.
+    """
+
+    def __init__(self, num_envs: int | None = None, device: str | None = None, cfg: EnvConfig | None = None):
+        cfg = cfg or EnvConfig()
+        if num_envs is not None:
+            cfg.num_envs = num_envs
+        if device is not None:
+            cfg.device = device
+        if cfg.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
+        self.cfg = cfg
+        self.num_envs = cfg.num_envs
+        self.device = wp.get_device(cfg.device)
+        self.torch_device = torch.device("cuda", self.device.ordinal) if self.device.is_cuda else torch.device("cpu")
+        self.correspondence = None  # optional callable p_r (N, 17) -> r_cpd (N,), torch, set by the runner
+        with wp.ScopedDevice(self.device):
+            self._build_model()
+            self._allocate()
+        self._graphs = None
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+    def _build_model(self) -> None:
+        cfg = self.cfg
+        asset = cfg.asset or str(default_asset())
+        robot = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(robot)
+        robot.add_usd(
+            asset,
+            xform=wp.transform(wp.vec3(0.0, 0.0, cfg.spawn_height), wp.quat_identity()),
+            floating=True,
+            enable_self_collisions=False,
+        )
+        names = [label.rsplit("/", 1)[-1] for label in robot.joint_label]
+        missing = [n for n in JOINT_NAMES if n not in names]
+        if missing or robot.joint_type[0] != newton.JointType.FREE:
+            raise ValueError(f"{asset}: not an Aliengo articulation with a floating base (missing joints {missing})")
+        # Map URDF-order joint j -> its coordinate and DOF index inside one env.
+        jid = [names.index(n) for n in JOINT_NAMES]
+        self._joint_coord = np.array([robot.joint_q_start[k] for k in jid], dtype=np.int32)
+        self._joint_dof = np.array([robot.joint_qd_start[k] for k in jid], dtype=np.int32)
+        self.coords_per_env = robot.joint_coord_count
+        self.dofs_per_env = robot.joint_dof_count
+        self.shapes_per_env = robot.shape_count
+        self.bodies_per_env = robot.body_count
+
+        default_q = np.tile(np.asarray(cfg.default_pose, dtype=np.float32), len(LEG_ORDER))
+        self.default_q = default_q
+        for j in range(12):
+            c, d = self._joint_coord[j], self._joint_dof[j]
+            robot.joint_q[c] = float(default_q[j])
+            robot.joint_target_q[c] = float(default_q[j])  # targets follow the coordinate layout
+            if cfg.stiffness is not None:
+                robot.joint_target_ke[d] = cfg.stiffness
+            if cfg.damping is not None:
+                robot.joint_target_kd[d] = cfg.damping
+        self.joint_lower = np.array([robot.joint_limit_lower[d] for d in self._joint_dof], dtype=np.float32)
+        self.joint_upper = np.array([robot.joint_limit_upper[d] for d in self._joint_dof], dtype=np.float32)
+        self.effort_limit = np.array([robot.joint_effort_limit[d] for d in self._joint_dof], dtype=np.float32)
+        self.kp = np.array([robot.joint_target_ke[d] for d in self._joint_dof], dtype=np.float32)
+        self.kd = np.array([robot.joint_target_kd[d] for d in self._joint_dof], dtype=np.float32)
+        trunk = [i for i, b in enumerate(robot.body_label) if b.endswith("trunk")]
+        if trunk != [0]:
+            raise ValueError(f"{asset}: the first body must be the trunk, got {robot.body_label[:1]}")
+        self._root_com = wp.vec3(*robot.body_com[0])
+        self._watched = np.array(
+            [
+                s
+                for s in range(robot.shape_count)
+                if any(t in robot.body_label[robot.shape_body[s]].rsplit("/", 1)[-1] for t in cfg.termination_bodies)
+            ],
+            dtype=np.int32,
+        )
+
+        scene = newton.ModelBuilder()
+        scene.replicate(robot, self.num_envs, spacing=(cfg.env_spacing, cfg.env_spacing, 0.0))
+        scene.add_ground_plane()
+        self.model = scene.finalize()
+        # The kernels index env i's shapes as i * shapes_per_env + k: check the layout once.
+        shape_body = self.model.shape_body.numpy()
+        local = np.arange(self.shapes_per_env)
+        for i in (0, self.num_envs - 1):
+            expected = np.asarray(robot.shape_body)[local] + i * self.bodies_per_env
+            if not np.array_equal(shape_body[i * self.shapes_per_env + local], expected):
+                raise RuntimeError("unexpected shape layout after replicate()")
+
+        s = cfg.solver
+        if s.contact_timeconst > 0.0:
+            solref = np.tile(np.array([s.contact_timeconst, 1.0], dtype=np.float32), (self.model.shape_count, 1))
+            self.model.mujoco.solref.assign(solref)
+            self.model.mujoco.solref_mode.fill_(1)  # SOLREF_MODE_RAW: use solref as written
+        self.solver = newton.solvers.SolverMuJoCo(
+            self.model,
+            solver=s.solver,
+            iterations=s.iterations,
+            ls_iterations=s.ls_iterations,
+            nconmax=s.nconmax,
+            njmax=s.njmax,
+            cone=s.cone,
+        )
+        bits = newton.solvers.SolverMuJoCo.OverflowBits
+        mjw_bits = mujoco_warp.OverflowType
+        self._capacity_bits = int(
+            mjw_bits.NEFC | mjw_bits.NJMAX_NNZ | mjw_bits.BROADPHASE | mjw_bits.NARROWPHASE | mjw_bits.NVMAX
+        ) | int(bits.CONTACT_PIPELINE | bits.SOLVER_NCONMAX)
+        self._iteration_bits = int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS)
+        kinds = {self.solver.ObservableKind.OVERFLOW, self.solver.ObservableKind.QFRC_ACTUATOR}
+        self.observables = self.solver.observables(kinds)
+
+    def _allocate(self) -> None:
+        n, m = self.num_envs, self.model
+        self.state_0, self.state_1 = m.state(), m.state()
+        self.control = m.control()
+        self.init_q = wp.clone(m.joint_q)
+        self.init_target_q = wp.array(m.joint_target_q.numpy()[: self.coords_per_env], dtype=float)
+        q0 = self.init_q.numpy().reshape(n, self.coords_per_env)
+        self.env_origin = wp.array(q0[:, :3] - np.array([0.0, 0.0, self.cfg.spawn_height]), dtype=wp.vec3)
+
+        self.joint_coord = wp.array(self._joint_coord, dtype=int)
+        self.joint_dof = wp.array(self._joint_dof, dtype=int)
+        self.watched_shapes = wp.array(self._watched, dtype=int)
+        self.default_q_wp = wp.array(self.default_q, dtype=float)
+        self.lower_wp = wp.array(self.joint_lower, dtype=float)
+        self.upper_wp = wp.array(self.joint_upper, dtype=float)
+
+        z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
+        self.actions = z(n, 12)  # the policy's raw actions, copied in from torch each step
+        self.prev_action = z(n, 12)  # clipped actions of the last step (part of s_r)
+        self.p_r = z(n, obs_k.P_R_DIM)
+        self.s_r = z(n, obs_k.S_R_DIM)
+        self.root = z(n, obs_k.ROOT_DIM)
+        self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
+        self.tau = z(n, 12)
+        self.r_cpd = z(n)
+        self.r_root, self.r_tor, self.r_lim, self.total = z(n), z(n), z(n), z(n)
+        self.reward_nonfinite = z(n, dtype=wp.int32)
+        self.bad_action = z(n, dtype=wp.int32)
+        self.overflow = z(n, dtype=wp.int32)
+        self.term = z(n, dtype=wp.int32)
+        self.reset_mask = z(n, dtype=wp.int32)
+        self.episode_step = z(n, dtype=wp.int32)
+        self.counts_array = z(len(COUNT_NAMES), dtype=wp.int64)
+        self.bad_action_count = z(1, dtype=wp.int64)
+
+        self._p_r_joints = self.p_r[:, 5:17]  # strided view, no copy
+        t = wp.to_torch
+        self._torch = {
+            "actions": t(self.actions),
+            "s_r": t(self.s_r),
+            "p_r": t(self.p_r),
+            "root": t(self.root),
+            "root_ref": t(self.root_ref),
+            "r_cpd": t(self.r_cpd),
+            "term": t(self.term),
+        }
+        self.obs = {"s_r": self._torch["s_r"], "p_r": self._torch["p_r"], "root": self._torch["root"]}
+        self.rewards = {
+            "total": t(self.total),
+            "r_cpd": self._torch["r_cpd"],
+            "r_root": t(self.r_root),
+            "r_tor": t(self.r_tor),
+            "r_lim": t(self.r_lim),
+        }
+        self.root_reference = self._torch["root_ref"]
+
+    # ------------------------------------------------------------------ the step, in two halves
+    def _physics_and_observe(self) -> None:
+        """Targets, physics substeps, observations and state-based terminations (captured on CUDA)."""
+        n, cfg = self.num_envs, self.cfg
+        self.bad_action.zero_()
+        wp.launch(
+            obs_k.joint_targets,
+            dim=(n, 12),
+            inputs=[self.actions, self.default_q_wp, cfg.action_scale, cfg.action_clip, self.coords_per_env, self.joint_coord],
+            outputs=[self.prev_action, self.control.joint_target_q, self.bad_action],
+        )
+        self.overflow.zero_()
+        for _ in range(cfg.decimation):
+            self.solver.step(self.state_0, self.state_1, self.control, None, cfg.sim_dt, observables=self.observables)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+            wp.launch(term_k.accumulate_overflow, dim=n, inputs=[self.observables.overflow], outputs=[self.overflow])
+        if cfg.decimation % 2 == 1:
+            # keep state_0 the same object after every step, so captured graphs and Python agree
+            self.state_1.assign(self.state_0)
+            self.state_0, self.state_1 = self.state_1, self.state_0
+        self._observe()
+        self.term.zero_()
+        m = self.model
+        wp.launch(
+            term_k.ground_contacts,
+            dim=(n, len(self._watched)),
+            inputs=[
+                self.state_0.body_q, m.shape_body, m.shape_transform, m.shape_type, m.shape_scale,
+                self.shapes_per_env, self.watched_shapes, 0.0, cfg.contact_margin,
+            ],
+            outputs=[self.term],
+        )
+        wp.launch(
+            obs_k.gather_joint_dofs,
+            dim=(n, 12),
+            inputs=[self.observables.qfrc_actuator, self.dofs_per_env, self.joint_dof],
+            outputs=[self.tau],
+        )
+
+    def _observe(self) -> None:
+        wp.launch(
+            obs_k.robot_observations,
+            dim=self.num_envs,
+            inputs=[
+                self.state_0.joint_q, self.state_0.joint_qd, self.coords_per_env, self.dofs_per_env,
+                self.joint_coord, self.joint_dof, self._root_com, self.env_origin, self.prev_action,
+            ],
+            outputs=[self.p_r, self.s_r, self.root],
+        )
+
+    def _reward_and_reset(self) -> None:
+        """Rewards, final termination bits, resets and fresh observations of reset envs (captured on CUDA)."""
+        n, cfg, rc = self.num_envs, self.cfg, self.cfg.reward
+        wp.launch(
+            rew_k.fused_reward,
+            dim=n,
+            inputs=[
+                self.root, self.root_ref, self.tau, self.p_r_joints, self.lower_wp, self.upper_wp,
+                rc.soft_limit_ratio, int(rc.soft_limits), int(rc.torque_squared), self.r_cpd, wp.vec4(*rc.weights),
+            ],
+            outputs=[self.r_root, self.r_tor, self.r_lim, self.total, self.reward_nonfinite],
+        )
+        wp.launch(
+            term_k.check_state,
+            dim=n,
+            inputs=[
+                self.state_0.joint_q, self.state_0.joint_qd, self.coords_per_env, self.dofs_per_env, self.overflow,
+                self._capacity_bits, self._iteration_bits, self.reward_nonfinite, self.episode_step, cfg.max_episode_steps, cfg.min_base_height,
+            ],
+            outputs=[self.term, self.counts_array],
+        )
+        wp.launch(term_k.count_flags, dim=n, inputs=[self.bad_action], outputs=[self.bad_action_count])
+        wp.launch(term_k.mask_from_term, dim=n, inputs=[self.term], outputs=[self.reset_mask])
+        self._reset_masked()
+
+    def _reset_masked(self) -> None:
+        wp.launch(
+            term_k.reset_envs,
+            dim=self.num_envs,
+            inputs=[self.reset_mask, self.init_q, self.coords_per_env, self.dofs_per_env],
+            outputs=[
+                self.state_0.joint_q, self.state_0.joint_qd, self.control.joint_target_q, self.init_target_q,
+                self.solver.mjw_data.qacc_warmstart, self.prev_action, self.episode_step,
+            ],
+        )
+        self._observe()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def p_r_joints(self):
+        """The 12 joint angles inside ``p_r`` as a (N, 12) Warp view (no copy)."""
+        return self._p_r_joints
+
+    def step(self, actions: torch.Tensor) -> StepResult:
+        """Advance every env by one policy step (``decimation`` physics steps) with ``actions`` (N, 12)."""
+        a = self._torch["actions"]
+        if actions.shape != a.shape:
+            raise ValueError(f"actions must have shape {tuple(a.shape)}, got {tuple(actions.shape)}")
+        a.copy_(actions)
+        if self._use_graphs():
+            stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
+            wp.capture_launch(self._graphs[0], stream=stream)
+            self._correspondence()
+            wp.capture_launch(self._graphs[1], stream=stream)
+        else:
+            with self._scope():
+                self._physics_and_observe()
+                self._correspondence()
+                self._reward_and_reset()
+        term = self._torch["term"]
+        dones = term != 0
+        info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0}
+        return StepResult(self.obs, self.rewards, dones, info)
+
+    def _correspondence(self) -> None:
+        if self.correspondence is not None:
+            self._torch["r_cpd"].copy_(self.correspondence(self.obs["p_r"]))
+
+    def reset(self, env_ids: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Reset ``env_ids`` (all if None) to the spawn state; other envs are untouched. Returns obs."""
+        mask = wp.to_torch(self.reset_mask)
+        if env_ids is None:
+            mask.fill_(1)
+        else:
+            mask.zero_()
+            mask[torch.as_tensor(env_ids, device=self.torch_device, dtype=torch.long)] = 1
+        with self._scope():
+            self._reset_masked()
+        return self.obs
+
+    def _scope(self):
+        """Eager Warp launches go on torch's current stream, so they are ordered with torch's ops."""
+        if self.device.is_cuda:
+            return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.torch_device)))
+        return wp.ScopedDevice(self.device)
+
+    def counts(self) -> dict[str, int]:
+        """Totals since construction: resets and each termination reason, plus non-finite actions (host sync)."""
+        c = self.counts_array.numpy()
+        out = dict(zip(COUNT_NAMES, (int(v) for v in c)))
+        out["nonfinite_actions"] = int(self.bad_action_count.numpy()[0])
+        return out
+
+    # ------------------------------------------------------------------ CUDA graphs
+    def _use_graphs(self) -> bool:
+        if not (self.device.is_cuda and self.cfg.use_cuda_graph):
+            return False
+        if self._graphs is None:
+            self._capture()
+        return True
+
+    def _capture(self) -> None:
+        with self._scope():
+            # one eager step loads every module (capture cannot compile), then back to the start state
+            self._physics_and_observe()
+            self._reward_and_reset()
+            self.reset()
+        wp.synchronize_device(self.device)
+        graphs = []
+        with wp.ScopedDevice(self.device):  # capture on Warp's own stream (torch's default one cannot capture)
+            for fn in (self._physics_and_observe, self._reward_and_reset):
+                with wp.ScopedCapture() as capture:
+                    fn()
+                graphs.append(capture.graph)
+        self._graphs = graphs

@@ -1,0 +1,174 @@
+"""The Aliengo USD asset against the official URDF (read independently in tests/urdf_reference.py)."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import warp as wp
+
+import newton
+from crossloco.asset import build_usd, principal_axes
+from crossloco.urdf import ALIENGO_THIGH_LIMITS, URDFError, load_aliengo
+
+from .conftest import ASSET
+from .urdf_reference import read, whole_body
+
+ORDER = [f"{leg}_{k}_joint" for leg in ("FR", "FL", "RR", "RL") for k in ("hip", "thigh", "calf")]
+
+
+@pytest.fixture(scope="module")
+def reference(urdf_path):
+    return read(urdf_path)
+
+
+@pytest.fixture(scope="module")
+def builder():
+    b = newton.ModelBuilder()
+    b.add_usd(str(ASSET), floating=True, enable_self_collisions=False)
+    return b
+
+
+def _newton_joints(b):
+    """name -> DOF index for the 12 leg joints of a builder."""
+    out = {}
+    for j, label in enumerate(b.joint_label):
+        name = label.rsplit("/", 1)[-1]
+        if name in ORDER:
+            out[name] = b.joint_qd_start[j]
+    return out
+
+
+def test_loads_as_floating_base_with_12_dofs(builder):
+    assert builder.joint_type[0] == newton.JointType.FREE
+    assert builder.joint_dof_count == 6 + 12
+    assert builder.joint_coord_count == 7 + 12
+    assert builder.body_count == 13
+
+
+def test_joint_names_limits_and_order_match_urdf(builder, reference):
+    joints, _ = reference
+    assert [j["name"] for j in joints] == ORDER  # the URDF's own order
+    dofs = _newton_joints(builder)
+    assert sorted(dofs) == sorted(ORDER)
+    for j in joints:
+        d = dofs[j["name"]]
+        if j["type"] == "continuous":  # the URDF gives no range: the SDK's hardware range is used
+            lower, upper = ALIENGO_THIGH_LIMITS
+        else:
+            lower, upper = j["lower"], j["upper"]
+        assert builder.joint_limit_lower[d] == pytest.approx(lower, abs=1e-5), j["name"]
+        assert builder.joint_limit_upper[d] == pytest.approx(upper, abs=1e-5), j["name"]
+        assert builder.joint_effort_limit[d] == pytest.approx(j["effort"], rel=1e-6), j["name"]
+        assert builder.joint_velocity_limit[d] == pytest.approx(j["velocity"], rel=1e-6), j["name"]
+        assert builder.joint_target_ke[d] == pytest.approx(40.0, rel=1e-6)
+        assert builder.joint_target_kd[d] == pytest.approx(2.0, rel=1e-6)
+
+
+def test_usd_declares_joints_in_urdf_order():
+    from pxr import Usd, UsdPhysics
+
+    stage = Usd.Stage.Open(str(ASSET))
+    names = [p.GetName() for p in stage.Traverse() if p.IsA(UsdPhysics.RevoluteJoint)]
+    assert names == ORDER
+    assert "unitree_ros" in stage.GetRootLayer().documentation  # the source is noted in the file
+
+
+def test_mass_com_and_inertia_equal_the_urdf(reference):
+    """Merging fixed links must conserve the whole robot's mass, COM and inertia at q = 0."""
+    _, links = reference
+    M_ref, c_ref, I_ref = whole_body(links)
+
+    b = newton.ModelBuilder()
+    b.add_usd(str(ASSET), floating=True, enable_self_collisions=False)
+    model = b.finalize(device="cpu")
+    state = model.state()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, state)
+    X = state.body_q.numpy()
+    com, mass, inertia = model.body_com.numpy(), model.body_mass.numpy(), model.body_inertia.numpy()
+    bodies = []
+    for k in range(model.body_count):
+        p, q = X[k, :3], X[k, 3:]  # xyzw
+        x, y, z, w = q
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        bodies.append(dict(mass=mass[k], com=R @ com[k] + p, inertia=R @ inertia[k] @ R.T))
+    M, c, I = whole_body(bodies)
+    assert M == pytest.approx(M_ref, rel=1e-6)
+    assert M_ref == pytest.approx(24.937, abs=1e-3)  # PARAMETERS.md: rotors included
+    np.testing.assert_allclose(c, c_ref, atol=1e-6)
+    np.testing.assert_allclose(I, I_ref, atol=1e-6, rtol=1e-5)
+
+
+def test_principal_axes_reconstruct_the_tensor():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(3, 3))
+    I = A @ A.T + np.eye(3)
+    d, (w, x, y, z) = principal_axes(I)
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    np.testing.assert_allclose(R @ np.diag(d) @ R.T, I, atol=1e-12)
+
+
+def test_committed_asset_is_what_the_converter_writes(urdf_path, tmp_path):
+    """Regenerate and compare every line but the documentation (which carries the build date)."""
+    out = build_usd(load_aliengo(urdf_path), tmp_path / "aliengo.usda", stiffness=40.0, damping=2.0)
+    strip = lambda text: [l for l in text.splitlines() if "generated by `crossloco asset build`" not in l]  # noqa: E731
+    assert strip(out.read_text()) == strip(ASSET.read_text())
+
+
+def test_foot_sphere_at_calf_tip(builder):
+    spheres = [s for s in range(builder.shape_count) if builder.shape_type[s] == newton.GeoType.SPHERE]
+    assert len(spheres) == 4
+    for s in spheres:
+        assert builder.shape_scale[s][0] == pytest.approx(0.0265, abs=1e-7)
+        np.testing.assert_allclose(np.asarray(builder.shape_transform[s])[:3], [0.0, 0.0, -0.25], atol=1e-6)
+        assert builder.body_label[builder.shape_body[s]].endswith("_calf")
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "no such URDF file"),
+        ("<robot><link", "not valid XML"),
+        ("<sdf/>", "not <robot>"),
+    ],
+)
+def test_bad_urdf_gives_one_line_error(tmp_path, content, message):
+    path = tmp_path / "robot.urdf"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(URDFError, match=message):
+        load_aliengo(path)
+    r = subprocess.run(
+        [sys.executable, "-m", "crossloco.cli.main", "asset", "build", "--urdf", str(path), "--out", str(tmp_path / "a.usda")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode != 0
+    err = [l for l in r.stderr.splitlines() if l.strip() and "CUDA" not in l]
+    assert len(err) == 1 and message in err[0] and str(path) in err[0], r.stderr
+    assert not (tmp_path / "a.usda").exists()
+
+
+def test_cli_builds_the_asset(urdf_path, tmp_path):
+    out = tmp_path / "robot.usda"
+    r = subprocess.run(
+        [sys.executable, "-m", "crossloco.cli.main", "asset", "build", "--urdf", str(urdf_path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "13 bodies, 12 joints" in r.stdout
+    assert out.is_file() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

@@ -1,0 +1,75 @@
+"""An independent reading of the URDF for tests: plain ElementTree and NumPy, none of crossloco.urdf."""
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+
+def _rpy(rpy):
+    r, p, y = rpy
+    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _origin(e):
+    o = e.find("origin")
+    xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()]) if o is not None else np.zeros(3)
+    rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()]) if o is not None else np.zeros(3)
+    return _rpy(rpy), xyz
+
+
+def read(path):
+    """Movable joints in file order and, at q = 0, every link's mass, world COM and world inertia."""
+    root = ET.parse(path).getroot()
+    joints = []
+    parent_joint = {}
+    for j in root.findall("joint"):
+        parent_joint[j.find("child").get("link")] = j
+        if j.get("type") in ("revolute", "continuous"):
+            lim = j.find("limit")
+            joints.append(
+                dict(
+                    name=j.get("name"),
+                    type=j.get("type"),
+                    lower=float(lim.get("lower", "nan")),
+                    upper=float(lim.get("upper", "nan")),
+                    effort=float(lim.get("effort")),
+                    velocity=float(lim.get("velocity")),
+                )
+            )
+
+    def world(link):
+        if link not in parent_joint:
+            return np.eye(3), np.zeros(3)
+        j = parent_joint[link]
+        Rp, pp = world(j.find("parent").get("link"))
+        R, p = _origin(j)
+        return Rp @ R, Rp @ p + pp
+
+    links = []
+    for l in root.findall("link"):
+        inertial = l.find("inertial")
+        if inertial is None:
+            continue
+        m = float(inertial.find("mass").get("value"))
+        e = inertial.find("inertia")
+        v = {k: float(e.get(k)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        I = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+        Rw, pw = world(l.get("name"))
+        Ri, pi = _origin(inertial)
+        R = Rw @ Ri
+        links.append(dict(name=l.get("name"), mass=m, com=Rw @ pi + pw, inertia=R @ I @ R.T))
+    return joints, links
+
+
+def whole_body(links):
+    """Total mass, COM and inertia about the COM of a set of (mass, com, inertia) at one pose."""
+    M = sum(l["mass"] for l in links)
+    c = sum(l["mass"] * l["com"] for l in links) / M
+    I = np.zeros((3, 3))
+    for l in links:
+        d = l["com"] - c
+        I += l["inertia"] + l["mass"] * (d @ d * np.eye(3) - np.outer(d, d))
+    return M, c, I
