@@ -1,0 +1,35 @@
+"""The click CLI: every command has useful --help; unbuilt commands fail loudly; sim bench runs."""
+
+import pytest
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+
+COMMANDS = [[], ["asset"], ["asset", "build"], ["sim"], ["sim", "bench"], ["train"], ["eval"], ["export"]]
+
+
+@pytest.mark.parametrize("args", COMMANDS, ids=lambda a: " ".join(a) or "crossloco")
+def test_help(args):
+    r = CliRunner().invoke(cli, [*args, "--help"])
+    assert r.exit_code == 0, r.output
+    assert "Usage:" in r.output and len(r.output.splitlines()) > 4
+
+
+@pytest.mark.parametrize("name, issue", [("train", 4), ("eval", 5), ("export", 6)])
+def test_unbuilt_commands_fail_and_say_so(name, issue):
+    r = CliRunner().invoke(cli, [name, "whatever"])
+    assert r.exit_code != 0
+    assert "not built yet" in r.output and f"issue {issue}" in r.output
+
+
+def test_sim_bench_smoke(tmp_path):
+    out = tmp_path / "bench.md"
+    r = CliRunner().invoke(cli, ["sim", "bench", "--num-envs", "4", "--steps", "3", "--warmup", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    row = [l for l in out.read_text().splitlines() if l.startswith("| 4 |")]
+    assert len(row) == 1 and len(row[0].split("|")) == 11
+
+
+def test_sim_bench_rejects_bad_env_counts():
+    r = CliRunner().invoke(cli, ["sim", "bench", "--num-envs", "4,x"])
+    assert r.exit_code != 0 and "comma-separated" in r.output

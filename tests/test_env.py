@@ -1,0 +1,188 @@
+"""AliengoEnv on Warp's CPU backend: standing, random actions, resets, NaN handling, observations."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from crossloco.config import EnvConfig
+from crossloco.env import JOINT_NAMES, AliengoEnv
+
+N = 16
+
+
+@pytest.fixture(scope="module")
+def env():
+    return AliengoEnv(N, "cpu")
+
+
+def _random_actions(env, steps, seed=0, scale=1.0):
+    g = torch.Generator().manual_seed(seed)
+    dones = 0
+    for _ in range(steps):
+        out = env.step(scale * (2 * torch.rand(env.num_envs, 12, generator=g) - 1))
+        assert torch.isfinite(out.obs["s_r"]).all() and torch.isfinite(out.rewards["total"]).all()
+        dones += int(out.dones.sum())
+    return dones
+
+
+def test_stands_for_4_seconds_with_zero_actions(env):
+    env.reset()
+    before = env.counts()["resets"]
+    zeros = torch.zeros(N, 12)
+    heights = []
+    for _ in range(round(4.0 / env.cfg.policy_dt)):
+        obs, rew, dones, info = env.step(zeros)
+        heights.append(obs["p_r"][:, 0].clone())
+        assert not dones.any(), info["term_bits"]
+        assert torch.isfinite(obs["s_r"]).all()
+    h = torch.stack(heights)
+    assert h.min() > 0.25
+    assert env.counts()["resets"] == before
+    # every robot behaves the same: they are identical and start identically
+    assert (h[-1].max() - h[-1].min()) < 1e-3
+
+
+def test_random_actions_for_10_seconds_reset_and_count(env):
+    env.reset()
+    before = env.counts()
+    dones = _random_actions(env, round(10.0 / env.cfg.policy_dt), scale=4.0)
+    after = env.counts()
+    assert dones > 0, "random actions at 4x scale should make some robots fall"
+    assert after["resets"] - before["resets"] == dones
+    assert after["nonfinite"] == before["nonfinite"]
+
+
+def test_reset_of_a_subset_leaves_others_untouched(env):
+    env.reset()
+    _random_actions(env, 20, seed=1)
+    q = wp.to_torch(env.state_0.joint_q).view(N, -1)
+    qd = wp.to_torch(env.state_0.joint_qd).view(N, -1)
+    q_before, qd_before, s_r_before = q.clone(), qd.clone(), env.obs["s_r"].clone()
+    init = wp.to_torch(env.init_q).view(N, -1)
+    env.reset(torch.tensor([2, 5]))
+    others = [i for i in range(N) if i not in (2, 5)]
+    assert torch.equal(q[others], q_before[others])
+    assert torch.equal(qd[others], qd_before[others])
+    assert torch.equal(env.obs["s_r"][others], s_r_before[others])
+    assert torch.equal(q[[2, 5]], init[[2, 5]])
+    assert torch.count_nonzero(qd[[2, 5]]) == 0
+    assert torch.count_nonzero(env.obs["s_r"][[2, 5], 35:]) == 0  # previous action cleared
+
+
+def test_nan_state_is_detected_counted_and_reset(env):
+    env.reset()
+    zeros = torch.zeros(N, 12)
+    for _ in range(5):
+        env.step(zeros)
+    before = env.counts()["nonfinite"]
+    wp.to_torch(env.state_0.joint_qd).view(N, -1)[3, 8] = float("nan")
+    obs, rew, dones, info = env.step(zeros)
+    assert dones[3] and dones.sum() == 1
+    assert env.counts()["nonfinite"] == before + 1
+    assert rew["total"][3] == 0.0
+    assert torch.isfinite(obs["s_r"]).all() and torch.isfinite(rew["total"]).all()
+    for _ in range(25):  # the reset world simulates normally again (no poisoned solver state)
+        obs, rew, dones, info = env.step(zeros)
+        assert not dones.any()
+    assert obs["p_r"][3, 0] > 0.3
+
+
+def test_nonfinite_actions_are_replaced_and_counted(env):
+    env.reset()
+    a = torch.zeros(N, 12)
+    a[4, 2] = float("inf")
+    a[7, 0] = float("nan")
+    before = env.counts()["nonfinite_actions"]
+    obs, *_ = env.step(a)
+    assert env.counts()["nonfinite_actions"] == before + 2
+    assert torch.isfinite(obs["s_r"]).all()
+
+
+def _quat_mul(a, b):  # xyzw
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b.T
+    return np.stack(
+        [aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+         aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=1)
+
+
+def _rotate(q, v):  # rotate v by unit quaternion q (xyzw)
+    qv = np.concatenate([v, np.zeros((len(v), 1))], axis=1)
+    conj = q * np.array([-1, -1, -1, 1])
+    return _quat_mul(_quat_mul(q, qv), conj)[:, :3]
+
+
+def test_observations_match_numpy_reference(env):
+    env.reset()
+    _random_actions(env, 30, seed=2)
+    q = env.state_0.joint_q.numpy().reshape(N, -1).astype(np.float64)
+    qd = env.state_0.joint_qd.numpy().reshape(N, -1).astype(np.float64)
+    rot = q[:, 3:7] / np.linalg.norm(q[:, 3:7], axis=1, keepdims=True)
+    x, y, z, w = rot.T
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw_q = np.stack([0 * yaw, 0 * yaw, np.sin(yaw / 2), np.cos(yaw / 2)], axis=1)
+    yaw_inv = yaw_q * np.array([-1, -1, -1, 1])
+    local = _quat_mul(yaw_inv, rot)
+    local *= np.where(local[:, 3:4] < 0, -1, 1)
+    com = env.model.body_com.numpy()[0]
+    v_origin = qd[:, :3] - np.cross(qd[:, 3:6], _rotate(rot, np.tile(com, (N, 1))))
+    names = [l.rsplit("/", 1)[-1] for l in env.model.joint_label[: len(JOINT_NAMES) + 1]]
+    coords = [env.model.joint_q_start.numpy()[names.index(n)] for n in JOINT_NAMES]
+    dofs = [env.model.joint_qd_start.numpy()[names.index(n)] for n in JOINT_NAMES]
+
+    s_r = env.obs["s_r"].numpy()
+    p_r = env.obs["p_r"].numpy()
+    np.testing.assert_allclose(p_r, s_r[:, :17])
+    np.testing.assert_allclose(s_r[:, 0], q[:, 2], atol=1e-6)
+    np.testing.assert_allclose(s_r[:, 1:5], local, atol=1e-5)
+    np.testing.assert_allclose(s_r[:, 5:17], q[:, coords], atol=1e-6)
+    np.testing.assert_allclose(s_r[:, 17:20], _rotate(yaw_inv, v_origin), atol=1e-4)
+    np.testing.assert_allclose(s_r[:, 20:23], _rotate(yaw_inv, qd[:, 3:6]), atol=1e-4)
+    np.testing.assert_allclose(s_r[:, 23:35], qd[:, dofs], atol=1e-5)
+    root = env.obs["root"].numpy()
+    origin = env.env_origin.numpy()
+    np.testing.assert_allclose(root[:, :2], q[:, :2] - origin[:, :2], atol=1e-5)
+    np.testing.assert_allclose(root[:, 2:4], v_origin[:, :2], atol=1e-4)
+    np.testing.assert_allclose(root[:, 4], yaw, atol=1e-5)
+    # the heading-free orientation has no yaw left
+    lx, ly, lz, lw = local.T
+    np.testing.assert_allclose(np.arctan2(2 * (lw * lz + lx * ly), 1 - 2 * (ly * ly + lz * lz)), 0.0, atol=1e-5)
+
+
+def test_torques_respect_effort_limits(env):
+    env.reset()
+    g = torch.Generator().manual_seed(3)
+    for _ in range(10):
+        env.step(20 * (2 * torch.rand(N, 12, generator=g) - 1))
+        tau = wp.to_torch(env.tau)
+        assert (tau.abs() <= torch.from_numpy(env.effort_limit) * (1 + 1e-5)).all()
+        # r_tor is the paper's -||tau|| of those torques
+        np.testing.assert_allclose(env.rewards["r_tor"].numpy(), -np.linalg.norm(tau.numpy(), axis=1), rtol=1e-5)
+    assert (wp.to_torch(env.tau).abs().amax(0) > 0.9 * torch.from_numpy(env.effort_limit)).any()
+
+
+def test_actions_move_joint_targets(env):
+    env.reset()
+    a = torch.zeros(N, 12)
+    a[:, 1] = 1.0  # FR thigh
+    target = env.control.joint_target_q
+    env.step(a)
+    idx = env._joint_coord[1]
+    np.testing.assert_allclose(target.numpy().reshape(N, -1)[:, idx], 0.6 + 0.25, atol=1e-6)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="num_envs"):
+        AliengoEnv(0, "cpu")
+    env = AliengoEnv(2, "cpu", EnvConfig(episode_length_s=0.1))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(torch.zeros(3, 12))
+    for _ in range(4):  # 0.1 s = 5 policy steps: the 5th times out
+        obs, rew, dones, info = env.step(torch.zeros(2, 12))
+        assert not dones.any()
+    obs, rew, dones, info = env.step(torch.zeros(2, 12))
+    assert dones.all() and info["time_outs"].all()
+    assert env.counts()["timeout"] == 2
