@@ -13,7 +13,7 @@ from crossloco.asset import build_usd, principal_axes
 from crossloco.urdf import ALIENGO_THIGH_LIMITS, URDFError, load_aliengo
 
 from .conftest import ASSET
-from .urdf_reference import read, whole_body
+from .urdf_reference import quat_to_matrix, read, whole_body
 
 ORDER = [f"{leg}_{k}_joint" for leg in ("FR", "FL", "RR", "RL") for k in ("hip", "thigh", "calf")]
 
@@ -90,14 +90,7 @@ def test_mass_com_and_inertia_equal_the_urdf(reference):
     bodies = []
     for k in range(model.body_count):
         p, q = X[k, :3], X[k, 3:]  # xyzw
-        x, y, z, w = q
-        R = np.array(
-            [
-                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-            ]
-        )
+        R = quat_to_matrix(q)
         bodies.append(dict(mass=mass[k], com=R @ com[k] + p, inertia=R @ inertia[k] @ R.T))
     M, c, I = whole_body(bodies)
     assert M == pytest.approx(M_ref, rel=1e-6)
@@ -111,13 +104,7 @@ def test_principal_axes_reconstruct_the_tensor():
     A = rng.normal(size=(3, 3))
     I = A @ A.T + np.eye(3)
     d, (w, x, y, z) = principal_axes(I)
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    R = quat_to_matrix((x, y, z, w))
     np.testing.assert_allclose(R @ np.diag(d) @ R.T, I, atol=1e-12)
 
 

@@ -73,3 +73,15 @@ def whole_body(links):
         d = l["com"] - c
         I += l["inertia"] + l["mass"] * (d @ d * np.eye(3) - np.outer(d, d))
     return M, c, I
+
+
+def quat_to_matrix(q):
+    """Rotation matrix of a unit quaternion given as (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
