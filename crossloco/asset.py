@@ -15,13 +15,12 @@ velocity limits in deg/s. Newton's importer converts them back to radians.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from datetime import date
 from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_output
 from .urdf import Frame, RobotDescription
 
 DEG = 180.0 / math.pi
@@ -196,13 +195,7 @@ def _define_collider(stage, path, col, Gf, UsdGeom, UsdPhysics) -> None:
 
 
 def _export_atomic(stage, out: Path) -> None:
-    """Export to a temp file in the same folder, then rename over ``out``: never a half-written asset."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    try:
-        if not stage.GetRootLayer().Export(tmp):
+    """USD exports to a file name: give it a temp name beside ``out`` and rename when it succeeded."""
+    with atomic_output(out) as tmp:
+        if not stage.GetRootLayer().Export(str(tmp)):
             raise OSError(f"{out}: USD export failed")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)

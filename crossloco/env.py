@@ -322,7 +322,7 @@ class AliengoEnv:
             raise ValueError(f"actions must have shape {tuple(a.shape)}, got {tuple(actions.shape)}")
         a.copy_(actions)
         if self._use_graphs():
-            stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
+            stream = self._torch_stream()
             wp.capture_launch(self._graphs[0], stream=stream)
             self._correspondence()
             wp.capture_launch(self._graphs[1], stream=stream)
@@ -355,8 +355,15 @@ class AliengoEnv:
     def _scope(self):
         """Eager Warp launches go on torch's current stream, so they are ordered with torch's ops."""
         if self.device.is_cuda:
-            return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.torch_device)))
+            return wp.ScopedStream(self._torch_stream())
         return wp.ScopedDevice(self.device)
+
+    def _torch_stream(self) -> wp.Stream:
+        """torch's current stream as a Warp stream, wrapped once per torch stream (not every step)."""
+        ts = torch.cuda.current_stream(self.torch_device)
+        if getattr(self, "_stream_key", None) != ts.cuda_stream:
+            self._stream_key, self._stream = ts.cuda_stream, wp.stream_from_torch(ts)
+        return self._stream
 
     def counts(self) -> dict[str, int]:
         """Totals since construction: resets and each termination reason, plus non-finite actions (host sync)."""
