@@ -64,20 +64,13 @@ def bare_physics_rate(env: AliengoEnv, steps: int) -> float:
 
     with wp.ScopedDevice(env.device):
         substeps()  # loads modules before capture
+        run = substeps
         if env.device.is_cuda:
             with wp.ScopedCapture() as cap:
                 substeps()
             run = lambda: wp.capture_launch(cap.graph)  # noqa: E731
-            sync = lambda: wp.synchronize_device(env.device)  # noqa: E731
-        else:
-            run, sync = substeps, (lambda: None)
         run()
-        sync()
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            run()
-        sync()
-        dt = time.perf_counter() - t0
+        dt = _timed(env, steps, run)  # torch's device sync also waits for Warp's stream
     env.reset()
     return env.num_envs * steps / dt
 

@@ -185,7 +185,6 @@ class AliengoEnv:
         z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
         self.actions = z(n, 12)  # the policy's raw actions, copied in from torch each step
         self.prev_action = z(n, 12)  # clipped actions of the last step (part of s_r)
-        self.p_r = z(n, obs_k.P_R_DIM)
         self.s_r = z(n, obs_k.S_R_DIM)
         self.root = z(n, obs_k.ROOT_DIM)
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
@@ -201,18 +200,19 @@ class AliengoEnv:
         self.counts_array = z(len(COUNT_NAMES), dtype=wp.int64)
         self.bad_action_count = z(1, dtype=wp.int64)
 
-        self._p_r_joints = self.p_r[:, 5:17]  # strided view, no copy
+        # p_r is the first 17 columns of s_r (paper: s_r contains p_r): views, no second copy per step
+        self.p_r_joints = self.s_r[:, 5 : obs_k.P_R_DIM]  # (N, 12) joint angles, input of r_lim
         t = wp.to_torch
         self._torch = {
             "actions": t(self.actions),
             "s_r": t(self.s_r),
-            "p_r": t(self.p_r),
             "root": t(self.root),
             "root_ref": t(self.root_ref),
             "r_cpd": t(self.r_cpd),
             "term": t(self.term),
         }
-        self.obs = {"s_r": self._torch["s_r"], "p_r": self._torch["p_r"], "root": self._torch["root"]}
+        s_r = self._torch["s_r"]
+        self.obs = {"s_r": s_r, "p_r": s_r[:, : obs_k.P_R_DIM], "root": self._torch["root"]}
         self.rewards = {
             "total": t(self.total),
             "r_cpd": self._torch["r_cpd"],
@@ -269,7 +269,7 @@ class AliengoEnv:
                 self.state_0.joint_q, self.state_0.joint_qd, self.coords_per_env, self.dofs_per_env,
                 self.joint_coord, self.joint_dof, self._root_com, self.env_origin, self.prev_action,
             ],
-            outputs=[self.p_r, self.s_r, self.root],
+            outputs=[self.s_r, self.root],
         )
 
     def _reward_and_reset(self) -> None:
@@ -310,11 +310,6 @@ class AliengoEnv:
         self._observe()
 
     # ------------------------------------------------------------------ public API
-    @property
-    def p_r_joints(self):
-        """The 12 joint angles inside ``p_r`` as a (N, 12) Warp view (no copy)."""
-        return self._p_r_joints
-
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every env by one policy step (``decimation`` physics steps) with ``actions`` (N, 12)."""
         a = self._torch["actions"]

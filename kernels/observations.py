@@ -47,11 +47,10 @@ def robot_observations(
     root_com: wp.vec3,
     env_origin: wp.array(dtype=wp.vec3),
     prev_action: wp.array2d(dtype=float),
-    p_r: wp.array2d(dtype=float),
     s_r: wp.array2d(dtype=float),
     root: wp.array2d(dtype=float),
 ):
-    """Assemble ``p_r`` (N, 17), ``s_r`` (N, 47) and ``root`` (N, 5) for every env (launch dim N)."""
+    """Assemble ``s_r`` (N, 47) and ``root`` (N, 5) for every env (launch dim N); ``p_r`` is ``s_r[:, :17]``."""
     i = wp.tid()
     c0 = i * coords_per_env
     d0 = i * dofs_per_env
@@ -69,15 +68,11 @@ def robot_observations(
     v_h = wp.quat_rotate(yaw_inv, v_origin)
     w_h = wp.quat_rotate(yaw_inv, omega)
 
-    p_r[i, 0] = pos[2]
     s_r[i, 0] = pos[2]
     for k in range(4):
-        p_r[i, 1 + k] = local[k]
         s_r[i, 1 + k] = local[k]
     for j in range(NUM_JOINTS):
-        qj = joint_q[c0 + joint_coord[j]]
-        p_r[i, 5 + j] = qj
-        s_r[i, 5 + j] = qj
+        s_r[i, 5 + j] = joint_q[c0 + joint_coord[j]]
         s_r[i, 23 + j] = joint_qd[d0 + joint_dof[j]]
         s_r[i, 35 + j] = prev_action[i, j]
     for k in range(3):
