@@ -110,3 +110,78 @@ def override(cfg, **changes):
     if unknown:
         raise TypeError(f"{type(cfg).__name__} has no field(s) {sorted(unknown)}")
     return dataclasses.replace(cfg, **flat)
+
+
+@dataclass
+class MotionConfig:
+    """Human motion: the clips, their skeleton and the paper's feature vectors (issue 3)."""
+
+    motions: str | None = None  # a BVH file, a folder of them, or a .txt list; None: data/synthetic
+    skeleton_map: str | None = None  # JSON skeleton map; None: auto-detect from joint names
+    rate_hz: float = 50.0  # the policy rate the clips are resampled to
+    # x_h looks 1, 2, 10 and 30 frames ahead at the dataset's 30 fps (paper Sec. 4.3)
+    future_offsets_s: tuple[float, ...] = (1 / 30, 2 / 30, 10 / 30, 30 / 30)
+    robot_base_height: float = 0.42  # standing base height of the Aliengo [m], numerator of the root scale
+    min_remaining_s: float = 1.0  # episodes never start in a clip's last second
+    cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
+
+
+@dataclass
+class NetworkConfig:
+    """Policy, critic and mappers: 3 hidden layers of 512 (paper Sec. 4.3 "Network Structure")."""
+
+    actor_hidden: tuple[int, ...] = (512, 512, 512)
+    critic_hidden: tuple[int, ...] = (512, 512, 512)
+    mapper_hidden: tuple[int, ...] = (512, 512, 512)
+    activation: str = "elu"  # policy and critic
+    mapper_activation: str = "relu"
+    init_noise_std: float = 1.0
+    normalize_observations: bool = True  # running mean / std of every network input
+
+
+@dataclass
+class PPOConfig:
+    """PPO with rsl_rl's conventions (the defaults legged-robot practitioners expect)."""
+
+    num_steps_per_env: int = 24
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    entropy_coef: float = 0.01
+    learning_rate: float = 1e-3
+    schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
+    desired_kl: float = 0.01
+    max_grad_norm: float = 1.0
+
+
+@dataclass
+class MapperConfig:
+    """R2H / H2R mappers, trained after each PPO update on the iteration's (p_h, p_r) pairs."""
+
+    learning_rate: float = 1e-3
+    num_epochs: int = 5
+    num_mini_batches: int = 4
+    max_grad_norm: float = 1.0
+    # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2); "r2h-only": first term only
+    cpd_mode: str = "crossloco"
+
+
+@dataclass
+class TrainConfig:
+    """Everything one training run needs; ``crossloco train`` builds it from a preset plus overrides."""
+
+    preset: str = "crossloco"
+    num_iterations: int = 1500
+    seed: int = 1
+    save_interval: int = 50
+    log_interval: int = 1
+    tf32: bool = True  # TF32 matmuls on CUDA
+    env: EnvConfig = field(default_factory=EnvConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)

@@ -33,6 +33,7 @@ from crossloco.kernels import rewards as rew_k
 from crossloco.kernels import terminations as term_k
 
 from .config import EnvConfig, default_asset
+from .interop import torch_device_of, torch_stream
 from .urdf import JOINT_KINDS, LEG_ORDER
 
 JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
@@ -70,7 +71,7 @@ class AliengoEnv:
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.device = wp.get_device(cfg.device)
-        self.torch_device = torch.device("cuda", self.device.ordinal) if self.device.is_cuda else torch.device("cpu")
+        self.torch_device = torch_device_of(self.device)
         self.correspondence = None  # optional callable p_r (N, 17) -> r_cpd (N,), torch, set by the runner
         with wp.ScopedDevice(self.device):
             self._build_model()
@@ -197,6 +198,9 @@ class AliengoEnv:
         self.term = z(n, dtype=wp.int32)
         self.reset_mask = z(n, dtype=wp.int32)
         self.episode_step = z(n, dtype=wp.int32)
+        # per-env time-out in policy steps: the episode length, lowered by the motion library to the steps
+        # left in each env's clip (episodes end at the clip's end)
+        self.episode_limit = wp.full(n, self.cfg.max_episode_steps, dtype=wp.int32)
         self.counts_array = z(len(COUNT_NAMES), dtype=wp.int64)
         self.bad_action_count = z(1, dtype=wp.int64)
 
@@ -221,6 +225,8 @@ class AliengoEnv:
             "r_lim": t(self.r_lim),
         }
         self.root_reference = self._torch["root_ref"]
+        self.episode_limit_t = t(self.episode_limit)  # (N,) int32, writable from torch
+        self.episode_step_t = t(self.episode_step)  # (N,) int32, steps since each env's last reset
 
     # ------------------------------------------------------------------ the step, in two halves
     def _physics_and_observe(self) -> None:
@@ -289,7 +295,7 @@ class AliengoEnv:
             dim=n,
             inputs=[
                 self.state_0.joint_q, self.state_0.joint_qd, self.coords_per_env, self.dofs_per_env, self.overflow,
-                self._capacity_bits, self._iteration_bits, self.reward_nonfinite, self.episode_step, cfg.max_episode_steps, cfg.min_base_height,
+                self._capacity_bits, self._iteration_bits, self.reward_nonfinite, self.episode_step, self.episode_limit, cfg.min_base_height,
             ],
             outputs=[self.term, self.counts_array],
         )
@@ -354,11 +360,7 @@ class AliengoEnv:
         return wp.ScopedDevice(self.device)
 
     def _torch_stream(self) -> wp.Stream:
-        """torch's current stream as a Warp stream, wrapped once per torch stream (not every step)."""
-        ts = torch.cuda.current_stream(self.torch_device)
-        if getattr(self, "_stream_key", None) != ts.cuda_stream:
-            self._stream_key, self._stream = ts.cuda_stream, wp.stream_from_torch(ts)
-        return self._stream
+        return torch_stream(self.device)
 
     def counts(self) -> dict[str, int]:
         """Totals since construction: resets and each termination reason, plus non-finite actions (host sync)."""

@@ -72,7 +72,7 @@ def check_state(
     iteration_bits: int,
     reward_nonfinite: wp.array(dtype=wp.int32),
     episode_step: wp.array(dtype=wp.int32),
-    max_episode_steps: int,
+    episode_limit: wp.array(dtype=wp.int32),
     min_base_height: float,
     term: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int64),
@@ -83,7 +83,8 @@ def check_state(
     constraint rows were dropped (the world's physics is wrong: terminate), ``iteration_bits`` only that
     the solver stopped at its iteration limit (counted, not terminated). ``counts`` accumulates totals
     since construction: [resets, contact, low base, non-finite, overflow, time-out, solver iteration
-    limit]. ``episode_step`` is incremented here.
+    limit]. ``episode_step`` is incremented here; it reaching ``episode_limit[i]`` (the episode length,
+    or the steps left in the env's motion clip) is a time-out.
     """
     i = wp.tid()
     bits = term[i]
@@ -104,7 +105,7 @@ def check_state(
         wp.atomic_add(counts, 6, wp.int64(1))
     step = episode_step[i] + 1
     episode_step[i] = step
-    if step >= max_episode_steps:
+    if step >= episode_limit[i]:
         bits = bits | TERM_TIMEOUT
     term[i] = bits
     if bits != 0:

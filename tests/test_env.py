@@ -72,6 +72,22 @@ def test_reset_of_a_subset_leaves_others_untouched(env):
     assert torch.count_nonzero(env.obs["s_r"][[2, 5], 35:]) == 0  # previous action cleared
 
 
+def test_per_env_episode_limit_times_out_exactly(env):
+    """The motion library lowers each env's time-out to the steps left in its clip."""
+    env.reset()
+    limits = torch.tensor([3, 5] + [1000] * (N - 2), dtype=torch.int32)
+    env.episode_limit_t.copy_(limits)
+    ended = {}
+    for step in range(1, 7):
+        out = env.step(torch.zeros(N, 12))
+        for i in torch.nonzero(out.dones).flatten().tolist():
+            assert out.info["time_outs"][i], f"env {i} ended for {int(out.info['term_bits'][i])}, not time-out"
+            ended.setdefault(i, []).append(step)
+    assert ended == {0: [3, 6], 1: [5]}
+    assert int(env.episode_step_t[0]) == 0 and int(env.episode_step_t[1]) == 1  # restarted at 6 and at 5
+    env.episode_limit_t.fill_(env.cfg.max_episode_steps)
+
+
 def test_nan_state_is_detected_counted_and_reset(env):
     env.reset()
     zeros = torch.zeros(N, 12)

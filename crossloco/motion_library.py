@@ -1,0 +1,241 @@
+"""The motion library: every clip of a motion set on the env's device, and each env's place in its clip.
+
+All clips are concatenated into two device arrays (see ``crossloco.kernels.motion``): the frame table
+(total frames, 47) and the root trajectory (total frames, 3), with per-clip offsets, lengths and root
+scales (robot standing base height / human standing hip height). Per env the library keeps the clip,
+the current frame and the episode's first frame; one kernel launch returns ``x_h`` for all envs, another
+s̄_root and ``p_h`` one step ahead (no Python loop over envs, no host sync).
+
+Episodes sample ``(clip, start)`` uniformly over clips, then uniformly over start frames that leave at
+least ``min_remaining_s`` of the clip; they end at the clip's last frame (:meth:`episode_steps`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+import warp as wp
+
+from crossloco.kernels import motion as motion_k
+
+from .config import REPO_ROOT, MotionConfig
+from .human import FRAME_DIM, P_H_DIM, HumanClip, clip_from_motion
+from .bvh import load_bvh
+from .interop import launch_on_torch_stream, torch_device_of
+from .skeleton import resolve
+
+__all__ = ["MotionLibrary", "find_clips", "load_clips", "default_motions", "X_H_DIM"]
+
+X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
+CACHE_VERSION = 1  # bump when HumanClip's preparation changes
+
+
+def default_motions() -> Path:
+    """The shipped synthetic clips: ``data/synthetic`` of the checkout."""
+    return REPO_ROOT / "data" / "synthetic"
+
+
+def find_clips(path: str | Path) -> list[Path]:
+    """BVH files of a motion set: one file, a folder (searched recursively, sorted), or a ``.txt`` list
+    (one path per line, relative to the list; ``#`` comments)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such motion file or folder")
+    if path.is_dir():
+        files = sorted(path.rglob("*.bvh"))
+        if not files:
+            raise FileNotFoundError(f"{path}: folder contains no .bvh files")
+        return files
+    if path.suffix.lower() == ".txt":
+        files = []
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            line = line.split("#", 1)[0].strip()
+            if line:
+                f = (path.parent / line).resolve()
+                if not f.is_file():
+                    raise FileNotFoundError(f"{path}:{n}: listed clip {line} does not exist")
+                files.append(f)
+        if not files:
+            raise FileNotFoundError(f"{path}: the list names no clips")
+        return files
+    return [path]
+
+
+def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
+    h = hashlib.sha256(file.read_bytes())
+    h.update(json.dumps([CACHE_VERSION, str(skeleton_map), rate_hz]).encode())
+    return h.hexdigest()[:24]
+
+
+def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str | Path | None = None,
+               progress=None) -> list[HumanClip]:
+    """Prepare each BVH file (:func:`crossloco.human.clip_from_motion`), reusing ``.npz`` caches.
+
+    Caches live outside the repo (``~/.cache/crossloco/motions`` by default): converted licensed mocap
+    must never be committed.
+    """
+    cache = Path(cache_dir).expanduser() if cache_dir else Path("~/.cache/crossloco/motions").expanduser()
+    clips = []
+    for k, file in enumerate(files):
+        file = Path(file)
+        npz = cache / f"{file.stem}-{_cache_key(file, skeleton_map, rate_hz)}.npz"
+        clip = _read_cache(npz, file, rate_hz)
+        if clip is None:
+            motion = load_bvh(file)
+            clip = clip_from_motion(motion, resolve(motion, skeleton_map), rate_hz)
+            _write_cache(npz, clip)
+        clips.append(clip)
+        if progress:
+            progress(k + 1, len(files), clip)
+    return clips
+
+
+def _read_cache(npz: Path, file: Path, rate_hz: float) -> HumanClip | None:
+    if not npz.is_file():
+        return None
+    try:
+        z = np.load(npz, allow_pickle=False)
+        meta = json.loads(str(z["meta"]))
+        return HumanClip(meta["name"], str(file), meta["skeleton"], rate_hz, meta["source_fps"], meta["names"],
+                         z["parents"], z["positions"], z["rotations"], z["canonical"])
+    except Exception:  # a stale or damaged cache is rebuilt, never trusted
+        return None
+
+
+def _write_cache(npz: Path, clip: HumanClip) -> None:
+    from .io import atomic_output
+
+    meta = dict(name=clip.name, skeleton=clip.skeleton, source_fps=clip.source_fps, names=clip.names)
+    try:
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(npz) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, meta=json.dumps(meta), parents=clip.parents, positions=clip.positions,
+                         rotations=clip.rotations, canonical=clip.canonical)
+    except OSError:
+        pass  # a read-only cache folder only costs time
+
+
+class MotionLibrary:
+    """``MotionLibrary(clips, device)``; :meth:`from_path` loads a motion set; :meth:`bind` gives it N envs."""
+
+    def __init__(self, clips: list[HumanClip], device: str = "cpu", cfg: MotionConfig | None = None):
+        if not clips:
+            raise ValueError("a motion library needs at least one clip")
+        self.cfg = cfg or MotionConfig()
+        self.clips = clips
+        self.names = [c.name for c in clips]
+        self.device = wp.get_device(device)
+        self.torch_device = torch_device_of(self.device)
+        rate = self.cfg.rate_hz
+        for c in clips:
+            if abs(c.rate_hz - rate) > 1e-9:
+                raise ValueError(f"{c.source}: prepared at {c.rate_hz} Hz, the library runs at {rate} Hz")
+        lengths = np.array([c.num_frames for c in clips])
+        self.clip_len_np = lengths
+        self.clip_start_np = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        self.clip_scale_np = np.array([self.cfg.robot_base_height / c.standing_hip_height for c in clips])
+        self.offsets_frames = np.array(self.cfg.future_offsets_s) * rate
+        with wp.ScopedDevice(self.device):
+            self.table = wp.array(np.concatenate([c.frame_table() for c in clips]), dtype=float)
+            self.traj = wp.array(np.concatenate([c.trajectory() for c in clips]), dtype=float)
+            self.clip_start = wp.array(self.clip_start_np, dtype=int)
+            self.clip_len = wp.array(lengths, dtype=int)
+            self.clip_scale = wp.array(self.clip_scale_np, dtype=float)
+            self.offsets = wp.array(self.offsets_frames, dtype=float)
+        self.x_h_dim = FRAME_DIM * len(self.offsets_frames)
+        self.num_envs = 0
+
+    @classmethod
+    def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
+                  progress=None) -> MotionLibrary:
+        cfg = cfg or MotionConfig()
+        files = find_clips(path or cfg.motions or default_motions())
+        clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress)
+        return cls(clips, device, cfg)
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.clips)
+
+    @property
+    def total_seconds(self) -> float:
+        return float(sum(c.duration for c in self.clips))
+
+    # ------------------------------------------------------------------ per-env playback
+    def bind(self, num_envs: int, seed: int = 0) -> None:
+        """Allocate the per-env state for ``num_envs`` envs and sample every env's first episode."""
+        self.num_envs = num_envs
+        with wp.ScopedDevice(self.device):
+            self.env_clip = wp.zeros(num_envs, dtype=int)
+            self.env_frame = wp.zeros(num_envs, dtype=int)
+            self.env_anchor = wp.zeros(num_envs, dtype=int)
+            self.x_h_wp = wp.zeros((num_envs, self.x_h_dim), dtype=float)
+            self.root_ref_wp = wp.zeros((num_envs, 5), dtype=float)
+            self.p_h_wp = wp.zeros((num_envs, P_H_DIM), dtype=float)
+        t = wp.to_torch
+        self.clip_t, self.frame_t, self.anchor_t = t(self.env_clip), t(self.env_frame), t(self.env_anchor)
+        self.x_h, self.root_ref, self.p_h = t(self.x_h_wp), t(self.root_ref_wp), t(self.p_h_wp)
+        self.clip_len_t = torch.as_tensor(self.clip_len_np, device=self.torch_device, dtype=torch.int32)
+        self.generator = torch.Generator(device=self.torch_device)
+        self.generator.manual_seed(seed)
+        self.reset(None)
+
+    def reset(self, mask: torch.Tensor | None) -> None:
+        """Start a new episode in the envs where ``mask`` (N,) is true (all if None): sample clip and start."""
+        n, dev, g = self.num_envs, self.torch_device, self.generator
+        clip = torch.randint(0, self.num_clips, (n,), device=dev, generator=g, dtype=torch.int64)
+        length = self.clip_len_t[clip]
+        margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
+        high = torch.clamp(length - 1 - margin, min=0)  # last allowed start frame
+        start = (torch.rand(n, device=dev, generator=g) * (high + 1).float()).long().clamp(max=high.long())
+        if mask is None:
+            mask = torch.ones(n, dtype=torch.bool, device=dev)
+        self.clip_t.copy_(torch.where(mask, clip.int(), self.clip_t))
+        self.anchor_t.copy_(torch.where(mask, start.int(), self.anchor_t))
+        self.frame_t.copy_(torch.where(mask, start.int(), self.frame_t))
+
+    def advance(self, dones: torch.Tensor) -> None:
+        """One policy step passed: envs move one frame on, those that ended (``dones``) start anew."""
+        self.frame_t.add_(1)
+        self.reset(dones)
+
+    def episode_steps(self) -> torch.Tensor:
+        """(N,) int32: policy steps from each env's first frame to its clip's last frame."""
+        return (self.clip_len_t[self.clip_t.long()] - 1 - self.anchor_t).int()
+
+    def features(self) -> torch.Tensor:
+        """``x_h`` (N, 188) at each env's current frame (a view, overwritten by the next call)."""
+        launch_on_torch_stream(
+            motion_k.human_features, (self.num_envs, len(self.offsets_frames)), self.device,
+            [self.table, self.traj, self.clip_start, self.clip_len, self.env_clip, self.env_frame, self.offsets],
+            [self.x_h_wp],
+        )
+        return self.x_h
+
+    def reference(self, frames_ahead: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """s̄_root (N, 5) and ``p_h`` (N, 23) ``frames_ahead`` frames on (views): where each env's human
+        will be when the coming policy step ends, the target of r_root and r_cpd."""
+        launch_on_torch_stream(
+            motion_k.reference_frame, self.num_envs, self.device,
+            [self.table, self.traj, self.clip_start, self.clip_len, self.clip_scale, self.env_clip, self.env_frame,
+             self.env_anchor, int(frames_ahead)],
+            [self.root_ref_wp, self.p_h_wp],
+        )
+        return self.root_ref, self.p_h
+
+    def state_dict(self) -> dict:
+        return {"clip": self.clip_t.cpu(), "frame": self.frame_t.cpu(), "anchor": self.anchor_t.cpu(),
+                "generator": self.generator.get_state(), "names": list(self.names)}
+
+    def load_state_dict(self, state: dict) -> None:
+        if list(state["names"]) != self.names:
+            raise ValueError("checkpoint was trained on a different motion set (clip names differ)")
+        self.clip_t.copy_(state["clip"])
+        self.frame_t.copy_(state["frame"])
+        self.anchor_t.copy_(state["anchor"])
+        self.generator.set_state(state["generator"])
