@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .asset import asset
+from .data import data
 from .sim import sim
 
 
@@ -33,6 +34,7 @@ def _not_built(name: str, issue: int, what: str):
 
 cli.add_command(asset)
 cli.add_command(sim)
+cli.add_command(data)
 cli.add_command(_not_built("train", 4, "Train a CrossLoco policy with co-trained R2H/H2R mappers."))
 cli.add_command(_not_built("eval", 5, "Evaluate a trained policy: ACR, DIV, RTR and baselines."))
 cli.add_command(_not_built("export", 6, "Export USD trajectories, ONNX/TorchScript policies and previews."))

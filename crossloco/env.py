@@ -362,6 +362,28 @@ class AliengoEnv:
     def _torch_stream(self) -> wp.Stream:
         return torch_stream(self.device)
 
+    def _state_arrays(self) -> dict[str, wp.array]:
+        return {
+            "joint_q": self.state_0.joint_q, "joint_qd": self.state_0.joint_qd,
+            "joint_target_q": self.control.joint_target_q, "prev_action": self.prev_action,
+            "episode_step": self.episode_step, "episode_limit": self.episode_limit,
+            "qacc_warmstart": self.solver.mjw_data.qacc_warmstart, "counts": self.counts_array,
+            "bad_action_count": self.bad_action_count,
+        }  # fmt: skip
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything the next step depends on (for checkpoints that resume bit-for-bit), on the CPU."""
+        return {k: wp.to_torch(a).detach().cpu().clone() for k, a in self._state_arrays().items()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for k, a in self._state_arrays().items():
+            dst = wp.to_torch(a)
+            if tuple(state[k].shape) != tuple(dst.shape):
+                raise ValueError(f"env state {k!r} has shape {tuple(state[k].shape)}, this env {tuple(dst.shape)}")
+            dst.copy_(state[k])
+        with self._scope():
+            self._observe()
+
     def counts(self) -> dict[str, int]:
         """Totals since construction: resets and each termination reason, plus non-finite actions (host sync)."""
         c = self.counts_array.numpy()

@@ -54,6 +54,7 @@ class HumanClip:
     positions: np.ndarray  # (T, J, 3) world joint positions (for previews and export)
     rotations: np.ndarray  # (T, J, 4) world joint rotations, xyzw
     canonical: np.ndarray  # (T, 15, 3) the canonical joints, in CANONICAL order
+    canonical_index: np.ndarray | None = None  # (15,) which source joint each canonical joint is
 
     def __post_init__(self):
         c = self.canonical
@@ -111,7 +112,7 @@ def clip_from_motion(motion: Motion, skeleton_map=None, rate_hz: float = 50.0) -
     pos, quat = resample(t_src, pos, matrix_to_quat(rot), rate_hz)
     name = Path(motion.source).stem if motion.source else "clip"
     return HumanClip(name, str(motion.source), smap.name, rate_hz, motion.fps, list(motion.names),
-                     np.asarray(motion.parents), pos, quat, pos[:, idx])
+                     np.asarray(motion.parents), pos, quat, pos[:, idx], idx)
 
 
 def resample(t_src: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float):

@@ -31,7 +31,7 @@ from .skeleton import resolve
 __all__ = ["MotionLibrary", "find_clips", "load_clips", "default_motions", "X_H_DIM"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
-CACHE_VERSION = 1  # bump when HumanClip's preparation changes
+CACHE_VERSION = 2  # bump when HumanClip's preparation changes
 
 
 def default_motions() -> Path:
@@ -101,7 +101,7 @@ def _read_cache(npz: Path, file: Path, rate_hz: float) -> HumanClip | None:
         z = np.load(npz, allow_pickle=False)
         meta = json.loads(str(z["meta"]))
         return HumanClip(meta["name"], str(file), meta["skeleton"], rate_hz, meta["source_fps"], meta["names"],
-                         z["parents"], z["positions"], z["rotations"], z["canonical"])
+                         z["parents"], z["positions"], z["rotations"], z["canonical"], z["canonical_index"])
     except Exception:  # a stale or damaged cache is rebuilt, never trusted
         return None
 
@@ -115,7 +115,7 @@ def _write_cache(npz: Path, clip: HumanClip) -> None:
         with atomic_output(npz) as tmp:
             with open(tmp, "wb") as f:
                 np.savez(f, meta=json.dumps(meta), parents=clip.parents, positions=clip.positions,
-                         rotations=clip.rotations, canonical=clip.canonical)
+                         rotations=clip.rotations, canonical=clip.canonical, canonical_index=clip.canonical_index)
     except OSError:
         pass  # a read-only cache folder only costs time
 

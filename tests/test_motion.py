@@ -310,3 +310,29 @@ def test_library_state_round_trip():
         b.advance(d)
     assert torch.equal(a.clip_t, b.clip_t) and torch.equal(a.frame_t, b.frame_t)
     torch.testing.assert_close(a.features(), b.features())
+
+
+# ------------------------------------------------------------------ the data CLI
+
+
+def test_cli_inspect_and_preview(tmp_path):
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from crossloco.cli.main import cli
+
+    synth = Path(__file__).resolve().parents[1] / "data" / "synthetic"
+    r = CliRunner().invoke(cli, ["data", "inspect", str(synth)])
+    assert r.exit_code == 0, r.output
+    assert "walk.bvh" in r.output and "crossloco-synthetic" in r.output and "8 usable clip(s)" in r.output
+    broken = tmp_path / "broken.bvh"
+    broken.write_text(TINY.replace("0 90 0 0 0 0 0 0 0\n0 90", "0 90 0 0 0 0 0 0 0\n0 x"))
+    r = CliRunner().invoke(cli, ["data", "inspect", str(broken), str(synth / "walk.bvh")])
+    assert r.exit_code == 1 and "broken.bvh" in r.output and "1 unusable" in r.output
+    out = tmp_path / "walk.gif"
+    r = CliRunner().invoke(cli, ["data", "preview", str(synth / "walk.bvh"), "--out", str(out), "--seconds", "1", "--fps", "10"])
+    assert r.exit_code == 0, r.output
+    with Image.open(out) as im:
+        assert im.n_frames in (10, 11)  # 1 s at 10 fps (end frame included or not)
+    r = CliRunner().invoke(cli, ["data", "preview", str(synth / "walk.bvh"), "--start", "99"])
+    assert r.exit_code != 0 and "outside the clip" in r.output

@@ -1,0 +1,128 @@
+"""``crossloco data``: human motion clips: generate the shipped synthetic set, inspect and preview clips."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.group()
+def data():
+    """Human motion data: generate, inspect and preview clips."""
+
+
+@data.command()
+@click.option("--out", type=click.Path(path_type=Path), default=Path("data/synthetic"), show_default=True,
+              help="Output folder for <clip>.bvh and README.md; files are written atomically.")
+@click.option("--clip", "clips", multiple=True, metavar="NAME",
+              help="Only this clip (repeatable). Default: all of walk, run, turn_left, turn_right, side_step, "
+                   "sway, crouch, walk_back.")
+def synth(out: Path, clips: tuple[str, ...]):
+    """Write the synthetic BVH clips made by the parametric gait model in crossloco/synth.py
+    (not motion capture): Y-up, centimetres, 30 fps, deterministic byte for byte."""
+    from crossloco import synth as model
+
+    unknown = [c for c in clips if c not in model.CLIPS]
+    if unknown:
+        raise click.BadParameter(f"unknown clip(s) {', '.join(unknown)}; choose from {', '.join(model.CLIPS)}",
+                                 param_hint="--clip")
+    try:
+        paths = model.write_all(out, list(clips) or None)
+    except OSError as exc:
+        raise click.ClickException(str(exc)) from None
+    for p in paths:
+        spec = model.CLIPS[p.stem]
+        frames = int(round(spec.duration * model.FPS))
+        click.echo(f"{p}  {frames} frames  {frames / model.FPS:.2f} s")
+
+
+_SKELETON_MAP = click.option(
+    "--skeleton-map", default=None, metavar="NAME|FILE.json",
+    help="Skeleton map: a built-in name (lafan1, bandai-namco, cmu-motionbuilder, cmu-3dsmax, cmu-daz, "
+         "crossloco-synthetic) or a JSON file. Default: detected from the joint names.")
+
+
+@data.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@_SKELETON_MAP
+def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
+    """Clips, frames, fps, duration, detected skeleton and problems found, for BVH files, folders of them
+    or .txt lists. Exits non-zero if any clip cannot be used."""
+    import numpy as np
+
+    from crossloco.bvh import load_bvh
+    from crossloco.human import clip_from_motion
+    from crossloco.motion_library import find_clips
+    from crossloco.skeleton import resolve
+
+    files = []
+    for p in paths:
+        try:
+            files += find_clips(p)
+        except FileNotFoundError as exc:
+            raise click.ClickException(str(exc)) from None
+    click.echo(f"{'clip':40s} {'frames':>7s} {'fps':>5s} {'seconds':>8s}  {'skeleton':19s} {'hip m':>5s}  problems")
+    bad = 0
+    total = 0.0
+    for f in files:
+        try:
+            motion = load_bvh(f)
+            smap = resolve(motion, skeleton_map)
+            clip = clip_from_motion(motion, smap)
+        except (ValueError, OSError) as exc:  # BVHError, SkeletonError: one line naming the file
+            bad += 1
+            click.echo(f"{f.name[:40]:40s} {'-':>7s} {'-':>5s} {'-':>8s}  {'-':19s} {'-':>5s}  {exc}")
+            continue
+        problems = []
+        if clip.duration < 1.0:
+            problems.append("shorter than 1 s (episodes start anywhere in it)")
+        if not np.isfinite(clip.frame_table()).all():
+            problems.append("non-finite features")
+        feet = clip.canonical[:, [11, 14], 2].min(axis=1)
+        if np.percentile(feet, 5) < -0.05:
+            problems.append(f"feet below the ground ({np.percentile(feet, 5):.2f} m)")
+        if not 0.5 < clip.standing_hip_height < 1.5:
+            problems.append(f"hip height {clip.standing_hip_height:.2f} m: wrong scale in the skeleton map?")
+        if smap.drop_first_frame:
+            problems.append("frame 0 is a reference pose (dropped)")
+        total += clip.duration
+        seconds = (motion.num_frames - 1) / motion.fps
+        click.echo(f"{f.name[:40]:40s} {motion.num_frames:7d} {motion.fps:5.0f} {seconds:8.1f}  {smap.name:19s} "
+                   f"{clip.standing_hip_height:5.2f}  {'; '.join(problems) or '-'}")
+    click.echo(f"{len(files) - bad} usable clip(s), {total / 60:.1f} min of motion" + (f"; {bad} unusable" if bad else ""))
+    if bad:
+        raise SystemExit(1)
+
+
+@data.command()
+@click.argument("clip", type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output .gif or .mp4 (mp4 needs ffmpeg). Default: <clip>.gif in the current folder.")
+@click.option("--seconds", type=float, default=6.0, show_default=True, help="How much of the clip to render.")
+@click.option("--start", type=float, default=0.0, show_default=True, help="Start time in the clip [s].")
+@click.option("--fps", "out_fps", type=float, default=25.0, show_default=True, help="Frames per second of the preview.")
+@_SKELETON_MAP
+def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps: float, skeleton_map: str | None):
+    """Render a clip's human skeleton (headless) so you can see what the robot will be asked to do."""
+    from crossloco.human import load_clip
+    from crossloco.render import Skeleton, render
+    from crossloco.skeleton import CANONICAL
+
+    try:
+        c = load_clip(clip, skeleton_map)
+    except (ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from None
+    first = int(round(start * c.rate_hz))
+    if not 0 <= first < c.num_frames - 1:
+        raise click.BadParameter(f"start {start} s is outside the clip ({c.duration:.1f} s)", param_hint="--start")
+    out = out or Path(f"{c.name}.gif")
+    frames = slice(first, min(c.num_frames, first + int(round(seconds * c.rate_hz)) + 1))
+    feet_hands = [int(c.canonical_index[CANONICAL.index(k)]) for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
+    skel = Skeleton(c.positions[frames], c.parents, label=f"{c.name} ({c.skeleton})", root=0, markers=feet_hands)
+    try:
+        path = render([skel], out, c.rate_hz, title=f"{c.name}: human reference", out_fps=out_fps)
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise click.ClickException(f"{out}: {exc}") from None
+    click.echo(f"wrote {path} ({(frames.stop - frames.start - 1) / c.rate_hz:.1f} s of {c.name})")
+
