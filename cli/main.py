@@ -7,6 +7,7 @@ import click
 from .asset import asset
 from .data import data
 from .sim import sim
+from .train import plot, train
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -17,7 +18,9 @@ def cli():
     \b
     crossloco asset build   convert the Aliengo URDF into assets/aliengo.usda
     crossloco sim bench     environment-step and bare-physics throughput
-    crossloco train         train a policy (PPO + R2H/H2R mappers)        [not built yet]
+    crossloco data          synth / inspect / preview human motion clips
+    crossloco train         train a policy (PPO + co-trained R2H/H2R mappers)
+    crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy             [not built yet]
     crossloco export        USD trajectories, deployable policies, videos [not built yet]
     """
@@ -35,7 +38,8 @@ def _not_built(name: str, issue: int, what: str):
 cli.add_command(asset)
 cli.add_command(sim)
 cli.add_command(data)
-cli.add_command(_not_built("train", 4, "Train a CrossLoco policy with co-trained R2H/H2R mappers."))
+cli.add_command(train)
+cli.add_command(plot)
 cli.add_command(_not_built("eval", 5, "Evaluate a trained policy: ACR, DIV, RTR and baselines."))
 cli.add_command(_not_built("export", 6, "Export USD trajectories, ONNX/TorchScript policies and previews."))
 

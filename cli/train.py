@@ -1,0 +1,122 @@
+"""``crossloco train`` and ``crossloco plot``: train a policy with co-trained mappers, plot a run's curves."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+# Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
+CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
+GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
+
+
+def _parse_set(values: tuple[str, ...]) -> dict:
+    """``--set ppo.entropy_coef=0.005`` -> ``{"ppo__entropy_coef": 0.005}`` (values parsed as JSON when possible)."""
+    import json
+
+    out = {}
+    for item in values:
+        if "=" not in item:
+            raise click.BadParameter(f"{item!r} is not KEY=VALUE", param_hint="--set")
+        key, raw = item.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        if isinstance(value, list):
+            value = tuple(value)
+        out[key.strip().replace(".", "__")] = value
+    return out
+
+
+@click.command()
+@click.option("--preset", default="crossloco", show_default=True,
+              type=click.Choice(["crossloco", "task-only", "r2h-only"]),
+              help="crossloco: the paper's method; task-only: no correspondence reward (w_cpd = 0); "
+                   "r2h-only: r_cpd without the cycle term.")
+@click.option("--motions", default=None, metavar="PATH",
+              help="BVH file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
+@click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")
+@click.option("--num-envs", type=int, default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
+@click.option("--iterations", type=int, default=None,
+              help="Total PPO iterations (24 steps per env each). Default: 20 on the CPU, 1500 on CUDA.")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--save-interval", type=int, default=None, help="Checkpoint every K iterations (and at the end).")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
+                   "(see crossloco/config.py).")
+def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, sets):
+    """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
+
+    Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
+    (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
+    with --resume and repeats exactly what an uninterrupted run would have done.
+    """
+    from crossloco import runner as R
+
+    defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
+    if out is None:
+        if resume:
+            raise click.BadParameter("--resume needs the run folder", param_hint="--out")
+        out = Path("runs") / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if resume:
+        try:
+            state = R.load_checkpoint(out)
+        except (FileNotFoundError, R.TrainingError) as exc:
+            raise click.ClickException(str(exc)) from None
+        cfg = R.config_from_checkpoint(state)
+        if iterations is not None:
+            cfg.num_iterations = iterations
+        if device != cfg.env.device:
+            cfg.env.device = device  # a run may move between machines; the state is device independent
+    else:
+        try:
+            overrides = {"seed": seed, "env__device": device,
+                         "env__num_envs": num_envs or defaults["num_envs"],
+                         "num_iterations": iterations or defaults["iterations"],
+                         "save_interval": save_interval or defaults["save_interval"],
+                         "motion__motions": motions, "motion__skeleton_map": skeleton_map, **_parse_set(sets)}
+            cfg = R.make_config(preset, **overrides)
+        except (TypeError, ValueError) as exc:
+            raise click.ClickException(f"bad configuration: {exc}") from None
+        if (out / "checkpoints" / "last.pt").exists():
+            raise click.ClickException(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    click.echo(f"run folder {out}  preset {cfg.preset}  {cfg.env.num_envs} envs on {cfg.env.device}  "
+               f"{cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    try:
+        runner = R.Runner(cfg, out, log=click.echo)
+    except (FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(f"motions: {runner.motion.num_clips} clips, {runner.motion.total_seconds / 60:.1f} min "
+               f"({cfg.motion.motions or 'shipped synthetic set'})")
+    if resume:
+        runner.resume()
+        click.echo(f"resumed at iteration {runner.iteration}")
+    try:
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval)
+    except R.TrainingError as exc:
+        raise click.ClickException(str(exc)) from None
+    except KeyboardInterrupt:
+        raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
+    from crossloco.plots import plot_training
+
+    png = plot_training(out)
+    click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {png}")
+
+
+@click.command()
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(path_type=Path), default=None, help="PNG path. Default: RUN/training.png.")
+def plot(run: Path, out: Path | None):
+    """Plot a run's training curves (reward terms, ACR, RTR, episode length, mapper losses) from metrics.csv."""
+    from crossloco.plots import plot_training
+
+    try:
+        click.echo(f"wrote {plot_training(run, out)}")
+    except (FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None

@@ -1,0 +1,166 @@
+"""PPO (Schulman et al. 2017) in rsl_rl's shape: ``act`` / ``process_env_step`` per step, then
+``compute_returns`` and ``update`` per iteration (paper Algorithm 1, line "update pi and V using PPO").
+
+Loss per mini-batch, with ratio rho = pi(a|o) / pi_old(a|o) and the advantage A normalised over the
+mini-batch:
+
+    L = -mean(min(rho A, clip(rho, 1-eps, 1+eps) A))
+        + c_v mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2))
+        - c_H mean(H[pi])
+
+then one Adam step with the global gradient norm clipped at ``max_grad_norm``. The rollout path
+(``act``, ``process_env_step``) keeps everything on the device; ``update`` syncs (the adaptive schedule
+compares the KL on the host, as rsl_rl does).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .config import PPOConfig
+from .networks import ActorCritic
+from .storage import RolloutStorage
+
+MIN_LR, MAX_LR = 1e-5, 1e-2  # bounds of rsl_rl's adaptive schedule
+
+
+class PPO:
+    """``PPO(actor_critic, cfg, num_envs, obs_dim, critic_obs_dim, action_dim, device)``; the storage holds
+    ``cfg.num_steps_per_env`` steps."""
+
+    def __init__(self, actor_critic: ActorCritic, cfg: PPOConfig | None, num_envs: int, obs_dim: int,
+                 critic_obs_dim: int, action_dim: int, device="cpu"):
+        self.cfg = cfg = cfg or PPOConfig()
+        if cfg.schedule not in ("adaptive", "fixed"):
+            raise ValueError(f"schedule must be 'adaptive' or 'fixed', not {cfg.schedule!r}")
+        self.device = torch.device(device)
+        self.actor_critic = actor_critic.to(self.device)
+        self.learning_rate = cfg.learning_rate
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.learning_rate)
+        self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim, self.device)
+        self._pending: tuple | None = None  # the half transition between act() and process_env_step()
+
+    # ---- rollout -----------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Sample actions (N, action_dim) for ``obs`` (N, obs_dim) and remember the transition's first
+        half (V(s), log pi, mu, sigma). Updates the observation normalisers (training mode)."""
+        ac = self.actor_critic
+        # Normalise once, here, and store the normalised inputs (as rsl_rl's runner does): the update then
+        # re-evaluates exactly the inputs the actions were sampled from. Re-normalising raw observations
+        # with the statistics of the end of the rollout would shift pi_old and inflate the KL (early on,
+        # when the statistics move fast, past 1 in the first update).
+        obs_n = ac.normalize_obs(obs, update=True)
+        critic_n = ac.normalize_critic_obs(critic_obs, update=True)
+        ac.update_distribution(obs_n, normalized=True)
+        mu, sigma = ac.action_mean, ac.action_std
+        actions = ac.distribution.rsample()  # mu + sigma eps: no host-side check of sigma (networks.py)
+        values = ac.evaluate(critic_n, normalized=True)
+        # the normalised tensors are new tensors, not views of the env's buffers (which its next step overwrites)
+        self._pending = (obs_n if obs_n is not obs else obs.clone(), critic_n if critic_n is not critic_obs else critic_obs.clone(),
+                         actions, values, ac.get_actions_log_prob(actions), mu, sigma)
+        return actions
+
+    def bootstrap_time_outs(self, rewards: torch.Tensor, values: torch.Tensor, time_outs: torch.Tensor) -> torch.Tensor:
+        """r + gamma V(s_t) 1[time-out], (N,): a time-out is not a terminal state of the MDP, so the return
+        after it is estimated by the value. V(s_t) stands in for V(s_{t+1}) (rsl_rl's approximation:
+        s_{t+1} was overwritten by the reset)."""
+        return rewards + self.cfg.gamma * values.view(-1) * time_outs.view(-1).to(values.dtype)
+
+    def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor, time_outs: torch.Tensor | None = None) -> None:
+        """Complete the transition with ``rewards`` (N,), ``dones`` (N,) (terminal or time-out, the env
+        has reset) and ``time_outs`` (N,) bool, and store it."""
+        if self._pending is None:
+            raise RuntimeError("process_env_step() without a preceding act()")
+        obs, critic_obs, actions, values, log_prob, mu, sigma = self._pending
+        rewards = rewards.detach().view(-1).to(values.dtype)
+        if time_outs is not None:
+            rewards = self.bootstrap_time_outs(rewards, values, time_outs)
+        self.storage.add(obs, critic_obs, actions, rewards, dones, values, log_prob, mu, sigma)
+        self._pending = None
+
+    @torch.no_grad()
+    def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
+        """GAE over the stored rollout, bootstrapped with V(``last_critic_obs``) (N, critic_obs_dim)."""
+        last_values = self.actor_critic.evaluate(last_critic_obs)  # current statistics, not updated
+        self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
+
+    # ---- update ------------------------------------------------------------------------------------
+
+    def adapt_learning_rate(self, kl_mean: float) -> None:
+        """rsl_rl's adaptive schedule: kl > 2 kl* -> lr / 1.5 (>= 1e-5); 0 < kl < kl* / 2 -> lr * 1.5 (<= 1e-2)."""
+        if kl_mean > 2.0 * self.cfg.desired_kl:
+            self.learning_rate = max(MIN_LR, self.learning_rate / 1.5)
+        elif 0.0 < kl_mean < 0.5 * self.cfg.desired_kl:
+            self.learning_rate = min(MAX_LR, self.learning_rate * 1.5)
+        self._set_lr()
+
+    def _set_lr(self) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate
+
+    def update(self) -> dict[str, float]:
+        """``num_learning_epochs`` x ``num_mini_batches`` PPO steps on the stored rollout, then clears it.
+        Returns means over the steps: value_loss, surrogate_loss, entropy, approx_kl, clip_fraction, and
+        the learning rate after the update."""
+        cfg, ac = self.cfg, self.actor_critic
+        sums = torch.zeros(5, device=self.device)  # value, surrogate, entropy, kl, clip fraction
+        num_updates = 0
+        for mb in self.storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs):
+            # re-evaluation: reads the normalisers, never updates them (see networks.py)
+            ac.update_distribution(mb.obs, normalized=True)  # the stored inputs are normalised (see act)
+            log_prob = ac.get_actions_log_prob(mb.actions)
+            values = ac.evaluate(mb.critic_obs, normalized=True)
+            mu, sigma, entropy = ac.action_mean, ac.action_std, ac.entropy
+
+            with torch.no_grad():
+                # KL(pi_old || pi) of diagonal Gaussians, summed over action dims (rsl_rl's estimate)
+                kl = (torch.log(sigma / mb.old_sigma + 1e-5)
+                      + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
+                kl_mean = kl.mean()
+            if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
+                self.adapt_learning_rate(kl_mean.item())
+
+            adv = mb.advantages.view(-1)
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            ratio = torch.exp(log_prob - mb.old_actions_log_prob.view(-1))
+            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)).mean()
+
+            if cfg.use_clipped_value_loss:
+                values_clipped = mb.values + (values - mb.values).clamp(-cfg.clip_param, cfg.clip_param)
+                value_loss = torch.max((values - mb.returns).square(), (values_clipped - mb.returns).square()).mean()
+            else:
+                value_loss = (values - mb.returns).square().mean()
+
+            loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy.mean()
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+
+            with torch.no_grad():
+                clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
+                sums += torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac]).detach()
+            num_updates += 1
+        self.storage.clear()
+        means = (sums / max(num_updates, 1)).tolist()
+        keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction")
+        return {**dict(zip(keys, means)), "learning_rate": self.learning_rate}
+
+    # ---- checkpoints -------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict:
+        """Actor-critic (with normaliser statistics), Adam state and the current learning rate."""
+        return {
+            "actor_critic": self.actor_critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "learning_rate": self.learning_rate,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor_critic.load_state_dict(state["actor_critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.learning_rate = float(state["learning_rate"])
+        self._set_lr()

@@ -1,0 +1,353 @@
+"""The training runner: Algorithm 1 of CrossLoco, one iteration at a time.
+
+One iteration::
+
+    for t in 1..T (24 steps per env, no grad):
+        a ~ pi(a | s_r, x_h)                                  policy on [s_r (47) | x_h (188)]
+        s̄_root, p_h <- motion library, one step ahead          targets for the step's reward
+        env.step(a): physics, Warp reward kernels, and in between
+            r_cpd = correspondence(p_h, p_r) from the current mappers  (torch, batched)
+        store (p_h, p_r) pairs; the library advances, ended envs sample a new clip and start
+    PPO update (GAE, clipped surrogate, adaptive KL)
+    mapper update on the iteration's (p_h, p_r) pairs, minimising L_r2r; then the pairs are dropped
+
+Presets (see :data:`PRESETS`) change the config only. Everything needed to continue a run exactly —
+networks, optimisers, normalisers, RNG states, the env's physical state and each env's place in its
+clip — goes into the checkpoint, so ``--resume`` reproduces the iterations an uninterrupted run would.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import TrainConfig, override
+from .env import AliengoEnv
+from .io import atomic_output, write_text_atomic
+from .mappers import MapperTrainer, Mappers
+from .motion_library import MotionLibrary
+from .networks import ActorCritic
+from .ppo import PPO
+
+__all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "load_checkpoint"]
+
+# preset -> config overrides (``override`` syntax); the DeepMimic baseline arrives with issue 5
+PRESETS: dict[str, dict] = {
+    "crossloco": {},
+    "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
+    "r2h-only": {"mapper__cpd_mode": "r2h-only"},
+}
+
+METRICS = (
+    "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
+    "acr", "rtr", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
+    "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
+    "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow",
+    "t_rollout_s", "t_ppo_s", "t_mapper_s",
+)  # fmt: skip
+
+
+class TrainingError(RuntimeError):
+    pass
+
+
+def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:
+    """The preset's :class:`TrainConfig` with ``overrides`` (``section__field=value``) applied on top."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    cfg = override(TrainConfig(preset=preset), **PRESETS[preset])
+    return override(cfg, **overrides) if overrides else cfg
+
+
+def _to_jsonable(cfg) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def _from_dict(cls, data: dict):
+    """Rebuild a (nested) config dataclass from ``asdict`` output; tuples come back as tuples."""
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        v = data[f.name]
+        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
+            v = _from_dict(f.default_factory, v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kwargs[f.name] = v
+    return cls(**kwargs)
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / "last.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no checkpoint")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # a damaged file: name it
+        raise TrainingError(f"{path}: cannot read checkpoint ({e})") from None
+
+
+class Runner:
+    """``Runner(cfg, out_dir)`` builds env, motion library, policy and mappers; :meth:`learn` trains."""
+
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, motions: MotionLibrary | None = None):
+        self.cfg, self.log = cfg, log
+        self.out = Path(out_dir)
+        self.ckpt_dir = self.out / "checkpoints"
+        self._seed(cfg.seed)
+        if cfg.tf32 and torch.cuda.is_available():
+            torch.backends.cuda.matmul.allow_tf32 = True
+            torch.backends.cudnn.allow_tf32 = True
+        self.env = AliengoEnv(cfg=cfg.env)
+        self.device = self.env.torch_device
+        n = self.env.num_envs
+        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, cfg.env.device, cfg.motion)
+        self.motion.bind(n, seed=cfg.seed)
+        self.num_obs = 47 + self.motion.x_h_dim
+        self.policy = ActorCritic(self.num_obs, self.num_obs, 12, cfg.network).to(self.device)
+        self.ppo = PPO(self.policy, cfg.ppo, n, self.num_obs, self.num_obs, 12, self.device)
+        self.mappers = Mappers(cfg.network).to(self.device)
+        self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
+        T = cfg.ppo.num_steps_per_env
+        self.pairs_h = torch.zeros(T, n, 23, device=self.device)  # (p_h, p_r) of the iteration, for L_r2r
+        self.pairs_r = torch.zeros(T, n, 17, device=self.device)
+        self.env.correspondence = self._correspondence
+        self._p_h_next = None
+        self._step = 0
+        self.iteration = 0
+        self.env_steps = 0
+        self.wall_s = 0.0
+        # running per-env episode sums (device) and finished-episode totals since the last log line
+        self.ep_len = torch.zeros(n, device=self.device)
+        self._start_episodes()
+
+    # ------------------------------------------------------------------ setup helpers
+    @staticmethod
+    def _seed(seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+    def _start_episodes(self) -> None:
+        """Every env at its spawn state on a freshly sampled clip."""
+        self.env.reset()
+        self.motion.reset(None)
+        self._sync_episode_limits(None)
+
+    def _sync_episode_limits(self, mask: torch.Tensor | None) -> None:
+        """Episodes end at the clip's last frame, or at the episode length if that comes first."""
+        steps = torch.clamp(self.motion.episode_steps(), min=1, max=self.cfg.env.max_episode_steps).int()
+        lim = self.env.episode_limit_t
+        lim.copy_(steps if mask is None else torch.where(mask, steps, lim))
+
+    def _correspondence(self, p_r: torch.Tensor) -> torch.Tensor:
+        """env hook, between physics and rewards: r_cpd from the current mappers, and the pair (p_h, p_r)
+        before any reset overwrites p_r."""
+        self.pairs_h[self._step].copy_(self._p_h_next)
+        self.pairs_r[self._step].copy_(p_r)
+        return self.mappers.correspondence_reward(self._p_h_next, p_r, self.cfg.mapper.cpd_mode)
+
+    def observations(self) -> torch.Tensor:
+        """Policy and critic input (N, 235): [s_r (47) | x_h (188)]."""
+        return torch.cat([self.env.obs["s_r"], self.motion.features()], dim=1)
+
+    # ------------------------------------------------------------------ training
+    def learn(self, num_iterations: int, save_interval: int | None = None) -> dict:
+        """Run iterations until ``self.iteration == num_iterations``; checkpoint every ``save_interval``
+        and at the end. Returns the last metrics row."""
+        save_interval = save_interval or self.cfg.save_interval
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.ckpt_dir.mkdir(exist_ok=True)
+        write_text_atomic(self.out / "config.json", json.dumps(_to_jsonable(self.cfg), indent=2) + "\n")
+        writer = self._tensorboard()
+        start_iter, t0 = self.iteration, time.time()
+        obs = self.observations()
+        row = {}
+        try:
+            while self.iteration < num_iterations:
+                row = self._iteration(obs)
+                obs = self.observations()
+                self.iteration += 1
+                row["iteration"] = self.iteration
+                self._write_metrics(row, writer)
+                done_iters = self.iteration - start_iter
+                eta = (time.time() - t0) / done_iters * (num_iterations - self.iteration)
+                self.log(self._progress_line(row, num_iterations, eta))
+                if self.iteration % save_interval == 0 or self.iteration == num_iterations:
+                    self.save()
+        finally:
+            if writer is not None:
+                writer.close()
+        return row
+
+    def _iteration(self, obs: torch.Tensor) -> dict:
+        cfg, env, motion = self.cfg, self.env, self.motion
+        n, T = env.num_envs, cfg.ppo.num_steps_per_env
+        t_start = time.time()
+        sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps
+        ep = torch.zeros(3, device=self.device)  # finished episodes, their steps, time-outs among them
+        counts_before = env.counts()
+        with torch.no_grad():
+            for t in range(T):
+                self._step = t
+                actions = self.ppo.act(obs, obs)
+                root_ref, self._p_h_next = motion.reference(1)
+                env.root_reference.copy_(root_ref)
+                _, rewards, dones, info = env.step(actions)
+                self.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
+                sums += torch.stack([rewards[k].sum() for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")])
+                self.ep_len += 1
+                d = dones.float()
+                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), (info["time_outs"].float() * d).sum()])
+                self.ep_len *= 1 - d
+                motion.advance(dones)
+                self._sync_episode_limits(dones)
+                obs = self.observations()
+            self.ppo.compute_returns(obs)
+        t_rollout = time.time()
+        losses = self.ppo.update()
+        if not all(math.isfinite(v) for v in losses.values()) or not self._finite(self.policy):
+            raise TrainingError(self._nonfinite_message("PPO loss or policy parameters"))
+        t_ppo = time.time()
+        mapper_losses = self.mapper_trainer.update(self.pairs_h.view(-1, 23), self.pairs_r.view(-1, 17))
+        if not all(math.isfinite(v) for v in mapper_losses.values()) or not self._finite(self.mappers):
+            raise TrainingError(self._nonfinite_message("mapper loss or parameters"))
+        t_end = time.time()
+
+        self.env_steps += n * T
+        self.wall_s += t_end - t_start
+        s = (sums / (n * T)).tolist()
+        e = ep.tolist()
+        c = env.counts()
+        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow")}
+        return {
+            "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
+            "steps_per_s": n * T / (t_end - t_start),
+            "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
+            "acr": s[1], "rtr": s[2],
+            "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
+            "episodes": int(e[0]), "upright_rate": (e[2] / e[0]) if e[0] else float("nan"),
+            **mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
+            **{f"resets_{k}": v for k, v in delta.items()},
+            "t_rollout_s": t_rollout - t_start, "t_ppo_s": t_ppo - t_rollout, "t_mapper_s": t_end - t_ppo,
+        }  # fmt: skip
+
+    @staticmethod
+    def _finite(module: torch.nn.Module) -> bool:
+        return all(bool(torch.isfinite(p).all()) for p in module.parameters())
+
+    def _nonfinite_message(self, what: str) -> str:
+        last = self.ckpt_dir / "last.pt"
+        where = f"last good checkpoint: {last}" if last.exists() else "no checkpoint saved yet"
+        return f"iteration {self.iteration + 1}: non-finite {what}; training stopped ({where})"
+
+    # ------------------------------------------------------------------ logging
+    def _tensorboard(self):
+        try:
+            from tensorboardX import SummaryWriter
+        except ImportError:  # pragma: no cover - a declared dependency
+            self.log("tensorboardX not installed: no TensorBoard events")
+            return None
+        return SummaryWriter(str(self.out / "tensorboard"), purge_step=self.iteration + 1 if self.iteration else None)
+
+    def _write_metrics(self, row: dict, writer) -> None:
+        path = self.out / "metrics.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRICS, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k, "") for k in METRICS})
+        if writer is not None:
+            for k in METRICS[1:]:
+                v = row.get(k)
+                if isinstance(v, (int, float)) and math.isfinite(v):
+                    writer.add_scalar(f"train/{k}", v, self.iteration)
+
+    def _progress_line(self, row: dict, total: int, eta: float) -> str:
+        eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if math.isfinite(eta) else "?"
+        return (
+            f"it {row['iteration']:>5d}/{total}  {row['steps_per_s']:>9,.0f} steps/s  "
+            f"r {row['reward']:+.3f} (cpd {row['r_cpd']:.3f} root {row['r_root']:.3f} tor {row['r_tor']:+.1f} "
+            f"lim {row['r_lim']:+.3f})  ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}  "
+            f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
+            f"kl {row['approx_kl']:.4f} lr {row['learning_rate']:.1e}  ETA {eta_s}"
+        )
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        rng = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+        if self.device.type == "cuda":
+            rng["cuda"] = torch.cuda.get_rng_state(self.device)
+        return {
+            "format": "crossloco-checkpoint-1",
+            "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+            "config": _to_jsonable(self.cfg),
+            "ppo": self.ppo.state_dict(), "mappers": self.mapper_trainer.state_dict(),
+            "env": self.env.state_dict(), "motion": self.motion.state_dict(),
+            "ep_len": self.ep_len.cpu(), "rng": rng,
+        }  # fmt: skip
+
+    def save(self) -> Path:
+        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically."""
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        state = self.state_dict()
+        path = self.ckpt_dir / f"ckpt_{self.iteration:06d}.pt"
+        for p in (path, self.ckpt_dir / "last.pt"):
+            with atomic_output(p) as tmp:
+                torch.save(state, tmp)
+        return path
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        self.ppo.load_state_dict(state["ppo"])
+        self.mapper_trainer.load_state_dict(state["mappers"])
+        self.env.load_state_dict(state["env"])
+        self.motion.load_state_dict(state["motion"])
+        self.ep_len.copy_(state["ep_len"])
+        rng = state["rng"]
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        if "cuda" in rng and self.device.type == "cuda":
+            torch.cuda.set_rng_state(rng["cuda"], self.device)
+
+    def resume(self) -> bool:
+        """Continue from ``checkpoints/last.pt`` if it exists (metrics.csv is cut back to it)."""
+        last = self.ckpt_dir / "last.pt"
+        if not last.exists():
+            return False
+        self.load_state_dict(load_checkpoint(last, map_location=self.device))
+        self._truncate_metrics(self.iteration)
+        return True
+
+    def _truncate_metrics(self, iteration: int) -> None:
+        """Drop metrics rows after ``iteration`` (written after the last checkpoint of a killed run)."""
+        path = self.out / "metrics.csv"
+        if not path.exists():
+            return
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        keep = [r for r in rows if int(r["iteration"]) <= iteration]
+        with atomic_output(path) as tmp:
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=METRICS)
+                w.writeheader()
+                w.writerows(keep)
+
+
+def config_from_checkpoint(state: dict):
+    from .config import TrainConfig
+
+    return _from_dict(TrainConfig, state["config"])

@@ -1,0 +1,76 @@
+"""Training end to end on the CPU: the CLI run, exact resume, presets and non-finite handling."""
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from crossloco.runner import PRESETS, Runner, TrainingError, load_checkpoint, make_config
+
+SMALL = dict(network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
+
+
+def _params(runner):
+    sd = {**{f"policy.{k}": v for k, v in runner.policy.state_dict().items()},
+          **{f"mappers.{k}": v for k, v in runner.mappers.state_dict().items()}}
+    return {k: v.detach().clone() for k, v in sd.items()}
+
+
+def test_cli_train_16_envs_3_iterations(tmp_path):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["train", "--num-envs", "16", "--iterations", "3", "--out", str(out), "--save-interval", "2"])
+    assert r.exit_code == 0, r.output
+    assert "it     3/3" in r.output and "ACR" in r.output and "steps/s" in r.output
+    for f in ("config.json", "metrics.csv", "training.png", "checkpoints/last.pt", "checkpoints/ckpt_000002.pt",
+              "checkpoints/ckpt_000003.pt"):
+        assert (out / f).is_file(), f
+    assert list((out / "tensorboard").glob("events.out.tfevents.*"))
+    with open(out / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert all(0.0 <= float(r["acr"]) <= 1.0 and 0.0 <= float(r["rtr"]) <= 1.0 for r in rows)
+    state = load_checkpoint(out)
+    assert state["iteration"] == 3 and state["env_steps"] == 3 * 16 * 24
+    # the same folder again without --resume refuses to overwrite the run
+    r = CliRunner().invoke(cli, ["train", "--num-envs", "16", "--iterations", "3", "--out", str(out)])
+    assert r.exit_code != 0 and "--resume" in r.output
+
+
+def test_resume_reproduces_an_uninterrupted_run(tmp_path):
+    cfg = make_config("crossloco", env__num_envs=8, **SMALL)
+    straight = Runner(cfg, tmp_path / "a", log=lambda s: None)
+    straight.learn(3, save_interval=10)
+    first = Runner(cfg, tmp_path / "b", log=lambda s: None)
+    first.learn(2, save_interval=2)
+    del first
+    resumed = Runner(make_config("crossloco", env__num_envs=8, **SMALL), tmp_path / "b", log=lambda s: None)
+    assert resumed.resume() and resumed.iteration == 2
+    resumed.learn(3, save_interval=10)
+    a, b = _params(straight), _params(resumed)
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    with open(tmp_path / "b" / "metrics.csv") as f:
+        assert [int(r["iteration"]) for r in csv.DictReader(f)] == [1, 2, 3]
+
+
+def test_presets():
+    assert set(PRESETS) == {"crossloco", "task-only", "r2h-only"}
+    assert make_config("task-only").env.reward.w_cpd == 0.0
+    assert make_config("r2h-only").mapper.cpd_mode == "r2h-only"
+    assert make_config("crossloco").env.reward.weights == (1.0, 1.0, 1e-4, 5.0)
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_config("deepmimic-typo")
+
+
+def test_nonfinite_loss_stops_with_a_clear_message(tmp_path):
+    runner = Runner(make_config("crossloco", env__num_envs=4, **SMALL), tmp_path, log=lambda s: None)
+    runner.learn(1, save_interval=1)
+    with torch.no_grad():
+        runner.policy.critic[0].weight.fill_(float("nan"))
+    with pytest.raises(TrainingError, match=r"iteration 2: non-finite .*last good checkpoint: .*last.pt"):
+        runner.learn(2)
+    assert load_checkpoint(tmp_path)["iteration"] == 1
