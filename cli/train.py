@@ -47,10 +47,12 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--save-interval", type=int, default=None, help="Checkpoint every K iterations (and at the end).")
+@click.option("--max-minutes", type=float, default=None,
+              help="Stop (with a checkpoint) after the first iteration that ends past this wall time.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py).")
-def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, sets):
+def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, max_minutes, sets):
     """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
@@ -98,7 +100,7 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
         runner.resume()
         click.echo(f"resumed at iteration {runner.iteration}")
     try:
-        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval)
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
     except KeyboardInterrupt:

@@ -163,9 +163,10 @@ class Runner:
         return torch.cat([self.env.obs["s_r"], self.motion.features()], dim=1)
 
     # ------------------------------------------------------------------ training
-    def learn(self, num_iterations: int, save_interval: int | None = None) -> dict:
-        """Run iterations until ``self.iteration == num_iterations``; checkpoint every ``save_interval``
-        and at the end. Returns the last metrics row."""
+    def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None) -> dict:
+        """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
+        first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end.
+        Returns the last metrics row."""
         save_interval = save_interval or self.cfg.save_interval
         self.out.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir(exist_ok=True)
@@ -184,8 +185,12 @@ class Runner:
                 done_iters = self.iteration - start_iter
                 eta = (time.time() - t0) / done_iters * (num_iterations - self.iteration)
                 self.log(self._progress_line(row, num_iterations, eta))
-                if self.iteration % save_interval == 0 or self.iteration == num_iterations:
+                out_of_time = max_seconds is not None and time.time() - t0 > max_seconds
+                if self.iteration % save_interval == 0 or self.iteration == num_iterations or out_of_time:
                     self.save()
+                if out_of_time:
+                    self.log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
+                    break
         finally:
             if writer is not None:
                 writer.close()
@@ -328,7 +333,7 @@ class Runner:
         last = self.ckpt_dir / "last.pt"
         if not last.exists():
             return False
-        self.load_state_dict(load_checkpoint(last, map_location=self.device))
+        self.load_state_dict(load_checkpoint(last))  # on the CPU: RNG states must be CPU tensors
         self._truncate_metrics(self.iteration)
         return True
 

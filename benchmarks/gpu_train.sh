@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# One piece of a GPU training run on the lent machine (see benchmarks/RESULTS.md, "Training on the H100").
+#
+#   bash benchmarks/gpu_train.sh MINUTES [extra crossloco-train options]
+#
+# Needs /tmp/gpu-site (../shared/tools/gpu-deps) and .gpu-work/motions.tgz (the local mocap, packed here
+# from ../shared/data; never committed). Resumes from .gpu-work/ckpt.part-* (a checkpoint split in
+# 15 MiB parts, as this script returns it) when present. Writes the run's logs, metrics and the split
+# checkpoint to $OUT.
+set -euo pipefail
+minutes=$1; shift
+repo=$(pwd)
+bash benchmarks/gpu_setup.sh
+export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
+mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz
+run=/tmp/run
+resume=()
+if ls .gpu-work/ckpt.part-* >/dev/null 2>&1; then
+  mkdir -p $run/checkpoints
+  cat .gpu-work/ckpt.part-* > $run/checkpoints/last.pt
+  cp .gpu-work/metrics.csv $run/ 2>/dev/null || true
+  resume=(--resume)
+fi
+cd /tmp  # the checkout's crossloco/ would shadow the installed package (kernels/ and cli/ map into it)
+python3 -m crossloco.cli.main train --device cuda:0 --motions /tmp/motions --out $run --max-minutes "$minutes" \
+  "${resume[@]}" "$@" 2>&1 | tee "$OUT/train.log"
+cp $run/metrics.csv $run/config.json "$OUT/"
+cp $run/training.png "$OUT/" 2>/dev/null || true
+split -b 15M -d -a 1 $run/checkpoints/last.pt "$OUT/ckpt.part-"
+python3 - <<EOF
+import csv
+rows = list(csv.DictReader(open("$run/metrics.csv")))
+keys = ["iteration", "env_steps", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "loss_r2h",
+        "t_rollout_s", "t_ppo_s", "t_mapper_s"]
+print(" ".join(f"{k:>12s}" for k in keys))
+for r in rows[:: max(1, len(rows) // 12)] + rows[-1:]:
+    print(" ".join(f"{float(r[k]):12.4g}" for k in keys))
+EOF
