@@ -4,8 +4,8 @@
 #   bash benchmarks/gpu_train.sh MINUTES [extra crossloco-train options]
 #
 # Needs /tmp/gpu-site (../shared/tools/gpu-deps) and .gpu-work/motions.tgz (the local mocap, packed here
-# from ../shared/data; never committed). Resumes from .gpu-work/ckpt.part-* (a checkpoint split in
-# 15 MiB parts, as this script returns it) when present. Writes the run's logs, metrics and the split
+# from ../shared/data; never committed). Resumes from a checkpoint split in 3 pieces (as this script
+# returns it), carried as .gpu-work/ck1..ck3 over the calls that bring the dependency parts. Writes the run's logs, metrics and the split
 # checkpoint to $OUT.
 set -euo pipefail
 minutes=$1; shift
@@ -15,9 +15,11 @@ export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
 mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz
 run=/tmp/run
 resume=()
-if ls .gpu-work/ckpt.part-* >/dev/null 2>&1; then
+# checkpoint pieces may come over several calls (each call's carry limit): earlier calls leave theirs in /tmp/ckpt
+mkdir -p /tmp/ckpt && cp .gpu-work/ck*/ckpt.part-* /tmp/ckpt/ 2>/dev/null || true
+if ls /tmp/ckpt/ckpt.part-* >/dev/null 2>&1; then
   mkdir -p $run/checkpoints
-  cat .gpu-work/ckpt.part-* > $run/checkpoints/last.pt
+  cat /tmp/ckpt/ckpt.part-* > $run/checkpoints/last.pt
   cp .gpu-work/metrics.csv $run/ 2>/dev/null || true
   resume=(--resume)
 fi
@@ -26,7 +28,7 @@ python3 -m crossloco.cli.main train --device cuda:0 --motions /tmp/motions --out
   "${resume[@]}" "$@" 2>&1 | tee "$OUT/train.log"
 cp $run/metrics.csv $run/config.json "$OUT/"
 cp $run/training.png "$OUT/" 2>/dev/null || true
-split -b 15M -d -a 1 $run/checkpoints/last.pt "$OUT/ckpt.part-"
+split -n 3 -d -a 1 $run/checkpoints/last.pt "$OUT/ckpt.part-"  # 3 pieces: one rides with each deps part
 python3 - <<EOF
 import csv
 rows = list(csv.DictReader(open("$run/metrics.csv")))

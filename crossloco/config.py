@@ -156,6 +156,7 @@ class PPOConfig:
     schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
+    amp: str = "none"  # "bf16": forward/backward of the update under bf16 autocast (CUDA); "none": fp32/TF32
 
 
 @dataclass
@@ -168,6 +169,7 @@ class MapperConfig:
     max_grad_norm: float = 1.0
     # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2); "r2h-only": first term only
     cpd_mode: str = "crossloco"
+    amp: str = "none"  # "bf16": the mapper update under bf16 autocast (CUDA); r_cpd is always fp32
 
 
 @dataclass

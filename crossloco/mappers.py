@@ -24,6 +24,8 @@ the reward and the loss only read them.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -129,7 +131,8 @@ class MapperTrainer:
             order = torch.randperm(num, device=p_h.device)
             for i in range(cfg.num_mini_batches):
                 idx = order[i * size : (i + 1) * size]
-                loss, parts = mappers.loss(p_h[idx], p_r[idx])
+                with self._autocast(p_h.device):
+                    loss, parts = mappers.loss(p_h[idx], p_r[idx])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(mappers.parameters(), cfg.max_grad_norm)
@@ -137,6 +140,10 @@ class MapperTrainer:
                 sums += torch.stack([parts["loss_r2h"], parts["loss_cycle"]])
         loss_r2h, loss_cycle = (sums / (cfg.num_epochs * cfg.num_mini_batches)).tolist()
         return {"loss_r2h": loss_r2h, "loss_cycle": loss_cycle}
+
+    def _autocast(self, device: torch.device):
+        on = self.cfg.amp == "bf16" and device.type == "cuda"
+        return torch.autocast("cuda", dtype=torch.bfloat16, enabled=on) if on else contextlib.nullcontext()
 
     def state_dict(self) -> dict:
         """Mapper weights with the pose statistics, and the Adam state."""

@@ -150,6 +150,10 @@ class ActorCritic(nn.Module):
         # validate_args=False: validation checks scale > 0 on the host, a sync every step
         self.distribution = Normal(mean, self.std.expand_as(mean), validate_args=False)
 
+    def update_distribution_from(self, mean: torch.Tensor) -> None:
+        """Set ``self.distribution`` = N(mean, sigma^2) for a given action mean (N, num_actions)."""
+        self.distribution = Normal(mean, self.std.expand_as(mean), validate_args=False)
+
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Sample a ~ pi(. | obs), (N, num_actions); the rollout call, so it updates the normaliser."""
         self.update_distribution(obs, update_normalizer=True)
