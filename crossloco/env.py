@@ -400,11 +400,13 @@ class AliengoEnv:
         return True
 
     def _capture(self) -> None:
+        saved = self.state_dict()
         with self._scope():
-            # one eager step loads every module (capture cannot compile), then back to the start state
+            # one eager step loads every module (capture cannot compile), then back to the state before it
+            # (not a reset: a resumed run's envs must continue where the checkpoint left them)
             self._physics_and_observe()
             self._reward_and_reset()
-            self.reset()
+        self.load_state_dict(saved)
         wp.synchronize_device(self.device)
         graphs = []
         with wp.ScopedDevice(self.device):  # capture on Warp's own stream (torch's default one cannot capture)

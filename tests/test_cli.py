@@ -5,7 +5,8 @@ from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 
-COMMANDS = [[], ["asset"], ["asset", "build"], ["sim"], ["sim", "bench"], ["train"], ["eval"], ["export"]]
+COMMANDS = [[], ["asset"], ["asset", "build"], ["sim"], ["sim", "bench"], ["data"], ["data", "synth"], ["data", "inspect"],
+            ["data", "preview"], ["train"], ["plot"], ["eval"], ["export"]]
 
 
 @pytest.mark.parametrize("args", COMMANDS, ids=lambda a: " ".join(a) or "crossloco")
@@ -15,7 +16,7 @@ def test_help(args):
     assert "Usage:" in r.output and len(r.output.splitlines()) > 4
 
 
-@pytest.mark.parametrize("name, issue", [("train", 4), ("eval", 5), ("export", 6)])
+@pytest.mark.parametrize("name, issue", [("eval", 5), ("export", 6)])
 def test_unbuilt_commands_fail_and_say_so(name, issue):
     r = CliRunner().invoke(cli, [name, "whatever"])
     assert r.exit_code != 0
@@ -33,3 +34,12 @@ def test_sim_bench_smoke(tmp_path):
 def test_sim_bench_rejects_bad_env_counts():
     r = CliRunner().invoke(cli, ["sim", "bench", "--num-envs", "4,x"])
     assert r.exit_code != 0 and "comma-separated" in r.output
+
+
+def test_train_rejects_bad_options(tmp_path):
+    r = CliRunner().invoke(cli, ["train", "--set", "ppo.no_such_field=1", "--out", str(tmp_path / "x")])
+    assert r.exit_code != 0 and "bad configuration" in r.output and "no_such_field" in r.output
+    r = CliRunner().invoke(cli, ["train", "--motions", str(tmp_path / "missing"), "--out", str(tmp_path / "y")])
+    assert r.exit_code != 0 and "no such motion file or folder" in r.output
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(tmp_path / "none")])
+    assert r.exit_code != 0 and "no checkpoint" in r.output
