@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One piece of a GPU training run on the lent machine (see benchmarks/RESULTS.md, "Training on the H100").
 #
-#   bash benchmarks/gpu_train.sh MINUTES [extra crossloco-train options]
+#   [MOTIONS=DIR] bash benchmarks/gpu_train.sh MINUTES [extra crossloco-train options]
 #
 # Needs /tmp/gpu-site (../shared/tools/gpu-deps) and .gpu-work/motions.tgz (the local mocap, packed here
 # from ../shared/data; never committed). Resumes from a checkpoint split in 3 pieces (as this script
@@ -12,7 +12,8 @@ minutes=$1; shift
 repo=$(pwd)
 bash benchmarks/gpu_setup.sh
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
-mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz
+motions=${MOTIONS:-/tmp/motions}  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
+if [ -z "${MOTIONS:-}" ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz; fi
 run=/tmp/run
 resume=()
 # checkpoint pieces may come over several calls (each call's carry limit): earlier calls leave theirs in /tmp/ckpt
@@ -24,7 +25,7 @@ if ls /tmp/ckpt/ckpt.part-* >/dev/null 2>&1; then
   resume=(--resume)
 fi
 cd /tmp  # the checkout's crossloco/ would shadow the installed package (kernels/ and cli/ map into it)
-python3 -m crossloco.cli.main train --device cuda:0 --motions /tmp/motions --out $run --max-minutes "$minutes" \
+python3 -m crossloco.cli.main train --device cuda:0 --motions "$motions" --out $run --max-minutes "$minutes" \
   "${resume[@]}" "$@" 2>&1 | tee "$OUT/train.log"
 cp $run/metrics.csv $run/config.json "$OUT/"
 cp $run/training.png "$OUT/" 2>/dev/null || true

@@ -123,6 +123,9 @@ class MotionConfig:
     future_offsets_s: tuple[float, ...] = (1 / 30, 2 / 30, 10 / 30, 30 / 30)
     robot_base_height: float = 0.42  # standing base height of the Aliengo [m], numerator of the root scale
     min_remaining_s: float = 1.0  # episodes never start in a clip's last second
+    # Gaussian low-pass of the root trajectory the robot tracks [s] (std); 0 tracks the raw pelvis, which
+    # sways and yaws at every human step (HumanClip.trajectory)
+    root_smoothing_s: float = 0.4  # attenuates a 1 Hz (stride) sway 25x: exp(-2 pi^2 f^2 sigma^2)
     cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
 
 

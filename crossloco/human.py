@@ -5,7 +5,7 @@ Pipeline (all NumPy, once per clip)::
     BVH --bvh.load_bvh--> local channels --forward_kinematics--> world joints (file units, file axes)
         --skeleton map--> Z-up metres, static reference frame dropped
         --resample--> 50 Hz (positions linear, rotations slerp)
-        --> p_h (T, 23), velocities, the frame table (T, 47) and the root trajectory (T, 3)
+        --> p_h (T, 23), velocities, the frame table (T, 47) and the root trajectory (T, 5)
 
 Conventions (CrossLoco Sec. 4.3 "Model Representation"):
 
@@ -82,9 +82,34 @@ class HumanClip:
         T = self.num_frames
         return np.concatenate([self.p_h, self.root_vel, self.root_angvel, self.keypoint_vel.reshape(T, 18)], 1).astype(np.float32)
 
-    def trajectory(self) -> np.ndarray:
-        """(T, 3) float32 ``[x, y, heading]`` of the root, world frame (the source of s̄_root)."""
-        return np.concatenate([self.root_pos[:, :2], self.heading[:, None]], 1).astype(np.float32)
+    def trajectory(self, smoothing_s: float = 0.0) -> np.ndarray:
+        """(T, 5) float32 ``[x, y, vx, vy, heading]`` of the root, world frame: the source of s̄_root and of
+        the heading frame of ``x_h``.
+
+        With ``smoothing_s`` > 0 the planar position and the (unwrapped) heading are low-passed with a
+        Gaussian of that standard deviation (zero phase, edges held) and the velocity is the derivative of
+        the smoothed position: the human pelvis sways sideways and yaws by ~0.15 rad at every step, which a
+        quadruped's base should not copy; what the robot is asked to follow is where the human goes.
+        """
+        xy = self.root_pos[:, :2]
+        psi = np.unwrap(self.heading)
+        if smoothing_s > 0:
+            xy, psi = gaussian_smooth(xy, smoothing_s * self.rate_hz), gaussian_smooth(psi, smoothing_s * self.rate_hz)
+        v = _derivative(xy, 1.0 / self.rate_hz)
+        return np.concatenate([xy, v, psi[:, None]], 1).astype(np.float32)
+
+
+def gaussian_smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """Zero-phase Gaussian low-pass of ``x`` (T, ...) along time, the first/last frame held at the edges."""
+    r = int(np.ceil(3 * sigma_frames))
+    if r < 1:
+        return x
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_frames) ** 2)
+    k /= k.sum()
+    pad = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)], 0)
+    flat = pad.reshape(len(pad), -1)
+    out = np.stack([np.convolve(flat[:, j], k, mode="valid") for j in range(flat.shape[1])], 1)
+    return out.reshape(x.shape)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -187,7 +212,8 @@ def human_feature(table: np.ndarray, heading: np.ndarray, frame: int, offsets: n
 
     For each offset ``o`` (in frames of the table's rate, fractional) the row at ``frame + o`` is linearly
     interpolated (the quaternion renormalised), past the clip's end the last frame is held, and the
-    velocity columns are rotated into the heading frame of ``frame`` (the current one).
+    velocity columns are rotated into the heading frame of ``frame`` (the current one; ``heading`` (T,)
+    is the trajectory's, smoothed like s̄_root).
     """
     T = len(table)
     yaw_inv = yaw_matrix(-heading[frame])
@@ -204,11 +230,11 @@ def human_feature(table: np.ndarray, heading: np.ndarray, frame: int, offsets: n
     return np.concatenate(out)
 
 
-def reference_root(traj: np.ndarray, root_vel: np.ndarray, frame: int, anchor: int, scale: float) -> np.ndarray:
-    """NumPy reference of s̄_root (5) at ``frame``: planar displacement and heading since frame ``anchor``,
-    in the anchor's heading frame, lengths scaled by ``scale`` (robot base height / human hip height)."""
-    rot = yaw_matrix(-traj[anchor, 2])[:2, :2]
+def reference_root(traj: np.ndarray, frame: int, anchor: int, scale: float) -> np.ndarray:
+    """NumPy reference of s̄_root (5) at ``frame`` from a trajectory (T, 5) ``[x, y, vx, vy, heading]``:
+    planar displacement and velocity since frame ``anchor`` in the anchor's heading frame, lengths scaled
+    by ``scale`` (robot base height / human hip height), heading relative to the anchor's."""
+    rot = yaw_matrix(-traj[anchor, 4])[:2, :2]
     xy = scale * rot @ (traj[frame, :2] - traj[anchor, :2])
-    v = scale * rot @ root_vel[frame, :2]
-    return np.array([xy[0], xy[1], v[0], v[1], wrap_angle(traj[frame, 2] - traj[anchor, 2])])
-
+    v = scale * rot @ traj[frame, 2:4]
+    return np.array([xy[0], xy[1], v[0], v[1], wrap_angle(traj[frame, 4] - traj[anchor, 4])])

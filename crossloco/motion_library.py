@@ -1,7 +1,7 @@
 """The motion library: every clip of a motion set on the env's device, and each env's place in its clip.
 
 All clips are concatenated into two device arrays (see ``crossloco.kernels.motion``): the frame table
-(total frames, 47) and the root trajectory (total frames, 3), with per-clip offsets, lengths and root
+(total frames, 47) and the root trajectory (total frames, 5), with per-clip offsets, lengths and root
 scales (robot standing base height / human standing hip height). Per env the library keeps the clip,
 the current frame and the episode's first frame; one kernel launch returns ``x_h`` for all envs, another
 s̄_root and ``p_h`` one step ahead (no Python loop over envs, no host sync).
@@ -142,7 +142,7 @@ class MotionLibrary:
         self.offsets_frames = np.array(self.cfg.future_offsets_s) * rate
         with wp.ScopedDevice(self.device):
             self.table = wp.array(np.concatenate([c.frame_table() for c in clips]), dtype=float)
-            self.traj = wp.array(np.concatenate([c.trajectory() for c in clips]), dtype=float)
+            self.traj = wp.array(np.concatenate([c.trajectory(self.cfg.root_smoothing_s) for c in clips]), dtype=float)
             self.clip_start = wp.array(self.clip_start_np, dtype=int)
             self.clip_len = wp.array(lengths, dtype=int)
             self.clip_scale = wp.array(self.clip_scale_np, dtype=float)

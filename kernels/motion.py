@@ -2,7 +2,8 @@
 
 The library stores all clips concatenated: ``table`` (total frames, 47) rows ``[p_h (23) | root velocity
 (3) | root angular velocity (3) | 6 keypoint velocities (18)]`` with world-frame velocities, and
-``traj`` (total frames, 3) ``[x, y, heading]`` of the human root. Env ``i`` plays clip ``env_clip[i]``
+``traj`` (total frames, 5) ``[x, y, vx, vy, heading]`` of the human root (low-passed, see
+``HumanClip.trajectory``). Env ``i`` plays clip ``env_clip[i]``
 (first row ``clip_start[c]``, ``clip_len[c]`` rows) at frame ``env_frame[i]`` of the 50 Hz timeline.
 The NumPy references are ``crossloco.human.human_feature`` and ``crossloco.human.reference_root``.
 """
@@ -61,7 +62,7 @@ def human_features(
     n = wp.sqrt(n)
     for j in range(1, 5):
         x_h[i, out + j] = x_h[i, out + j] / n
-    psi = traj[first + f, 2]
+    psi = traj[first + f, 4]
     for v in range(8):  # root velocity, root angular velocity, 6 keypoint velocities: 3 columns each
         col = P_H_DIM + 3 * v
         vx = (1.0 - a) * table[r0, col] + a * table[r1, col]
@@ -100,13 +101,13 @@ def reference_frame(
     r = first + wp.min(env_frame[i] + frame_ahead, clip_len[c] - 1)
     r0 = first + env_anchor[i]
     s = clip_scale[c]
-    psi0 = traj[r0, 2]
+    psi0 = traj[r0, 4]
     d = yaw_rotate(-psi0, traj[r, 0] - traj[r0, 0], traj[r, 1] - traj[r0, 1])
-    v = yaw_rotate(-psi0, table[r, P_H_DIM], table[r, P_H_DIM + 1])
+    v = yaw_rotate(-psi0, traj[r, 2], traj[r, 3])
     root_ref[i, 0] = s * d[0]
     root_ref[i, 1] = s * d[1]
     root_ref[i, 2] = s * v[0]
     root_ref[i, 3] = s * v[1]
-    root_ref[i, 4] = wrap(traj[r, 2] - psi0)
+    root_ref[i, 4] = wrap(traj[r, 4] - psi0)
     for j in range(P_H_DIM):
         p_h[i, j] = table[r, j]

@@ -126,6 +126,19 @@ def test_future_offsets_interpolate_and_hold_last_frame():
     np.testing.assert_allclose(x_end[1:, 0], 0.95 + 0.1 * 79 / rate, atol=1e-6)  # held at the last frame
 
 
+def test_root_smoothing_removes_sway_but_keeps_the_path():
+    rate, T = 50.0, 400
+    # walking along +x at 1 m/s while the pelvis sways 5 cm sideways and yaws 0.15 rad at 1 Hz (one stride)
+    clip = make_clip(rigid_motion(T, rate, lambda t: 0.15 * np.sin(2 * np.pi * t),
+                                  lambda t: np.array([1.0 * t, 0.05 * np.sin(2 * np.pi * t), 0.0])))
+    raw, smooth = clip.trajectory(0.0), clip.trajectory(0.4)
+    mid = slice(70, T - 70)  # away from the held edges (the kernel reaches 3 sigma = 60 frames)
+    assert np.abs(raw[mid, 4]).max() > 0.14 and np.abs(smooth[mid, 4]).max() < 0.01  # gain exp(-2 pi^2 f^2 sigma^2) = 0.042 at 1 Hz
+    assert np.abs(smooth[mid, 1]).max() < 0.005
+    np.testing.assert_allclose(smooth[mid, 2], 1.0, atol=2e-3)  # the walking speed survives
+    np.testing.assert_allclose(smooth[mid, 0], raw[mid, 0], atol=1e-6)  # a linear path is unchanged
+
+
 def test_root_reference_is_scaled_and_relative_to_the_episode_start():
     v, psi0 = np.array([1.2, 0.0, 0.0]), 0.9
     R = yaw_matrix(np.array(psi0))
@@ -133,7 +146,7 @@ def test_root_reference_is_scaled_and_relative_to_the_episode_start():
     # legs (thigh 0.42 and shin 0.41 tall, knee 2 cm forward) + ankle 0.07 + pelvis 0.05 above the hip joints
     assert clip.standing_hip_height == pytest.approx(np.hypot(0.42, 0.02) + np.hypot(0.41, 0.02) + 0.07 + 0.05, abs=1e-9)
     scale = 0.42 / clip.standing_hip_height
-    ref = reference_root(clip.trajectory(), clip.frame_table()[:, 23:26], 60, 20, scale)
+    ref = reference_root(clip.trajectory(), 60, 20, scale)
     # the human walks straight ahead: 40 frames = 0.8 s at 1.2 m/s, scaled, along +x; heading unchanged
     np.testing.assert_allclose(ref, [scale * 1.2 * 0.8, 0.0, scale * 1.2, 0.0, 0.0], atol=1e-5)
 
@@ -270,10 +283,10 @@ def test_library_kernels_match_numpy_reference():
         clip, frame, anchor = lib.clip_t.numpy(), lib.frame_t.numpy(), lib.anchor_t.numpy()
         for i in range(lib.num_envs):
             c = lib.clips[clip[i]]
-            table, traj = c.frame_table(), c.trajectory()
-            np.testing.assert_allclose(x_h[i].numpy(), human_feature(table, traj[:, 2], frame[i], lib.offsets_frames), atol=3e-5)
+            table, traj = c.frame_table(), c.trajectory(lib.cfg.root_smoothing_s)
+            np.testing.assert_allclose(x_h[i].numpy(), human_feature(table, traj[:, 4], frame[i], lib.offsets_frames), atol=3e-5)
             nxt = min(frame[i] + 1, c.num_frames - 1)
-            np.testing.assert_allclose(root_ref[i].numpy(), reference_root(traj, table[:, 23:26], nxt, anchor[i], lib.clip_scale_np[clip[i]]), atol=3e-5)
+            np.testing.assert_allclose(root_ref[i].numpy(), reference_root(traj, nxt, anchor[i], lib.clip_scale_np[clip[i]]), atol=3e-5)
             np.testing.assert_allclose(p_h[i].numpy(), table[nxt, :23], atol=1e-6)
         lib.advance(torch.rand(lib.num_envs, generator=gen) < 0.1)
 
