@@ -69,7 +69,7 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
     if resume:
         try:
             state = R.load_checkpoint(out)
-        except (FileNotFoundError, R.TrainingError) as exc:
+        except (FileNotFoundError, R.CheckpointError) as exc:
             raise click.ClickException(str(exc)) from None
         cfg = R.config_from_checkpoint(state)
         if iterations is not None:

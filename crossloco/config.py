@@ -154,7 +154,9 @@ class PPOConfig:
     clip_param: float = 0.2
     value_loss_coef: float = 1.0
     use_clipped_value_loss: bool = True
-    entropy_coef: float = 0.01
+    # rsl_rl uses 0.01; with 0.01 the action std grew 1 -> 3 in 1,000 iterations on LaFAN1 (the bonus outweighed
+    # the policy gradient once r_cpd saturated), with 0.003 it stayed at ~1 (benchmarks/RESULTS.md)
+    entropy_coef: float = 0.003
     learning_rate: float = 1e-3
     schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
     desired_kl: float = 0.01

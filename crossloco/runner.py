@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .checkpoint import CheckpointError, load as load_checkpoint
 from .config import TrainConfig, override
 from .env import AliengoEnv
 from .io import atomic_output, write_text_atomic
@@ -37,7 +38,7 @@ from .motion_library import MotionLibrary
 from .networks import ActorCritic
 from .ppo import PPO
 
-__all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "load_checkpoint"]
+__all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint", "config_from_checkpoint"]
 
 # preset -> config overrides (``override`` syntax); the DeepMimic baseline arrives with issue 5
 PRESETS: dict[str, dict] = {
@@ -84,18 +85,6 @@ def _from_dict(cls, data: dict):
             v = tuple(v)
         kwargs[f.name] = v
     return cls(**kwargs)
-
-
-def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
-    path = Path(path)
-    if path.is_dir():
-        path = path / "checkpoints" / "last.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no checkpoint")
-    try:
-        return torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:  # a damaged file: name it
-        raise TrainingError(f"{path}: cannot read checkpoint ({e})") from None
 
 
 class Runner:
@@ -158,6 +147,36 @@ class Runner:
         self.pairs_r[self._step].copy_(p_r)
         return self.mappers.correspondence_reward(self._p_h_next, p_r, self.cfg.mapper.cpd_mode)
 
+    def step(self, actions: torch.Tensor):
+        """One policy step (N, 12): the motion library's targets for the step's end, the env step (whose
+        reward calls :meth:`_correspondence`), then the library moves on and ended envs get a new clip.
+        Returns ``(obs (N, 235), rewards, dones, info)`` (views the next step overwrites)."""
+        root_ref, self._p_h_next = self.motion.reference(1)
+        self.env.root_reference.copy_(root_ref)
+        _, rewards, dones, info = self.env.step(actions)
+        self.motion.advance(dones)
+        self._sync_episode_limits(dones)
+        return self.observations(), rewards, dones, info
+
+    @classmethod
+    def from_policy(cls, path, num_envs: int, device: str = "cpu", motions=None, out_dir=None, log=print,
+                    **overrides) -> "Runner":
+        """A runner around a trained policy (run folder, checkpoint or policy file), for evaluation and export:
+        its config with ``num_envs``, ``device`` and ``motions`` (None: the shipped clips) replaced."""
+        import tempfile
+
+        from .checkpoint import load_policy
+
+        cfg, ac, mappers = load_policy(path)
+        cfg = override(cfg, env__num_envs=num_envs, env__device=device, motion__motions=motions and str(motions),
+                       **overrides)
+        runner = cls(cfg, out_dir or tempfile.mkdtemp(prefix="crossloco-"), log=log)
+        runner.policy.load_state_dict(ac.state_dict())
+        runner.mappers.load_state_dict(mappers.state_dict())
+        runner.policy.eval()
+        runner.mappers.eval()
+        return runner
+
     def observations(self) -> torch.Tensor:
         """Policy and critic input (N, 235): [s_r (47) | x_h (188)]."""
         return torch.cat([self.env.obs["s_r"], self.motion.features()], dim=1)
@@ -207,18 +226,13 @@ class Runner:
             for t in range(T):
                 self._step = t
                 actions = self.ppo.act(obs, obs)
-                root_ref, self._p_h_next = motion.reference(1)
-                env.root_reference.copy_(root_ref)
-                _, rewards, dones, info = env.step(actions)
+                obs, rewards, dones, info = self.step(actions)
                 self.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
                 sums += torch.stack([rewards[k].sum() for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")])
                 self.ep_len += 1
                 d = dones.float()
                 ep += torch.stack([d.sum(), (self.ep_len * d).sum(), (info["time_outs"].float() * d).sum()])
                 self.ep_len *= 1 - d
-                motion.advance(dones)
-                self._sync_episode_limits(dones)
-                obs = self.observations()
             self.ppo.compute_returns(obs)
         t_rollout = time.time()
         losses = self.ppo.update()

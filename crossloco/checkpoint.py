@@ -1,0 +1,80 @@
+"""Checkpoint files: the runner's full training checkpoints and small policy files for evaluation and export.
+
+A training checkpoint (``RUN/checkpoints/*.pt``, written by :class:`crossloco.runner.Runner`) holds all
+that resuming needs: networks, optimisers, normalisers, RNG states, env and motion-library state.
+A policy file (``crossloco-policy-1``) keeps what using a trained policy needs: the config, the actor with
+its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from .io import atomic_output
+
+__all__ = ["load", "slim", "save_policy", "load_policy", "CheckpointError"]
+
+TRAINING_FORMAT = "crossloco-checkpoint-1"
+POLICY_FORMAT = "crossloco-policy-1"
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def load(path: str | Path) -> dict:
+    """A checkpoint or policy file (a run folder means its ``checkpoints/last.pt``), on the CPU."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / "last.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no checkpoint")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # a damaged or foreign file: name it
+        raise CheckpointError(f"{path}: cannot read checkpoint ({e})") from None
+    if not isinstance(state, dict) or state.get("format") not in (TRAINING_FORMAT, POLICY_FORMAT):
+        raise CheckpointError(f"{path}: not a crossloco checkpoint")
+    return state
+
+
+def slim(state: dict, note: str = "") -> dict:
+    """The policy file of a training checkpoint: config, actor (+ normaliser), mappers (+ statistics)."""
+    if state["format"] == POLICY_FORMAT:
+        return state
+    ac = state["ppo"]["actor_critic"]
+    actor = {k: v for k, v in ac.items() if not k.startswith(("critic.", "critic_obs_normalizer."))}
+    return {
+        "format": POLICY_FORMAT, "config": state["config"], "iteration": state["iteration"],
+        "env_steps": state["env_steps"], "actor": actor, "mappers": state["mappers"]["mappers"], "note": note,
+    }  # fmt: skip
+
+
+def save_policy(state: dict, path: str | Path, note: str = "") -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as tmp:
+        torch.save(slim(state, note), tmp)
+    return path
+
+
+def load_policy(path: str | Path, device: str | torch.device = "cpu"):
+    """``(cfg, actor_critic, mappers)`` from a run folder, training checkpoint or policy file; the
+    actor-critic's critic is left untrained when the file has none (it is not needed to act)."""
+    from .mappers import Mappers
+    from .networks import ActorCritic
+    from .runner import config_from_checkpoint
+
+    state = slim(load(path))
+    cfg = config_from_checkpoint(state)
+    num_obs = state["actor"]["actor.0.weight"].shape[1]
+    num_actions = state["actor"]["log_std"].shape[0]
+    ac = ActorCritic(num_obs, num_obs, num_actions, cfg.network)
+    missing, unexpected = ac.load_state_dict(state["actor"], strict=False)
+    if unexpected or any(not k.startswith(("critic.", "critic_obs_normalizer.")) for k in missing):
+        raise CheckpointError(f"{path}: actor weights do not fit the network of its config ({missing + unexpected})")
+    mappers = Mappers(cfg.network)
+    mappers.load_state_dict(state["mappers"])
+    return cfg, ac.to(device).eval(), mappers.to(device).eval()

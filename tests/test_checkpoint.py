@@ -1,0 +1,53 @@
+"""Policy files: slim round trip, damaged files, and the shipped checkpoint still controls the robot."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from crossloco.checkpoint import CheckpointError, load, load_policy, save_policy
+from crossloco.runner import Runner, make_config
+
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
+SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
+
+
+def test_policy_file_round_trip(tmp_path):
+    runner = Runner(make_config("crossloco", env__num_envs=4, **SMALL), tmp_path / "run", log=lambda s: None)
+    runner.learn(1)
+    path = save_policy(load(tmp_path / "run"), tmp_path / "policy.pt", note="test")
+    cfg, ac, mappers = load_policy(path)
+    assert cfg.network.actor_hidden == (32, 32) and load(path)["note"] == "test"
+    obs = torch.randn(64, runner.num_obs)
+    runner.policy.eval()
+    torch.testing.assert_close(ac.act_inference(obs), runner.policy.act_inference(obs), rtol=0, atol=0)
+    p_r, p_h = torch.randn(64, 17), torch.randn(64, 23)
+    torch.testing.assert_close(mappers.correspondence_reward(p_h, p_r), runner.mappers.correspondence_reward(p_h, p_r))
+    assert path.stat().st_size < (tmp_path / "run" / "checkpoints" / "last.pt").stat().st_size
+
+
+def test_damaged_and_foreign_files(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="bad.pt: cannot read"):
+        load(bad)
+    torch.save({"weights": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="other.pt: not a crossloco checkpoint"):
+        load(tmp_path / "other.pt")
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        load(tmp_path)
+
+
+def test_shipped_checkpoint_walks_the_synthetic_clips_upright(tmp_path):
+    """The committed policy (trained on the H100 on the synthetic clips) keeps every robot up on the CPU."""
+    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None)
+    obs, failures, r_cpd, r_root = runner.observations(), 0, [], []
+    for _ in range(100):  # 2 s
+        with torch.no_grad():
+            obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
+        failures += int((dones & ~info["time_outs"]).sum())
+        r_cpd.append(rewards["r_cpd"].mean())
+        r_root.append(rewards["r_root"].mean())
+    assert failures == 0
+    assert torch.stack(r_cpd).mean() > 0.8  # measured 0.98 over 5 s
+    assert torch.stack(r_root).mean() > 0.3  # measured 0.46
