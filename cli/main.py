@@ -6,6 +6,7 @@ import click
 
 from .asset import asset
 from .data import data
+from .export import export
 from .sim import sim
 from .train import plot, train
 
@@ -22,7 +23,7 @@ def cli():
     crossloco train         train a policy (PPO + co-trained R2H/H2R mappers)
     crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy             [not built yet]
-    crossloco export        USD trajectories, deployable policies, videos [not built yet]
+    crossloco export        deployable policies, USD trajectories, videos
     """
 
 
@@ -41,7 +42,7 @@ cli.add_command(data)
 cli.add_command(train)
 cli.add_command(plot)
 cli.add_command(_not_built("eval", 5, "Evaluate a trained policy: ACR, DIV, RTR and baselines."))
-cli.add_command(_not_built("export", 6, "Export USD trajectories, ONNX/TorchScript policies and previews."))
+cli.add_command(export)
 
 
 def main():

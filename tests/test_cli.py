@@ -16,7 +16,7 @@ def test_help(args):
     assert "Usage:" in r.output and len(r.output.splitlines()) > 4
 
 
-@pytest.mark.parametrize("name, issue", [("eval", 5), ("export", 6)])
+@pytest.mark.parametrize("name, issue", [("eval", 5)])
 def test_unbuilt_commands_fail_and_say_so(name, issue):
     r = CliRunner().invoke(cli, [name, "whatever"])
     assert r.exit_code != 0
