@@ -6,6 +6,7 @@ import click
 
 from .asset import asset
 from .data import data
+from .eval import eval_cmd
 from .export import export
 from .sim import sim
 from .train import plot, train
@@ -22,18 +23,9 @@ def cli():
     crossloco data          synth / inspect / preview human motion clips
     crossloco train         train a policy (PPO + co-trained R2H/H2R mappers)
     crossloco plot          a run's training curves (training.png)
-    crossloco eval          ACR, DIV, RTR of a trained policy             [not built yet]
+    crossloco eval          ACR, DIV, RTR of a trained policy; --compare for the paper's table
     crossloco export        deployable policies, USD trajectories, videos
     """
-
-
-def _not_built(name: str, issue: int, what: str):
-    @click.command(name, context_settings={"ignore_unknown_options": True, "allow_extra_args": True},
-                   help=f"{what} Not built yet: tracked in issue {issue}.")
-    def command():
-        raise click.ClickException(f"`crossloco {name}` is not built yet ({what[0].lower() + what[1:-1]}; issue {issue}).")
-
-    return command
 
 
 cli.add_command(asset)
@@ -41,7 +33,7 @@ cli.add_command(sim)
 cli.add_command(data)
 cli.add_command(train)
 cli.add_command(plot)
-cli.add_command(_not_built("eval", 5, "Evaluate a trained policy: ACR, DIV, RTR and baselines."))
+cli.add_command(eval_cmd)
 cli.add_command(export)
 
 

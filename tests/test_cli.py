@@ -1,4 +1,4 @@
-"""The click CLI: every command has useful --help; unbuilt commands fail loudly; sim bench runs."""
+"""The click CLI: every command has useful --help; sim bench runs; bad options fail with a clear message."""
 
 import pytest
 from click.testing import CliRunner
@@ -6,7 +6,8 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 
 COMMANDS = [[], ["asset"], ["asset", "build"], ["sim"], ["sim", "bench"], ["data"], ["data", "synth"], ["data", "inspect"],
-            ["data", "preview"], ["train"], ["plot"], ["eval"], ["export"]]
+            ["data", "preview"], ["train"], ["plot"], ["eval"], ["export"], ["export", "policy"], ["export", "usd"],
+            ["export", "video"]]
 
 
 @pytest.mark.parametrize("args", COMMANDS, ids=lambda a: " ".join(a) or "crossloco")
@@ -14,13 +15,6 @@ def test_help(args):
     r = CliRunner().invoke(cli, [*args, "--help"])
     assert r.exit_code == 0, r.output
     assert "Usage:" in r.output and len(r.output.splitlines()) > 4
-
-
-@pytest.mark.parametrize("name, issue", [("eval", 5)])
-def test_unbuilt_commands_fail_and_say_so(name, issue):
-    r = CliRunner().invoke(cli, [name, "whatever"])
-    assert r.exit_code != 0
-    assert "not built yet" in r.output and f"issue {issue}" in r.output
 
 
 def test_sim_bench_smoke(tmp_path):

@@ -1,0 +1,77 @@
+"""``crossloco eval``: ACR, DIV, RTR and the health of a trained policy's motion; ``--compare`` for tables."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.command(name="eval")
+@click.argument("sources", nargs=-1, required=True, metavar="RUN_OR_CHECKPOINT...")
+@click.option("--motions", default=None, metavar="PATH", help="BVH file, folder or .txt list. Default: the shipped synthetic clips.")
+@click.option("--episodes", type=int, default=1, show_default=True,
+              help="Episodes per clip: the first from the clip's start, the others from starts spread over the clip.")
+@click.option("--seconds", type=float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder. Default: <run>/eval, or ./compare with --compare.")
+@click.option("--compare", is_flag=True,
+              help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
+@click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
+    """Roll a trained policy out deterministically on every clip and write metrics.json, metrics.md and
+    per_clip.csv: ACR (average correspondence reward, from the run's own mappers), DIV (diversity of the
+    robot motions), RTR (average root-tracking reward), upright rate, completion, mean torque and
+    joint-limit violations per second. Definitions: crossloco/evaluate.py.
+
+    SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_synthetic.pt ships with
+    the project); with --compare they may also be folders written by an earlier `crossloco eval`.
+    """
+    from crossloco import evaluate as E
+    from crossloco.checkpoint import CheckpointError
+
+    if len(sources) > 1 and not compare:
+        raise click.UsageError("several sources need --compare")
+    if names and len(names) != len(sources):
+        raise click.BadParameter(f"{len(names)} names for {len(sources)} sources", param_hint="--name")
+    summaries = []
+    for k, src in enumerate(sources):
+        path = Path(src)
+        if compare and (path / "metrics.json").is_file():
+            summary = json.loads((path / "metrics.json").read_text())["summary"]
+        else:
+            try:
+                summary = _evaluate_one(path, motions, episodes, seconds, device,
+                                        None if compare else out, names[k] if names else None)
+            except (FileNotFoundError, CheckpointError, ValueError) as exc:
+                raise click.ClickException(str(exc)) from None
+        if names:
+            summary["method"] = names[k]
+        summaries.append(summary)
+        click.echo(f"{summary['method']}: ACR {summary['ACR']:.3f}  DIV {summary['DIV']:.2f} ± {summary['DIV_std']:.2f}  "
+                   f"RTR {summary['RTR']:.3f}  upright {summary['upright']:.0%}  completion {summary['completion']:.0%}")
+    if compare:
+        md, png = E.compare_table(summaries, out or Path("compare"))
+        click.echo(md.read_text())
+        click.echo(f"wrote {md} and {png}")
+
+
+def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
+    from crossloco import evaluate as E
+    from crossloco.motion_library import MotionLibrary
+    from crossloco.runner import Runner
+
+    from crossloco.checkpoint import load_policy
+
+    cfg, _, _ = load_policy(path)  # fail fast on a bad file, before building anything
+    clips = MotionLibrary.from_path(motions, "cpu", cfg.motion).num_clips
+    extra = {"env__episode_length_s": seconds} if seconds else {}
+    runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
+    click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}")
+    ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True))
+    out = out or (path / "eval" if path.is_dir() else path.with_suffix("").parent / f"{path.stem}_eval")
+    summary = E.write_report(ev, out)
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv")
+    return summary

@@ -1,0 +1,73 @@
+"""Evaluation: DIV against analytic expectations, the per-episode metrics against a hand-rolled rollout, the CLI."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from crossloco.evaluate import diversity, evaluate
+from crossloco.runner import Runner
+
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
+
+
+def test_diversity_of_gaussian_pool_matches_the_chi_mean():
+    # x, y ~ N(0, I_D): ||x - y|| = sqrt(2) chi_D, E[chi_D] = sqrt(2) Gamma((D+1)/2) / Gamma(D/2)
+    D = 15
+    pool = np.random.default_rng(3).normal(size=(20000, D)) * 7.0 + 2.0  # scale/offset removed by standardising
+    mean, std, subset = diversity(pool, subset=2000, repeats=10)
+    expected = math.sqrt(2) * math.sqrt(2) * math.exp(math.lgamma((D + 1) / 2) - math.lgamma(D / 2))
+    assert subset == 2000 and abs(mean - expected) < 0.02 * expected and std < 0.05
+    # a pool of one repeated motion has no diversity; two equally likely values standardise to +-1
+    assert diversity(np.ones((100, 3)))[0] == 0.0
+    two = np.repeat([[0.0], [1.0]], 1000, axis=0)
+    assert abs(diversity(two, subset=500, repeats=20)[0] - 1.0) < 0.08
+    assert diversity(two)[2] == 300  # default subset
+
+
+def test_episode_metrics_equal_a_hand_rolled_rollout(tmp_path):
+    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "a", log=lambda s: None, env__episode_length_s=1.0)
+    ev = evaluate(runner, episodes=1)
+    assert [e.clip for e in ev.episodes] == runner.motion.names and all(e.steps == 50 for e in ev.episodes)
+    # the same thing by hand: every env on its clip from frame 0, mean action, 50 steps
+    ref = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "b", log=lambda s: None, env__episode_length_s=1.0)
+    m = ref.motion
+    m.clip_t.copy_(torch.arange(8, dtype=torch.int32))
+    m.anchor_t.zero_()
+    m.frame_t.zero_()
+    ref.env.reset()
+    ref._sync_episode_limits(None)
+    obs, cpd, root = ref.observations(), [], []
+    with torch.no_grad():
+        for _ in range(50):
+            obs, rewards, dones, info = ref.step(ref.policy.act_inference(obs))
+            cpd.append(rewards["r_cpd"].clone())
+            root.append(rewards["r_root"].clone())
+    assert bool(dones.all() and info["time_outs"].all())  # the 1 s episode length ends them together
+    np.testing.assert_allclose([e.acr for e in ev.episodes], torch.stack(cpd).mean(0).numpy(), rtol=1e-5)
+    np.testing.assert_allclose([e.rtr for e in ev.episodes], torch.stack(root).mean(0).numpy(), rtol=1e-5)
+    assert all(e.upright and e.completion == 1.0 for e in ev.episodes)
+
+
+def test_cli_eval_and_compare(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        r = CliRunner().invoke(cli, ["eval", str(SHIPPED), "--seconds", "0.5", "--out", str(out)])
+        assert r.exit_code == 0, r.output
+        assert (out / "metrics.json").is_file() and (out / "metrics.md").is_file() and (out / "per_clip.csv").is_file()
+    summary = json.loads((a / "metrics.json").read_text())["summary"]
+    assert summary["episodes"] == 8 and 0 <= summary["ACR"] <= 1 and 0 <= summary["RTR"] <= 1
+    r = CliRunner().invoke(cli, ["eval", "--compare", str(a), str(b), "--name", "run A", "--name", "run B",
+                                 "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
+    assert table[0].startswith("| method | ACR | DIV | RTR") and table[2].startswith("| run A |") and table[3].startswith("| run B |")
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+    r = CliRunner().invoke(cli, ["eval", str(tmp_path / "missing.pt")])
+    assert r.exit_code != 0 and "missing.pt" in r.output
+    r = CliRunner().invoke(cli, ["eval", str(a), str(b)])
+    assert r.exit_code != 0 and "--compare" in r.output
