@@ -51,10 +51,7 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     or .txt lists. Exits non-zero if any clip cannot be used."""
     import numpy as np
 
-    from crossloco.bvh import load_bvh
-    from crossloco.human import clip_from_motion
     from crossloco.motion_library import find_clips
-    from crossloco.skeleton import resolve
 
     files = []
     for p in paths:
@@ -67,10 +64,8 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     total = 0.0
     for f in files:
         try:
-            motion = load_bvh(f)
-            smap = resolve(motion, skeleton_map)
-            clip = clip_from_motion(motion, smap)
-        except (ValueError, OSError) as exc:  # BVHError, SkeletonError: one line naming the file
+            clip, frames, fps, skeleton, dropped_first = _inspect_one(f, skeleton_map)
+        except (ValueError, OSError) as exc:  # BVHError, SkeletonError, HumanML3D shape errors: one line naming the file
             bad += 1
             click.echo(f"{f.name[:40]:40s} {'-':>7s} {'-':>5s} {'-':>8s}  {'-':19s} {'-':>5s}  {exc}")
             continue
@@ -84,15 +79,33 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
             problems.append(f"feet below the ground ({np.percentile(feet, 5):.2f} m)")
         if not 0.5 < clip.standing_hip_height < 1.5:
             problems.append(f"hip height {clip.standing_hip_height:.2f} m: wrong scale in the skeleton map?")
-        if smap.drop_first_frame:
+        if dropped_first:
             problems.append("frame 0 is a reference pose (dropped)")
         total += clip.duration
-        seconds = (motion.num_frames - 1) / motion.fps
-        click.echo(f"{f.name[:40]:40s} {motion.num_frames:7d} {motion.fps:5.0f} {seconds:8.1f}  {smap.name:19s} "
+        seconds = (frames - 1) / fps
+        click.echo(f"{f.name[:40]:40s} {frames:7d} {fps:5.0f} {seconds:8.1f}  {skeleton:19s} "
                    f"{clip.standing_hip_height:5.2f}  {'; '.join(problems) or '-'}")
     click.echo(f"{len(files) - bad} usable clip(s), {total / 60:.1f} min of motion" + (f"; {bad} unusable" if bad else ""))
     if bad:
         raise SystemExit(1)
+
+
+def _inspect_one(f: Path, skeleton_map):
+    """``(clip, source frames, source fps, skeleton name, frame 0 dropped)`` of a BVH or HumanML3D file."""
+    if f.suffix.lower() == ".npy":  # HumanML3D joint positions (text-to-motion output)
+        import numpy as np
+
+        from crossloco.humanml3d import HUMANML3D_FPS, SKELETON_NAME, load_humanml3d
+
+        clip = load_humanml3d(f)
+        return clip, int(np.load(f, allow_pickle=False).reshape(-1, 66).shape[0]), HUMANML3D_FPS, SKELETON_NAME, False
+    from crossloco.bvh import load_bvh
+    from crossloco.human import clip_from_motion
+    from crossloco.skeleton import resolve
+
+    motion = load_bvh(f)
+    smap = resolve(motion, skeleton_map)
+    return clip_from_motion(motion, smap), motion.num_frames, motion.fps, smap.name, smap.drop_first_frame
 
 
 @data.command()

@@ -6,6 +6,7 @@ import click
 
 from .asset import asset
 from .data import data
+from .drive import drive
 from .eval import eval_cmd
 from .export import export
 from .sim import sim
@@ -25,6 +26,7 @@ def cli():
     crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy; --compare for the paper's table
     crossloco export        deployable policies, USD trajectories, videos
+    crossloco drive         live control from a stream of human poses
     """
 
 
@@ -34,6 +36,7 @@ cli.add_command(data)
 cli.add_command(train)
 cli.add_command(plot)
 cli.add_command(eval_cmd)
+cli.add_command(drive)
 cli.add_command(export)
 
 

@@ -40,15 +40,16 @@ def default_motions() -> Path:
 
 
 def find_clips(path: str | Path) -> list[Path]:
-    """BVH files of a motion set: one file, a folder (searched recursively, sorted), or a ``.txt`` list
-    (one path per line, relative to the list; ``#`` comments)."""
+    """Motion files of a motion set: BVH files and HumanML3D joint arrays (``.npy``, see
+    :mod:`crossloco.humanml3d`). One file, a folder (``*.bvh`` and ``*.npy`` searched recursively, sorted),
+    or a ``.txt`` list (one path per line, relative to the list, naming either kind; ``#`` comments)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such motion file or folder")
     if path.is_dir():
-        files = sorted(path.rglob("*.bvh"))
+        files = sorted(f for f in path.rglob("*") if f.suffix in (".bvh", ".npy") and f.is_file())
         if not files:
-            raise FileNotFoundError(f"{path}: folder contains no .bvh files")
+            raise FileNotFoundError(f"{path}: folder contains no .bvh files (nor HumanML3D .npy files)")
         return files
     if path.suffix.lower() == ".txt":
         files = []
@@ -73,15 +74,25 @@ def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
 
 def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str | Path | None = None,
                progress=None) -> list[HumanClip]:
-    """Prepare each BVH file (:func:`crossloco.human.clip_from_motion`), reusing ``.npz`` caches.
+    """Prepare each BVH file (:func:`crossloco.human.clip_from_motion`), reusing ``.npz`` caches, and each
+    ``.npy`` file as HumanML3D joints (:func:`crossloco.humanml3d.load_humanml3d`; ``skeleton_map`` does
+    not apply to them, and they are not cached: loading one is a ``np.load`` and a resample).
 
     Caches live outside the repo (``~/.cache/crossloco/motions`` by default): converted licensed mocap
     must never be committed.
     """
+    from .humanml3d import load_humanml3d
+
     cache = Path(cache_dir).expanduser() if cache_dir else Path("~/.cache/crossloco/motions").expanduser()
     clips = []
     for k, file in enumerate(files):
         file = Path(file)
+        if file.suffix == ".npy":
+            clip = load_humanml3d(file, rate_hz)
+            clips.append(clip)
+            if progress:
+                progress(k + 1, len(files), clip)
+            continue
         npz = cache / f"{file.stem}-{_cache_key(file, skeleton_map, rate_hz)}.npz"
         clip = _read_cache(npz, file, rate_hz)
         if clip is None:

@@ -538,17 +538,41 @@ def _local_euler(Rw: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.unwrap(np.deg2rad(eul), axis=0))
 
 
-def frames(name: str) -> tuple[np.ndarray, np.ndarray]:
+def frames(name: str | ClipSpec) -> tuple[np.ndarray, np.ndarray]:
     """A clip's root positions (F, 3) [m] and world joint rotations (F, J, 3, 3)."""
-    spec = CLIPS[name]
+    spec = name if isinstance(name, ClipSpec) else CLIPS[name]
     F = int(round(spec.duration * FPS))
     t = np.arange(F) / FPS
     return _solve(_BUILDERS[spec.kind](spec, t))
 
 
-def generate(name: str) -> str:
-    """The BVH text of clip ``name`` (LF line endings, deterministic)."""
-    if name not in CLIPS:
+def command_clip(segments: list[tuple[float, float, float]], name: str = "scripted") -> ClipSpec:
+    """A scripted "character controller": walk (or run) following commands ``(seconds, speed m/s, turn deg/s)``
+    one segment after another, with smooth (0.8 s) transitions; the gait follows the commanded speed."""
+    if not segments or any(d <= 0 for d, _, _ in segments):
+        raise ValueError("give one or more segments of positive duration")
+    ends = np.cumsum([d for d, _, _ in segments])
+    speeds = np.array([v for _, v, _ in segments], float)
+    turns = np.deg2rad([w for _, _, w in segments])
+
+    def schedule(t, values):
+        t = np.asarray(t, float)
+        out = np.full_like(t, values[0]) * _ramp(t)
+        for k in range(1, len(values)):
+            out = out + (values[k] - values[k - 1]) * smoothstep((t - ends[k - 1] + 0.4) / 0.8)
+        return out
+
+    def vel(t):
+        return schedule(t, speeds), np.zeros_like(np.asarray(t, float)), schedule(t, turns)
+
+    fast = float(np.max(np.abs(speeds))) > 2.0
+    gait = CLIPS["run"].gait if fast else WALK
+    return ClipSpec(name, f"scripted commands {segments}", float(ends[-1]), float(speeds.max()), "gait", gait, vel)
+
+
+def generate(name: str | ClipSpec) -> str:
+    """The BVH text of clip ``name`` (or of a :class:`ClipSpec`; LF line endings, deterministic)."""
+    if not isinstance(name, ClipSpec) and name not in CLIPS:
         raise KeyError(f"no synthetic clip {name!r}; known: {', '.join(CLIPS)}")
     root, Rw = frames(name)
     eul = _local_euler(Rw)  # (F, J, 3) [z, y, x]

@@ -1,0 +1,129 @@
+"""``crossloco drive``: live human-to-robot control from a stream of human poses."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+SOURCES = """\b
+  bvh:FILE.bvh           a recorded clip, replayed frame by frame (its skeleton detected or --skeleton-map)
+  humanml3d:FILE.npy     text-to-motion output (HumanML3D 22-joint positions, 20 fps, Y-up)
+  scripted:SPEC          a scripted character controller, SPEC = SECONDS,SPEED,TURN[;...] (m/s, deg/s),
+                         e.g. scripted:3,1.0,0;4,1.0,30  (walk 3 s straight, then turn left at 30 deg/s)
+  stdin                  JSON lines, one frame each (format: crossloco/drive.py)
+  udp:HOST:PORT          JSON datagrams, one frame each"""
+
+
+def _recorded_frames(source: str, skeleton_map):
+    """(t, joints (15, 3)) tuples of a recorded or scripted source."""
+    kind, _, arg = source.partition(":")
+    if kind == "bvh":
+        from crossloco.human import load_clip
+
+        clip = load_clip(arg, skeleton_map)
+    elif kind == "humanml3d":
+        from crossloco.humanml3d import load_humanml3d
+
+        clip = load_humanml3d(arg)
+    elif kind == "scripted":
+        from crossloco import synth
+        from crossloco.bvh import parse_bvh
+        from crossloco.human import clip_from_motion
+
+        try:
+            segments = [tuple(float(v) for v in seg.split(",")) for seg in arg.split(";") if seg.strip()]
+            if not segments or any(len(s) != 3 for s in segments):
+                raise ValueError
+        except ValueError:
+            raise click.BadParameter(f"scripted:{arg}: give SECONDS,SPEED,TURN[;SECONDS,SPEED,TURN...]", param_hint="--source") from None
+        clip = clip_from_motion(parse_bvh(synth.generate(synth.command_clip(segments)), source="scripted"))
+    else:
+        return None
+    return [(k / clip.rate_hz, clip.canonical[k]) for k in range(clip.num_frames)]
+
+
+def _live_poll(source: str):
+    import select
+    import socket
+
+    if source == "stdin":
+        def poll():
+            lines = []
+            while select.select([sys.stdin], [], [], 0)[0]:
+                line = sys.stdin.readline()
+                if not line:
+                    break
+                lines.append(line)
+            return lines
+        return poll
+    kind, _, addr = source.partition(":")
+    if kind == "udp":
+        host, _, port = addr.rpartition(":")
+        try:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind((host or "0.0.0.0", int(port)))
+        except (ValueError, OSError) as exc:
+            raise click.BadParameter(f"{source}: cannot listen ({exc})", param_hint="--source") from None
+        sock.setblocking(False)
+
+        def poll():
+            out = []
+            while True:
+                try:
+                    out.append(sock.recv(65536))
+                except BlockingIOError:
+                    return out
+        return poll
+    raise click.BadParameter(f"unknown source {source!r}; one of:\n{SOURCES}", param_hint="--source")
+
+
+@click.command(help=f"""Drive the robot from a stream of human poses with a trained policy.
+
+Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
+extrapolation, crossloco/drive.py) and the simulated robot's state, and one JSON line with the joint
+targets goes to --out. Bad, late or out-of-order frames are dropped and counted; when no valid frame
+arrives for --stale seconds the last command is held. Sources:
+
+{SOURCES}""")
+@click.argument("checkpoint", metavar="RUN_OR_CHECKPOINT")
+@click.option("--source", required=True, help="Where the human poses come from (see above).")
+@click.option("--seconds", type=float, default=None, help="Stop after this much stream time.")
+@click.option("--realtime", is_flag=True, help="Pace recorded sources to the wall clock (live sources always are).")
+@click.option("--stale", type=float, default=0.5, show_default=True, help="Hold the last command after this long without frames [s].")
+@click.option("--out", type=click.Path(path_type=Path, allow_dash=True), default=Path("-"), show_default=True,
+              help="Where the JSON lines go (- for stdout).")
+@click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
+def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map):
+    from crossloco import drive as D
+    from crossloco.checkpoint import CheckpointError, load_policy
+    from crossloco.config import override
+    from crossloco.env import AliengoEnv
+
+    try:
+        cfg, policy, _ = load_policy(checkpoint)
+    except (FileNotFoundError, CheckpointError) as exc:
+        raise click.ClickException(str(exc)) from None
+    try:
+        frames = _recorded_frames(source, skeleton_map)
+    except (ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from None
+    poll = None if frames is not None else _live_poll(source)
+    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    controller = D.DriveController(policy, env, D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale))
+    sink = sys.stdout if str(out) == "-" else open(out, "w")
+    emit = lambda cmd: print(json.dumps(cmd), file=sink, flush=True)  # noqa: E731
+    try:
+        if frames is not None:
+            stats = D.replay(controller, frames, emit=emit, max_seconds=seconds, realtime=realtime)
+        else:
+            stats = D.live(controller, poll, emit=emit, max_seconds=seconds)
+    except KeyboardInterrupt:
+        stats = controller.stream.stats
+    finally:
+        if sink is not sys.stdout:
+            sink.close()
+    click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
+               f"{stats.out_of_order} out of order; {stats.held_steps} steps held", err=True)

@@ -1,0 +1,116 @@
+"""Streaming control: the constant-twist prediction of x_h, a hostile stream, and the drive CLI."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from crossloco.drive import DriveController, FeatureStream, parse_frame, replay
+from crossloco.human import human_feature
+from crossloco.rotations import yaw_matrix
+from crossloco.skeleton import CANONICAL
+from tests.test_motion import POSE, make_clip, rigid_motion
+
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
+OFFSETS = (1 / 30, 2 / 30, 10 / 30, 1.0)
+
+
+def test_constant_twist_prediction_is_exact_for_a_constant_twist():
+    # walking at 1.1 m/s along a circle (yaw rate 0.5 rad/s): the future really is a constant twist
+    w, v = 0.5, 1.1
+    psi = lambda t: 0.3 + w * t  # noqa: E731
+    pos = lambda t: np.array([v / w * (np.sin(psi(t)) - np.sin(0.3)), -v / w * (np.cos(psi(t)) - np.cos(0.3)), 0.0])  # noqa: E731
+    clip = make_clip(rigid_motion(300, 50.0, psi, pos))  # 6 s at 50 Hz: the reference x_h uses the real future
+    stream = FeatureStream(OFFSETS, velocity_window_s=0.02)
+    f = 100
+    for k in range(f - 5, f + 1):  # the stream sees only the past
+        stream.push(k / 50.0, clip.canonical[k])
+    x_pred, p_h = stream.features()
+    x_true = human_feature(clip.frame_table(), clip.heading, f, np.array(OFFSETS) * 50.0)
+    np.testing.assert_allclose(p_h, clip.p_h[f], atol=1e-5)
+    # backward vs central differences differ by O(dt) on a curve: 1 cm/s, 0.01 rad/s level
+    np.testing.assert_allclose(x_pred, x_true, atol=0.03)
+    x = x_pred.reshape(4, 47)
+    np.testing.assert_allclose(x[:, 28], w, atol=1e-3)  # yaw rate (angular velocity z)
+    speed = np.linalg.norm(x[:, 23:25], axis=1)
+    np.testing.assert_allclose(speed, v, atol=0.01)
+    # the velocity turns with the predicted heading: after 1 s it points 0.5 rad to the left
+    assert math.atan2(x[3, 24], x[3, 23]) - math.atan2(x[0, 24], x[0, 23]) == pytest.approx(w * (1 - 1 / 30), abs=0.02)
+
+
+def test_parse_frame_formats_and_errors():
+    joints = {c: [float(i), 0.0, 1.0] for i, c in enumerate(CANONICAL)}
+    t, pos = parse_frame(json.dumps({"t": 1.5, "joints": joints}))
+    assert t == 1.5 and pos.shape == (15, 3) and pos[3, 0] == 3.0
+    t, pos2 = parse_frame({"t": 2, "positions": pos.tolist()})
+    np.testing.assert_array_equal(pos, pos2)
+    for bad in ["not json", json.dumps({"joints": joints}), json.dumps({"t": 0, "positions": [[0, 0]]}),
+                json.dumps({"t": 0, "joints": {"root": [0, 0, 0]}})]:
+        with pytest.raises(ValueError):
+            parse_frame(bad)
+
+
+def _line(t, joints):
+    return json.dumps({"t": t, "positions": joints.tolist()})
+
+
+def test_hostile_stream_is_survived_and_reported():
+    from crossloco.checkpoint import load_policy
+    from crossloco.config import override
+    from crossloco.env import AliengoEnv
+
+    cfg, policy, _ = load_policy(SHIPPED)
+    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    ctl = DriveController(policy, env, FeatureStream(OFFSETS, stale_s=0.2))
+    clip = make_clip(rigid_motion(200, 50.0, lambda t: 0.0, lambda t: np.array([0.8 * t, 0.0, 0.0])))
+    lines = []
+    for k in range(200):
+        t = k / 50.0
+        if 50 <= k < 100:
+            continue  # a 1 s outage
+        lines.append(_line(t, clip.canonical[k]))
+        if k == 20:
+            lines.append("{garbage")
+            lines.append(_line(t + 0.01, np.full((15, 3), np.nan)))
+        if k == 30:
+            lines.append(_line(t - 0.1, clip.canonical[k]))  # late, out of order
+    out = []
+    stats = replay(ctl, lines, emit=out.append)
+    assert stats.malformed == 1 and stats.nonfinite == 1 and stats.out_of_order == 1 and stats.frames == 150
+    assert all(np.isfinite(c["q_target"]).all() for c in out)
+    held = [c["t"] for c in out if c["held"]]
+    # the outage starts at 0.98 s (last frame) and lasts until 2.0 s; after stale_s = 0.2 commands are held
+    assert len(held) == pytest.approx(40, abs=2) and min(held) == pytest.approx(1.2, abs=0.03) and max(held) < 2.0
+    held_cmds = [c["q_target"] for c in out if c["held"]]
+    assert all(c == held_cmds[0] for c in held_cmds)  # the last good command, unchanged
+    assert len(out) == pytest.approx(199, abs=1)  # one command per 20 ms over 3.98 s
+
+
+def test_cli_drive_scripted_and_bad_source(tmp_path):
+    out = tmp_path / "cmd.jsonl"
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,1.0,0", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    cmds = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(cmds) == pytest.approx(50, abs=1) and all(len(c["q_target"]) == 12 for c in cmds)
+    assert "0 steps held" in r.output
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "tcp:nowhere"])
+    assert r.exit_code != 0 and "unknown source" in r.output
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,x"])
+    assert r.exit_code != 0 and "SECONDS,SPEED,TURN" in r.output
+
+
+def test_cli_drive_from_a_humanml3d_file(tmp_path):
+    """Text-to-motion output (HumanML3D joint positions) drives the robot: here a file made from a synthetic clip."""
+    from crossloco.humanml3d import humanml3d_from_bvh, write_humanml3d
+
+    npy = write_humanml3d(humanml3d_from_bvh(Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"),
+                          tmp_path / "walk.npy")
+    out = tmp_path / "cmd.jsonl"
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", f"humanml3d:{npy}", "--seconds", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    cmds = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(cmds) == 50 and not any(c["held"] for c in cmds)
