@@ -1,15 +1,219 @@
-"""``crossloco export usd`` and ``crossloco export video`` (being written)."""
+"""``crossloco export usd`` (animated USD stages) and ``crossloco export video`` (side-by-side previews).
+
+Both roll the trained policy out deterministically (mean action) in one CPU env on a clip from its first
+frame (:func:`crossloco.rollout.record`), until the clip ends, ``--seconds`` pass or the robot falls.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
 
 import click
 
+_POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
+_MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
+                        help="BVH file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
+_DEVICE = click.option("--device", default="cpu", show_default=True, help="Warp/torch device of the rollout.")
+
+
+def _clip_names(motions: Path | None) -> list[str]:
+    """Clip names of a motion set without building the env (a clip's name is its file's stem)."""
+    from crossloco.motion_library import default_motions, find_clips
+
+    try:
+        return [f.stem for f in find_clips(motions or default_motions())]
+    except FileNotFoundError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+def _check_clip(clip: str, names: list[str]) -> None:
+    if clip not in names:
+        raise click.ClickException(f"unknown clip {clip!r}; available: {', '.join(names)}")
+
+
+def _check_writable(folder: Path, what: Path) -> None:
+    """Fail now, before the rollout, when ``folder`` cannot take a new file (made if missing)."""
+    for parent in (folder, *folder.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise click.ClickException(f"cannot write {what}: {parent} is not a folder")
+            break
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise click.ClickException(f"cannot write {what}: {reason} ({folder})") from None
+
+
+def _runner(policy_path: Path, motions: Path | None, device: str):
+    from crossloco.checkpoint import CheckpointError
+    from crossloco.runner import Runner
+
+    if not policy_path.exists():
+        raise click.ClickException(f"{policy_path}: no such run folder, checkpoint or policy file")
+    try:
+        return Runner.from_policy(policy_path, num_envs=1, device=device, motions=motions, log=lambda *a: None)
+    except (CheckpointError, FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
+        raise click.ClickException(f"{policy_path}: {exc}") from None
+
+
+def _seconds(ctx, param, value):
+    if value is not None and not value > 0:
+        raise click.BadParameter("must be positive")
+    return value
+
+
+def _describe(rec) -> str:
+    mean = rec.rewards.mean(axis=0) if rec.num_frames else [float("nan")] * 5
+    return (f"{rec.num_frames} frames ({rec.duration:.2f} s), ended by {rec.termination}; "
+            f"mean reward {mean[0]:.3f} (cpd {mean[1]:.3f} root {mean[2]:.3f})")
+
 
 @click.command()
-def usd():
-    """Roll a policy out on a clip and write an animated USD stage. Not built yet (issue 6)."""
-    raise click.ClickException("`crossloco export usd` is not built yet (issue 6).")
+@_POLICY
+@click.option("--clip", default=None, help="Clip to play (its file name without .bvh). Required without --batch.")
+@_MOTIONS
+@click.option("--seconds", type=float, default=None, callback=_seconds,
+              help="Record at most this long [s]. Default: until the clip ends (or the robot falls).")
+@click.option("--out", type=click.Path(path_type=Path), required=True,
+              help="Output .usda/.usdc/.usd file; with --batch, the folder for one file per clip.")
+@click.option("--format", "fmt", type=click.Choice(["usda", "usdc"]), default=None,
+              help="USD encoding. Default: from --out's suffix (.usd: usdc); with --batch: usda.")
+@click.option("--batch", is_flag=True, help="Export every clip of the motion set into the --out folder.")
+@click.option("--human-offset", type=float, nargs=3, default=(0.0, 1.0, 0.0), show_default=True,
+              metavar="X Y Z", help="Where the human skeleton stands relative to the robot [m].")
+@click.option("--absolute-asset", is_flag=True,
+              help="Reference the robot asset by its absolute path (default: relative to the output file).")
+@_DEVICE
+def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device):
+    """Roll a policy out on a clip and write an animated USD stage.
+
+    \b
+    The stage (Z up, metres, 50 time codes per second, one per policy step) holds
+      /World/Robot   the Aliengo asset (referenced), each body's pose time-sampled,
+                     joint angles, actions and reward terms as crossloco:* attributes
+      /World/Human   the human skeleton (spheres + bone curves), offset by --human-offset
+    and a sidecar <out>.npz with every recorded array (crossloco.rollout.Recording.load_npz).
+
+    \b
+    Examples:
+      crossloco export usd runs/walk --clip walk --out walk.usda
+      crossloco export usd data/checkpoints/crossloco_synthetic.pt --batch --out usd/ --format usdc
+    """
+    from crossloco.rollout import record
+    from crossloco.usd_export import _format_for, write_usd
+
+    names = _clip_names(motions)
+    if batch:
+        if clip is not None:
+            raise click.UsageError("--clip and --batch exclude each other")
+        if out.suffix.lower() in (".usda", ".usdc", ".usd"):
+            raise click.UsageError(f"with --batch, --out is a folder (got {out})")
+        fmt = fmt or "usda"
+        jobs = [(c, out / f"{c}.{fmt}") for c in names]
+        _check_writable(out, out)
+    else:
+        if clip is None:
+            raise click.UsageError("give --clip NAME (or --batch for every clip)")
+        _check_clip(clip, names)
+        try:
+            fmt = _format_for(out, fmt)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--out/--format") from None
+        if out.is_dir():
+            raise click.ClickException(f"cannot write {out}: it is a folder")
+        jobs = [(clip, out)]
+        _check_writable(out.parent if str(out.parent) else Path("."), out)
+
+    t0 = time.time()
+    runner = _runner(policy_path, motions, device)
+    if batch:
+        click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
+    for k, (name, path) in enumerate(jobs, 1):
+        t1 = time.time()
+        rec = record(runner, name, seconds)
+        if rec.num_frames == 0:
+            msg = f"{name}: the robot terminated ({rec.termination}) on the first step, nothing to export"
+            if not batch:
+                raise click.ClickException(msg)
+            click.echo(f"[{k}/{len(jobs)}] {msg}")
+            continue
+        t2 = time.time()
+        try:
+            write_usd(rec, path, human_offset=human_offset, fmt=fmt, relative_asset=not absolute_asset)
+        except (OSError, ValueError) as exc:
+            raise click.ClickException(f"cannot write {path}: {exc}") from None
+        t3 = time.time()
+        prefix = f"[{k}/{len(jobs)}] " if batch else ""
+        click.echo(f"{prefix}wrote {path} (+ {path.with_suffix('.npz').name}): {name}, {_describe(rec)}; "
+                   f"rollout {t2 - t1:.1f} s, USD {t3 - t2:.2f} s")
+    if batch:
+        click.echo(f"done: {len(jobs)} clips in {time.time() - t0:.1f} s")
 
 
 @click.command()
-def video():
-    """Render the human and the robot side by side. Not built yet (issue 6)."""
-    raise click.ClickException("`crossloco export video` is not built yet (issue 6).")
+@_POLICY
+@click.option("--clip", required=True, help="Clip to play (its file name without .bvh).")
+@_MOTIONS
+@click.option("--seconds", type=float, default=6.0, show_default=True, callback=_seconds,
+              help="Render at most this long [s] (less if the clip ends or the robot falls).")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output .gif or .mp4 (mp4 needs ffmpeg).")
+@click.option("--fps", "out_fps", type=float, default=25.0, show_default=True,
+              help="Frames per second of the video (the rollout runs at 50 Hz).")
+@click.option("--panel-px", type=int, default=400, show_default=True, help="Width and height of each panel [px].")
+@_DEVICE
+def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device):
+    """Render the human and the robot side by side (headless, GIF or MP4).
+
+    Left: the human clip, anchored like the robot's reference (starts at the origin facing +x).
+    Right: the robot as a stick figure of its body frames (trunk, hips, thighs, calves, feet).
+
+    \b
+    Example:
+      crossloco export video data/checkpoints/crossloco_synthetic.pt --clip walk --seconds 4 --out walk.gif
+    """
+    from crossloco.render import FORMATS, Skeleton, render
+    from crossloco.rollout import record, robot_skeleton
+    from crossloco.usd_export import set_default_mode
+
+    if out.suffix.lower() not in FORMATS:
+        raise click.BadParameter(f"{out}: use one of {', '.join(FORMATS)}", param_hint="--out")
+    if not out_fps > 0:
+        raise click.BadParameter("must be positive", param_hint="--fps")
+    if panel_px < 64:
+        raise click.BadParameter("must be at least 64", param_hint="--panel-px")
+    names = _clip_names(motions)
+    _check_clip(clip, names)
+    if out.is_dir():
+        raise click.ClickException(f"cannot write {out}: it is a folder")
+    _check_writable(out.parent if str(out.parent) else Path("."), out)
+
+    t0 = time.time()
+    runner = _runner(policy_path, motions, device)
+    t1 = time.time()
+    rec = record(runner, clip, seconds)
+    t2 = time.time()
+    if rec.num_frames == 0:
+        raise click.ClickException(f"{clip}: the robot terminated ({rec.termination}) on the first step, nothing to render")
+    pos, parents, bnames = robot_skeleton(rec)
+    feet = [k for k, n in enumerate(bnames) if n.endswith("_foot")]
+    human = Skeleton(rec.human_pos, rec.human_parents, label="human", color="tab:blue", root=0,
+                     markers=rec.human_markers)
+    robot = Skeleton(pos, parents, label="robot (policy)", color="tab:orange", root=0, markers=feet,
+                     line_width=3.5, joint_size=4.0)
+    title = f"{rec.clip}: human reference | Aliengo policy"
+    try:
+        render([human, robot], out, fps=rec.fps, layout="side_by_side", title=title, out_fps=out_fps,
+               size_px=(2 * panel_px, panel_px + 40))
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise click.ClickException(f"cannot write {out}: {exc}") from None
+    t3 = time.time()
+    set_default_mode(out)
+    size = os.path.getsize(out)
+    click.echo(f"wrote {out} ({size / 1024:.0f} KiB): {clip}, {_describe(rec)}; "
+               f"env {t1 - t0:.1f} s, rollout {t2 - t1:.1f} s, render {t3 - t2:.1f} s")
