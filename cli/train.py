@@ -33,9 +33,10 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
-              type=click.Choice(["crossloco", "task-only", "r2h-only"]),
+              type=click.Choice(["crossloco", "task-only", "r2h-only", "deepmimic"]),
               help="crossloco: the paper's method; task-only: no correspondence reward (w_cpd = 0); "
-                   "r2h-only: r_cpd without the cycle term.")
+                   "r2h-only: r_cpd without the cycle term; deepmimic: the baseline, tracking an engineered "
+                   "retargeting (crossloco/retarget.py).")
 @click.option("--motions", default=None, metavar="PATH",
               help="BVH file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
 @click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")

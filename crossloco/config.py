@@ -50,6 +50,7 @@ class RewardConfig:
     w_root: float = 1.0
     w_tor: float = 1e-4
     w_lim: float = 5.0
+    w_imitation: float = 0.0  # the DeepMimic baseline's tracking reward (preset "deepmimic"; ImitationConfig)
     torque_squared: bool = False  # False: the paper's -||tau||; True: legged_gym's -||tau||^2
     soft_limits: bool = False  # False: the paper's -sum 1[q outside limits]; True: legged_gym's distance
     soft_limit_ratio: float = 0.9  # soft limits = midpoint +- ratio * half range (legged_gym)
@@ -57,6 +58,29 @@ class RewardConfig:
     @property
     def weights(self) -> tuple[float, float, float, float]:
         return (self.w_cpd, self.w_root, self.w_tor, self.w_lim)
+
+
+@dataclass
+class ImitationConfig:
+    """DeepMimic-style tracking of the retargeted reference (crossloco/retarget.py): each term exp(-k * error).
+
+    Weights and scales are those of Peng et al., "Learning Agile Robotic Locomotion Skills by Imitating
+    Animals" (RSS 2020, Sec. V-A), DeepMimic adapted to a quadruped (Laikago): pose 0.5 exp(-5 sum dq^2),
+    joint velocity 0.05 exp(-0.1 sum dqd^2), end-effector 0.2 exp(-40 sum |dp_foot|^2), root pose
+    0.15 exp(-20 |dp_root|^2 - 10 |dtheta_root|^2), root velocity 0.1 exp(-2 |dv_root|^2).
+    """
+
+    w_pose: float = 0.5
+    w_velocity: float = 0.05
+    w_end_effector: float = 0.2
+    w_root_pose: float = 0.15
+    w_root_velocity: float = 0.1
+    k_pose: float = 5.0
+    k_velocity: float = 0.1
+    k_end_effector: float = 40.0
+    k_root_position: float = 20.0
+    k_root_rotation: float = 10.0
+    k_root_velocity: float = 2.0
 
 
 @dataclass
@@ -82,6 +106,7 @@ class EnvConfig:
     use_cuda_graph: bool = True  # capture the step on CUDA devices
     solver: SolverConfig = field(default_factory=SolverConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
 
     @property
     def policy_dt(self) -> float:
@@ -125,6 +150,7 @@ class MotionConfig:
     min_remaining_s: float = 1.0  # episodes never start in a clip's last second
     # Gaussian low-pass of the root trajectory the robot tracks [s] (std); 0 tracks the raw pelvis, which
     # sways and yaws at every human step (HumanClip.trajectory)
+    retarget: bool = False  # also build the DeepMimic baseline's robot reference per clip (crossloco/retarget.py)
     root_smoothing_s: float = 0.4  # attenuates a 1 Hz (stride) sway 25x: exp(-2 pi^2 f^2 sigma^2)
     cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
 

@@ -158,6 +158,14 @@ class MotionLibrary:
             self.clip_len = wp.array(lengths, dtype=int)
             self.clip_scale = wp.array(self.clip_scale_np, dtype=float)
             self.offsets = wp.array(self.offsets_frames, dtype=float)
+        self.ref_table = None  # the DeepMimic baseline's robot reference, (total frames, 37), if cfg.retarget
+        if self.cfg.retarget:
+            from .retarget import retarget
+
+            ref = np.concatenate([retarget(c, s, self.cfg.robot_base_height, smoothing_s=self.cfg.root_smoothing_s)
+                                  for c, s in zip(clips, self.clip_scale_np)])
+            self.ref_table = torch.as_tensor(ref, device=self.torch_device)
+            self.clip_start_t = torch.as_tensor(self.clip_start_np, device=self.torch_device)
         self.x_h_dim = FRAME_DIM * len(self.offsets_frames)
         self.num_envs = 0
 
@@ -238,6 +246,14 @@ class MotionLibrary:
             [self.root_ref_wp, self.p_h_wp],
         )
         return self.root_ref, self.p_h
+
+    def imitation_reference(self, frames_ahead: int = 1) -> torch.Tensor:
+        """The retargeted robot reference (N, 37) ``frames_ahead`` frames on (held at the clip's end)."""
+        if self.ref_table is None:
+            raise RuntimeError("the motion library was built without retarget=True (MotionConfig.retarget)")
+        clip = self.clip_t.long()
+        frame = torch.minimum(self.frame_t.long() + frames_ahead, self.clip_len_t[clip].long() - 1)
+        return self.ref_table[self.clip_start_t[clip] + frame]
 
     def state_dict(self) -> dict:
         return {"clip": self.clip_t.cpu(), "frame": self.frame_t.cpu(), "anchor": self.anchor_t.cpu(),

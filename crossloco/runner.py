@@ -45,6 +45,10 @@ PRESETS: dict[str, dict] = {
     "crossloco": {},
     "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
     "r2h-only": {"mapper__cpd_mode": "r2h-only"},
+    # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
+    # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR
+    "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
+                  "motion__retarget": True},
 }
 
 METRICS = (
@@ -112,6 +116,16 @@ class Runner:
         self.pairs_h = torch.zeros(T, n, 23, device=self.device)  # (p_h, p_r) of the iteration, for L_r2r
         self.pairs_r = torch.zeros(T, n, 17, device=self.device)
         self.env.correspondence = self._correspondence
+        self.imitation = cfg.env.reward.w_imitation != 0.0
+        if self.imitation:
+            ic = cfg.env.imitation
+            f = lambda *v: torch.tensor(v, dtype=torch.float32, device=self.device)  # noqa: E731
+            self._imit_w = f(ic.w_pose, ic.w_velocity, ic.w_end_effector, ic.w_root_pose, ic.w_root_velocity)
+            self._imit_k = f(ic.k_pose, ic.k_velocity, ic.k_end_effector, ic.k_root_position, ic.k_root_rotation,
+                             ic.k_root_velocity)
+            self.r_imit = torch.zeros(n, device=self.device)
+            self.imit_terms = torch.zeros(n, 5, device=self.device)
+            self._imit_nonfinite = torch.zeros(n, dtype=torch.int32, device=self.device)
         self._p_h_next = None
         self._step = 0
         self.iteration = 0
@@ -145,7 +159,24 @@ class Runner:
         before any reset overwrites p_r."""
         self.pairs_h[self._step].copy_(self._p_h_next)
         self.pairs_r[self._step].copy_(p_r)
+        if self.imitation:  # the baseline's tracking reward needs the pre-reset state too
+            self._imitation_reward()
         return self.mappers.correspondence_reward(self._p_h_next, p_r, self.cfg.mapper.cpd_mode)
+
+    def _imitation_reward(self) -> None:
+        import warp as wp
+
+        from crossloco.kernels import imitation as imit_k
+
+        from .interop import launch_on_torch_stream
+
+        t = wp.from_torch
+        launch_on_torch_stream(
+            imit_k.imitation_reward, self.env.num_envs, self.env.device,
+            [t(self.env.obs["s_r"]), t(self.env.obs["root"]), t(self.env.root_reference),
+             t(self.motion.imitation_reference(1).contiguous()), t(self._imit_w), t(self._imit_k)],
+            [t(self.r_imit), t(self.imit_terms), t(self._imit_nonfinite)],
+        )
 
     def step(self, actions: torch.Tensor):
         """One policy step (N, 12): the motion library's targets for the step's end, the env step (whose
@@ -154,6 +185,8 @@ class Runner:
         root_ref, self._p_h_next = self.motion.reference(1)
         self.env.root_reference.copy_(root_ref)
         _, rewards, dones, info = self.env.step(actions)
+        if self.imitation:  # r = env terms (r_cpd, r_root weighted 0 in the preset) + w_imitation r_imit
+            rewards = {**rewards, "r_imit": self.r_imit, "total": rewards["total"] + self.cfg.env.reward.w_imitation * self.r_imit}
         self.motion.advance(dones)
         self._sync_episode_limits(dones)
         return self.observations(), rewards, dones, info

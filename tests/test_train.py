@@ -58,7 +58,7 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 
 
 def test_presets():
-    assert set(PRESETS) == {"crossloco", "task-only", "r2h-only"}
+    assert set(PRESETS) == {"crossloco", "task-only", "r2h-only", "deepmimic"}
     assert make_config("task-only").env.reward.w_cpd == 0.0
     assert make_config("r2h-only").mapper.cpd_mode == "r2h-only"
     assert make_config("crossloco").env.reward.weights == (1.0, 1.0, 1e-4, 5.0)

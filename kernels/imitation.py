@@ -1,0 +1,90 @@
+"""The DeepMimic baseline's tracking reward as a Warp kernel (weights and scales: crossloco.config.ImitationConfig).
+
+Per env, against the retargeted reference row ``ref`` (37) = [q (12), qd (12), feet (4 x 3) relative to the
+base, base height (1)] of the step's end (crossloco/retarget.py):
+
+    r_pose = exp(-k_p sum_j (q_j - q^_j)^2)                    q, qd from s_r[5:17], s_r[23:35]
+    r_vel  = exp(-k_v sum_j (qd_j - qd^_j)^2)
+    r_ee   = exp(-k_e sum_feet |p_f - p^_f|^2)                 p_f: leg FK of q, trunk frame
+    r_rp   = exp(-k_rp (|xy - xy^|^2 + (z - z^)^2) - k_rr (dheading^2 + tilt^2))
+    r_rv   = exp(-k_rv |v_xy - v^_xy|^2)
+    r_imit = w_p r_pose + w_v r_vel + w_e r_ee + w_rp r_rp + w_rv r_rv
+
+The planar root target is the env's s̄_root (``root_ref``), so both methods chase the same path. A non-finite
+result is written as 0 and flagged (the env detects and resets the non-finite state itself).
+"""
+
+import warp as wp
+
+HIP_X = wp.constant(0.2407)
+HIP_Y = wp.constant(0.051)
+THIGH_Y = wp.constant(0.0868)
+L_LEG = wp.constant(0.25)
+
+
+@wp.func
+def foot_in_trunk(leg: int, h: float, t: float, c: float) -> wp.vec3:
+    """Foot centre of leg 0..3 (FR, FL, RR, RL) in the trunk frame: crossloco.retarget.leg_fk."""
+    sx = float(1.0)
+    if leg >= 2:
+        sx = -1.0
+    sy = float(-1.0)
+    if leg == 1 or leg == 3:
+        sy = 1.0
+    x = -L_LEG * wp.sin(t) - L_LEG * wp.sin(t + c)
+    z = -L_LEG * wp.cos(t) - L_LEG * wp.cos(t + c)
+    y = sy * THIGH_Y
+    return wp.vec3(sx * HIP_X + x, sy * HIP_Y + wp.cos(h) * y - wp.sin(h) * z, wp.sin(h) * y + wp.cos(h) * z)
+
+
+@wp.kernel
+def imitation_reward(
+    s_r: wp.array2d(dtype=float),
+    root: wp.array2d(dtype=float),
+    root_ref: wp.array2d(dtype=float),
+    ref: wp.array2d(dtype=float),
+    weights: wp.array(dtype=float),
+    scales: wp.array(dtype=float),
+    r_imit: wp.array(dtype=float),
+    terms: wp.array2d(dtype=float),
+    nonfinite: wp.array(dtype=wp.int32),
+):
+    """``weights`` (5) = pose, velocity, end-effector, root pose, root velocity; ``scales`` (6) = k_p, k_v, k_e,
+    k_root_position, k_root_rotation, k_root_velocity. Launch dim N."""
+    i = wp.tid()
+    e_q = float(0.0)
+    e_qd = float(0.0)
+    for j in range(12):
+        dq = s_r[i, 5 + j] - ref[i, j]
+        dqd = s_r[i, 23 + j] - ref[i, 12 + j]
+        e_q += dq * dq
+        e_qd += dqd * dqd
+    e_ee = float(0.0)
+    for leg in range(4):
+        p = foot_in_trunk(leg, s_r[i, 5 + 3 * leg], s_r[i, 6 + 3 * leg], s_r[i, 7 + 3 * leg])
+        d = p - wp.vec3(ref[i, 24 + 3 * leg], ref[i, 25 + 3 * leg], ref[i, 26 + 3 * leg])
+        e_ee += wp.dot(d, d)
+    dx = root[i, 0] - root_ref[i, 0]
+    dy = root[i, 1] - root_ref[i, 1]
+    dz = s_r[i, 0] - ref[i, 36]
+    dpsi = wp.atan2(wp.sin(root[i, 4] - root_ref[i, 4]), wp.cos(root[i, 4] - root_ref[i, 4]))
+    # tilt: the heading-free root quaternion's vector part (xyzw at s_r[1:5]) is sin(angle / 2) * axis
+    tilt2 = 4.0 * (s_r[i, 1] * s_r[i, 1] + s_r[i, 2] * s_r[i, 2] + s_r[i, 3] * s_r[i, 3])
+    dvx = root[i, 2] - root_ref[i, 2]
+    dvy = root[i, 3] - root_ref[i, 3]
+    t0 = wp.exp(-scales[0] * e_q)
+    t1 = wp.exp(-scales[1] * e_qd)
+    t2 = wp.exp(-scales[2] * e_ee)
+    t3 = wp.exp(-scales[3] * (dx * dx + dy * dy + dz * dz) - scales[4] * (dpsi * dpsi + tilt2))
+    t4 = wp.exp(-scales[5] * (dvx * dvx + dvy * dvy))
+    total = weights[0] * t0 + weights[1] * t1 + weights[2] * t2 + weights[3] * t3 + weights[4] * t4
+    terms[i, 0] = t0
+    terms[i, 1] = t1
+    terms[i, 2] = t2
+    terms[i, 3] = t3
+    terms[i, 4] = t4
+    if wp.isfinite(total):
+        r_imit[i] = total
+    else:
+        r_imit[i] = 0.0
+        nonfinite[i] = 1

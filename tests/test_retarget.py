@@ -1,0 +1,134 @@
+"""The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait pattern, the tracking reward."""
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from crossloco.kernels import imitation as imit_k
+from crossloco.retarget import FOOT_RADIUS, HIP_POS, L_CALF, L_THIGH, THIGH_OFFSET, leg_fk, leg_ik, nominal_feet, retarget
+from crossloco.runner import Runner, make_config
+from crossloco.urdf import load_aliengo
+from tests.test_motion import CANONICAL, make_clip, rigid_motion
+
+
+def test_leg_geometry_is_the_urdfs(urdf_path):
+    desc = load_aliengo(urdf_path)
+    joints = {j.name: j for j in desc.joints}
+    for k, leg in enumerate(("FR", "FL", "RR", "RL")):
+        hip, thigh, calf = (joints[f"{leg}_{kind}_joint"] for kind in ("hip", "thigh", "calf"))
+        np.testing.assert_allclose(hip.frame.p, HIP_POS[k], atol=1e-9)
+        np.testing.assert_allclose(thigh.frame.p, [0, THIGH_OFFSET[k], 0], atol=1e-9)
+        np.testing.assert_allclose(calf.frame.p, [0, 0, -L_THIGH], atol=1e-9)
+        np.testing.assert_allclose([hip.axis, thigh.axis, calf.axis], [[1, 0, 0], [0, 1, 0], [0, 1, 0]], atol=1e-12)
+
+
+def test_ik_inverts_fk_and_clamps_unreachable_targets():
+    rng = np.random.default_rng(0)
+    for leg in range(4):
+        q = np.stack([rng.uniform(-0.6, 0.6, 500), rng.uniform(-0.5, 1.8, 500), rng.uniform(-2.6, -0.4, 500)], 1)
+        p = leg_fk(q, leg)
+        np.testing.assert_allclose(leg_fk(leg_ik(p, leg), leg), p, atol=1e-9)  # every reachable foot is reached
+        below = L_THIGH * np.cos(q[:, 1]) + L_CALF * np.cos(q[:, 1] + q[:, 2]) > 0  # foot below the hip: one solution
+        assert below.mean() > 0.8
+        np.testing.assert_allclose(leg_ik(p[below], leg), q[below], atol=1e-9)
+        far = HIP_POS[leg] + np.array([0.0, 0.0, -2.0])  # 2 m below the hip: out of reach
+        q_far = leg_ik(far, leg)
+        assert np.isfinite(q_far).all() and abs(q_far[2]) < 1e-2  # a straight leg pointing at it
+    # the default pose puts the feet 0.405 m below the hips, under them
+    feet = nominal_feet()
+    np.testing.assert_allclose(feet[:, 2], -(L_THIGH * np.cos(0.6) + L_CALF * np.cos(0.6 - 1.25)), atol=1e-12)
+
+
+def test_fk_kernel_matches_numpy():
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-1, 1, (64, 12)).astype(np.float32)
+    s_r = np.zeros((64, 47), np.float32)
+    s_r[:, 5:17] = q
+    ref = np.zeros((64, 37), np.float32)
+    ref[:, :12] = q
+    feet = np.stack([leg_fk(q[:, 3 * k : 3 * k + 3].astype(np.float64), k) for k in range(4)], 1)
+    ref[:, 24:36] = feet.reshape(64, 12)
+    ref[:, 36] = s_r[:, 0] = 0.4
+    s_r[:, 4] = 1.0  # upright
+    out = _imitation(s_r, np.zeros((64, 5), np.float32), np.zeros((64, 5), np.float32), ref)
+    np.testing.assert_allclose(out[1][:, 2], 1.0, atol=1e-5)  # feet from the kernel's FK = NumPy's FK
+    np.testing.assert_allclose(out[0], 1.0, atol=1e-5)  # perfect tracking: the weights sum to 1
+
+
+def _imitation(s_r, root, root_ref, ref, cfg=None):
+    from crossloco.config import ImitationConfig
+
+    c = cfg or ImitationConfig()
+    n = len(s_r)
+    w = wp.array([c.w_pose, c.w_velocity, c.w_end_effector, c.w_root_pose, c.w_root_velocity], dtype=float)
+    k = wp.array([c.k_pose, c.k_velocity, c.k_end_effector, c.k_root_position, c.k_root_rotation, c.k_root_velocity], dtype=float)
+    r, terms, bad = wp.zeros(n, dtype=float), wp.zeros((n, 5), dtype=float), wp.zeros(n, dtype=wp.int32)
+    wp.launch(imit_k.imitation_reward, dim=n, inputs=[wp.array(s_r), wp.array(root), wp.array(root_ref), wp.array(ref), w, k],
+              outputs=[r, terms, bad], device="cpu")
+    return r.numpy(), terms.numpy(), bad.numpy()
+
+
+def test_tracking_reward_matches_the_formula():
+    from crossloco.config import ImitationConfig
+
+    c = ImitationConfig()
+    rng = np.random.default_rng(2)
+    n = 32
+    s_r = rng.normal(0, 0.3, (n, 47)).astype(np.float32)
+    root, root_ref = rng.normal(0, 0.3, (n, 5)).astype(np.float32), rng.normal(0, 0.3, (n, 5)).astype(np.float32)
+    ref = rng.normal(0, 0.3, (n, 37)).astype(np.float32)
+    r, terms, bad = _imitation(s_r, root, root_ref, ref)
+    s, rt, rr, f = (a.astype(np.float64) for a in (s_r, root, root_ref, ref))
+    feet = np.stack([leg_fk(s[:, 5 + 3 * k : 8 + 3 * k], k) for k in range(4)], 1).reshape(n, 12)
+    dpsi = np.arctan2(np.sin(rt[:, 4] - rr[:, 4]), np.cos(rt[:, 4] - rr[:, 4]))
+    expected = np.stack([
+        np.exp(-c.k_pose * ((s[:, 5:17] - f[:, :12]) ** 2).sum(1)),
+        np.exp(-c.k_velocity * ((s[:, 23:35] - f[:, 12:24]) ** 2).sum(1)),
+        np.exp(-c.k_end_effector * ((feet - f[:, 24:36]) ** 2).sum(1)),
+        np.exp(-c.k_root_position * ((rt[:, :2] - rr[:, :2]) ** 2).sum(1) + -c.k_root_position * (s[:, 0] - f[:, 36]) ** 2
+               - c.k_root_rotation * (dpsi**2 + 4 * (s[:, 1:4] ** 2).sum(1))),
+        np.exp(-c.k_root_velocity * ((rt[:, 2:4] - rr[:, 2:4]) ** 2).sum(1)),
+    ], 1)  # fmt: skip
+    np.testing.assert_allclose(terms, expected, rtol=2e-4, atol=1e-6)
+    w = np.array([c.w_pose, c.w_velocity, c.w_end_effector, c.w_root_pose, c.w_root_velocity])
+    np.testing.assert_allclose(r, expected @ w, rtol=2e-4, atol=1e-6)
+    assert not bad.any()
+
+
+def test_retargeting_follows_the_diagonal_gait():
+    rate = 50.0
+    T = 100
+    c = rigid_motion(T, rate, lambda t: 0.0, lambda t: np.zeros(3))
+    lf = CANONICAL.index("left_foot")
+    lift = 0.1 * np.clip(np.sin(2 * np.pi * np.arange(T) / rate), 0, None)  # the left foot steps up and down
+    c[:, lf, 2] += lift
+    c[:, lf, 0] += 0.5 * lift  # and forward while it is up
+    clip = make_clip(c)
+    scale = 0.42 / clip.standing_hip_height
+    ref = retarget(clip, scale)
+    assert ref.shape == (T, 37) and np.isfinite(ref).all()
+    feet = ref[:, 24:36].reshape(T, 4, 3)
+    # FL and RR (driven by the left foot) rise by the scaled lift; FR and RL stay down
+    for leg in (1, 2):
+        np.testing.assert_allclose(feet[:, leg, 2] - feet[0, leg, 2], scale * lift, atol=2e-3)
+        np.testing.assert_allclose(feet[:, leg, 0] - feet[0, leg, 0], scale * 0.5 * lift, atol=2e-3)
+    for leg in (0, 3):
+        np.testing.assert_allclose(feet[:, leg, 2], feet[0, leg, 2], atol=1e-6)
+    # standing feet touch the ground: base height minus foot height = foot radius
+    np.testing.assert_allclose(ref[0, 36] + feet[0, 0, 2], FOOT_RADIUS, atol=1e-5)
+    # the joint angles put the feet there (FK of the reference angles)
+    q = ref[:, :12].astype(np.float64)
+    for leg in range(4):
+        np.testing.assert_allclose(leg_fk(q[:, 3 * leg : 3 * leg + 3], leg), feet[:, leg], atol=1e-5)
+
+
+def test_deepmimic_preset_runs(tmp_path):
+    cfg = make_config("deepmimic", env__num_envs=4, network__actor_hidden=(32, 32), network__critic_hidden=(32, 32),
+                      network__mapper_hidden=(32, 32))
+    assert cfg.env.reward.w_cpd == 0 and cfg.env.reward.w_root == 0 and cfg.motion.retarget
+    runner = Runner(cfg, tmp_path, log=lambda s: None)
+    row = runner.learn(1)
+    obs, rewards, *_ = runner.step(torch.zeros(4, 12))
+    assert "r_imit" in rewards and bool(((rewards["r_imit"] >= 0) & (rewards["r_imit"] <= 1)).all())
+    assert 0 <= row["acr"] <= 1  # the mappers are co-trained, so ACR is measured
