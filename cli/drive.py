@@ -96,7 +96,9 @@ arrives for --stale seconds the last command is held. Sources:
 @click.option("--out", type=click.Path(path_type=Path, allow_dash=True), default=Path("-"), show_default=True,
               help="Where the JSON lines go (- for stdout).")
 @click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
-def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map):
+@click.option("--record", "record", type=click.Path(path_type=Path), default=None,
+              help="Also write the live simulation as an animated USD stage (.usda/.usdc, + .npz sidecar) at the end.")
+def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record):
     from crossloco import drive as D
     from crossloco.checkpoint import CheckpointError, load_policy
     from crossloco.config import override
@@ -112,7 +114,10 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map):
         raise click.ClickException(str(exc)) from None
     poll = None if frames is not None else _live_poll(source)
     env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
-    controller = D.DriveController(policy, env, D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale))
+    if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
+        raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
+    controller = D.DriveController(policy, env, D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale),
+                                   record=record is not None)
     sink = sys.stdout if str(out) == "-" else open(out, "w")
     emit = lambda cmd: print(json.dumps(cmd), file=sink, flush=True)  # noqa: E731
     try:
@@ -125,5 +130,12 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map):
     finally:
         if sink is not sys.stdout:
             sink.close()
+    if record is not None:
+        from crossloco.usd_export import write_usd
+
+        try:
+            click.echo(f"wrote {write_usd(D.recording(controller, Path(str(source)).stem or 'drive'), record)}", err=True)
+        except (ValueError, OSError) as exc:
+            raise click.ClickException(f"{record}: {exc}") from None
     click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
                f"{stats.out_of_order} out of order; {stats.held_steps} steps held", err=True)

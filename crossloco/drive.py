@@ -39,7 +39,7 @@ from .human import FRAME_DIM, P_H_DIM, angular_velocity, human_pose, pelvis_fram
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
 
-__all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features"]
+__all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
@@ -157,6 +157,7 @@ class DriveController:
     env: object  # AliengoEnv with one env (s_r source, and the live simulation)
     stream: FeatureStream
     last_action: torch.Tensor = field(default=None)
+    record: bool = False  # keep every step's robot and human pose for :meth:`recording` (USD export)
 
     def __post_init__(self):
         cfg = self.env.cfg
@@ -165,6 +166,7 @@ class DriveController:
         if self.last_action is None:
             self.last_action = torch.zeros(1, 12)
         self.env.reset()
+        self._frames: list[tuple] = []
 
     def step(self, now: float) -> dict:
         """One control step at stream time ``now``: a fresh command, or the last one held if the stream is stale."""
@@ -183,11 +185,49 @@ class DriveController:
                 held, action = True, self.last_action
                 self.stream.stats.held_steps += 1
             self.last_action = action.clone()
-        self.env.step(action)
+        _, rewards, _, _ = self.env.step(action)
+        if self.record and self.stream.frames:
+            import warp as wp
+
+            nb = self.env.bodies_per_env
+            bq = wp.to_torch(self.env.state_0.body_q)[:nb].double().numpy().copy()
+            r = [float(rewards[k][0]) for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]
+            self._frames.append((bq, self.env.obs["s_r"][0, 5:17].double().numpy().copy(),
+                                 action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
         q = self.default_q + self.scale * action[0].clamp(-self.clip, self.clip)
         s = self.stream.stats
         return {"t": round(now, 4), "q_target": [round(float(v), 5) for v in q], "action": [round(float(v), 5) for v in action[0]],
                 "held": held, "frames": s.frames, "dropped": s.dropped}
+
+
+CANONICAL_PARENTS = np.array([-1, 0, 1, 1, 3, 4, 1, 6, 7, 0, 9, 10, 0, 12, 13])  # the canonical joints as a stick figure
+
+
+def recording(controller: DriveController, name: str = "drive"):
+    """The controller's recorded steps as a :class:`crossloco.rollout.Recording` (for ``write_usd``): robot body
+    poses relative to the env origin, and the streamed human anchored at its first recorded frame."""
+    from .rollout import Recording, foot_offsets
+
+    if not controller._frames:
+        raise ValueError("nothing was recorded (DriveController(record=True) and at least one step with a frame)")
+    env = controller.env
+    nb = env.bodies_per_env
+    names = [label.rsplit("/", 1)[-1] for label in env.model.body_label[:nb]]
+    origin = env.env_origin.numpy()[0].astype(np.float64)
+    bq = np.stack([f[0] for f in controller._frames])
+    human = np.stack([f[4] for f in controller._frames])
+    R0 = pelvis_frame(human[:1].copy())[0]
+    yaw0 = yaw_matrix(-heading_of_matrix(R0))
+    human = (human - np.array([*human[0, 0, :2], 0.0])) @ yaw0.T
+    markers = [CANONICAL.index(k) for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
+    return Recording(
+        clip=name, fps=50.0, body_names=names, body_pos=bq[:, :, :3] - origin,
+        body_quat=bq[:, :, 3:7] / np.linalg.norm(bq[:, :, 3:7], axis=2, keepdims=True),
+        joint_angles=np.stack([f[1] for f in controller._frames]), actions=np.stack([f[2] for f in controller._frames]),
+        rewards=np.array([f[3] for f in controller._frames]), human_pos=human, human_parents=CANONICAL_PARENTS,
+        human_names=list(CANONICAL), termination="stream_end", human_markers=markers,
+        foot_offsets=foot_offsets(names, env.cfg.asset),
+    )  # fmt: skip
 
 
 def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None,

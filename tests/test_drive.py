@@ -114,3 +114,15 @@ def test_cli_drive_from_a_humanml3d_file(tmp_path):
     assert r.exit_code == 0, r.output
     cmds = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(cmds) == 50 and not any(c["held"] for c in cmds)
+
+
+def test_cli_drive_records_a_usd_stage(tmp_path):
+    from pxr import Usd
+
+    usda = tmp_path / "drive.usda"
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,0.8,0", "--out", str(tmp_path / "c.jsonl"),
+                                 "--record", str(usda)])
+    assert r.exit_code == 0, r.output
+    stage = Usd.Stage.Open(str(usda))
+    assert stage.GetTimeCodesPerSecond() == 50 and stage.GetEndTimeCode() >= 45
+    assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetPrimAtPath("/World/Human").IsValid()
