@@ -1,0 +1,90 @@
+"""``python -m benchmarks smoke``: every benchmark runs at a tiny size, writes its columns, and times correct code."""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import REPO
+
+REWARD_COLUMNS = ["kernel", "num_envs", "impl", "time_s", "time_min_s", "calls_per_repeat", "repeats", "bytes", "gbps",
+                  "frac_copy_bw", "ratio_vs_numpy", "check_against", "max_abs_diff", "match"]
+STEP_COLUMNS = ["num_envs", "build_s", "zero_sps", "random_sps", "physics_sps", "resets_per_step", "overflows", "ratio",
+                "zero_step_s", "random_step_s", "physics_step_s"]
+REWARD_KERNELS = {"root_tracking_reward", "torque_penalty", "joint_limit_penalty", "weighted_reward", "fused_reward", "compute_rewards"}
+OBS_KERNELS = {"robot_observations", "motion x_h features()", "motion reference(1)"}
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    # run as a user would, from the repo root: `benchmarks` is a plain folder, not an installed package
+    p = subprocess.run([sys.executable, "-m", "benchmarks", "smoke", "--device", "cpu", "--out", str(out)],
+                       cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return out, p.stdout
+
+
+def _load(out, name):
+    md = (out / f"smoke_{name}.md").read_text()
+    data = json.loads((out / f"smoke_{name}.json").read_text())
+    assert data["benchmark"] == name and data["rows"]
+    return md, data
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+@pytest.mark.parametrize("name,kernels", [("rewards", REWARD_KERNELS), ("observations", OBS_KERNELS)])
+def test_kernel_benchmarks_have_every_column_and_match(smoke, name, kernels):
+    out, stdout = smoke
+    md, data = _load(out, name)
+    assert "| kernel | envs |" in md and "| kernel | envs |" in stdout
+    rows = data["rows"]
+    assert {r["kernel"] for r in rows} == kernels
+    impls = {"warp", "torch", "numpy"} if name == "rewards" else {"warp", "numpy"}
+    for k in kernels:
+        assert impls <= {r["impl"] for r in rows if r["kernel"] == k}, k
+    for r in rows:
+        missing = [c for c in REWARD_COLUMNS if c not in r or r[c] is None]
+        assert not missing, (r["kernel"], r["impl"], missing)
+        for c in ("time_s", "time_min_s", "bytes", "gbps", "frac_copy_bw", "ratio_vs_numpy"):
+            assert _positive(r[c]), (r["kernel"], r["impl"], c, r[c])
+        assert r["num_envs"] == 256
+        # the timed implementations computed the same values as Warp (Warp's own row: as NumPy)
+        assert r["match"] is True and r["max_abs_diff"] <= 1e-3, (r["kernel"], r["impl"], r["max_abs_diff"])
+        assert r["check_against"] == ("numpy" if r["impl"] == "warp" else "warp")
+    assert data["meta"]["copy"]["copy_gbps"] > 0
+
+
+def test_step_benchmark_has_every_column(smoke):
+    out, _ = smoke
+    md, data = _load(out, "step")
+    assert "| envs | step, zero actions |" in md
+    for r in data["rows"]:
+        missing = [c for c in STEP_COLUMNS if c not in r or r[c] is None]
+        assert not missing, missing
+        for c in ("build_s", "zero_sps", "random_sps", "physics_sps", "zero_step_s", "random_step_s", "physics_step_s"):
+            assert _positive(r[c]), (c, r[c])
+        assert r["overflows"] == 0
+
+
+def test_comparison_catches_wrong_values():
+    """The check the benchmarks rely on flags a wrong result and treats headings modulo 2 pi."""
+    import numpy as np
+
+    sys.path.insert(0, str(REPO))
+    from benchmarks.kernels import compare
+
+    a = np.zeros((4, 5), np.float32)
+    assert compare({"x": a}, {"x": a})[1]
+    b = a.copy()
+    b[2, 1] = 1e-3
+    assert not compare({"x": a}, {"x": b})[1]
+    c = a.copy()
+    c[:, 4], a[:, 4] = math.pi, -math.pi
+    assert not compare({"x": a}, {"x": c})[1]
+    assert compare({"x": a}, {"x": c}, angles={"x": [4]})[1]
