@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-import click
+import click  # noqa: I001
 
 SOURCES = """\b
   bvh:FILE.bvh           a recorded clip, replayed frame by frame (its skeleton detected or --skeleton-map)
@@ -80,6 +80,27 @@ def _live_poll(source: str):
     raise click.BadParameter(f"unknown source {source!r}; one of:\n{SOURCES}", param_hint="--source")
 
 
+def _sink(out: str):
+    """``(closable or None, emit)`` for --out: stdout, a file, or UDP datagrams to HOST:PORT."""
+    if out == "-":
+        return None, lambda cmd: print(json.dumps(cmd), flush=True)
+    if out.startswith("udp:"):
+        import socket
+
+        host, _, port = out[4:].rpartition(":")
+        try:
+            addr = (host or "127.0.0.1", int(port))
+        except ValueError:
+            raise click.BadParameter(f"{out}: give udp:HOST:PORT", param_hint="--out") from None
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        return sock, lambda cmd: sock.sendto(json.dumps(cmd).encode(), addr)
+    try:
+        f = open(out, "w")
+    except OSError as exc:
+        raise click.ClickException(f"{out}: cannot write ({exc.strerror})") from None
+    return f, lambda cmd: print(json.dumps(cmd), file=f, flush=True)
+
+
 @click.command(help=f"""Drive the robot from a stream of human poses with a trained policy.
 
 Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
@@ -93,8 +114,8 @@ arrives for --stale seconds the last command is held. Sources:
 @click.option("--seconds", type=float, default=None, help="Stop after this much stream time.")
 @click.option("--realtime", is_flag=True, help="Pace recorded sources to the wall clock (live sources always are).")
 @click.option("--stale", type=float, default=0.5, show_default=True, help="Hold the last command after this long without frames [s].")
-@click.option("--out", type=click.Path(path_type=Path, allow_dash=True), default=Path("-"), show_default=True,
-              help="Where the JSON lines go (- for stdout).")
+@click.option("--out", default="-", show_default=True,
+              help="Where the JSON lines go: - for stdout, a file, or udp:HOST:PORT (one datagram per step).")
 @click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
 @click.option("--record", "record", type=click.Path(path_type=Path), default=None,
               help="Also write the live simulation as an animated USD stage (.usda/.usdc, + .npz sidecar) at the end.")
@@ -118,8 +139,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
     controller = D.DriveController(policy, env, D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale),
                                    record=record is not None)
-    sink = sys.stdout if str(out) == "-" else open(out, "w")
-    emit = lambda cmd: print(json.dumps(cmd), file=sink, flush=True)  # noqa: E731
+    sink, emit = _sink(out)
     try:
         if frames is not None:
             stats = D.replay(controller, frames, emit=emit, max_seconds=seconds, realtime=realtime)
@@ -128,7 +148,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     except KeyboardInterrupt:
         stats = controller.stream.stats
     finally:
-        if sink is not sys.stdout:
+        if sink is not None:
             sink.close()
     if record is not None:
         from crossloco.usd_export import write_usd

@@ -126,3 +126,49 @@ def test_cli_drive_records_a_usd_stage(tmp_path):
     stage = Usd.Stage.Open(str(usda))
     assert stage.GetTimeCodesPerSecond() == 50 and stage.GetEndTimeCode() >= 45
     assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetPrimAtPath("/World/Human").IsValid()
+
+
+def test_cli_drive_udp_in_and_out(tmp_path):
+    """Frames in over UDP (live source, wall clock), commands out over UDP."""
+    import socket
+    import threading
+    import time
+
+    recv = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    recv.bind(("127.0.0.1", 0))
+    recv.settimeout(0.2)
+    out_port = recv.getsockname()[1]
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    in_port = probe.getsockname()[1]
+    probe.close()
+    clip = make_clip(rigid_motion(100, 50.0, lambda t: 0.0, lambda t: np.array([0.5 * t, 0.0, 0.0])))
+    got = []
+
+    def sender():
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        time.sleep(3.0)  # the CLI loads the policy and builds the env first
+        for k in range(50):
+            s.sendto(_line(k / 50.0, clip.canonical[k]).encode(), ("127.0.0.1", in_port))
+            s.sendto(b"{bad json", ("127.0.0.1", in_port))
+            time.sleep(0.02)
+
+    def receiver():
+        end = time.time() + 18
+        while time.time() < end:
+            try:
+                got.append(json.loads(recv.recv(65536)))
+            except socket.timeout:
+                pass
+
+    threads = [threading.Thread(target=sender), threading.Thread(target=receiver)]
+    for t in threads:
+        t.start()
+    r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", f"udp:127.0.0.1:{in_port}", "--seconds", "4",
+                                 "--out", f"udp:127.0.0.1:{out_port}"])
+    for t in threads:
+        t.join()
+    assert r.exit_code == 0, r.output
+    assert len(got) > 80 and all(len(c["q_target"]) == 12 for c in got)  # the CPU sim step (~25 ms) may lag 50 Hz
+    assert any(not c["held"] for c in got) and got[0]["held"]  # held until frames arrive, then live commands
+    assert max(c["dropped"] for c in got) >= 40  # the bad datagrams were counted
