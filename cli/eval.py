@@ -36,23 +36,31 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
         raise click.UsageError("several sources need --compare")
     if names and len(names) != len(sources):
         raise click.BadParameter(f"{len(names)} names for {len(sources)} sources", param_hint="--name")
-    summaries = []
+    summaries, evaluations = [], []
     for k, src in enumerate(sources):
         path = Path(src)
         if compare and (path / "metrics.json").is_file():
+            ev = E.load_evaluation(path)
             summary = json.loads((path / "metrics.json").read_text())["summary"]
         else:
             try:
-                summary = _evaluate_one(path, motions, episodes, seconds, device,
-                                        None if compare else out, names[k] if names else None)
+                ev, summary = _evaluate_one(path, motions, episodes, seconds, device,
+                                            None if compare else out, names[k] if names else None)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
+        if names:
+            ev.method = names[k]
+        evaluations.append(ev)
         if names:
             summary["method"] = names[k]
         summaries.append(summary)
         click.echo(f"{summary['method']}: ACR {summary['ACR']:.3f}  DIV {summary['DIV']:.2f} ± {summary['DIV_std']:.2f}  "
                    f"RTR {summary['RTR']:.3f}  upright {summary['upright']:.0%}  completion {summary['completion']:.0%}")
     if compare:
+        if all(ev.poses for ev in evaluations):
+            click.echo("training the evaluator R2H mapper for the correct rate ...")
+            for summary, rate in zip(summaries, E.correct_rate(evaluations)):
+                summary["correct_rate"] = rate
         md, png = E.compare_table(summaries, out or Path("compare"))
         click.echo(md.read_text())
         click.echo(f"wrote {md} and {png}")
@@ -73,5 +81,5 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
     ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True))
     out = out or (path / "eval" if path.is_dir() else path.with_suffix("").parent / f"{path.stem}_eval")
     summary = E.write_report(ev, out)
-    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv")
-    return summary
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")
+    return ev, summary

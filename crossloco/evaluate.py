@@ -32,7 +32,7 @@ import warp as wp
 
 from .io import atomic_output, write_text_atomic
 
-__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "write_report", "compare_table"]
+__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "correct_rate", "write_report", "load_evaluation", "compare_table"]
 
 TABLE_COLUMNS = ("ACR", "DIV", "RTR", "upright", "completion", "torque_Nm", "limit_violations_per_s")
 
@@ -64,6 +64,8 @@ class Evaluation:
     div_subset: int
     div_repeats: int
     totals: dict = field(default_factory=dict)
+    # per episode: the (p_r (T, 17), p_h (T, 23)) pairs of its steps, for the Correct Rate stand-in
+    poses: list = field(default_factory=list, repr=False)
 
     def summary(self) -> dict:
         steps = np.array([e.steps for e in self.episodes], dtype=float)
@@ -126,12 +128,15 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     upright = torch.zeros(n, dtype=torch.bool, device=dev)
     tau = wp.to_torch(env.tau)
     feats = []
+    pose_log = []  # (p_r (N, 17), p_h (N, 23), alive (N,)) per step, captured before resets by the runner's hook
+    runner._step = 0
     obs = runner.observations()
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
             feats.append(torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)[alive].cpu())  # Psi(s_r) before the step
             obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
+            pose_log.append((runner.pairs_r[runner._step].cpu().clone(), runner.pairs_h[runner._step].cpu().clone(), alive.cpu().clone()))
             a = alive.float()
             limit_count = -rewards["r_lim"] if not runner.cfg.env.reward.soft_limits else (rewards["r_lim"] < 0).float()
             sums += a[:, None] * torch.stack([rewards["r_cpd"], rewards["r_root"], tau.norm(dim=1), limit_count], 1)
@@ -155,9 +160,64 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             limit_violations_per_s=float(sums_np[i, 3] / (s * dt)),
         ))  # fmt: skip
     div_mean, div_std, subset = diversity(torch.cat(feats).numpy(), div_subset, div_repeats)
+    p_r = torch.stack([p[0] for p in pose_log])  # (T, N, 17)
+    p_h = torch.stack([p[1] for p in pose_log])
+    live = torch.stack([p[2] for p in pose_log])
+    poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     return Evaluation(str(runner.cfg.motion.motions or "synthetic"), method or runner.cfg.preset, results,
-                      div_mean, div_std, subset, div_repeats)
+                      div_mean, div_std, subset, div_repeats, poses=poses)
 
+
+def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0) -> list[float]:
+    """An automatic stand-in for the paper's user study (Correct Rate): can the human source of a robot motion
+    be recognised among ``candidates`` clips (the true one and random others of other clips; chance =
+    1 / candidates)?
+
+    An evaluator R2H mapper (3 x 256 ReLU, standardised poses) is trained afresh on the (p_r, p_h) pairs of the
+    rollouts of all compared methods together, so it favours no method. Two-fold cross-fitting: episodes are
+    split by index parity, the mapper trained on one half scores the other, so a mapper that memorised a
+    method's pairs cannot recognise them. For each scored episode each candidate clip's human poses over the
+    episode's span (frame-aligned from the start, the last frame held) are compared with the mapper's
+    prediction from the robot poses; the lowest mean squared error is the guess. Returns the accuracy of each
+    evaluation (each episode one trial).
+    """
+    from .networks import mlp
+
+    rng = np.random.default_rng(seed)
+    everything = [(e, i) for e, ev in enumerate(evaluations) for i in range(len(ev.poses))]
+    pr_all = np.concatenate([evaluations[e].poses[i][0] for e, i in everything])
+    ph_all = np.concatenate([evaluations[e].poses[i][1] for e, i in everything])
+    mu_r, sd_r, mu_h, sd_h = pr_all.mean(0), pr_all.std(0) + 1e-6, ph_all.mean(0), ph_all.std(0) + 1e-6
+    correct, trials = np.zeros(len(evaluations)), np.zeros(len(evaluations))
+    for fold in (0, 1):
+        train = [(e, i) for e, i in everything if i % 2 != fold]
+        x = torch.as_tensor((np.concatenate([evaluations[e].poses[i][0] for e, i in train]) - mu_r) / sd_r, dtype=torch.float32)
+        y = torch.as_tensor((np.concatenate([evaluations[e].poses[i][1] for e, i in train]) - mu_h) / sd_h, dtype=torch.float32)
+        gen = torch.Generator().manual_seed(seed + fold)
+        torch.manual_seed(seed + fold)
+        net = mlp(17, (256, 256, 256), 23, "relu")
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        for _ in range(epochs):
+            for idx in torch.randperm(len(x), generator=gen).split(4096):
+                loss = (net(x[idx]) - y[idx]).square().mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        with torch.no_grad():
+            for e, ev in enumerate(evaluations):
+                humans = [(h - mu_h) / sd_h for _, h in ev.poses]
+                for i, (p, _) in enumerate(ev.poses):
+                    pool = [j for j in range(len(humans)) if ev.episodes[j].clip != ev.episodes[i].clip]
+                    if i % 2 != fold or len(p) == 0 or len(pool) < candidates - 1:
+                        continue
+                    pred = net(torch.as_tensor((p - mu_r) / sd_r, dtype=torch.float32)).numpy()
+                    errors = []
+                    for j in [i, *rng.choice(pool, candidates - 1, replace=False)]:
+                        h = humans[j][np.minimum(np.arange(len(pred)), len(humans[j]) - 1)]
+                        errors.append(float(((h - pred) ** 2).mean()))
+                    correct[e] += int(np.argmin(errors) == 0)
+                    trials[e] += 1
+    return [float(c / t) if t else float("nan") for c, t in zip(correct, trials)]
 
 def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     """``metrics.json``, ``metrics.md`` and ``per_clip.csv`` in ``out_dir`` (each written atomically)."""
@@ -177,6 +237,11 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         lines.append(f"| {e.clip} | {e.start_s:.1f} | {e.steps} | {e.acr:.3f} | {e.rtr:.3f} | {'yes' if e.upright else 'no'} | "
                      f"{e.completion:.0%} | {e.torque_nm:.1f} | {e.limit_violations_per_s:.3f} |")
     write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
+    if ev.poses:
+        with atomic_output(out / "poses.npz") as tmp:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, p_r=np.concatenate([p for p, _ in ev.poses]), p_h=np.concatenate([h for _, h in ev.poses]),
+                                    lengths=np.array([len(p) for p, _ in ev.poses]), clips=np.array([e.clip for e in ev.episodes]))
     with atomic_output(out / "per_clip.csv") as tmp:
         with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
@@ -197,10 +262,17 @@ def compare_table(summaries: list[dict], out_dir: str | Path) -> tuple[Path, Pat
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |", "|---|---|---|---|---|---|---|---|"]
+    cr = all("correct_rate" in s for s in summaries)
+    lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |" + (" correct rate* |" if cr else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if cr else "")]
     for s in summaries:
         lines.append(f"| {s['method']} | {s['ACR']:.3f} | {s['DIV']:.2f} ± {s['DIV_std']:.2f} | {s['RTR']:.3f} | {s['upright']:.0%} | "
-                     f"{s['completion']:.0%} | {s['torque_Nm']:.1f} | {s['limit_violations_per_s']:.3f} |")
+                     f"{s['completion']:.0%} | {s['torque_Nm']:.1f} | {s['limit_violations_per_s']:.3f} |"
+                     + (f" {s['correct_rate']:.0%} |" if cr else ""))
+    if cr:
+        lines += ["", "\\* automatic stand-in for the paper's user study: the share of robot motions whose human source an "
+                  "evaluator R2H mapper, trained on the rollouts of all methods together (two-fold cross-fitted), picks "
+                  "out of 4 candidate clips (chance 25%; crossloco/evaluate.py `correct_rate`)."]
     md = out / "compare.md"
     write_text_atomic(md, "\n".join(lines) + "\n")
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), constrained_layout=True)
@@ -220,3 +292,17 @@ def compare_table(summaries: list[dict], out_dir: str | Path) -> tuple[Path, Pat
     plt.close(fig)
     return md, png
 
+
+def load_evaluation(out_dir: str | Path) -> Evaluation:
+    """An :class:`Evaluation` back from the folder :func:`write_report` wrote (summary numbers and poses)."""
+    out = Path(out_dir)
+    data = json.loads((out / "metrics.json").read_text())
+    summ = data["summary"]
+    episodes = [EpisodeResult(**{k: v for k, v in e.items() if k != "completion"}) for e in data["episodes"]]
+    poses = []
+    if (out / "poses.npz").is_file():
+        z = np.load(out / "poses.npz")
+        cuts = np.cumsum(z["lengths"])[:-1]
+        poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
+    return Evaluation(summ["source"], summ["method"], episodes, summ["DIV"], summ["DIV_std"], summ["div_subset"],
+                      summ["div_repeats"], poses=poses)

@@ -9,7 +9,7 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.evaluate import diversity, evaluate
+from crossloco.evaluate import EpisodeResult, Evaluation, correct_rate, diversity, evaluate
 from crossloco.runner import Runner
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -67,7 +67,28 @@ def test_cli_eval_and_compare(tmp_path):
     table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
     assert table[0].startswith("| method | ACR | DIV | RTR") and table[2].startswith("| run A |") and table[3].startswith("| run B |")
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+    assert "correct rate" in table[0] and "stand-in" in "\n".join(table)
     r = CliRunner().invoke(cli, ["eval", str(tmp_path / "missing.pt")])
     assert r.exit_code != 0 and "missing.pt" in r.output
     r = CliRunner().invoke(cli, ["eval", str(a), str(b)])
     assert r.exit_code != 0 and "--compare" in r.output
+
+
+def test_correct_rate_tells_a_faithful_method_from_an_unrelated_one():
+    rng = np.random.default_rng(0)
+    A, B = rng.normal(size=(8, 23)), rng.normal(size=(8, 17))  # both poses are views of an 8-dim motion
+    t = np.arange(60)[:, None]
+
+    def episodes(faithful):
+        poses, eps = [], []
+        for k in range(24):  # 24 different human clips, smooth and distinct
+            z = np.sin(0.05 * t * (1 + 0.3 * rng.normal(size=8)) + rng.uniform(0, 6, 8))
+            p_h = z @ A
+            p_r = np.tanh(z @ B / 3) if faithful else rng.normal(size=(60, 17))
+            poses.append((p_r.astype(np.float32), p_h.astype(np.float32)))
+            eps.append(EpisodeResult(f"clip{k}", 0.0, 60, 60, 0.5, 0.5, True, 1.0, 0.0))
+        return Evaluation("test", "faithful" if faithful else "unrelated", eps, 0, 0, 0, 0, poses=poses)
+
+    good, bad = correct_rate([episodes(True), episodes(False)], epochs=100)
+    assert good > 0.9  # the robot motion identifies its human source
+    assert bad < 0.6  # chance is 25%; 24 trials leave room for luck
