@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from .config import MapperConfig, NetworkConfig
+from .distributed import average_gradients
 from .networks import EmpiricalNormalization, mlp
 
 HUMAN_POSE_DIM = 23
@@ -135,6 +136,7 @@ class MapperTrainer:
                     loss, parts = mappers.loss(p_h[idx], p_r[idx])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                average_gradients(mappers.parameters())  # data-parallel: the mean over ranks, before clipping
                 nn.utils.clip_grad_norm_(mappers.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
                 sums += torch.stack([parts["loss_r2h"], parts["loss_cycle"]])

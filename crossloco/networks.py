@@ -25,6 +25,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from .config import NetworkConfig
+from .distributed import global_moments
 
 _ACTIVATIONS = {
     "elu": nn.ELU,
@@ -94,6 +95,7 @@ class EmpiricalNormalization(nn.Module):
             return
         mean_b = x.mean(dim=0, keepdim=True)
         var_b = x.var(dim=0, unbiased=False, keepdim=True)
+        n, mean_b, var_b = global_moments(n, mean_b, var_b)  # every rank's batch (data-parallel training)
         self.count += n
         rate = n / self.count  # a device tensor: no host sync
         delta = mean_b - self.mean

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from .config import PPOConfig
+from .distributed import average_gradients, global_mean_std, mean_over_ranks
 from .networks import ActorCritic
 from .storage import RolloutStorage
 
@@ -130,10 +131,11 @@ class PPO:
                       + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
                 kl_mean = kl.mean()
             if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
-                self.adapt_learning_rate(kl_mean.item())
+                self.adapt_learning_rate(mean_over_ranks(kl_mean).item())  # the same rate on every rank
 
             adv = mb.advantages.view(-1)
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            adv_mean, adv_std = global_mean_std(adv)
+            adv = (adv - adv_mean) / (adv_std + 1e-8)
             ratio = torch.exp(log_prob - mb.old_actions_log_prob.view(-1))
             surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)).mean()
 
@@ -146,6 +148,7 @@ class PPO:
             loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy.mean()
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
             nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
 

@@ -1,0 +1,91 @@
+"""Data-parallel training on the CPU (gloo): 2 processes x N/2 envs update exactly like 1 process x N envs."""
+
+import socket
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from crossloco import distributed as D
+from crossloco.config import MapperConfig, NetworkConfig, PPOConfig
+from crossloco.mappers import MapperTrainer, Mappers
+from crossloco.networks import ActorCritic
+from crossloco.ppo import PPO
+
+NET = NetworkConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), mapper_hidden=(32, 32))
+N, T, OBS, ACT = 8, 6, 5, 3
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _data():
+    g = torch.Generator().manual_seed(1)
+    r = lambda *shape: torch.randn(*shape, generator=g)  # noqa: E731
+    return {"obs": 3 * r(T, N, OBS) + 1, "actions": r(T, N, ACT), "rewards": r(T, N), "dones": (r(T, N) > 1.2).float(),
+            "last": r(N, OBS), "p_h": r(T * N, 23), "p_r": r(T * N, 17)}
+
+
+def one_update(rank: int, world: int) -> dict:
+    """Each rank takes its shard of one fixed rollout (envs rank*N/world ...) and runs one PPO and one mapper
+    update: normalisers fed step by step, GAE, 2 epochs of full-batch PPO steps, 2 mapper epochs."""
+    torch.manual_seed(0)  # identical initial networks on every rank
+    ac = ActorCritic(OBS, OBS, ACT, NET)
+    mappers = Mappers(NET)
+    n = N // world
+    shard = slice(rank * n, (rank + 1) * n)
+    d = _data()
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=T, num_learning_epochs=2, num_mini_batches=1), n, OBS, OBS, ACT)
+    with torch.no_grad():
+        for t in range(T):
+            obs_n = ac.normalize_obs(d["obs"][t, shard], update=True)
+            critic_n = ac.normalize_critic_obs(d["obs"][t, shard], update=True)
+            ac.update_distribution(obs_n, normalized=True)
+            a = d["actions"][t, shard]
+            ppo.storage.add(obs_n, critic_n, a, d["rewards"][t, shard], d["dones"][t, shard],
+                            ac.evaluate(critic_n, normalized=True), ac.get_actions_log_prob(a), ac.action_mean, ac.action_std)
+        ppo.compute_returns(d["last"][shard])
+    losses = ppo.update()
+    pairs = torch.arange(T * N).view(T, N)[:, shard].reshape(-1)
+    trainer = MapperTrainer(mappers, MapperConfig(num_epochs=2, num_mini_batches=1))
+    mloss = trainer.update(d["p_h"][pairs], d["p_r"][pairs])
+    return {"policy": {k: v.clone() for k, v in ac.state_dict().items()}, "mappers": {k: v.clone() for k, v in mappers.state_dict().items()},
+            "lr": ppo.learning_rate, "losses": losses, "mapper_losses": mloss}
+
+
+def _worker(rank, world, port, path):
+    D.setup(rank, world, "gloo", port)
+    try:
+        torch.save(one_update(rank, world), f"{path}.{rank}")
+    finally:
+        D.teardown()
+
+
+def test_two_processes_match_one(tmp_path):
+    single = one_update(0, 1)
+    port = _free_port()
+    mp.spawn(_worker, args=(2, port, str(tmp_path / "res")), nprocs=2, join=True)
+    ranks = [torch.load(tmp_path / f"res.{r}") for r in range(2)]
+    for res in ranks:
+        assert res["lr"] == pytest.approx(single["lr"])
+        for part in ("policy", "mappers"):
+            for k, v in single[part].items():
+                torch.testing.assert_close(res[part][k].float(), v.float(), rtol=1e-5, atol=1e-6, msg=f"{part}.{k}")
+    # and the update really changed the weights (a test that compares two untouched copies proves nothing)
+    torch.manual_seed(0)
+    fresh = ActorCritic(OBS, OBS, ACT, NET).state_dict()
+    assert (single["policy"]["actor.0.weight"] - fresh["actor.0.weight"]).abs().max() > 1e-4
+    assert single["policy"]["obs_normalizer.count"] == T * N  # the normaliser saw every rank's samples
+    assert ranks[0]["policy"]["obs_normalizer.count"] == T * N
+
+
+def test_single_process_helpers_are_identity():
+    x = torch.randn(100)
+    m, s = D.global_mean_std(x)
+    assert torch.allclose(m, x.mean()) and torch.allclose(s, x.std())
+    assert D.world_size() == 1 and D.rank() == 0 and D.is_main() and not D.active()
