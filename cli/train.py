@@ -48,12 +48,15 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--save-interval", type=int, default=None, help="Checkpoint every K iterations (and at the end).")
+@click.option("--gpus", type=int, default=1, show_default=True,
+              help="Data-parallel processes, one per GPU (cuda:0 .. cuda:N-1; NCCL), each with num-envs / N envs. "
+                   "With --device cpu: N CPU processes over gloo (for testing).")
 @click.option("--max-minutes", type=float, default=None,
               help="Stop (with a checkpoint) after the first iteration that ends past this wall time.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py).")
-def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, max_minutes, sets):
+def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, gpus, max_minutes, sets):
     """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
@@ -89,8 +92,11 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
             raise click.ClickException(f"bad configuration: {exc}") from None
         if (out / "checkpoints" / "last.pt").exists():
             raise click.ClickException(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    click.echo(f"run folder {out}  preset {cfg.preset}  {cfg.env.num_envs} envs on {cfg.env.device}  "
-               f"{cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    click.echo(f"run folder {out}  preset {cfg.preset}  {cfg.env.num_envs} envs on {cfg.env.device}"
+               f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    if gpus > 1:
+        _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus)
+        return
     try:
         runner = R.Runner(cfg, out, log=click.echo)
     except (FileNotFoundError, ValueError) as exc:
@@ -123,3 +129,26 @@ def plot(run: Path, out: Path | None):
         click.echo(f"wrote {plot_training(run, out)}")
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
+
+
+def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
+    import socket
+
+    import torch
+    import torch.multiprocessing as mp
+
+    if cfg.env.num_envs % gpus:
+        raise click.BadParameter(f"{cfg.env.num_envs} envs do not split evenly over {gpus} processes", param_hint="--num-envs")
+    if cfg.env.device.startswith("cuda") and torch.cuda.device_count() < gpus:
+        raise click.ClickException(f"--gpus {gpus}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    with socket.socket() as s:  # a free port for the process group's rendezvous
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    try:
+        mp.spawn(R.train_worker, args=(gpus, port, cfg, str(out), resume, save_interval or cfg.save_interval,
+                                       max_minutes * 60 if max_minutes else None), nprocs=gpus, join=True)
+    except mp.ProcessRaisedException as exc:
+        raise click.ClickException(f"a training process failed: {str(exc).strip().splitlines()[-1]}") from None
+    from crossloco.plots import plot_training
+
+    click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {plot_training(out)}")

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
 from .config import TrainConfig, override
 from .env import AliengoEnv
@@ -95,23 +96,34 @@ class Runner:
     """``Runner(cfg, out_dir)`` builds env, motion library, policy and mappers; :meth:`learn` trains."""
 
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, motions: MotionLibrary | None = None):
-        self.cfg, self.log = cfg, log
+        # data-parallel (crossloco/distributed.py): this process simulates its share of the envs on its device
+        self.rank, self.world = dist.rank(), dist.world_size()
+        if cfg.env.num_envs % self.world:
+            raise ValueError(f"{cfg.env.num_envs} envs do not split evenly over {self.world} processes")
+        env_cfg = override(cfg.env, num_envs=cfg.env.num_envs // self.world)
+        if self.world > 1 and env_cfg.device.startswith("cuda"):
+            env_cfg = override(env_cfg, device=f"cuda:{self.rank}")
+        self.cfg, self.log = cfg, (log if self.rank == 0 else (lambda s: None))
         self.out = Path(out_dir)
         self.ckpt_dir = self.out / "checkpoints"
         self._seed(cfg.seed)
         if cfg.tf32 and torch.cuda.is_available():
             torch.backends.cuda.matmul.allow_tf32 = True
             torch.backends.cudnn.allow_tf32 = True
-        self.env = AliengoEnv(cfg=cfg.env)
+        self.env = AliengoEnv(cfg=env_cfg)
         self.device = self.env.torch_device
         n = self.env.num_envs
-        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, cfg.env.device, cfg.motion)
-        self.motion.bind(n, seed=cfg.seed)
+        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion)
+        self.motion.bind(n, seed=cfg.seed + 1000 * self.rank)
         self.num_obs = 47 + self.motion.x_h_dim
         self.policy = ActorCritic(self.num_obs, self.num_obs, 12, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, self.num_obs, self.num_obs, 12, self.device)
         self.mappers = Mappers(cfg.network).to(self.device)
         self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
+        if self.world > 1:
+            dist.broadcast_module(self.policy)
+            dist.broadcast_module(self.mappers)
+            torch.manual_seed(cfg.seed + 1000 * self.rank)  # each rank explores with its own action noise
         T = cfg.ppo.num_steps_per_env
         self.pairs_h = torch.zeros(T, n, 23, device=self.device)  # (p_h, p_r) of the iteration, for L_r2r
         self.pairs_r = torch.zeros(T, n, 17, device=self.device)
@@ -222,8 +234,10 @@ class Runner:
         save_interval = save_interval or self.cfg.save_interval
         self.out.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir(exist_ok=True)
-        write_text_atomic(self.out / "config.json", json.dumps(_to_jsonable(self.cfg), indent=2) + "\n")
-        writer = self._tensorboard()
+        writer = None
+        if self.rank == 0:  # one process logs and writes
+            write_text_atomic(self.out / "config.json", json.dumps(_to_jsonable(self.cfg), indent=2) + "\n")
+            writer = self._tensorboard()
         start_iter, t0 = self.iteration, time.time()
         obs = self.observations()
         row = {}
@@ -233,7 +247,8 @@ class Runner:
                 obs = self.observations()
                 self.iteration += 1
                 row["iteration"] = self.iteration
-                self._write_metrics(row, writer)
+                if self.rank == 0:
+                    self._write_metrics(row, writer)
                 done_iters = self.iteration - start_iter
                 eta = (time.time() - t0) / done_iters * (num_iterations - self.iteration)
                 self.log(self._progress_line(row, num_iterations, eta))
@@ -277,15 +292,15 @@ class Runner:
             raise TrainingError(self._nonfinite_message("mapper loss or parameters"))
         t_end = time.time()
 
-        self.env_steps += n * T
+        self.env_steps += n * T * self.world
         self.wall_s += t_end - t_start
-        s = (sums / (n * T)).tolist()
-        e = ep.tolist()
+        s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
+        e = (dist.mean_over_ranks(ep) * self.world).tolist()
         c = env.counts()
         delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow")}
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
-            "steps_per_s": n * T / (t_end - t_start),
+            "steps_per_s": n * T * self.world / (t_end - t_start),
             "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
             "acr": s[1], "rtr": s[2],
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
@@ -352,9 +367,15 @@ class Runner:
         }  # fmt: skip
 
     def save(self) -> Path:
-        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically."""
+        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically. With several
+        processes, rank 0 writes those and every other rank its envs' state to ``env_rank<r>.pt``."""
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         state = self.state_dict()
+        state["world_size"] = self.world
+        if self.rank > 0:
+            with atomic_output(self.ckpt_dir / f"env_rank{self.rank}.pt") as tmp:
+                torch.save({"format": state["format"], **{k: state[k] for k in ("env", "motion", "ep_len", "rng", "iteration")}}, tmp)
+            return self.ckpt_dir / f"env_rank{self.rank}.pt"
         path = self.ckpt_dir / f"ckpt_{self.iteration:06d}.pt"
         for p in (path, self.ckpt_dir / "last.pt"):
             with atomic_output(p) as tmp:
@@ -365,6 +386,18 @@ class Runner:
         self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
         self.ppo.load_state_dict(state["ppo"])
         self.mapper_trainer.load_state_dict(state["mappers"])
+        if state.get("world_size", 1) != self.world:
+            # another process count: networks, optimisers and statistics carry over, episodes start afresh
+            self.log(f"checkpoint written by {state.get('world_size', 1)} process(es), resuming with {self.world}: "
+                     "networks continue, every env starts a new episode")
+            self._start_episodes()
+            return
+        if self.rank > 0:
+            own = load_checkpoint(self.ckpt_dir / f"env_rank{self.rank}.pt") if (self.ckpt_dir / f"env_rank{self.rank}.pt").is_file() else None
+            if own is None or own["iteration"] != state["iteration"]:
+                self._start_episodes()
+                return
+            state = {**state, **own}
         self.env.load_state_dict(state["env"])
         self.motion.load_state_dict(state["motion"])
         self.ep_len.copy_(state["ep_len"])
@@ -381,7 +414,8 @@ class Runner:
         if not last.exists():
             return False
         self.load_state_dict(load_checkpoint(last))  # on the CPU: RNG states must be CPU tensors
-        self._truncate_metrics(self.iteration)
+        if self.rank == 0:
+            self._truncate_metrics(self.iteration)
         return True
 
     def _truncate_metrics(self, iteration: int) -> None:
@@ -403,3 +437,19 @@ def config_from_checkpoint(state: dict):
     from .config import TrainConfig
 
     return _from_dict(TrainConfig, state["config"])
+
+
+def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
+                 save_interval: int | None, max_seconds: float | None, log=print) -> None:
+    """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU."""
+    backend = "nccl" if cfg.env.device.startswith("cuda") else "gloo"
+    if backend == "nccl":
+        torch.cuda.set_device(rank)
+    dist.setup(rank, world, backend, port)
+    try:
+        runner = Runner(cfg, out_dir, log=log)
+        if resume:
+            runner.resume()
+        runner.learn(cfg.num_iterations, save_interval, max_seconds)
+    finally:
+        dist.teardown()

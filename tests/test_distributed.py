@@ -89,3 +89,23 @@ def test_single_process_helpers_are_identity():
     m, s = D.global_mean_std(x)
     assert torch.allclose(m, x.mean()) and torch.allclose(s, x.std())
     assert D.world_size() == 1 and D.rank() == 0 and D.is_main() and not D.active()
+
+
+def test_cli_two_process_run_resumes_with_any_process_count(tmp_path):
+    from click.testing import CliRunner
+
+    from crossloco.checkpoint import load
+    from crossloco.cli.main import cli
+
+    out = tmp_path / "run"
+    small = ["--set", "network.actor_hidden=[32,32]", "--set", "network.critic_hidden=[32,32]", "--set", "network.mapper_hidden=[32,32]"]
+    r = CliRunner().invoke(cli, ["train", "--gpus", "2", "--num-envs", "4", "--iterations", "1", "--out", str(out), *small])
+    assert r.exit_code == 0, r.output
+    assert (out / "checkpoints" / "env_rank1.pt").is_file()
+    state = load(out)
+    assert state["world_size"] == 2 and state["env_steps"] == 4 * 24  # both processes' envs counted
+    r = CliRunner().invoke(cli, ["train", "--resume", "--iterations", "2", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert load(out)["iteration"] == 2
+    r = CliRunner().invoke(cli, ["train", "--gpus", "3", "--num-envs", "4", "--out", str(tmp_path / "x")])
+    assert r.exit_code != 0 and "split evenly" in r.output
