@@ -71,11 +71,7 @@ def acr_true_vs_predicted(checkpoint, motions, seconds):
         runner = Runner.from_policy(checkpoint, num_envs=lib_clips, motions=motions, log=lambda s: None,
                                     env__episode_length_s=seconds)
         m, n = runner.motion, lib_clips
-        m.clip_t.copy_(torch.arange(n, dtype=torch.int32))
-        m.anchor_t.zero_()
-        m.frame_t.zero_()
-        runner.env.reset()
-        runner._sync_episode_limits(None)
+        runner.start_episodes(torch.arange(n))
         streams = [FeatureStream(m.cfg.future_offsets_s) for _ in range(n)]
         alive = torch.ones(n, dtype=torch.bool)
         sums = torch.zeros(n, 2)

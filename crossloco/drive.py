@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .human import FRAME_DIM, P_H_DIM, angular_velocity, human_pose, pelvis_frame
+from .human import angular_velocity, human_pose, pelvis_frame
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
 

@@ -114,11 +114,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     length = motion.clip_len_t[clip].long()
     margin = int(round(motion.cfg.min_remaining_s * motion.cfg.rate_hz))
     start = (k * torch.clamp(length - 1 - margin, min=0) // max(episodes, 1)).int()
-    motion.clip_t.copy_(clip.int())
-    motion.anchor_t.copy_(start)
-    motion.frame_t.copy_(start)
-    env.reset()
-    runner._sync_episode_limits(None)
+    runner.start_episodes(clip, start)
     planned = env.episode_limit_t.clone().long()
     T = int(planned.max())
 

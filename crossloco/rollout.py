@@ -143,17 +143,12 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
         raise ValueError(f"seconds must be positive, got {seconds}")
     c = clip_index(runner, clip)
     env, motion = runner.env, runner.motion
-    dev = runner.device
     fps = float(runner.motion.cfg.rate_hz)
     max_frames = None if seconds is None else max(1, int(round(seconds * fps)))
     nb = env.bodies_per_env
     body_names = [label.rsplit("/", 1)[-1] for label in env.model.body_label[:nb]]
 
-    motion.clip_t[0] = c
-    motion.anchor_t[0] = 0
-    motion.frame_t[0] = 0
-    env.reset(torch.tensor([0], device=dev))
-    runner._sync_episode_limits(None)
+    runner.start_episodes(c, env_ids=[0])
     origin = env.env_origin.numpy()[0].astype(np.float64)
 
     pos, quat, joints, acts, rews = [], [], [], [], []

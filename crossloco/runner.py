@@ -160,6 +160,17 @@ class Runner:
         self.motion.reset(None)
         self._sync_episode_limits(None)
 
+    def start_episodes(self, clips, starts=None, env_ids=None) -> None:
+        """Put envs ``env_ids`` (all if None) at their spawn state, playing ``clips`` (clip indices, one per env)
+        from frames ``starts`` (0 if None); used by evaluation, export and benchmarks to play chosen clips."""
+        m, dev = self.motion, self.device
+        ids = torch.arange(self.env.num_envs, device=dev) if env_ids is None else torch.as_tensor(env_ids, device=dev).long()
+        clips = torch.as_tensor(clips, device=dev).int().expand(len(ids))
+        starts = torch.zeros_like(clips) if starts is None else torch.as_tensor(starts, device=dev).int().expand(len(ids))
+        m.clip_t[ids], m.anchor_t[ids], m.frame_t[ids] = clips, starts, starts
+        self.env.reset(ids)
+        self._sync_episode_limits(None)
+
     def _sync_episode_limits(self, mask: torch.Tensor | None) -> None:
         """Episodes end at the clip's last frame, or at the episode length if that comes first."""
         steps = torch.clamp(self.motion.episode_steps(), min=1, max=self.cfg.env.max_episode_steps).int()
@@ -264,7 +275,7 @@ class Runner:
         return row
 
     def _iteration(self, obs: torch.Tensor) -> dict:
-        cfg, env, motion = self.cfg, self.env, self.motion
+        cfg, env = self.cfg, self.env
         n, T = env.num_envs, cfg.ppo.num_steps_per_env
         t_start = time.time()
         sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps

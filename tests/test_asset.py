@@ -1,12 +1,10 @@
 """The Aliengo USD asset against the official URDF (read independently in tests/urdf_reference.py)."""
 
-import math
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-import warp as wp
 
 import newton
 from crossloco.asset import build_usd, principal_axes

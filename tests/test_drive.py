@@ -11,9 +11,8 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 from crossloco.drive import DriveController, FeatureStream, parse_frame, replay
 from crossloco.human import human_feature
-from crossloco.rotations import yaw_matrix
 from crossloco.skeleton import CANONICAL
-from tests.test_motion import POSE, make_clip, rigid_motion
+from tests.test_motion import make_clip, rigid_motion
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
 OFFSETS = (1 / 30, 2 / 30, 10 / 30, 1.0)

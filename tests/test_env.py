@@ -1,6 +1,5 @@
 """AliengoEnv on Warp's CPU backend: standing, random actions, resets, NaN handling, observations."""
 
-import math
 
 import numpy as np
 import pytest

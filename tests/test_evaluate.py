@@ -35,12 +35,7 @@ def test_episode_metrics_equal_a_hand_rolled_rollout(tmp_path):
     assert [e.clip for e in ev.episodes] == runner.motion.names and all(e.steps == 50 for e in ev.episodes)
     # the same thing by hand: every env on its clip from frame 0, mean action, 50 steps
     ref = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "b", log=lambda s: None, env__episode_length_s=1.0)
-    m = ref.motion
-    m.clip_t.copy_(torch.arange(8, dtype=torch.int32))
-    m.anchor_t.zero_()
-    m.frame_t.zero_()
-    ref.env.reset()
-    ref._sync_episode_limits(None)
+    ref.start_episodes(torch.arange(8))
     obs, cpd, root = ref.observations(), [], []
     with torch.no_grad():
         for _ in range(50):

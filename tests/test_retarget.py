@@ -1,7 +1,6 @@
 """The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait pattern, the tracking reward."""
 
 import numpy as np
-import pytest
 import torch
 import warp as wp
 

@@ -1,7 +1,6 @@
 """Training end to end on the CPU: the CLI run, exact resume, presets and non-finite handling."""
 
 import csv
-from pathlib import Path
 
 import pytest
 import torch
