@@ -16,7 +16,7 @@ import click
 @click.option("--seconds", type=float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
-              help="Output folder. Default: <run>/eval, or ./compare with --compare.")
+              help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare.")
 @click.option("--compare", is_flag=True,
               help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
 @click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
@@ -79,7 +79,7 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
     runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
     click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}")
     ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True))
-    out = out or (path / "eval" if path.is_dir() else path.with_suffix("").parent / f"{path.stem}_eval")
+    out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = E.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")
     return ev, summary
