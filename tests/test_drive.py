@@ -171,3 +171,18 @@ def test_cli_drive_udp_in_and_out(tmp_path):
     assert len(got) > 80 and all(len(c["q_target"]) == 12 for c in got)  # the CPU sim step (~25 ms) may lag 50 Hz
     assert any(not c["held"] for c in got) and got[0]["held"]  # held until frames arrive, then live commands
     assert max(c["dropped"] for c in got) >= 40  # the bad datagrams were counted
+
+
+def test_cli_export_usd_from_a_humanml3d_motion(tmp_path):
+    from pxr import Usd
+
+    from crossloco.humanml3d import humanml3d_from_bvh, write_humanml3d
+
+    npy = write_humanml3d(humanml3d_from_bvh(Path(__file__).resolve().parents[1] / "data" / "synthetic" / "turn_left.bvh"),
+                          tmp_path / "text2motion.npy")
+    out = tmp_path / "t2m.usda"
+    r = CliRunner().invoke(cli, ["export", "usd", str(SHIPPED), "--motions", str(npy), "--clip", "text2motion",
+                                 "--seconds", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetEndTimeCode() == 49 and stage.GetPrimAtPath("/World/Human").IsValid()
