@@ -117,13 +117,14 @@ def _inspect_one(f: Path, skeleton_map):
 @click.option("--fps", "out_fps", type=float, default=25.0, show_default=True, help="Frames per second of the preview.")
 @_SKELETON_MAP
 def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps: float, skeleton_map: str | None):
-    """Render a clip's human skeleton (headless) so you can see what the robot will be asked to do."""
-    from crossloco.human import load_clip
+    """Render a clip's human skeleton (headless) so you can see what the robot will be asked to do.
+    CLIP is a BVH file or a HumanML3D .npy."""
+    from crossloco.motion_library import load_motion_file
     from crossloco.render import Skeleton, render
     from crossloco.skeleton import CANONICAL
 
     try:
-        c = load_clip(clip, skeleton_map)
+        c = load_motion_file(clip, skeleton_map)
     except (ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
     first = int(round(start * c.rate_hz))

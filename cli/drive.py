@@ -20,14 +20,10 @@ SOURCES = """\b
 def _recorded_frames(source: str, skeleton_map):
     """(t, joints (15, 3)) tuples of a recorded or scripted source."""
     kind, _, arg = source.partition(":")
-    if kind == "bvh":
-        from crossloco.human import load_clip
+    if kind in ("bvh", "humanml3d"):
+        from crossloco.motion_library import load_motion_file
 
-        clip = load_clip(arg, skeleton_map)
-    elif kind == "humanml3d":
-        from crossloco.humanml3d import load_humanml3d
-
-        clip = load_humanml3d(arg)
+        clip = load_motion_file(arg, skeleton_map)
     elif kind == "scripted":
         from crossloco import synth
         from crossloco.bvh import parse_bvh

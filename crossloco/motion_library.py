@@ -28,7 +28,7 @@ from .bvh import load_bvh
 from .interop import launch_on_torch_stream, torch_device_of
 from .skeleton import resolve
 
-__all__ = ["MotionLibrary", "find_clips", "load_clips", "default_motions", "X_H_DIM"]
+__all__ = ["MotionLibrary", "find_clips", "load_clips", "load_motion_file", "default_motions", "X_H_DIM"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
 CACHE_VERSION = 2  # bump when HumanClip's preparation changes
@@ -72,6 +72,17 @@ def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
     return h.hexdigest()[:24]
 
 
+def load_motion_file(file: str | Path, skeleton_map=None, rate_hz: float = 50.0) -> HumanClip:
+    """One motion file as a clip: ``.npy`` as HumanML3D joints, anything else as BVH (no cache)."""
+    file = Path(file)
+    if file.suffix.lower() == ".npy":
+        from .humanml3d import load_humanml3d
+
+        return load_humanml3d(file, rate_hz)
+    motion = load_bvh(file)
+    return clip_from_motion(motion, resolve(motion, skeleton_map), rate_hz)
+
+
 def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str | Path | None = None,
                progress=None) -> list[HumanClip]:
     """Prepare each BVH file (:func:`crossloco.human.clip_from_motion`), reusing ``.npz`` caches, and each
@@ -81,24 +92,18 @@ def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str |
     Caches live outside the repo (``~/.cache/crossloco/motions`` by default): converted licensed mocap
     must never be committed.
     """
-    from .humanml3d import load_humanml3d
-
     cache = Path(cache_dir).expanduser() if cache_dir else Path("~/.cache/crossloco/motions").expanduser()
     clips = []
     for k, file in enumerate(files):
         file = Path(file)
-        if file.suffix == ".npy":
-            clip = load_humanml3d(file, rate_hz)
-            clips.append(clip)
-            if progress:
-                progress(k + 1, len(files), clip)
-            continue
-        npz = cache / f"{file.stem}-{_cache_key(file, skeleton_map, rate_hz)}.npz"
-        clip = _read_cache(npz, file, rate_hz)
-        if clip is None:
-            motion = load_bvh(file)
-            clip = clip_from_motion(motion, resolve(motion, skeleton_map), rate_hz)
-            _write_cache(npz, clip)
+        if file.suffix.lower() == ".npy":
+            clip = load_motion_file(file, rate_hz=rate_hz)
+        else:
+            npz = cache / f"{file.stem}-{_cache_key(file, skeleton_map, rate_hz)}.npz"
+            clip = _read_cache(npz, file, rate_hz)
+            if clip is None:
+                clip = load_motion_file(file, skeleton_map, rate_hz)
+                _write_cache(npz, clip)
         clips.append(clip)
         if progress:
             progress(k + 1, len(files), clip)
