@@ -1,7 +1,7 @@
-"""``python -m benchmarks {all,rewards,observations,step,smoke} --device cpu|cuda:0 --out benchmarks/out/``
+"""``python -m benchmarks {all,rewards,observations,step,iteration,smoke} --device cpu|cuda:0 --out benchmarks/out/``
 
 Run from the repository root. Each benchmark writes ``NAME.md`` (a Markdown table) and ``NAME.json``
-(meta + one row per measurement) to ``--out`` and prints the table; ``smoke`` runs all three at tiny
+(meta + one row per measurement) to ``--out`` and prints the table; ``smoke`` runs all of them at tiny
 sizes with 2 repeats (it checks that they run and agree, not speed) and writes ``smoke_NAME.*``.
 """
 
@@ -14,6 +14,7 @@ import time
 DEFAULT_SIZES = [1024, 4096, 16384, 65536, 262144]
 STEP_SIZES = {"cpu": [16, 64, 256], "cuda": [1024, 4096, 16384]}
 STEP_STEPS = {"cpu": (10, 2), "cuda": (200, 20)}  # timed steps, warm-up steps
+ITERATION_SIZES = {"cpu": [16, 64], "cuda": [1024, 4096, 8192, 16384]}
 COPY_BYTES = {"cpu": 256 * 2**20, "cuda": 2**30}
 
 
@@ -29,7 +30,7 @@ def _ints(s: str) -> list[int]:
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["all", "rewards", "observations", "step", "smoke"])
+    ap.add_argument("what", choices=["all", "rewards", "observations", "step", "iteration", "smoke"])
     ap.add_argument("--device", default="cpu", help="Warp device: cpu or cuda:0")
     ap.add_argument("--out", default="benchmarks/out/", help="folder for the .md and .json files")
     ap.add_argument("--sizes", type=_ints, default=None, help="env counts of the kernel benchmarks (default 1k,4k,16k,64k,256k)")
@@ -69,8 +70,9 @@ def main(argv=None) -> int:
     steps, warmup = STEP_STEPS[kind] if not smoke else (2, 1)
     steps, warmup = a.steps or steps, a.warmup if a.warmup is not None else warmup
     prefix = "smoke_" if smoke else ""
-    todo = ["rewards", "observations", "step"] if a.what in ("all", "smoke") else [a.what]
+    todo = ["rewards", "observations", "step", "iteration"] if a.what in ("all", "smoke") else [a.what]
 
+    from .iteration import bench_iteration
     from .kernels import bench_observations, bench_rewards
     from .step import bench_step
 
@@ -82,8 +84,11 @@ def main(argv=None) -> int:
             p = bench_rewards(a.device, sizes, repeats, min_time, use_compile, copy_bytes, a.out, name=prefix + name)
         elif name == "observations":
             p = bench_observations(a.device, sizes, repeats, min_time, copy_bytes, a.out, name=prefix + name)
-        else:
+        elif name == "step":
             p = bench_step(a.device, step_sizes, steps, warmup, a.out, name=prefix + name)
+        else:
+            it_sizes = a.step_sizes or ([16] if smoke else ITERATION_SIZES[kind])
+            p = bench_iteration(a.device, it_sizes, a.out, name=prefix + name, repeats=1 if smoke else 3)
         bad += [f"{r['kernel']} N={r['num_envs']} {r['impl']}" for r in p["rows"] if r.get("match") is False]
     print(f"done in {time.perf_counter() - t0:.0f} s")
     if bad:

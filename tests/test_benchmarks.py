@@ -72,6 +72,21 @@ def test_step_benchmark_has_every_column(smoke):
         assert r["overflows"] == 0
 
 
+def test_iteration_benchmark_breaks_the_iteration_down(smoke):
+    out, _ = smoke
+    md, data = _load(out, "iteration")
+    assert "| envs | piece | ms / iteration |" in md
+    rows = data["rows"]
+    pieces = {r["piece"]: r for r in rows}
+    total = pieces.pop("iteration")
+    assert _positive(total["ms_per_iteration"]) and _positive(total["env_steps_per_s"])
+    assert {"PPO update", "mapper update", "policy + critic inference"} <= set(pieces)
+    assert all(r["ms_per_iteration"] >= 0 for r in pieces.values())
+    assert all(_positive(pieces[k]["ms_per_iteration"]) for k in ("PPO update", "mapper update"))
+    # the timed pieces account for the iteration (they are timed apart, so allow for noise)
+    assert 0.5 < sum(r["ms_per_iteration"] for r in pieces.values()) / total["ms_per_iteration"] < 2.0
+
+
 def test_comparison_catches_wrong_values():
     """The check the benchmarks rely on flags a wrong result and treats headings modulo 2 pi."""
     import numpy as np

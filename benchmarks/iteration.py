@@ -1,0 +1,114 @@
+"""One training iteration broken down: env physics + Warp kernels, policy inference, r_cpd, motion library,
+PPO update, mapper update; ms, % of the iteration, and peak GPU memory per env.
+
+The iteration itself (``Runner._iteration``: 24 policy steps per env, then both updates) is timed whole;
+each piece is then timed alone on the same runner, the same number of times it runs in an iteration, so
+the pieces add up to about the whole ("other" is the rest: rollout bookkeeping, storage, statistics).
+"""
+
+from __future__ import annotations
+
+import time
+
+from .common import machine_info, markdown_table, syncs, write_outputs
+
+COLUMNS = ["num_envs", "piece", "ms_per_iteration", "percent", "env_steps_per_s", "peak_mem_bytes_per_env"]
+
+
+def _timed(fn, sync, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        sync()
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iteration", repeats: int = 3, log=print) -> dict:
+    import torch
+    import warp as wp
+
+    from crossloco.runner import Runner, make_config
+
+    info = machine_info(device)
+    _, tsync = syncs(device)
+    rows = []
+    for n in sizes:
+        cuda = wp.get_device(device).is_cuda
+        if cuda:
+            torch.cuda.reset_peak_memory_stats()
+        runner = Runner(make_config("crossloco", env__num_envs=n, env__device=device), f"/tmp/bench_iteration_{n}", log=lambda s: None)
+        T = runner.cfg.ppo.num_steps_per_env
+        obs = runner.observations()
+        runner._iteration(obs)  # warm-up: kernel loading, graph capture, allocator
+        obs = runner.observations()
+        total = _timed(lambda: runner._iteration(runner.observations()), tsync, repeats)
+        peak = None
+        if cuda:
+            peak = torch.cuda.max_memory_allocated() + int(getattr(wp, "get_mempool_used_mem_high", lambda d: 0)(device))
+        env, motion, ppo, mappers = runner.env, runner.motion, runner.ppo, runner.mappers
+        actions = torch.zeros(n, 12, device=runner.device)
+        p_r, p_h = env.obs["p_r"].clone(), motion.reference(1)[1].clone()
+
+        def env_only():
+            hook, env.correspondence = env.correspondence, None
+            for _ in range(T):
+                env.step(actions)
+            env.correspondence = hook
+
+        def inference():
+            with torch.no_grad():
+                for _ in range(T):
+                    ppo.actor_critic.act_inference(obs)
+                    ppo.actor_critic.evaluate(obs)
+
+        def correspondence():
+            for _ in range(T):
+                mappers.correspondence_reward(p_h, p_r)
+
+        def motion_lib():
+            for _ in range(T):
+                motion.features()
+                motion.reference(1)
+
+        def fill_storage():
+            with torch.no_grad():
+                ppo.storage.clear()
+                for _ in range(T):
+                    ppo.act(obs, obs)
+                    ppo.process_env_step(torch.zeros(n, device=runner.device), torch.zeros(n, dtype=torch.bool, device=runner.device),
+                                         torch.zeros(n, dtype=torch.bool, device=runner.device))
+                ppo.compute_returns(obs)
+
+        def ppo_update():
+            fill_storage()
+            ppo.update()
+
+        t_fill = _timed(fill_storage, tsync, repeats)
+        pieces = {
+            "env step (physics + Warp reward/observation/termination kernels)": _timed(env_only, tsync, repeats),
+            "policy + critic inference": _timed(inference, tsync, repeats),
+            "r_cpd (mappers, torch)": _timed(correspondence, tsync, repeats),
+            "motion library (x_h, s_root, p_h kernels)": _timed(motion_lib, tsync, repeats),
+            "PPO update": max(_timed(ppo_update, tsync, repeats) - t_fill, 0.0),
+            "mapper update": _timed(lambda: runner.mapper_trainer.update(runner.pairs_h.view(-1, 23), runner.pairs_r.view(-1, 17)),
+                                    tsync, repeats),
+        }
+        pieces["other (storage, statistics, bookkeeping)"] = max(total - sum(pieces.values()), 0.0)
+        for piece, t in [("iteration", total), *pieces.items()]:
+            rows.append({"num_envs": n, "piece": piece, "ms_per_iteration": 1e3 * t, "percent": 100.0 * t / total,
+                         "env_steps_per_s": n * T / total if piece == "iteration" else None,
+                         "peak_mem_bytes_per_env": (peak / n if peak else None) if piece == "iteration" else None})
+        log(f"  {n} envs: iteration {1e3 * total:.0f} ms ({n * T / total:,.0f} env-steps/s)")
+        del runner
+    table = markdown_table(["envs", "piece", "ms / iteration", "%", "env-steps/s", "peak memory / env"],
+                           [[r["num_envs"], r["piece"], r["ms_per_iteration"], r["percent"], r["env_steps_per_s"],
+                             r["peak_mem_bytes_per_env"]] for r in rows])
+    intro = [f"device: {info['device_name']} ({device}); versions: torch {info['torch']}, warp {info['warp']}; commit {info['git_commit']}",
+             "one iteration = 24 policy steps per env + PPO update + mapper update (crossloco preset, 3 x 512 networks)",
+             f"best of {repeats}; each piece timed alone as often as it runs in an iteration; peak memory: torch + Warp mempool (CUDA)"]
+    payload = {"benchmark": "iteration", "meta": {**info, "sizes": sizes, "repeats": repeats}, "columns": COLUMNS, "rows": rows}
+    write_outputs(out_dir, name, f"Training iteration breakdown ({device})", intro, table, payload, log=log)
+    return payload
