@@ -76,6 +76,9 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def yaw_matrix(psi: np.ndarray) -> np.ndarray:
     """Rotations about +z by ``psi`` (...,) -> (..., 3, 3)."""
+    if np.ndim(psi) == 0:  # one angle: skip the stacking (streaming control builds several per 20 ms step)
+        c, s = float(np.cos(psi)), float(np.sin(psi))
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     c, s = np.cos(psi), np.sin(psi)
     o, z = np.ones_like(c), np.zeros_like(c)
     return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
