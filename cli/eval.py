@@ -10,7 +10,7 @@ import click
 
 @click.command(name="eval")
 @click.argument("sources", nargs=-1, required=True, metavar="RUN_OR_CHECKPOINT...")
-@click.option("--motions", default=None, metavar="PATH", help="BVH file, folder or .txt list. Default: the shipped synthetic clips.")
+@click.option("--motions", default=None, metavar="PATH", help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips.")
 @click.option("--episodes", type=int, default=1, show_default=True,
               help="Episodes per clip: the first from the clip's start, the others from starts spread over the clip.")
 @click.option("--seconds", type=float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")

@@ -15,7 +15,7 @@ import click
 
 _POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
 _MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
-                        help="BVH file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
+                        help="BVH or HumanML3D .npy file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
 _DEVICE = click.option("--device", default="cpu", show_default=True, help="Warp/torch device of the rollout.")
 
 

@@ -38,7 +38,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "r2h-only: r_cpd without the cycle term; deepmimic: the baseline, tracking an engineered "
                    "retargeting (crossloco/retarget.py).")
 @click.option("--motions", default=None, metavar="PATH",
-              help="BVH file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
+              help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
 @click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")
 @click.option("--num-envs", type=int, default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
 @click.option("--iterations", type=int, default=None,
