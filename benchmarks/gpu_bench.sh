@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# All CUDA benchmarks of issue 7 in one device call (after the three gpu-deps calls, see gpu_train.sh):
+#   bash benchmarks/gpu_bench.sh            -> $OUT/bench/*.md, *.json and the printed tables
+# Reward and observation kernels at 1k..256k envs with the measured copy bandwidth, the env step at 1k..16k,
+# one training iteration broken down at 1k..16k with peak GPU memory per env.
+set -euo pipefail
+bash benchmarks/gpu_setup.sh
+export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
+repo=$(pwd)
+cd /tmp  # the checkout's crossloco/ would shadow the installed package
+cp -r "$repo/benchmarks" /tmp/proj/ 2>/dev/null || true
+(cd /tmp/proj && python3 -m benchmarks all --device cuda:0 --out "$OUT/bench") 2>&1 | grep -v "iterations limit\|disable the print" | tee "$OUT/bench.log" | tail -60
