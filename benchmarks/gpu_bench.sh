@@ -8,5 +8,5 @@ bash benchmarks/gpu_setup.sh
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
 repo=$(pwd)
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
-cp -r "$repo/benchmarks" /tmp/proj/ 2>/dev/null || true
+cp -r "$repo/benchmarks" "$repo/data" /tmp/proj/  # the default motions live in data/synthetic beside the package
 (cd /tmp/proj && python3 -m benchmarks all --device cuda:0 --out "$OUT/bench") 2>&1 | grep -v "iterations limit\|disable the print" | tee "$OUT/bench.log" | tail -60
