@@ -90,7 +90,8 @@ def global_mean_std(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def global_moments(n: int, mean: torch.Tensor, var: torch.Tensor):
-    """``(n, mean, biased var)`` of the union of every rank's batch, from each rank's own moments."""
+    """``(n, mean, biased var)`` of the union of every rank's batch, from each rank's own moments. With several
+    ranks ``n`` comes back as a device tensor, so the rollout's normaliser updates need no host sync."""
     if not active():
         return n, mean, var
     count = torch.tensor(float(n), device=mean.device, dtype=mean.dtype)
@@ -100,7 +101,7 @@ def global_moments(n: int, mean: torch.Tensor, var: torch.Tensor):
     d = mean.numel()
     g_mean = (packed[1 : 1 + d] / total).view_as(mean)
     g_var = (packed[1 + d :] / total).view_as(var) - g_mean * g_mean
-    return int(total.item()), g_mean, g_var.clamp(min=0)
+    return total.round().long(), g_mean, g_var.clamp(min=0)
 
 
 def broadcast_module(module: torch.nn.Module, src: int = 0) -> None:
