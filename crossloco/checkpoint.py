@@ -52,11 +52,19 @@ def slim(state: dict, note: str = "") -> dict:
     }  # fmt: skip
 
 
-def save_policy(state: dict, path: str | Path, note: str = "") -> Path:
+def save_policy(state: dict, path: str | Path, note: str = "", half_weights: bool = False) -> Path:
+    """Write the policy file of ``state``. ``half_weights`` stores the network weights as float16 (half the size;
+    :func:`load_policy` casts them back to float32) and keeps the normaliser statistics in float32."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    policy = slim(state, note)
+    if half_weights:
+        def halve(sd):
+            return {k: v.half() if v.is_floating_point() and "norm" not in k else v for k, v in sd.items()}
+
+        policy = {**policy, "actor": halve(policy["actor"]), "mappers": halve(policy["mappers"])}
     with atomic_output(path) as tmp:
-        torch.save(slim(state, note), tmp)
+        torch.save(policy, tmp)
     return path
 
 
