@@ -24,14 +24,12 @@ the reward and the loss only read them.
 
 from __future__ import annotations
 
-import contextlib
-
 import torch
 from torch import nn
 
 from .config import MapperConfig, NetworkConfig
 from .distributed import average_gradients
-from .networks import EmpiricalNormalization, mlp
+from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
 HUMAN_POSE_DIM = 23
 ROBOT_POSE_DIM = 17
@@ -132,7 +130,7 @@ class MapperTrainer:
             order = torch.randperm(num, device=p_h.device)
             for i in range(cfg.num_mini_batches):
                 idx = order[i * size : (i + 1) * size]
-                with self._autocast(p_h.device):
+                with bf16_autocast(cfg.amp, p_h.device):
                     loss, parts = mappers.loss(p_h[idx], p_r[idx])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -142,10 +140,6 @@ class MapperTrainer:
                 sums += torch.stack([parts["loss_r2h"], parts["loss_cycle"]])
         loss_r2h, loss_cycle = (sums / (cfg.num_epochs * cfg.num_mini_batches)).tolist()
         return {"loss_r2h": loss_r2h, "loss_cycle": loss_cycle}
-
-    def _autocast(self, device: torch.device):
-        on = self.cfg.amp == "bf16" and device.type == "cuda"
-        return torch.autocast("cuda", dtype=torch.bfloat16, enabled=on) if on else contextlib.nullcontext()
 
     def state_dict(self) -> dict:
         """Mapper weights with the pose statistics, and the Adam state."""

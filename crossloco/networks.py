@@ -18,6 +18,7 @@ update's re-evaluation), :meth:`ActorCritic.act_inference` (deployment) and ``ev
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -102,6 +103,13 @@ class EmpiricalNormalization(nn.Module):
         self.mean += rate * delta
         self.var += rate * (var_b - self.var + delta * (mean_b - self.mean))
         torch.sqrt(self.var, out=self.std)
+
+
+def bf16_autocast(mode: str, device: torch.device):
+    """The context for an update's network passes: bf16 autocast if ``mode == "bf16"`` on CUDA, else a no-op."""
+    if mode == "bf16" and torch.device(device).type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
 
 def _normalizer(dim: int, enabled: bool) -> EmpiricalNormalization | None:

@@ -15,14 +15,12 @@ compares the KL on the host, as rsl_rl does).
 
 from __future__ import annotations
 
-import contextlib
-
 import torch
 from torch import nn
 
 from .config import PPOConfig
 from .distributed import average_gradients, global_mean_std, mean_over_ranks
-from .networks import ActorCritic
+from .networks import ActorCritic, bf16_autocast
 from .storage import RolloutStorage
 
 MIN_LR, MAX_LR = 1e-5, 1e-2  # bounds of rsl_rl's adaptive schedule
@@ -92,11 +90,6 @@ class PPO:
 
     # ---- update ------------------------------------------------------------------------------------
 
-    def _autocast(self):
-        """bf16 autocast for the update's network passes if ``cfg.amp == "bf16"`` on CUDA (else a no-op)."""
-        on = self.cfg.amp == "bf16" and self.device.type == "cuda"
-        return torch.autocast("cuda", dtype=torch.bfloat16, enabled=on) if on else contextlib.nullcontext()
-
     def adapt_learning_rate(self, kl_mean: float) -> None:
         """rsl_rl's adaptive schedule: kl > 2 kl* -> lr / 1.5 (>= 1e-5); 0 < kl < kl* / 2 -> lr * 1.5 (<= 1e-2)."""
         if kl_mean > 2.0 * self.cfg.desired_kl:
@@ -118,7 +111,7 @@ class PPO:
         num_updates = 0
         for mb in self.storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs):
             # re-evaluation: reads the normalisers, never updates them (see networks.py)
-            with self._autocast():
+            with bf16_autocast(self.cfg.amp, self.device):
                 ac.update_distribution(mb.obs, normalized=True)  # the stored inputs are normalised (see act)
                 values = ac.evaluate(mb.critic_obs, normalized=True).float()
             ac.update_distribution_from(ac.action_mean.float())  # the distribution's math in fp32

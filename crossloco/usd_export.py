@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .asset import new_stage
 from .config import default_asset
 from .io import atomic_output
 from .rollout import REWARD_TERMS, Recording
@@ -112,9 +113,7 @@ def write_usd(recording: Recording, out_path: str | Path, asset_path: str | Path
     if not out.parent.is_dir():
         raise FileNotFoundError(f"{out.parent}: no such folder")
 
-    stage = Usd.Stage.CreateInMemory()
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
-    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage = new_stage()
     stage.SetTimeCodesPerSecond(float(rec.fps))
     stage.SetFramesPerSecond(float(rec.fps))
     stage.SetStartTimeCode(0)

@@ -2,6 +2,7 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 os.environ.setdefault("CROSSLOCO_VERBOSE", "")
 REPO = Path(__file__).resolve().parent.parent
@@ -15,3 +16,12 @@ def urdf_path():
     if not URDF.is_file():
         pytest.fail(f"official Aliengo URDF not found at {URDF} (set CROSSLOCO_URDF)")
     return URDF
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Small networks run fastest on one thread, and do not fight a parallel test run for cores."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

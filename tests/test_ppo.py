@@ -16,13 +16,7 @@ from crossloco.storage import RolloutStorage
 SMALL = NetworkConfig(actor_hidden=(64, 64), critic_hidden=(64, 64))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """Tiny networks run fastest on one thread, and do not fight a parallel test run for cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # ---- networks --------------------------------------------------------------------------------------
