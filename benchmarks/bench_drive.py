@@ -61,39 +61,31 @@ def measure_latency(policy, offsets, steps=2000):
 
 
 def acr_true_vs_predicted(checkpoint, motions, seconds):
+    """``crossloco.evaluate.evaluate`` twice on the same clips: with the true future ``x_h``, then with ``x_h``
+    predicted by a FeatureStream per env that is fed each env's clip frames up to now."""
     from crossloco.drive import FeatureStream
-    from crossloco.motion_library import MotionLibrary
+    from crossloco.evaluate import evaluate
+    from crossloco.motion_library import default_motions, find_clips
     from crossloco.runner import Runner
 
+    n = len(find_clips(motions or default_motions()))
     results = {}
     for mode in ("true future", "predicted"):
-        lib_clips = MotionLibrary.from_path(motions).num_clips
-        runner = Runner.from_policy(checkpoint, num_envs=lib_clips, motions=motions, log=lambda s: None,
-                                    env__episode_length_s=seconds)
-        m, n = runner.motion, lib_clips
-        runner.start_episodes(torch.arange(n))
+        runner = Runner.from_policy(checkpoint, num_envs=n, motions=motions, log=lambda s: None, env__episode_length_s=seconds)
+        m = runner.motion
         streams = [FeatureStream(m.cfg.future_offsets_s) for _ in range(n)]
-        alive = torch.ones(n, dtype=torch.bool)
-        sums = torch.zeros(n, 2)
-        steps = torch.zeros(n)
-        obs = runner.observations()
-        with torch.no_grad():
-            for _ in range(int(runner.env.episode_limit_t.max())):
-                if mode == "predicted":
-                    x = []
-                    for i, s in enumerate(streams):
-                        f = int(m.frame_t[i])
-                        s.push(f / m.cfg.rate_hz, m.clips[i].canonical[f])
-                        x.append(torch.from_numpy(s.features()[0]))
-                    obs = torch.cat([runner.env.obs["s_r"], torch.stack(x)], 1)
-                obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
-                sums += alive[:, None].float() * torch.stack([rewards["r_cpd"], rewards["r_root"]], 1)
-                steps += alive.float()
-                alive &= ~dones
-                if not alive.any():
-                    break
-        results[mode] = {"names": m.names, "acr": (sums[:, 0] / steps).tolist(), "rtr": (sums[:, 1] / steps).tolist(),
-                         "steps": steps.tolist()}
+
+        def predicted(r):
+            x = []
+            for i, s in enumerate(streams):
+                f = int(m.frame_t[i])
+                s.push(f / m.cfg.rate_hz, m.clips[int(m.clip_t[i])].canonical[f])
+                x.append(torch.from_numpy(s.features()[0]))
+            return torch.cat([r.env.obs["s_r"], torch.stack(x)], 1)
+
+        ev = evaluate(runner, observe=predicted if mode == "predicted" else None)
+        results[mode] = {"names": [e.clip for e in ev.episodes], "acr": [e.acr for e in ev.episodes],
+                         "rtr": [e.rtr for e in ev.episodes], "steps": [e.steps for e in ev.episodes]}
     return results
 
 

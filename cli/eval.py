@@ -68,13 +68,12 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
 
 def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
     from crossloco import evaluate as E
-    from crossloco.motion_library import MotionLibrary
+    from crossloco.checkpoint import load_policy
+    from crossloco.motion_library import default_motions, find_clips
     from crossloco.runner import Runner
 
-    from crossloco.checkpoint import load_policy
-
-    cfg, _, _ = load_policy(path)  # fail fast on a bad file, before building anything
-    clips = MotionLibrary.from_path(motions, "cpu", cfg.motion).num_clips
+    load_policy(path)  # fail fast on a bad file, before building anything
+    clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
     click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}")

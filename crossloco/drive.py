@@ -206,13 +206,12 @@ CANONICAL_PARENTS = np.array([-1, 0, 1, 1, 3, 4, 1, 6, 7, 0, 9, 10, 0, 12, 13]) 
 def recording(controller: DriveController, name: str = "drive"):
     """The controller's recorded steps as a :class:`crossloco.rollout.Recording` (for ``write_usd``): robot body
     poses relative to the env origin, and the streamed human anchored at its first recorded frame."""
-    from .rollout import Recording, foot_offsets
+    from .rollout import Recording, body_names, foot_offsets
 
     if not controller._frames:
         raise ValueError("nothing was recorded (DriveController(record=True) and at least one step with a frame)")
     env = controller.env
-    nb = env.bodies_per_env
-    names = [label.rsplit("/", 1)[-1] for label in env.model.body_label[:nb]]
+    names = body_names(env)
     origin = env.env_origin.numpy()[0].astype(np.float64)
     bq = np.stack([f[0] for f in controller._frames])
     human = np.stack([f[4] for f in controller._frames])

@@ -101,9 +101,10 @@ def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10
 
 
 def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
-             div_repeats: int = 10, progress=None) -> Evaluation:
+             div_repeats: int = 10, progress=None, observe=None) -> Evaluation:
     """Play every clip of ``runner.motion`` (a :class:`crossloco.runner.Runner`, e.g. from ``Runner.from_policy``
-    with ``num_envs = clips x episodes``) as described in the module docstring."""
+    with ``num_envs = clips x episodes``) as described in the module docstring. ``observe(runner) -> (N, 235)``
+    replaces the policy input (e.g. ``x_h`` predicted from the past instead of the motion library's)."""
     env, motion = runner.env, runner.motion
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
@@ -123,26 +124,33 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     sums = torch.zeros(n, 4, device=dev)  # r_cpd, r_root, |tau|, limit count
     upright = torch.zeros(n, dtype=torch.bool, device=dev)
     tau = wp.to_torch(env.tau)
-    feats = []
-    pose_log = []  # (p_r (N, 17), p_h (N, 23), alive (N,)) per step, captured before resets by the runner's hook
+    # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the (p_r, p_h) pair the
+    # runner's hook captured before resets, and which envs were still in their first episode
+    feats = torch.zeros(T, n, 15, device=dev)
+    p_r_log, p_h_log = torch.zeros(T, n, 17, device=dev), torch.zeros(T, n, 23, device=dev)
+    alive_log = torch.zeros(T, n, dtype=torch.bool, device=dev)
     runner._step = 0
-    obs = runner.observations()
+    obs = observe(runner) if observe else runner.observations()
+    t_end = T
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
-            feats.append(torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)[alive].cpu())  # Psi(s_r) before the step
+            feats[t] = torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)
+            alive_log[t] = alive
             obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
-            pose_log.append((runner.pairs_r[runner._step].cpu().clone(), runner.pairs_h[runner._step].cpu().clone(), alive.cpu().clone()))
+            if observe:
+                obs = observe(runner)
+            p_r_log[t], p_h_log[t] = runner.pairs_r[runner._step], runner.pairs_h[runner._step]
             a = alive.float()
             limit_count = -rewards["r_lim"] if not runner.cfg.env.reward.soft_limits else (rewards["r_lim"] < 0).float()
             sums += a[:, None] * torch.stack([rewards["r_cpd"], rewards["r_root"], tau.norm(dim=1), limit_count], 1)
             steps += a
-            ended = alive & dones
-            upright |= ended & info["time_outs"]
+            upright |= alive & dones & info["time_outs"]
             alive &= ~dones
             if progress and (t % 50 == 0 or t == T - 1):
                 progress(t + 1, T)
-            if not bool(alive.any()):
+            if t % 25 == 24 and not bool(alive.any()):  # a sync every 25 steps, to stop once every episode ended
+                t_end = t + 1
                 break
     steps_np, sums_np = steps.cpu().numpy(), sums.cpu().numpy()
     dt = runner.cfg.env.policy_dt
@@ -155,10 +163,9 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             upright=bool(upright[i]), torque_nm=float(sums_np[i, 2] / s),
             limit_violations_per_s=float(sums_np[i, 3] / (s * dt)),
         ))  # fmt: skip
-    div_mean, div_std, subset = diversity(torch.cat(feats).numpy(), div_subset, div_repeats)
-    p_r = torch.stack([p[0] for p in pose_log])  # (T, N, 17)
-    p_h = torch.stack([p[1] for p in pose_log])
-    live = torch.stack([p[2] for p in pose_log])
+    live = alive_log[:t_end].cpu()
+    div_mean, div_std, subset = diversity(feats[:t_end].cpu()[live].numpy(), div_subset, div_repeats)
+    p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     return Evaluation(str(runner.cfg.motion.motions or "synthetic"), method or runner.cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, poses=poses)

@@ -98,6 +98,11 @@ class Recording:
                    {k: v for k, v in meta.items() if k not in known})
 
 
+def body_names(env) -> list[str]:
+    """The robot's body names in env order (the prim names under /aliengo in the asset)."""
+    return [label.rsplit("/", 1)[-1] for label in env.model.body_label[: env.bodies_per_env]]
+
+
 def clip_index(runner, clip: str | int) -> int:
     """Index of ``clip`` (name or index) in the runner's motion set; ``KeyError`` lists the names."""
     names = runner.motion.names
@@ -146,7 +151,7 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
     fps = float(runner.motion.cfg.rate_hz)
     max_frames = None if seconds is None else max(1, int(round(seconds * fps)))
     nb = env.bodies_per_env
-    body_names = [label.rsplit("/", 1)[-1] for label in env.model.body_label[:nb]]
+    names = body_names(env)
 
     runner.start_episodes(c, env_ids=[0])
     origin = env.env_origin.numpy()[0].astype(np.float64)
@@ -182,13 +187,13 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
                    for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
     empty = lambda *s: np.zeros((0, *s))  # noqa: E731
     return Recording(
-        clip=clip_obj.name, fps=fps, body_names=body_names,
+        clip=clip_obj.name, fps=fps, body_names=names,
         body_pos=np.stack(pos) if T else empty(nb, 3), body_quat=np.stack(quat) if T else empty(nb, 4),
         joint_angles=np.stack(joints) if T else empty(12), actions=np.stack(acts) if T else empty(12),
         rewards=np.stack(rews) if T else empty(5), human_pos=human,
         human_parents=np.asarray(clip_obj.parents, dtype=np.int64), human_names=list(clip_obj.names),
         termination=reason, terminal_rewards=terminal, clip_frames=frames, human_markers=markers,
-        foot_offsets=foot_offsets(body_names, runner.cfg.env.asset),
+        foot_offsets=foot_offsets(names, runner.cfg.env.asset),
         meta={"clip_scale": float(motion.clip_scale_np[c]), "source": str(clip_obj.source)},
     )  # fmt: skip
 

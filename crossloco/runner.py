@@ -28,11 +28,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import warp as wp
+
+from crossloco.kernels import imitation as imit_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
 from .config import TrainConfig, override
 from .env import AliengoEnv
+from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
 from .mappers import MapperTrainer, Mappers
 from .motion_library import MotionLibrary
@@ -187,12 +191,6 @@ class Runner:
         return self.mappers.correspondence_reward(self._p_h_next, p_r, self.cfg.mapper.cpd_mode)
 
     def _imitation_reward(self) -> None:
-        import warp as wp
-
-        from crossloco.kernels import imitation as imit_k
-
-        from .interop import launch_on_torch_stream
-
         t = wp.from_torch
         launch_on_torch_stream(
             imit_k.imitation_reward, self.env.num_envs, self.env.device,
@@ -287,7 +285,7 @@ class Runner:
                 actions = self.ppo.act(obs, obs)
                 obs, rewards, dones, info = self.step(actions)
                 self.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
-                sums += torch.stack([rewards[k].sum() for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")])
+                sums += torch.stack([rewards[k] for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]).sum(1)
                 self.ep_len += 1
                 d = dones.float()
                 ep += torch.stack([d.sum(), (self.ep_len * d).sum(), (info["time_outs"].float() * d).sum()])
