@@ -158,6 +158,16 @@ def _finite_or_none(x):
     return x
 
 
+def versions_line(info: dict) -> str:
+    """The versions line every benchmark's intro starts with."""
+    return (f"versions: python {info['python']}, numpy {info['numpy']}, torch {info['torch']}, warp {info['warp']}; "
+            f"commit {info['git_commit']}")
+
+
+def copy_line(copy: dict) -> str:
+    return f"copy bandwidth (read + write, {copy['bytes'] / 2**20:.0f} MiB): {copy['copy_gbps']:.1f} GB/s"
+
+
 def write_outputs(out_dir: str | Path, name: str, title: str, intro: list[str], table: str, payload: dict, log=print) -> tuple[Path, Path]:
     """Write ``name.md`` (title, intro lines, table) and ``name.json`` (payload) to ``out_dir``; print the table."""
     out = Path(out_dir)

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from .common import copy_bandwidth, machine_info, markdown_table, syncs, time_call, write_outputs
+from .common import copy_bandwidth, copy_line, machine_info, markdown_table, syncs, time_call, versions_line, write_outputs
 
 RTOL = ATOL = 1e-5
 N_DOF = 12
@@ -292,9 +292,8 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
         del a_wp, a_t
     table = reward_table(rows, wp.get_device(device).is_cuda)
     intro = [f"device: {info['device_name']} ({device}); {info['cpu_count']} host cores, torch threads {info['torch_threads']}",
-             f"versions: python {info['python']}, numpy {info['numpy']}, torch {info['torch']}, warp {info['warp']}; commit {info['git_commit']}",
-             f"copy bandwidth (read + write, {copy['bytes'] / 2**20:.0f} MiB): {copy['copy_gbps']:.1f} GB/s "
-             f"(wp.copy {copy['warp_copy_gbps']:.1f}, torch copy_ {copy['torch_copy_gbps']:.1f})",
+             versions_line(info),
+             copy_line(copy) + f" (wp.copy {copy['warp_copy_gbps']:.1f}, torch copy_ {copy['torch_copy_gbps']:.1f})",
              f"time per call: median of {repeats} repeats (device sync around each); Warp / NumPy = time ratio (< 1: Warp faster)",
              "NumPy = crossloco.kernels.numpy_reference (float64 inside, float32 out); paper settings (hard limits, -||tau||)",
              *notes]
@@ -563,8 +562,8 @@ def bench_observations(device: str, sizes: list[int], repeats: int, min_time: fl
             log(f"  {what:22s} N={n:>7,}  " + "  ".join(f"{i} {r['time_s'] * 1e6:9.1f} us" for i, r in g.items()))
     table = reward_table(rows, wp.get_device(device).is_cuda)
     intro = [f"device: {info['device_name']} ({device}); {info['cpu_count']} host cores",
-             f"versions: python {info['python']}, numpy {info['numpy']}, torch {info['torch']}, warp {info['warp']}; commit {info['git_commit']}",
-             f"copy bandwidth (read + write, {copy['bytes'] / 2**20:.0f} MiB): {copy['copy_gbps']:.1f} GB/s",
+             versions_line(info),
+             copy_line(copy),
              f"time per call: median of {repeats} repeats; NumPy = vectorised versions written for this benchmark "
              f"(checked against crossloco.human's per-env references on {verify_sample} envs)",
              "bytes: the arrays each kernel reads and writes once; the clip table is small and cached, so motion GB/s is logical traffic",
