@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The four methods of the paper's Table 1 trained side by side on one GPU (issue 5), one resumable piece:
+#
+#   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [PRESETS...]
+#
+# Each preset trains in its own process with the same env count and the same total iteration count, so all
+# get the same budget; the GPU is shared between them. Runs live in /tmp/runs/<preset> on the lent machine and
+# resume there in the next call while the machine stays warm. Back to $OUT (at most 8 files): results.tgz
+# (metrics.csv, config.json, train.log, training.png per run) and one float16 policy file per preset
+# (<preset>.pt, for `crossloco eval --compare` here). Motions: MOTIONS (default /tmp/motions, unpacked from
+# .gpu-work/motions.tgz when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs).
+set -euo pipefail
+minutes=$1; iterations=$2; shift 2
+presets=("$@"); [ ${#presets[@]} -gt 0 ] || presets=(crossloco r2h-only task-only deepmimic)
+device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-4096}; runs=${RUNS:-/tmp/runs}; out=${OUT:?OUT must name the output folder}
+repo=$(pwd)
+if [[ $device == cuda* ]]; then
+  bash benchmarks/gpu_setup.sh
+  export PYTHONPATH=/tmp/proj:/tmp/gpu-site
+fi
+export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
+motions=${MOTIONS:-/tmp/motions}
+if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz; fi
+mkdir -p "$runs"
+cd /tmp  # the checkout's crossloco/ would shadow the installed package
+pids=()
+for p in "${presets[@]}"; do
+  run=$runs/$p; resume=()
+  [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
+  mkdir -p "$run"
+  python3 -m crossloco.cli.main train --preset "$p" --device "$device" --num-envs "$num_envs" \
+    --iterations "$iterations" --motions "$motions" --out "$run" --max-minutes "$minutes" "${resume[@]}" \
+    >> "$run/train.log" 2>&1 &
+  pids+=($!)
+done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+python3 - "$runs" "$out" "${presets[@]}" <<'EOF'
+import csv, sys
+from pathlib import Path
+from crossloco.checkpoint import load, save_policy
+runs, out, presets = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
+keys = ["iteration", "env_steps", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "wall_s"]
+print(f"{'preset':>10s} " + " ".join(f"{k:>12s}" for k in keys))
+for p in presets:
+    try:
+        rows = list(csv.DictReader(open(runs / p / "metrics.csv")))
+        save_policy(load(runs / p), out / f"{p}.pt", note=f"{p}, side-by-side comparison run", half_weights=True)
+    except Exception as exc:  # one failed preset must not hide the others
+        print(f"{p:>10s} failed: {exc}")
+        continue
+    print(f"{p:>10s} " + " ".join(f"{float(rows[-1].get(k) or 'nan'):12.4g}" for k in keys))
+EOF
+(cd "$runs" && tar czf "$out/results.tgz" --exclude=checkpoints --exclude=tensorboard "${presets[@]}")
+for p in "${presets[@]}"; do echo "--- $p"; tail -3 "$runs/$p/train.log"; done
+exit $status
