@@ -3,8 +3,9 @@
 #
 #   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [PRESETS...]
 #
-# Each preset trains in its own process with the same env count and the same total iteration count, so all
-# get the same budget; the GPU is shared between them. Runs live in /tmp/runs/<preset> on the lent machine and
+# Each preset trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
+# are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
+# budget. The GPU is shared between them. Runs live in /tmp/runs/<preset> on the lent machine and
 # resume there in the next call while the machine stays warm. Back to $OUT (at most 8 files): results.tgz
 # (metrics.csv, config.json, train.log, training.png per run) and one float16 policy file per preset
 # (<preset>.pt, for `crossloco eval --compare` here). Motions: MOTIONS (default /tmp/motions, unpacked from
@@ -29,27 +30,32 @@ for p in "${presets[@]}"; do
   [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
   mkdir -p "$run"
   python3 -m crossloco.cli.main train --preset "$p" --device "$device" --num-envs "$num_envs" \
-    --iterations "$iterations" --motions "$motions" --out "$run" --max-minutes "$minutes" "${resume[@]}" \
+    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" "${resume[@]}" \
     >> "$run/train.log" 2>&1 &
   pids+=($!)
 done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 python3 - "$runs" "$out" "${presets[@]}" <<'EOF'
+# Equal budgets: every preset's policy file is taken at the same iteration, the last checkpoint all reached.
 import csv, sys
 from pathlib import Path
 from crossloco.checkpoint import load, save_policy
 runs, out, presets = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
-keys = ["iteration", "env_steps", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "wall_s"]
-print(f"{'preset':>10s} " + " ".join(f"{k:>12s}" for k in keys))
+saved = {p: sorted(int(f.stem[5:]) for f in (runs / p / "checkpoints").glob("ckpt_*.pt")) for p in presets}
+common = min((its[-1] for its in saved.values() if its), default=None)
+keys = ["iteration", "env_steps", "wall_s", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "action_std"]
+print(f"policies at iteration {common}\n{'preset':>10s} " + " ".join(f"{k:>12s}" for k in keys))
 for p in presets:
     try:
-        rows = list(csv.DictReader(open(runs / p / "metrics.csv")))
-        save_policy(load(runs / p), out / f"{p}.pt", note=f"{p}, side-by-side comparison run", half_weights=True)
+        it = max(i for i in saved[p] if i <= common)
+        rows = {int(r["iteration"]): r for r in csv.DictReader(open(runs / p / "metrics.csv"))}
+        save_policy(load(runs / p / "checkpoints" / f"ckpt_{it:06d}.pt"), out / f"{p}.pt",
+                    note=f"{p}, side-by-side comparison run, iteration {it}", half_weights=True)
     except Exception as exc:  # one failed preset must not hide the others
-        print(f"{p:>10s} failed: {exc}")
+        print(f"{p:>10s} failed: {exc!r}")
         continue
-    print(f"{p:>10s} " + " ".join(f"{float(rows[-1].get(k) or 'nan'):12.4g}" for k in keys))
+    print(f"{p:>10s} " + " ".join(f"{float(rows[it].get(k) or 'nan'):12.4g}" for k in keys))
 EOF
 (cd "$runs" && tar czf "$out/results.tgz" --exclude=checkpoints --exclude=tensorboard "${presets[@]}")
 for p in "${presets[@]}"; do echo "--- $p"; tail -3 "$runs/$p/train.log"; done
