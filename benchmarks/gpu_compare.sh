@@ -42,13 +42,15 @@ import csv, sys
 from pathlib import Path
 from crossloco.checkpoint import load, save_policy
 runs, out, presets = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
-saved = {p: sorted(int(f.stem[5:]) for f in (runs / p / "checkpoints").glob("ckpt_*.pt")) for p in presets}
-common = min((its[-1] for its in saved.values() if its), default=None)
+saved = {p: {int(f.stem[5:]) for f in (runs / p / "checkpoints").glob("ckpt_*.pt")} for p in presets}
+# a time-limited stop saves off the SAVE_INTERVAL grid, so the common iteration is the last one all have saved
+nonempty = [its for its in saved.values() if its]
+common = max(set.intersection(*nonempty), default=None) if nonempty else None
 keys = ["iteration", "env_steps", "wall_s", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "action_std"]
 print(f"policies at iteration {common}\n{'preset':>10s} " + " ".join(f"{k:>12s}" for k in keys))
 for p in presets:
     try:
-        it = max(i for i in saved[p] if i <= common)
+        it = common
         rows = {int(r["iteration"]): r for r in csv.DictReader(open(runs / p / "metrics.csv"))}
         save_policy(load(runs / p / "checkpoints" / f"ckpt_{it:06d}.pt"), out / f"{p}.pt",
                     note=f"{p}, side-by-side comparison run, iteration {it}", half_weights=True)
