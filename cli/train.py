@@ -119,14 +119,19 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
 
 
 @click.command()
-@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--out", type=click.Path(path_type=Path), default=None, help="PNG path. Default: RUN/training.png.")
-def plot(run: Path, out: Path | None):
-    """Plot a run's training curves (reward terms, ACR, RTR, episode length, mapper losses) from metrics.csv."""
+@click.argument("runs", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False, path_type=Path), metavar="RUN...")
+@click.option("--out", type=click.Path(path_type=Path), default=None, help="PNG path. Default: RUN/training.png (one run).")
+@click.option("--label", "labels", multiple=True, help="Legend name per run (default: the folder names).")
+def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
+    """Plot training curves (reward, ACR, RTR, episode length, upright rate, mapper losses) from metrics.csv.
+    Several runs share the panels, e.g. a method and its baselines: crossloco plot runs/a runs/b --out cmp.png
+    """
     from crossloco.plots import plot_training
 
+    if len(runs) > 1 and out is None:
+        raise click.UsageError("several runs need --out")
     try:
-        click.echo(f"wrote {plot_training(run, out)}")
+        click.echo(f"wrote {plot_training(list(runs), out, list(labels) or None)}")
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
 

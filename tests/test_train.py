@@ -73,3 +73,31 @@ def test_nonfinite_loss_stops_with_a_clear_message(tmp_path):
     with pytest.raises(TrainingError, match=r"iteration 2: non-finite .*last good checkpoint: .*last.pt"):
         runner.learn(2)
     assert load_checkpoint(tmp_path)["iteration"] == 1
+
+
+def _fake_run(folder, scale):
+    folder.mkdir()
+    keys = ["iteration", "env_steps", "wall_s", "reward", "acr", "rtr", "episode_length_s", "upright_rate", "loss_r2h", "loss_cycle"]
+    with open(folder / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys)
+        for i in range(1, 6):
+            w.writerow([i, i * 1000, i * 2.0] + [scale * i / 10] * (len(keys) - 3))
+    return folder
+
+
+def test_plot_overlays_several_runs(tmp_path):
+    import matplotlib.image
+
+    a, b = _fake_run(tmp_path / "a", 1.0), _fake_run(tmp_path / "b", 0.5)
+    png = tmp_path / "cmp.png"
+    r = CliRunner().invoke(cli, ["plot", str(a), str(b), "--out", str(png), "--label", "CrossLoco", "--label", "Task-only"])
+    assert r.exit_code == 0, r.output
+    h, w = matplotlib.image.imread(png).shape[:2]
+    assert (w, h) == (1320, 715)  # 12 x 6.5 in at 110 dpi
+    r = CliRunner().invoke(cli, ["plot", str(a), str(b)])
+    assert r.exit_code != 0 and "--out" in r.output
+    r = CliRunner().invoke(cli, ["plot", str(a), str(b), "--out", str(png), "--label", "one"])
+    assert r.exit_code != 0 and "1 labels for 2 runs" in r.output
+    r = CliRunner().invoke(cli, ["plot", str(a)])  # one run: its own training.png
+    assert r.exit_code == 0 and (a / "training.png").is_file()
