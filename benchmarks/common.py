@@ -62,6 +62,33 @@ def time_call(fn: Callable[[], object], sync: Callable[[], None], repeats: int, 
     return {"time_s": statistics.median(times), "time_min_s": min(times), "calls_per_repeat": calls, "repeats": len(times)}
 
 
+def time_graph(fn: Callable[[], object], device: str, repeats: int, launches: int = 100) -> dict:
+    """Seconds per call of ``fn`` (Warp launches only) without the host's launch cost: ``launches`` calls
+    captured in one graph (a CUDA graph; on the CPU, Warp's recorded replay), replayed ``repeats`` times between
+    syncs; the median replay over ``launches``.
+
+    Per-call timing from Python (:func:`time_call`) is bounded by the host's launch cost (~20-30 us per
+    ``wp.launch``), which hides the kernel itself at every env count; the training loop replays its step as a
+    graph too (crossloco/env.py), so this is the cost a kernel adds there.
+    """
+    import warp as wp
+
+    fn()
+    wp.synchronize_device(device)
+    with wp.ScopedCapture(device=device) as capture:
+        for _ in range(launches):
+            fn()
+    wp.capture_launch(capture.graph)  # warm-up replay
+    wp.synchronize_device(device)
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        wp.capture_launch(capture.graph)
+        wp.synchronize_device(device)
+        times.append((time.perf_counter() - t0) / launches)
+    return {"time_s": statistics.median(times), "time_min_s": min(times), "calls_per_repeat": launches, "repeats": len(times)}
+
+
 def copy_bandwidth(device: str, nbytes: int, repeats: int = 5) -> dict:
     """Device-to-device copy bandwidth (read + write bytes / time) of a ``wp.copy`` and a torch ``copy_``.
 

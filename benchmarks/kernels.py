@@ -19,12 +19,13 @@ from typing import Callable
 
 import numpy as np
 
-from .common import copy_bandwidth, copy_line, machine_info, markdown_table, syncs, time_call, versions_line, write_outputs
+from .common import copy_bandwidth, copy_line, machine_info, markdown_table, syncs, time_call, time_graph, versions_line, write_outputs
 
 RTOL = ATOL = 1e-5
 N_DOF = 12
 F32 = 4  # bytes of a float32 / int32
 IMPLS = ("warp", "torch", "torch.compile", "numpy")
+GRAPH = "warp graph"  # the Warp launches replayed from a captured graph (no host launch cost)
 
 REWARD_COLUMNS = ["kernel", "num_envs", "impl", "time_s", "time_min_s", "calls_per_repeat", "repeats", "bytes", "gbps",
                   "frac_copy_bw", "ratio_vs_numpy", "check_against", "max_abs_diff", "match"]
@@ -180,6 +181,7 @@ def _warp_reward_call(kernel: str, device: str, a: dict, n: int, weights) -> tup
     else:
         fn = lambda: rk.compute_rewards(a["root"], a["root_ref"], a["tau"], a["q"], a["lower"], a["upper"], a["r_cpd"],
                                         weights=weights, out=out)
+    fn.outputs = out  # the graph benchmark clears them before its replays, then checks what the replays wrote
     return fn, lambda: {k: out[k].numpy() for k in REWARD_OUTS[kernel]}
 
 
@@ -285,16 +287,32 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
                 rows.append({"kernel": kernel, "num_envs": n, "impl": impl, **t, "bytes": nbytes,
                              "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
                              "ratio_vs_numpy": None, "check_against": against, "max_abs_diff": diff, "match": ok})
+            # graph replay: CUDA graphs, or Warp's recorded launches (APIC) on the CPU
+            try:
+                (fn, result), _ = calls["warp"]
+                for arr in fn.outputs.values():
+                    arr.fill_(-1)
+                t = time_graph(fn, device, repeats)
+                diff, ok = compare(result(), outs["numpy"])
+                timed[GRAPH] = t["time_s"]
+                rows.append({"kernel": kernel, "num_envs": n, "impl": GRAPH, **t, "bytes": nbytes,
+                             "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
+                             "ratio_vs_numpy": None, "check_against": "numpy", "max_abs_diff": diff, "match": ok})
+            except Exception as e:  # a benchmark that cannot capture keeps its other columns
+                notes.append(f"graph timing failed on {kernel}: {type(e).__name__}: {str(e).splitlines()[0][:160]}")
             for r in rows:
                 if r["kernel"] == kernel and r["num_envs"] == n:
                     r["ratio_vs_numpy"] = r["time_s"] / timed["numpy"]
-            log(f"  {kernel:22s} N={n:>7,}  " + "  ".join(f"{i} {timed[i] * 1e6:9.1f} us" for i in IMPLS if i in timed))
+            log(f"  {kernel:22s} N={n:>7,}  " + "  ".join(f"{i} {timed[i] * 1e6:9.1f} us" for i in (*IMPLS, GRAPH) if i in timed))
         del a_wp, a_t
     table = reward_table(rows, wp.get_device(device).is_cuda)
     intro = [f"device: {info['device_name']} ({device}); {info['cpu_count']} host cores, torch threads {info['torch_threads']}",
              versions_line(info),
              copy_line(copy) + f" (wp.copy {copy['warp_copy_gbps']:.1f}, torch copy_ {copy['torch_copy_gbps']:.1f})",
-             f"time per call: median of {repeats} repeats (device sync around each); Warp / NumPy = time ratio (< 1: Warp faster)",
+             f"time per call: median of {repeats} repeats of back-to-back calls between device syncs; Warp / NumPy = time ratio (< 1: Warp faster)",
+             f"{GRAPH}: 100 Warp launches captured in one graph (a CUDA graph; on the CPU Warp's recorded replay) and "
+             "replayed: the kernels without the host cost of a Python wp.launch (~20-30 us on CUDA, which bounds the "
+             "per-call column at every N there); the training step is replayed the same way",
              "NumPy = crossloco.kernels.numpy_reference (float64 inside, float32 out); paper settings (hard limits, -||tau||)",
              *notes]
     payload = {"benchmark": "rewards", "meta": {**info, "copy": copy, "sizes": sizes, "rtol": RTOL, "atol": ATOL, "notes": notes},
@@ -311,19 +329,22 @@ def _pivot(rows, keys, impls):
 
 
 def reward_table(rows: list[dict], cuda: bool) -> str:
-    impls = [i for i in IMPLS if any(r["impl"] == i for r in rows)]
+    impls = [i for i in (*IMPLS, GRAPH) if any(r["impl"] == i for r in rows)]
     header = ["kernel", "envs", "bytes"]
     for i in impls:
         header += [f"{i} µs", f"{i} GB/s"]
-    header += ["Warp / NumPy", "Warp % of copy" if cuda else "Warp % of memcpy", "all match"]
+    header += ["Warp / NumPy", "Warp % of copy" if cuda else "Warp % of memcpy"]
+    header += ["graph % of copy"] if GRAPH in impls else []
+    header += ["all match"]
     out = []
     for (kernel, n), g in _pivot(rows, ("kernel", "num_envs"), impls).items():
         line = [kernel, n, _bytes(g["warp"]["bytes"])]
         for i in impls:
             r = g.get(i)
             line += [r["time_s"] * 1e6 if r else None, r["gbps"] if r else None]
-        line += [f"{g['warp']['ratio_vs_numpy']:.2f}", f"{100 * g['warp']['frac_copy_bw']:.1f}%",
-                 "yes" if all(r["match"] for r in g.values()) else "**NO**"]
+        line += [f"{g['warp']['ratio_vs_numpy']:.2f}", f"{100 * g['warp']['frac_copy_bw']:.1f}%"]
+        line += [f"{100 * g[GRAPH]['frac_copy_bw']:.1f}%" if GRAPH in g else None] if GRAPH in impls else []
+        line += ["yes" if all(r["match"] for r in g.values()) else "**NO**"]
         out.append(line)
     return markdown_table(header, out)
 

@@ -45,7 +45,7 @@ def test_kernel_benchmarks_have_every_column_and_match(smoke, name, kernels):
     assert "| kernel | envs |" in md and "| kernel | envs |" in stdout
     rows = data["rows"]
     assert {r["kernel"] for r in rows} == kernels
-    impls = {"warp", "torch", "numpy"} if name == "rewards" else {"warp", "numpy"}
+    impls = {"warp", "warp graph", "torch", "numpy"} if name == "rewards" else {"warp", "numpy"}
     for k in kernels:
         assert impls <= {r["impl"] for r in rows if r["kernel"] == k}, k
     for r in rows:
@@ -56,7 +56,7 @@ def test_kernel_benchmarks_have_every_column_and_match(smoke, name, kernels):
         assert r["num_envs"] == 256
         # the timed implementations computed the same values as Warp (Warp's own row: as NumPy)
         assert r["match"] is True and r["max_abs_diff"] <= 1e-3, (r["kernel"], r["impl"], r["max_abs_diff"])
-        assert r["check_against"] == ("numpy" if r["impl"] == "warp" else "warp")
+        assert r["check_against"] == ("numpy" if r["impl"] in ("warp", "warp graph") else "warp")
     assert data["meta"]["copy"]["copy_gbps"] > 0
 
 
