@@ -16,7 +16,8 @@ import click
 @click.option("--seconds", type=float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
-              help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare.")
+              help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
+                   "(each method's own report in a sub-folder named after it).")
 @click.option("--compare", is_flag=True,
               help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
 @click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
@@ -44,8 +45,9 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
             summary = json.loads((path / "metrics.json").read_text())["summary"]
         else:
             try:
-                ev, summary = _evaluate_one(path, motions, episodes, seconds, device,
-                                            None if compare else out, names[k] if names else None)
+                # with --compare every method's own report goes into the table's folder, one sub-folder each
+                own = Path(out or "compare") / _slug(names[k] if names else path.stem) if compare else out
+                ev, summary = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
@@ -64,6 +66,11 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
         md, png = E.compare_table(summaries, out or Path("compare"))
         click.echo(md.read_text())
         click.echo(f"wrote {md} and {png}")
+
+
+def _slug(name: str) -> str:
+    """A folder name for a method name: "R2H-only (ours)" -> "R2H-only-ours"."""
+    return "-".join("".join(c if c.isalnum() or c in "-_." else " " for c in name).split()) or "method"
 
 
 def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):

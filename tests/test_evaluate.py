@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from click.testing import CliRunner
 
@@ -63,6 +64,12 @@ def test_cli_eval_and_compare(tmp_path):
     assert table[0].startswith("| method | ACR | DIV | RTR") and table[2].startswith("| run A |") and table[3].startswith("| run B |")
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
     assert "correct rate" in table[0] and "stand-in" in "\n".join(table)
+    # sources evaluated inside --compare keep their reports in the table's folder, one per method
+    r = CliRunner().invoke(cli, ["eval", "--compare", str(SHIPPED), str(a), "--name", "shipped (fresh)", "--name", "run A",
+                                 "--seconds", "0.5", "--out", str(tmp_path / "cmp2")])
+    assert r.exit_code == 0, r.output
+    fresh = json.loads((tmp_path / "cmp2" / "shipped-fresh" / "metrics.json").read_text())["summary"]
+    assert fresh["ACR"] == pytest.approx(summary["ACR"], abs=1e-6)  # the same deterministic rollout as run A's
     r = CliRunner().invoke(cli, ["eval", str(tmp_path / "missing.pt")])
     assert r.exit_code != 0 and "missing.pt" in r.output
     r = CliRunner().invoke(cli, ["eval", str(a), str(b)])
