@@ -63,6 +63,7 @@ class Evaluation:
     div_std: float
     div_subset: int
     div_repeats: int
+    # mean factors of r_cpd over the evaluated steps: r2h_factor = exp(-e_r2h), cycle_factor = exp(-e_cycle)
     totals: dict = field(default_factory=dict)
     # per episode: the (p_r (T, 17), p_h (T, 23)) pairs of its steps, for the Correct Rate stand-in
     poses: list = field(default_factory=list, repr=False)
@@ -80,7 +81,7 @@ class Evaluation:
             "upright": float(np.mean([e.upright for e in self.episodes])),
             "completion": float(np.mean([e.completion for e in self.episodes])),
             "torque_Nm": avg("torque_nm"), "limit_violations_per_s": avg("limit_violations_per_s"),
-            "div_subset": self.div_subset, "div_repeats": self.div_repeats,
+            "div_subset": self.div_subset, "div_repeats": self.div_repeats, **self.totals,
         }  # fmt: skip
 
 
@@ -165,10 +166,16 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
         ))  # fmt: skip
     live = alive_log[:t_end].cpu()
     div_mean, div_std, subset = diversity(feats[:t_end].cpu()[live].numpy(), div_subset, div_repeats)
+    # the two factors of r_cpd = exp(-e_r2h) exp(-e_cycle) (Eq. 6), averaged over the evaluated steps like ACR:
+    # how much of the correspondence the cycle term carries (r2h-only trains on the first factor alone)
+    with torch.no_grad():
+        live_dev = alive_log[:t_end]
+        e_r2h, e_cycle = runner.mappers.errors(p_h_log[:t_end][live_dev], p_r_log[:t_end][live_dev])
+        totals = {"r2h_factor": float(torch.exp(-e_r2h).mean()), "cycle_factor": float(torch.exp(-e_cycle).mean())}
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     return Evaluation(str(runner.cfg.motion.motions or "synthetic"), method or runner.cfg.preset, results,
-                      div_mean, div_std, subset, div_repeats, poses=poses)
+                      div_mean, div_std, subset, div_repeats, totals=totals, poses=poses)
 
 
 def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0) -> list[float]:
@@ -234,6 +241,8 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         "| ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |", "|---|---|---|---|---|---|---|",
         f"| {summary['ACR']:.3f} | {summary['DIV']:.2f} ± {summary['DIV_std']:.2f} | {summary['RTR']:.3f} | {summary['upright']:.0%} | "
         f"{summary['completion']:.0%} | {summary['torque_Nm']:.1f} | {summary['limit_violations_per_s']:.3f} |", "",
+        *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 6): mean factors {summary['r2h_factor']:.3f} and "
+           f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
         "| clip | start [s] | steps | ACR | RTR | upright | completion | torque | limits / s |", "|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
     for e in ev.episodes:
@@ -266,12 +275,14 @@ def compare_table(summaries: list[dict], out_dir: str | Path) -> tuple[Path, Pat
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cr = all("correct_rate" in s for s in summaries)
-    lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |" + (" correct rate* |" if cr else ""),
-             "|---|---|---|---|---|---|---|---|" + ("---|" if cr else "")]
+    cyc = all("cycle_factor" in s for s in summaries)  # evaluations written before it was measured lack it
+    lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |"
+             + (" exp(-e_cycle) |" if cyc else "") + (" correct rate* |" if cr else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if cyc else "") + ("---|" if cr else "")]
     for s in summaries:
         lines.append(f"| {s['method']} | {s['ACR']:.3f} | {s['DIV']:.2f} ± {s['DIV_std']:.2f} | {s['RTR']:.3f} | {s['upright']:.0%} | "
                      f"{s['completion']:.0%} | {s['torque_Nm']:.1f} | {s['limit_violations_per_s']:.3f} |"
-                     + (f" {s['correct_rate']:.0%} |" if cr else ""))
+                     + (f" {s['cycle_factor']:.3f} |" if cyc else "") + (f" {s['correct_rate']:.0%} |" if cr else ""))
     if cr:
         lines += ["", "\\* automatic stand-in for the paper's user study: the share of robot motions whose human source an "
                   "evaluator R2H mapper, trained on the rollouts of all methods together (two-fold cross-fitted), picks "
@@ -307,5 +318,6 @@ def load_evaluation(out_dir: str | Path) -> Evaluation:
         z = np.load(out / "poses.npz")
         cuts = np.cumsum(z["lengths"])[:-1]
         poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
+    totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
     return Evaluation(summ["source"], summ["method"], episodes, summ["DIV"], summ["DIV_std"], summ["div_subset"],
-                      summ["div_repeats"], poses=poses)
+                      summ["div_repeats"], totals=totals, poses=poses)

@@ -13,6 +13,8 @@ from crossloco.cli.main import cli
 from crossloco.evaluate import EpisodeResult, Evaluation, correct_rate, diversity, evaluate
 from crossloco.runner import Runner
 
+from .test_mappers import numpy_reward
+
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
 
 
@@ -47,6 +49,13 @@ def test_episode_metrics_equal_a_hand_rolled_rollout(tmp_path):
     np.testing.assert_allclose([e.acr for e in ev.episodes], torch.stack(cpd).mean(0).numpy(), rtol=1e-5)
     np.testing.assert_allclose([e.rtr for e in ev.episodes], torch.stack(root).mean(0).numpy(), rtol=1e-5)
     assert all(e.upright and e.completion == 1.0 for e in ev.episodes)
+    # the factors of r_cpd over the stored (p_r, p_h) pairs, by NumPy; their product per step is the env's r_cpd
+    p_r = torch.as_tensor(np.concatenate([p for p, _ in ev.poses]))
+    p_h = torch.as_tensor(np.concatenate([h for _, h in ev.poses]))
+    cross, _, e_r2h, e_cycle = numpy_reward(runner.mappers, p_h, p_r)
+    assert ev.totals["r2h_factor"] == pytest.approx(np.exp(-e_r2h).mean(), rel=1e-5)
+    assert ev.totals["cycle_factor"] == pytest.approx(np.exp(-e_cycle).mean(), rel=1e-5)
+    assert cross.mean() == pytest.approx(torch.stack(cpd).mean().item(), rel=1e-5)
 
 
 def test_cli_eval_and_compare(tmp_path):
