@@ -9,11 +9,12 @@
 # resume there in the next call while the machine stays warm. Back to $OUT (at most 8 files): results.tgz
 # (metrics.csv, config.json, train.log, training.png per run) and one float16 policy file per preset
 # (<preset>.pt, for `crossloco eval --compare` here). Motions: MOTIONS (default /tmp/motions, unpacked from
-# .gpu-work/motions.tgz when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs).
+# .gpu-work/motions.tgz when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 presets=("$@"); [ ${#presets[@]} -gt 0 ] || presets=(crossloco r2h-only task-only deepmimic)
 device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-4096}; runs=${RUNS:-/tmp/runs}; out=${OUT:?OUT must name the output folder}
+python=${PYTHON:-python3}
 repo=$(pwd)
 if [[ $device == cuda* ]]; then
   bash benchmarks/gpu_setup.sh
@@ -29,14 +30,14 @@ for p in "${presets[@]}"; do
   run=$runs/$p; resume=()
   [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
   mkdir -p "$run"
-  python3 -m crossloco.cli.main train --preset "$p" --device "$device" --num-envs "$num_envs" \
+  "$python" -m crossloco.cli.main train --preset "$p" --device "$device" --num-envs "$num_envs" \
     --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" "${resume[@]}" \
     >> "$run/train.log" 2>&1 &
   pids+=($!)
 done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-python3 - "$runs" "$out" "${presets[@]}" <<'EOF'
+"$python" - "$runs" "$out" "${presets[@]}" <<'EOF'
 # Equal budgets: every preset's policy file is taken at the same iteration, the last checkpoint all reached.
 import csv, sys
 from pathlib import Path

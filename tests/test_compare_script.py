@@ -1,0 +1,47 @@
+"""benchmarks/gpu_compare.sh on the CPU: the presets train side by side, resume, and their policy files are all
+taken at the last iteration every preset saved (the device sessions depend on it)."""
+
+import os
+import subprocess
+import sys
+import tarfile
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
+
+
+def _run(tmp_path, minutes, iterations, *presets):
+    env = {**os.environ, "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2", "PYTHON": sys.executable,
+           "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
+    (tmp_path / "out").mkdir(exist_ok=True)
+    r = subprocess.run(["bash", str(SCRIPT), str(minutes), str(iterations), *presets], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout
+
+
+def _iteration(path):
+    return torch.load(path, map_location="cpu", weights_only=False)["iteration"]
+
+
+@pytest.mark.timeout(900)
+def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
+    out = tmp_path / "out"
+    _run(tmp_path, 100, 3, "crossloco", "task-only")
+    assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "task-only.pt") == 3
+    with tarfile.open(out / "results.tgz") as tar:
+        names = set(tar.getnames())
+    for p in ("crossloco", "task-only"):
+        assert {f"{p}/metrics.csv", f"{p}/config.json", f"{p}/train.log", f"{p}/training.png"} <= names
+        assert not any(n.startswith(f"{p}/checkpoints") for n in names)  # checkpoints stay on the machine
+    _run(tmp_path, 100, 4, "crossloco")  # crossloco runs ahead to 4
+    # a time-limited piece: each stops after one more iteration, crossloco at 5 (saved off the 2-grid), task-only at 4
+    text = _run(tmp_path, 0.001, 100, "crossloco", "task-only")
+    assert "resumed at iteration 4" in (tmp_path / "runs" / "crossloco" / "train.log").read_text()
+    assert (tmp_path / "runs" / "crossloco" / "checkpoints" / "ckpt_000005.pt").is_file()
+    assert "policies at iteration 4" in text
+    assert _iteration(out / "crossloco.pt") == 4 and _iteration(out / "task-only.pt") == 4
