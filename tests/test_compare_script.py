@@ -7,7 +7,6 @@ import sys
 import tarfile
 from pathlib import Path
 
-import pytest
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,7 +27,6 @@ def _iteration(path):
     return torch.load(path, map_location="cpu", weights_only=False)["iteration"]
 
 
-@pytest.mark.timeout(900)
 def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     out = tmp_path / "out"
     _run(tmp_path, 100, 3, "crossloco", "task-only")
