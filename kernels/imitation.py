@@ -16,10 +16,15 @@ result is written as 0 and flagged (the env detects and resets the non-finite st
 
 import warp as wp
 
-HIP_X = wp.constant(0.2407)
-HIP_Y = wp.constant(0.051)
-THIGH_Y = wp.constant(0.0868)
-L_LEG = wp.constant(0.25)
+from ..retarget import HIP_POS, L_CALF, L_THIGH, THIGH_OFFSET
+from .rewards import wrap_angle
+
+# the leg geometry of crossloco.retarget (from the URDF), one number per axis: the legs mirror each other
+HIP_X = wp.constant(float(HIP_POS[0, 0]))
+HIP_Y = wp.constant(float(abs(HIP_POS[0, 1])))
+THIGH_Y = wp.constant(float(abs(THIGH_OFFSET[0])))
+THIGH_LEN = wp.constant(float(L_THIGH))
+CALF_LEN = wp.constant(float(L_CALF))
 
 
 @wp.func
@@ -31,8 +36,8 @@ def foot_in_trunk(leg: int, h: float, t: float, c: float) -> wp.vec3:
     sy = float(-1.0)
     if leg == 1 or leg == 3:
         sy = 1.0
-    x = -L_LEG * wp.sin(t) - L_LEG * wp.sin(t + c)
-    z = -L_LEG * wp.cos(t) - L_LEG * wp.cos(t + c)
+    x = -THIGH_LEN * wp.sin(t) - CALF_LEN * wp.sin(t + c)
+    z = -THIGH_LEN * wp.cos(t) - CALF_LEN * wp.cos(t + c)
     y = sy * THIGH_Y
     return wp.vec3(sx * HIP_X + x, sy * HIP_Y + wp.cos(h) * y - wp.sin(h) * z, wp.sin(h) * y + wp.cos(h) * z)
 
@@ -67,7 +72,7 @@ def imitation_reward(
     dx = root[i, 0] - root_ref[i, 0]
     dy = root[i, 1] - root_ref[i, 1]
     dz = s_r[i, 0] - ref[i, 36]
-    dpsi = wp.atan2(wp.sin(root[i, 4] - root_ref[i, 4]), wp.cos(root[i, 4] - root_ref[i, 4]))
+    dpsi = wrap_angle(root[i, 4] - root_ref[i, 4])
     # tilt: the heading-free root quaternion's vector part (xyzw at s_r[1:5]) is sin(angle / 2) * axis
     tilt2 = 4.0 * (s_r[i, 1] * s_r[i, 1] + s_r[i, 2] * s_r[i, 2] + s_r[i, 3] * s_r[i, 3])
     dvx = root[i, 2] - root_ref[i, 2]
