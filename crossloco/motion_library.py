@@ -252,13 +252,15 @@ class MotionLibrary:
         )
         return self.root_ref, self.p_h
 
-    def imitation_reference(self, frames_ahead: int = 1) -> torch.Tensor:
-        """The retargeted robot reference (N, 37) ``frames_ahead`` frames on (held at the clip's end)."""
+    def imitation_reference(self, frames_ahead: int = 1, out: torch.Tensor | None = None) -> torch.Tensor:
+        """The retargeted robot reference (N, 37) ``frames_ahead`` frames on (held at the clip's end), into
+        ``out`` (N, 37) if given (a fixed buffer a kernel reads every step)."""
         if self.ref_table is None:
             raise RuntimeError("the motion library was built without retarget=True (MotionConfig.retarget)")
         clip = self.clip_t.long()
         frame = torch.minimum(self.frame_t.long() + frames_ahead, self.clip_len_t[clip].long() - 1)
-        return self.ref_table[self.clip_start_t[clip] + frame]
+        rows = self.clip_start_t[clip] + frame
+        return torch.index_select(self.ref_table, 0, rows, out=out) if out is not None else self.ref_table[rows]
 
     def state_dict(self) -> dict:
         return {"clip": self.clip_t.cpu(), "frame": self.frame_t.cpu(), "anchor": self.anchor_t.cpu(),

@@ -142,9 +142,10 @@ class Runner:
             self.r_imit = torch.zeros(n, device=self.device)
             self.imit_terms = torch.zeros(n, 5, device=self.device)
             self._imit_nonfinite = torch.zeros(n, dtype=torch.int32, device=self.device)
+            self._imit_ref = torch.zeros(n, self.motion.ref_table.shape[1], device=self.device)  # gathered each step
             # Warp views of the tensors the kernel reads and writes every step, wrapped once
             t = wp.from_torch
-            self._imit_state = [t(self.env.obs["s_r"]), t(self.env.obs["root"]), t(self.env.root_reference)]
+            self._imit_state = [t(self.env.obs["s_r"]), t(self.env.obs["root"]), t(self.env.root_reference), t(self._imit_ref)]
             self._imit_params = [t(self._imit_w), t(self._imit_k)]
             self._imit_out = [t(self.r_imit), t(self.imit_terms), t(self._imit_nonfinite)]
         self._p_h_next = None
@@ -196,9 +197,9 @@ class Runner:
         return self.mappers.correspondence_reward(self._p_h_next, p_r, self.cfg.mapper.cpd_mode)
 
     def _imitation_reward(self) -> None:
-        ref = wp.from_torch(self.motion.imitation_reference(1).contiguous())  # a fresh gather each step
+        self.motion.imitation_reference(1, out=self._imit_ref)
         launch_on_torch_stream(imit_k.imitation_reward, self.env.num_envs, self.env.device,
-                               [*self._imit_state, ref, *self._imit_params], self._imit_out)
+                               [*self._imit_state, *self._imit_params], self._imit_out)
 
     def step(self, actions: torch.Tensor):
         """One policy step (N, 12): the motion library's targets for the step's end, the env step (whose
@@ -322,7 +323,7 @@ class Runner:
 
     @staticmethod
     def _finite(module: torch.nn.Module) -> bool:
-        return all(bool(torch.isfinite(p).all()) for p in module.parameters())
+        return bool(torch.stack([torch.isfinite(p).all() for p in module.parameters()]).all())  # one host sync
 
     def _nonfinite_message(self, what: str) -> str:
         last = self.ckpt_dir / "last.pt"
