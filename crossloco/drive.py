@@ -196,7 +196,7 @@ class DriveController:
                                  action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
         q = self.default_q + self.scale * action[0].clamp(-self.clip, self.clip)
         s = self.stream.stats
-        return {"t": round(now, 4), "q_target": [round(float(v), 5) for v in q], "action": [round(float(v), 5) for v in action[0]],
+        return {"t": round(now, 4), "q_target": [round(v, 5) for v in q.tolist()], "action": [round(v, 5) for v in action[0].tolist()],
                 "held": held, "frames": s.frames, "dropped": s.dropped}
 
 
