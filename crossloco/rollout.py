@@ -156,25 +156,32 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
     runner.start_episodes(c, env_ids=[0])
     origin = env.env_origin.numpy()[0].astype(np.float64)
 
-    pos, quat, joints, acts, rews = [], [], [], [], []
-    terminal = np.full(5, np.nan)
-    reason = "seconds"
+    # per step, on the device (a host sync every 25 steps, to stop at the episode's end):
+    # [body_q of env 0 (nb x 7) | joint angles (12) | action (12) | reward terms (5) | done | termination bits]
+    log = []
     obs = runner.observations()
     with torch.no_grad():
-        while max_frames is None or len(pos) < max_frames:
+        while max_frames is None or len(log) < max_frames:
             actions = runner.policy.act_inference(obs).clone()
             obs, rewards, dones, info = runner.step(actions)
-            r = torch.stack([rewards[k][0] for k in REWARD_TERMS]).double().cpu().numpy()
-            if bool(dones[0]):
-                terminal = r
-                reason = _termination(int(info["term_bits"][0]))
+            bq = wp.to_torch(env.state_0.body_q)[:nb]
+            log.append(torch.cat([bq.reshape(-1), obs[0, 5:17], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),
+                                  dones[:1].to(obs.dtype), info["term_bits"][:1].to(obs.dtype)]))
+            if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):
                 break
-            bq = wp.to_torch(env.state_0.body_q)[:nb].double().cpu().numpy()  # (13, 7) of env 0
-            pos.append(bq[:, :3] - origin)
-            quat.append(bq[:, 3:7] / np.linalg.norm(bq[:, 3:7], axis=1, keepdims=True))
-            joints.append(obs[0, 5:17].double().cpu().numpy())
-            acts.append(actions[0].double().cpu().numpy())
-            rews.append(r)
+    o = nb * 7
+    J, A, R = slice(o, o + 12), slice(o + 12, o + 24), slice(o + 24, o + 24 + len(REWARD_TERMS))
+    rows = torch.stack(log).double().cpu().numpy() if log else np.zeros((0, R.stop + 2))
+    terminal = np.full(len(REWARD_TERMS), np.nan)
+    reason = "seconds"
+    ended = np.flatnonzero(rows[:, -2] > 0)
+    if len(ended):  # the step that ended the episode gives the terminal rewards; the env reset after it
+        terminal, reason = rows[ended[0], R], _termination(int(rows[ended[0], -1]))
+        rows = rows[: ended[0]]
+    bq = rows[:, :o].reshape(-1, nb, 7)
+    pos = bq[:, :, :3] - origin
+    quat = bq[:, :, 3:7] / np.linalg.norm(bq[:, :, 3:7], axis=2, keepdims=True)
+    joints, acts, rews = rows[:, J], rows[:, A], rows[:, R]
     T = len(pos)
     clip_obj = motion.clips[c]
     frames = np.arange(1, T + 1)
@@ -185,12 +192,9 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
 
         markers = [int(clip_obj.canonical_index[CANONICAL.index(k)])
                    for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
-    empty = lambda *s: np.zeros((0, *s))  # noqa: E731
     return Recording(
-        clip=clip_obj.name, fps=fps, body_names=names,
-        body_pos=np.stack(pos) if T else empty(nb, 3), body_quat=np.stack(quat) if T else empty(nb, 4),
-        joint_angles=np.stack(joints) if T else empty(12), actions=np.stack(acts) if T else empty(12),
-        rewards=np.stack(rews) if T else empty(5), human_pos=human,
+        clip=clip_obj.name, fps=fps, body_names=names, body_pos=pos, body_quat=quat, joint_angles=joints,
+        actions=acts, rewards=rews, human_pos=human,
         human_parents=np.asarray(clip_obj.parents, dtype=np.int64), human_names=list(clip_obj.names),
         termination=reason, terminal_rewards=terminal, clip_frames=frames, human_markers=markers,
         foot_offsets=foot_offsets(names, runner.cfg.env.asset),
