@@ -21,8 +21,11 @@ mkdir -p /tmp/ckpt && cp .gpu-work/ck*/ckpt.part-* /tmp/ckpt/ 2>/dev/null || tru
 if ls /tmp/ckpt/ckpt.part-* >/dev/null 2>&1; then
   mkdir -p $run/checkpoints
   cat /tmp/ckpt/ckpt.part-* > $run/checkpoints/last.pt
+  rm -f /tmp/ckpt/ckpt.part-*  # used once: a later piece on this warm machine resumes from its own checkpoint
   cp .gpu-work/metrics.csv $run/ 2>/dev/null || true
   resume=(--resume)
+elif [ -f $run/checkpoints/last.pt ]; then
+  resume=(--resume)  # the previous piece ran on this (still warm) machine
 fi
 cd /tmp  # the checkout's crossloco/ would shadow the installed package (kernels/ and cli/ map into it)
 python3 -m crossloco.cli.main train --device cuda:0 --motions "$motions" --out $run --max-minutes "$minutes" \

@@ -101,6 +101,9 @@ class EnvConfig:
     env_spacing: float = 2.0  # distance between robots on the ground plane [m]
     episode_length_s: float = 20.0
     min_base_height: float = 0.18  # terminate below this base height [m]
+    # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking);
+    # 0: never (the paper). Evaluation, export and drive always run without it (Runner.from_policy).
+    max_root_distance: float = 0.0
     termination_bodies: tuple[str, ...] = ("trunk", "hip", "thigh")
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
     use_cuda_graph: bool = True  # capture the step on CUDA devices

@@ -47,7 +47,7 @@ class StepResult:
     obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5)
     rewards: dict[str, torch.Tensor]  # "total", "r_cpd", "r_root", "r_tor", "r_lim" (N,)
     dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset
-    info: dict[str, torch.Tensor]  # "term_bits" (N,) int32, "time_outs" (N,) bool, ...
+    info: dict[str, torch.Tensor]  # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set) (N,) bool
 
     def __iter__(self):  # allows ``obs, rewards, dones, info = env.step(a)``
         return iter((self.obs, self.rewards, self.dones, self.info))
@@ -203,6 +203,7 @@ class AliengoEnv:
         self.episode_limit = wp.full(n, self.cfg.max_episode_steps, dtype=wp.int32)
         self.counts_array = z(len(COUNT_NAMES), dtype=wp.int64)
         self.bad_action_count = z(1, dtype=wp.int64)
+        self.root_distance_count = z(1, dtype=wp.int64)  # TERM_ROOT_DISTANCE terminations
 
         # p_r is the first 17 columns of s_r (paper: s_r contains p_r): views, no second copy per step
         self.p_r_joints = self.s_r[:, 5 : obs_k.P_R_DIM]  # (N, 12) joint angles, input of r_lim
@@ -290,6 +291,13 @@ class AliengoEnv:
             ],
             outputs=[self.r_root, self.r_tor, self.r_lim, self.total, self.reward_nonfinite],
         )
+        if cfg.max_root_distance > 0.0:  # before check_state, which counts every env with a bit set as a reset
+            wp.launch(
+                term_k.root_distance,
+                dim=n,
+                inputs=[self.root, self.root_ref, cfg.max_root_distance],
+                outputs=[self.term, self.root_distance_count],
+            )
         wp.launch(
             term_k.check_state,
             dim=n,
@@ -334,7 +342,8 @@ class AliengoEnv:
                 self._reward_and_reset()
         term = self._torch["term"]
         dones = term != 0
-        info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0}
+        info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0,
+                "falls": (term & int(term_k.FALL_BITS)) != 0}
         return StepResult(self.obs, self.rewards, dones, info)
 
     def _correspondence(self) -> None:
@@ -368,8 +377,10 @@ class AliengoEnv:
             "joint_target_q": self.control.joint_target_q, "prev_action": self.prev_action,
             "episode_step": self.episode_step, "episode_limit": self.episode_limit,
             "qacc_warmstart": self.solver.mjw_data.qacc_warmstart, "counts": self.counts_array,
-            "bad_action_count": self.bad_action_count,
+            "bad_action_count": self.bad_action_count, "root_distance_count": self.root_distance_count,
         }  # fmt: skip
+
+    _OPTIONAL_STATE = ("root_distance_count",)  # absent from checkpoints written before it existed: kept at 0
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything the next step depends on (for checkpoints that resume bit-for-bit), on the CPU."""
@@ -377,6 +388,8 @@ class AliengoEnv:
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for k, a in self._state_arrays().items():
+            if k not in state and k in self._OPTIONAL_STATE:
+                continue
             dst = wp.to_torch(a)
             if tuple(state[k].shape) != tuple(dst.shape):
                 raise ValueError(f"env state {k!r} has shape {tuple(state[k].shape)}, this env {tuple(dst.shape)}")
@@ -389,6 +402,7 @@ class AliengoEnv:
         c = self.counts_array.numpy()
         out = dict(zip(COUNT_NAMES, (int(v) for v in c)))
         out["nonfinite_actions"] = int(self.bad_action_count.numpy()[0])
+        out["root_distance"] = int(self.root_distance_count.numpy()[0])
         return out
 
     # ------------------------------------------------------------------ CUDA graphs

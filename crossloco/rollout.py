@@ -33,7 +33,7 @@ __all__ = ["Recording", "record", "REWARD_TERMS", "robot_skeleton", "foot_offset
 
 REWARD_TERMS = ("total", "r_cpd", "r_root", "r_tor", "r_lim")
 # termination reasons, in the order they are reported when several bits are set
-TERMINATIONS = ("fall", "nonfinite", "overflow", "clip_end", "seconds")
+TERMINATIONS = ("fall", "nonfinite", "overflow", "root_distance", "clip_end", "seconds")
 DEFAULT_FOOT = (0.0, 0.0, -0.25)  # the calf's length: where the URDF's fixed foot joint sits in the calf frame
 
 
@@ -136,6 +136,8 @@ def _termination(bits: int) -> str:
         return "nonfinite"
     if bits & int(term_k.TERM_OVERFLOW):
         return "overflow"
+    if bits & int(term_k.TERM_ROOT_DISTANCE):
+        return "root_distance"
     return "clip_end"
 
 

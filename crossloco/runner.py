@@ -60,7 +60,7 @@ METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
     "acr", "rtr", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
-    "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow",
+    "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
     "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
 
@@ -218,14 +218,16 @@ class Runner:
     def from_policy(cls, path, num_envs: int, device: str = "cpu", motions=None, out_dir=None, log=print,
                     **overrides) -> "Runner":
         """A runner around a trained policy (run folder, checkpoint or policy file), for evaluation and export:
-        its config with ``num_envs``, ``device`` and ``motions`` (None: the shipped clips) replaced."""
+        its config with ``num_envs``, ``device`` and ``motions`` (None: the shipped clips) replaced. The
+        training-only early termination on root distance is off (an episode is judged whole), unless
+        ``env__max_root_distance`` is passed."""
         import tempfile
 
         from .checkpoint import load_policy
 
         cfg, ac, mappers = load_policy(path)
-        cfg = override(cfg, env__num_envs=num_envs, env__device=device, motion__motions=motions and str(motions),
-                       **overrides)
+        cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
+                               "env__max_root_distance": 0.0, **overrides})
         runner = cls(cfg, out_dir or tempfile.mkdtemp(prefix="crossloco-"), log=log)
         runner.policy.load_state_dict(ac.state_dict())
         runner.mappers.load_state_dict(mappers.state_dict())
@@ -279,7 +281,7 @@ class Runner:
         n, T = env.num_envs, cfg.ppo.num_steps_per_env
         t_start = time.time()
         sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps
-        ep = torch.zeros(3, device=self.device)  # finished episodes, their steps, time-outs among them
+        ep = torch.zeros(3, device=self.device)  # finished episodes, their steps, falls among them
         counts_before = env.counts()
         with torch.no_grad():
             for t in range(T):
@@ -290,7 +292,8 @@ class Runner:
                 sums += torch.stack([rewards[k] for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]).sum(1)
                 self.ep_len += 1
                 d = dones.float()
-                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), (info["time_outs"].float() * d).sum()])
+                fell = (info["falls"] & ~info["time_outs"]).float()  # a time-out in the same step is not a fall
+                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum()])
                 self.ep_len *= 1 - d
             self.ppo.compute_returns(obs)
         t_rollout = time.time()
@@ -308,14 +311,14 @@ class Runner:
         s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
         e = (dist.mean_over_ranks(ep) * self.world).tolist()
         c = env.counts()
-        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow")}
+        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance")}
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
             "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
             "acr": s[1], "rtr": s[2],
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
-            "episodes": int(e[0]), "upright_rate": (e[2] / e[0]) if e[0] else float("nan"),
+            "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
             **mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
             **{f"resets_{k}": v for k, v in delta.items()},
             "t_rollout_s": t_rollout - t_start, "t_ppo_s": t_ppo - t_rollout, "t_mapper_s": t_end - t_ppo,

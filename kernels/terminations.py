@@ -10,6 +10,8 @@ TERM_LOW_BASE = wp.constant(2)  # base height below the threshold
 TERM_NONFINITE = wp.constant(4)  # NaN/inf in the state or reward (counted, reset, never propagated)
 TERM_OVERFLOW = wp.constant(8)  # the solver ran out of contact/constraint rows (contacts were lost)
 TERM_TIMEOUT = wp.constant(16)  # episode length reached (a truncation, not a failure)
+TERM_ROOT_DISTANCE = wp.constant(32)  # the root is farther than allowed from s̄_root (a tracking failure, not a fall)
+FALL_BITS = 1 | 2 | 4 | 8  # the bits that mean the robot did not stay up (contact, low base, non-finite, overflow)
 
 # Newton's GeoType values for the primitives the asset uses.
 GEO_SPHERE = wp.constant(3)
@@ -120,6 +122,30 @@ def check_state(
             wp.atomic_add(counts, 4, wp.int64(1))
         if bits & TERM_TIMEOUT:
             wp.atomic_add(counts, 5, wp.int64(1))
+
+
+@wp.kernel
+def root_distance(
+    root: wp.array2d(dtype=float),
+    root_ref: wp.array2d(dtype=float),
+    max_distance: float,
+    term: wp.array(dtype=wp.int32),
+    count: wp.array(dtype=wp.int64),
+):
+    """Flag TERM_ROOT_DISTANCE where the planar root position is more than ``max_distance`` [m] from
+    s̄_root (launch dim N); ``count[0]`` accumulates the flagged envs. ``root``/``root_ref``: (N, 5),
+    columns [x, y, vx, vy, heading].
+
+    DeepMimic-style early termination: a policy that stands still while the reference walks away would
+    otherwise collect r_root ~ exp(-distance) for the rest of the episode, and the growing distance is not
+    in its observation.
+    """
+    i = wp.tid()
+    dx = root[i, 0] - root_ref[i, 0]
+    dy = root[i, 1] - root_ref[i, 1]
+    if dx * dx + dy * dy > max_distance * max_distance:
+        wp.atomic_or(term, i, TERM_ROOT_DISTANCE)
+        wp.atomic_add(count, 0, wp.int64(1))
 
 
 @wp.kernel

@@ -51,3 +51,16 @@ def test_shipped_checkpoint_walks_the_synthetic_clips_upright(tmp_path):
     assert failures == 0
     assert torch.stack(r_cpd).mean() > 0.8  # measured 0.98 over 5 s
     assert torch.stack(r_root).mean() > 0.3  # measured 0.46
+
+
+def test_from_policy_judges_whole_episodes(tmp_path):
+    """Training may end episodes on root distance; a loaded policy runs without it unless asked."""
+    cfg = make_config("crossloco", env__num_envs=4, env__max_root_distance=0.5, **SMALL)
+    runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
+    runner.learn(1)
+    assert runner.env.cfg.max_root_distance == 0.5
+    loaded = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "a", log=lambda s: None)
+    assert loaded.cfg.env.max_root_distance == 0.0
+    again = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "b", log=lambda s: None,
+                               env__max_root_distance=0.5)
+    assert again.cfg.env.max_root_distance == 0.5

@@ -8,6 +8,7 @@ import warp as wp
 
 from crossloco.config import EnvConfig
 from crossloco.env import JOINT_NAMES, AliengoEnv
+from crossloco.kernels import terminations as term_k
 
 N = 16
 
@@ -201,3 +202,47 @@ def test_bad_arguments():
     obs, rew, dones, info = env.step(torch.zeros(2, 12))
     assert dones.all() and info["time_outs"].all()
     assert env.counts()["timeout"] == 2
+
+
+def test_root_distance_kernel_matches_numpy():
+    """TERM_ROOT_DISTANCE where the planar distance to s̄_root exceeds the limit, other bits kept."""
+
+    rng = np.random.default_rng(3)
+    n, limit = 4096, 1.5  # about half the pairs are farther
+    root = rng.uniform(-1.5, 1.5, (n, 5)).astype(np.float32)
+    ref = rng.uniform(-1.5, 1.5, (n, 5)).astype(np.float32)
+    d = np.hypot(*(root[:, :2].astype(np.float64) - ref[:, :2]).T)
+    keep = np.abs(d - limit) > 1e-4  # no float32 ties at the threshold
+    bits0 = rng.choice([0, int(term_k.TERM_CONTACT), int(term_k.TERM_TIMEOUT)], n).astype(np.int32)
+    term = wp.array(bits0, dtype=wp.int32, device="cpu")
+    count = wp.zeros(1, dtype=wp.int64, device="cpu")
+    wp.launch(term_k.root_distance, dim=n, inputs=[wp.array(root, device="cpu"), wp.array(ref, device="cpu"), limit],
+              outputs=[term, count], device="cpu")
+    far = d > limit
+    flagged = (term.numpy() & int(term_k.TERM_ROOT_DISTANCE)) != 0
+    assert np.array_equal(flagged[keep], far[keep])
+    assert np.array_equal(term.numpy() & ~int(term_k.TERM_ROOT_DISTANCE), bits0)  # other bits untouched
+    assert count.numpy()[0] == flagged.sum() and 0.2 * n < flagged.sum() < 0.8 * n
+
+
+def test_root_distance_terminates_tracking_failures_not_falls():
+    """With max_root_distance set, a standing robot whose s̄_root is 0.7 m away ends (and is reset and counted);
+    one 0.3 m away goes on; neither is a fall. Off by default (the paper)."""
+    assert EnvConfig().max_root_distance == 0.0
+    env = AliengoEnv(4, "cpu", EnvConfig(num_envs=4, max_root_distance=0.5))
+    env.reset()
+    zeros = torch.zeros(4, 12)
+    env.step(zeros)
+    start = env.obs["root"].clone()
+    ref = start.clone()
+    ref[0, 0] += 0.3
+    ref[1, 1] -= 0.7
+    ref[2, :2] += torch.tensor([0.42, 0.42])  # 0.59 m along the diagonal
+    ref[3, 4] += 3.0  # a heading error alone is not a distance
+    env.root_reference.copy_(ref)
+    obs, rew, dones, info = env.step(zeros)
+    assert dones.tolist() == [False, True, True, False]
+    assert (info["term_bits"][1:3] == int(term_k.TERM_ROOT_DISTANCE)).all()
+    assert not info["falls"].any() and not info["time_outs"].any()
+    assert env.counts()["root_distance"] == 2
+    assert torch.allclose(obs["root"][1:3, :2], torch.zeros(2, 2), atol=0.02)  # reset to the env origin
