@@ -62,10 +62,12 @@ def time_call(fn: Callable[[], object], sync: Callable[[], None], repeats: int, 
     return {"time_s": statistics.median(times), "time_min_s": min(times), "calls_per_repeat": calls, "repeats": len(times)}
 
 
-def time_graph(fn: Callable[[], object], device: str, repeats: int, launches: int = 100) -> dict:
-    """Seconds per call of ``fn`` (Warp launches only) without the host's launch cost: ``launches`` calls
-    captured in one graph (a CUDA graph; on the CPU, Warp's recorded replay), replayed ``repeats`` times between
-    syncs; the median replay over ``launches``.
+def time_graph(fns, device: str, repeats: int, launches: int = 100) -> dict:
+    """Seconds per call of a Warp launch without the host's launch cost: ``launches`` calls captured in one
+    graph (a CUDA graph; on the CPU, Warp's recorded replay), replayed ``repeats`` times between syncs; the
+    median replay over ``launches``. ``fns`` is one callable or a list of them (the same launch on separate
+    copies of its arrays), called in turn: with enough copies the working set of one replay exceeds the
+    cache (:func:`cache_bytes`) and every launch reads its inputs from memory, not from L2.
 
     Per-call timing from Python (:func:`time_call`) is bounded by the host's launch cost (~20-30 us per
     ``wp.launch``), which hides the kernel itself at every env count; the training loop replays its step as a
@@ -73,11 +75,13 @@ def time_graph(fn: Callable[[], object], device: str, repeats: int, launches: in
     """
     import warp as wp
 
-    fn()
+    fns = list(fns) if isinstance(fns, (list, tuple)) else [fns]
+    for fn in fns:
+        fn()
     wp.synchronize_device(device)
     with wp.ScopedCapture(device=device) as capture:
-        for _ in range(launches):
-            fn()
+        for k in range(launches):
+            fns[k % len(fns)]()
     wp.capture_launch(capture.graph)  # warm-up replay
     wp.synchronize_device(device)
     times = []
@@ -86,7 +90,28 @@ def time_graph(fn: Callable[[], object], device: str, repeats: int, launches: in
         wp.capture_launch(capture.graph)
         wp.synchronize_device(device)
         times.append((time.perf_counter() - t0) / launches)
-    return {"time_s": statistics.median(times), "time_min_s": min(times), "calls_per_repeat": launches, "repeats": len(times)}
+    return {"time_s": statistics.median(times), "time_min_s": min(times), "calls_per_repeat": launches,
+            "repeats": len(times), "copies": len(fns)}
+
+
+def cache_bytes(device: str) -> int:
+    """The last-level cache a graph benchmark's working set must exceed: the GPU's L2 (50 MiB on H100/H200), or
+    64 MiB on the CPU (above the L3 of common hosts; Warp does not report it)."""
+    import warp as wp
+
+    d = wp.get_device(device)
+    if d.is_cuda:
+        try:
+            return int(_torch().cuda.get_device_properties(d.ordinal).L2_cache_size)
+        except Exception:  # pragma: no cover - torch without CUDA next to a CUDA Warp
+            return 50 << 20
+    return 64 << 20
+
+
+def graph_copies(nbytes: int, cache: int, launches: int = 100) -> int:
+    """How many copies of a kernel's arrays a graph benchmark cycles through so one replay touches at least
+    twice ``cache`` bytes (at most one copy per launch)."""
+    return max(1, min(launches, -(-2 * cache // max(1, nbytes))))
 
 
 def copy_bandwidth(device: str, nbytes: int, repeats: int = 5) -> dict:

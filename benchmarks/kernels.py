@@ -19,7 +19,8 @@ from typing import Callable
 
 import numpy as np
 
-from .common import copy_bandwidth, copy_line, machine_info, markdown_table, syncs, time_call, time_graph, versions_line, write_outputs
+from .common import (cache_bytes, copy_bandwidth, copy_line, graph_copies, machine_info, markdown_table, syncs, time_call,
+                     time_graph, versions_line, write_outputs)
 
 RTOL = ATOL = 1e-5
 N_DOF = 12
@@ -237,6 +238,7 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
     weights = ref.PAPER_WEIGHTS
     info = machine_info(device)
     copy = copy_bandwidth(device, copy_bytes)
+    cache = cache_bytes(device)
     log(f"copy bandwidth on {device}: {copy['copy_gbps']:.1f} GB/s (wp.copy {copy['warp_copy_gbps']:.1f}, torch copy_ {copy['torch_copy_gbps']:.1f})")
     notes = []
     eager = torch_reward_fns(weights)
@@ -287,15 +289,22 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
                 rows.append({"kernel": kernel, "num_envs": n, "impl": impl, **t, "bytes": nbytes,
                              "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
                              "ratio_vs_numpy": None, "check_against": against, "max_abs_diff": diff, "match": ok})
-            # graph replay: CUDA graphs, or Warp's recorded launches (APIC) on the CPU
+            # graph replay: CUDA graphs, or Warp's recorded launches (APIC) on the CPU, cycling over copies of
+            # the arrays so the replay's working set is beyond the cache (bandwidth from memory, not from L2)
             try:
-                (fn, result), _ = calls["warp"]
-                for arr in fn.outputs.values():
-                    arr.fill_(-1)
-                t = time_graph(fn, device, repeats)
-                diff, ok = compare(result(), outs["numpy"])
+                copies = [_warp_reward_call(kernel, device, {k: wp.clone(v) for k, v in a_wp.items()}, n, weights)
+                          for _ in range(graph_copies(nbytes, cache) - 1)]
+                copies.insert(0, calls["warp"][0])
+                for fn, _ in copies:
+                    for arr in fn.outputs.values():
+                        arr.fill_(-1)
+                t = time_graph([fn for fn, _ in copies], device, repeats)
+                checks = [compare(result(), outs["numpy"]) for _, result in copies]
+                diff, ok = max(c[0] for c in checks), all(c[1] for c in checks)
+                del copies
                 timed[GRAPH] = t["time_s"]
                 rows.append({"kernel": kernel, "num_envs": n, "impl": GRAPH, **t, "bytes": nbytes,
+                             "working_set_bytes": nbytes * t["copies"],
                              "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
                              "ratio_vs_numpy": None, "check_against": "numpy", "max_abs_diff": diff, "match": ok})
             except Exception as e:  # a benchmark that cannot capture keeps its other columns
@@ -313,6 +322,9 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
              f"{GRAPH}: 100 Warp launches captured in one graph (a CUDA graph; on the CPU Warp's recorded replay) and "
              "replayed: the kernels without the host cost of a Python wp.launch (~20-30 us on CUDA, which bounds the "
              "per-call column at every N there); the training step is replayed the same way",
+             f"{GRAPH} working set: the launches cycle over copies of their arrays (up to 100) so one replay touches at "
+             f"least 2 x the {cache / 2**20:.0f} MiB cache where N allows ('graph working set' column); below that "
+             "the inputs stay cache-resident and the GB/s is the cache's, not memory's",
              "NumPy = crossloco.kernels.numpy_reference (float64 inside, float32 out); paper settings (hard limits, -||tau||)",
              *notes]
     payload = {"benchmark": "rewards", "meta": {**info, "copy": copy, "sizes": sizes, "rtol": RTOL, "atol": ATOL, "notes": notes},
@@ -334,7 +346,7 @@ def reward_table(rows: list[dict], cuda: bool) -> str:
     for i in impls:
         header += [f"{i} µs", f"{i} GB/s"]
     header += ["Warp / NumPy", "Warp % of copy" if cuda else "Warp % of memcpy"]
-    header += ["graph % of copy"] if GRAPH in impls else []
+    header += ["graph working set", "graph % of copy"] if GRAPH in impls else []
     header += ["all match"]
     out = []
     for (kernel, n), g in _pivot(rows, ("kernel", "num_envs"), impls).items():
@@ -343,7 +355,9 @@ def reward_table(rows: list[dict], cuda: bool) -> str:
             r = g.get(i)
             line += [r["time_s"] * 1e6 if r else None, r["gbps"] if r else None]
         line += [f"{g['warp']['ratio_vs_numpy']:.2f}", f"{100 * g['warp']['frac_copy_bw']:.1f}%"]
-        line += [f"{100 * g[GRAPH]['frac_copy_bw']:.1f}%" if GRAPH in g else None] if GRAPH in impls else []
+        if GRAPH in impls:
+            r = g.get(GRAPH)
+            line += [_bytes(r["working_set_bytes"]) if r else None, f"{100 * r['frac_copy_bw']:.1f}%" if r else None]
         line += ["yes" if all(r["match"] for r in g.values()) else "**NO**"]
         out.append(line)
     return markdown_table(header, out)

@@ -57,7 +57,20 @@ def test_kernel_benchmarks_have_every_column_and_match(smoke, name, kernels):
         # the timed implementations computed the same values as Warp (Warp's own row: as NumPy)
         assert r["match"] is True and r["max_abs_diff"] <= 1e-3, (r["kernel"], r["impl"], r["max_abs_diff"])
         assert r["check_against"] == ("numpy" if r["impl"] in ("warp", "warp graph") else "warp")
+        if r["impl"] == "warp graph":  # 256 envs are small: one copy per launch, every copy's output checked
+            assert r["copies"] == 100 and r["working_set_bytes"] == 100 * r["bytes"]
     assert data["meta"]["copy"]["copy_gbps"] > 0
+    if name == "rewards":
+        assert "| graph working set |" in md
+
+
+def test_graph_copies_exceed_the_cache():
+    from benchmarks.common import graph_copies
+
+    mib = 2**20
+    assert graph_copies(40 * mib, 50 * mib) == 3  # 256k envs of the fused reward on an H100/H200: 120 MiB a replay
+    assert graph_copies(100 * mib, 50 * mib) == 1
+    assert graph_copies(160 * 1024, 50 * mib) == 100  # 1k envs: capped at one copy per launch (16 MiB, cache-resident)
 
 
 def test_step_benchmark_has_every_column(smoke):
