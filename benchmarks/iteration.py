@@ -4,6 +4,7 @@ PPO update, mapper update; ms, % of the iteration, and peak GPU memory per env.
 The iteration itself (``Runner._iteration``: 24 policy steps per env, then both updates) is timed whole;
 each piece is then timed alone on the same runner, the same number of times it runs in an iteration, so
 the pieces add up to about the whole ("other" is the rest: rollout bookkeeping, storage, statistics).
+One more row, not part of that sum, times the env step's own Warp kernels with the physics substeps removed.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import time
 
 from .common import machine_info, markdown_table, syncs, write_outputs
 
+KERNELS_PIECE = "of the env step: its Warp kernels alone (physics removed)"
 COLUMNS = ["num_envs", "piece", "ms_per_iteration", "percent", "env_steps_per_s", "peak_mem_bytes_per_env"]
 
 
@@ -68,6 +70,18 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
             for _ in range(T):
                 mappers.correspondence_reward(p_h, p_r)
 
+        def env_kernels_only():
+            """The env step with the physics substeps removed: what is left is its Warp kernels (targets,
+            observations, contacts, rewards, terminations, resets), captured in a graph on CUDA like the real step."""
+            solver_step, env.solver.step = env.solver.step, lambda *a, **k: None
+            env._graphs = None  # recapture without the physics (and again after, with it)
+            try:
+                return _timed(env_only, tsync, repeats)
+            finally:
+                env.solver.step = solver_step
+                env._graphs = None
+                env.reset()
+
         def motion_lib():
             for _ in range(T):
                 motion.features()
@@ -97,7 +111,9 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
                                     tsync, repeats),
         }
         pieces["other (storage, statistics, bookkeeping)"] = max(total - sum(pieces.values()), 0.0)
-        for piece, t in [("iteration", total), *pieces.items()]:
+        # a part of the env step, not added to the sum above: the issue's "reward and observation kernels"
+        kernels = env_kernels_only()
+        for piece, t in [("iteration", total), *pieces.items(), (KERNELS_PIECE, kernels)]:
             rows.append({"num_envs": n, "piece": piece, "ms_per_iteration": 1e3 * t, "percent": 100.0 * t / total,
                          "env_steps_per_s": n * T / total if piece == "iteration" else None,
                          "peak_mem_bytes_per_env": (peak / n if peak else None) if piece == "iteration" else None})

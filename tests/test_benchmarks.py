@@ -86,12 +86,17 @@ def test_step_benchmark_has_every_column(smoke):
 
 
 def test_iteration_benchmark_breaks_the_iteration_down(smoke):
+    from benchmarks.iteration import KERNELS_PIECE
+
     out, _ = smoke
     md, data = _load(out, "iteration")
     assert "| envs | piece | ms / iteration |" in md
     rows = data["rows"]
     pieces = {r["piece"]: r for r in rows}
     total = pieces.pop("iteration")
+    kernels = pieces.pop(KERNELS_PIECE)  # a part of the env step, outside the sum
+    step = pieces["env step (physics + Warp reward/observation/termination kernels)"]
+    assert 0 < kernels["ms_per_iteration"] < step["ms_per_iteration"]
     assert _positive(total["ms_per_iteration"]) and _positive(total["env_steps_per_s"])
     assert {"PPO update", "mapper update", "policy + critic inference"} <= set(pieces)
     assert all(r["ms_per_iteration"] >= 0 for r in pieces.values())
