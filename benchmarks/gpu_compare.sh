@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # The four methods of the paper's Table 1 trained side by side on one GPU (issue 5), one resumable piece:
 #
-#   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [PRESETS...]
+#   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [RUN...]
 #
-# Each preset trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
+# A RUN is a preset (crossloco, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
+# KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0`: an ablation sweep
+# in one call. Below, "preset" means the run's NAME.
+# Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. Runs live in /tmp/runs/<preset> on the lent machine and
 # resume there in the next call while the machine stays warm. Back to $OUT (at most 8 files): results.tgz
@@ -12,7 +15,9 @@
 # .gpu-work/motions.tgz when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
-presets=("$@"); [ ${#presets[@]} -gt 0 ] || presets=(crossloco r2h-only task-only deepmimic)
+specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
+presets=()  # the runs' names
+for spec in "${specs[@]}"; do presets+=("${spec%%=*}"); done
 device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-4096}; runs=${RUNS:-/tmp/runs}; out=${OUT:?OUT must name the output folder}
 python=${PYTHON:-python3}
 repo=$(pwd)
@@ -26,13 +31,19 @@ if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions &&
 mkdir -p "$runs"
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
-for p in "${presets[@]}"; do
+for spec in "${specs[@]}"; do
+  p=${spec%%=*}; preset=$p; sets=()
+  if [[ $spec == *=* ]]; then  # NAME=PRESET+KEY=VALUE+...
+    IFS=+ read -r -a parts <<< "${spec#*=}"
+    preset=${parts[0]}
+    for kv in "${parts[@]:1}"; do sets+=(--set "$kv"); done
+  fi
   run=$runs/$p; resume=()
   [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
   mkdir -p "$run"
-  "$python" -m crossloco.cli.main train --preset "$p" --device "$device" --num-envs "$num_envs" \
-    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" "${resume[@]}" \
-    >> "$run/train.log" 2>&1 &
+  "$python" -m crossloco.cli.main train --preset "$preset" --device "$device" --num-envs "$num_envs" \
+    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" \
+    "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &
   pids+=($!)
 done
 status=0

@@ -1,6 +1,7 @@
 """benchmarks/gpu_compare.sh on the CPU: the presets train side by side, resume, and their policy files are all
 taken at the last iteration every preset saved (the device sessions depend on it)."""
 
+import json
 import os
 import subprocess
 import sys
@@ -29,17 +30,23 @@ def _iteration(path):
 
 def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     out = tmp_path / "out"
-    _run(tmp_path, 100, 3, "crossloco", "task-only")
-    assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "task-only.pt") == 3
+    variant = "tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0"  # NAME=PRESET+KEY=VALUE...
+    _run(tmp_path, 100, 3, "crossloco", variant)
+    assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "tonly.pt") == 3
+    cfg = json.loads((tmp_path / "runs" / "tonly" / "config.json").read_text())
+    assert cfg["preset"] == "task-only" and cfg["ppo"]["entropy_coef"] == 0.01 and cfg["env"]["reward"]["w_tor"] == 0.0
+    assert cfg["env"]["reward"]["w_cpd"] == 0.0  # the preset's own settings stay
+    plain = json.loads((tmp_path / "runs" / "crossloco" / "config.json").read_text())
+    assert plain["ppo"]["entropy_coef"] == 0.003
     with tarfile.open(out / "results.tgz") as tar:
         names = set(tar.getnames())
-    for p in ("crossloco", "task-only"):
+    for p in ("crossloco", "tonly"):
         assert {f"{p}/metrics.csv", f"{p}/config.json", f"{p}/train.log", f"{p}/training.png"} <= names
         assert not any(n.startswith(f"{p}/checkpoints") for n in names)  # checkpoints stay on the machine
     _run(tmp_path, 100, 4, "crossloco")  # crossloco runs ahead to 4
-    # a time-limited piece: each stops after one more iteration, crossloco at 5 (saved off the 2-grid), task-only at 4
-    text = _run(tmp_path, 0.001, 100, "crossloco", "task-only")
+    # a time-limited piece: each stops after one more iteration, crossloco at 5 (saved off the 2-grid), tonly at 4
+    text = _run(tmp_path, 0.001, 100, "crossloco", variant)
     assert "resumed at iteration 4" in (tmp_path / "runs" / "crossloco" / "train.log").read_text()
     assert (tmp_path / "runs" / "crossloco" / "checkpoints" / "ckpt_000005.pt").is_file()
     assert "policies at iteration 4" in text
-    assert _iteration(out / "crossloco.pt") == 4 and _iteration(out / "task-only.pt") == 4
+    assert _iteration(out / "crossloco.pt") == 4 and _iteration(out / "tonly.pt") == 4
