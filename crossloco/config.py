@@ -104,6 +104,9 @@ class EnvConfig:
     # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking);
     # 0: never (the paper). Evaluation, export and drive always run without it (Runner.from_policy).
     max_root_distance: float = 0.0
+    # append e_root (3): s̄_root from the robot in its heading frame and the heading error, to the policy and
+    # critic input (235 -> 238). Not in the paper (its s_r and x_h do not say where the reference is).
+    observe_root_error: bool = False
     termination_bodies: tuple[str, ...] = ("trunk", "hip", "thigh")
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
     use_cuda_graph: bool = True  # capture the step on CUDA devices

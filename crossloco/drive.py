@@ -161,6 +161,9 @@ class DriveController:
 
     def __post_init__(self):
         cfg = self.env.cfg
+        if cfg.observe_root_error:  # a live stream has no reference trajectory to measure e_root against
+            raise ValueError("this policy observes the root error (env.observe_root_error), which a live stream "
+                             "cannot give: drive needs a policy trained without it")
         self.default_q = torch.tensor(cfg.default_pose * 4, dtype=torch.float32)
         self.scale, self.clip = cfg.action_scale, cfg.action_clip
         if self.last_action is None:

@@ -1,6 +1,7 @@
 """Deployable policies: the trained actor with its observation normaliser baked in, as TorchScript or ONNX.
 
-The exported model maps ``obs`` float32 (batch, 235) = ``[s_r (47) | x_h (188)]`` to ``actions`` float32
+The exported model maps ``obs`` float32 (batch, 235) = ``[s_r (47) | x_h (188)]`` (238 with ``e_root`` (3) for
+a policy trained with ``env.observe_root_error``) to ``actions`` float32
 (batch, 12), the policy mean (deterministic, what :meth:`ActorCritic.act_inference
 <crossloco.networks.ActorCritic.act_inference>` returns), with a dynamic batch dimension. The raw
 observation goes in: the normaliser ``(obs - mean) / (std + eps)`` is part of the graph
@@ -108,8 +109,9 @@ def _part(parts: list, name: str, size: int, group: str, description: str, units
                   "description": description, "units": units, **extra})
 
 
-def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30)) -> dict:
-    """The policy input: names and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``.
+def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root_error: bool = False) -> dict:
+    """The policy input: names and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``, and of
+    ``e_root`` for a policy trained with ``env.observe_root_error`` (``root_error``).
 
     Layouts from ``crossloco/kernels/observations.py`` (``s_r``) and ``crossloco/human.py`` /
     ``crossloco/kernels/motion.py`` (``x_h``); quaternions are xyzw, joints in :data:`JOINT_NAMES` order.
@@ -145,10 +147,17 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30)) -> d
         _part(parts, f"{g}.keypoint_vel", 3 * len(KEYPOINTS), "x_h",
               "keypoint velocities in the current heading frame", "m/s", components=kp, **t)
         assert parts[-1]["stop"] - s_r_dim == (k + 1) * FRAME_DIM and P_H_DIM == 23
+    x_h_stop = parts[-1]["stop"]
+    groups = {"s_r": [0, s_r_dim], "x_h": [s_r_dim, x_h_stop]}
+    if root_error:
+        _part(parts, "e_root.position", 2, "e_root", "s̄_root's position relative to the base, in the base's heading frame",
+              "m (robot scale)")
+        _part(parts, "e_root.heading", 1, "e_root", "s̄_root's heading minus the base's, wrapped to [-pi, pi)", "rad")
+        groups["e_root"] = [x_h_stop, parts[-1]["stop"]]
     size = parts[-1]["stop"]
     return {
         "size": size,
-        "groups": {"s_r": [0, s_r_dim], "x_h": [s_r_dim, size]},
+        "groups": groups,
         "x_h": {
             "future_offsets_s": [float(o) for o in future_offsets_s], "frame_size": FRAME_DIM,
             "keypoints": list(KEYPOINTS),
@@ -166,7 +175,7 @@ def policy_metadata(cfg, num_obs: int, num_actions: int, source: dict, fmt: str)
     from .env import JOINT_NAMES
 
     env = cfg.env
-    layout = observation_layout(cfg.motion.future_offsets_s)
+    layout = observation_layout(cfg.motion.future_offsets_s, env.observe_root_error)
     if layout["size"] != num_obs:
         raise ExportError(f"the actor takes {num_obs} observations but the layout of its config has {layout['size']}")
     default = [float(v) for v in env.default_pose] * (len(JOINT_NAMES) // len(env.default_pose))

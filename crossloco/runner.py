@@ -31,6 +31,7 @@ import torch
 import warp as wp
 
 from crossloco.kernels import imitation as imit_k
+from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
@@ -120,6 +121,10 @@ class Runner:
         self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion)
         self.motion.bind(n, seed=cfg.seed + 1000 * self.rank)
         self.num_obs = 47 + self.motion.x_h_dim
+        if cfg.env.observe_root_error:  # [s_r | x_h | e_root (3)]; e_root from s̄_root of the current frame
+            self.e_root = torch.zeros(n, obs_k.ROOT_ERROR_DIM, device=self.device)
+            self._e_root_wp = wp.from_torch(self.e_root)
+            self.num_obs += obs_k.ROOT_ERROR_DIM
         self.policy = ActorCritic(self.num_obs, self.num_obs, 12, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, self.num_obs, self.num_obs, 12, self.device)
         self.mappers = Mappers(cfg.network).to(self.device)
@@ -236,8 +241,15 @@ class Runner:
         return runner
 
     def observations(self) -> torch.Tensor:
-        """Policy and critic input (N, 235): [s_r (47) | x_h (188)]."""
-        return torch.cat([self.env.obs["s_r"], self.motion.features()], dim=1)
+        """Policy and critic input (N, 235): [s_r (47) | x_h (188)], with ``env.observe_root_error`` then
+        e_root (3) (N, 238)."""
+        parts = [self.env.obs["s_r"], self.motion.features()]
+        if self.cfg.env.observe_root_error:
+            self.motion.reference(0)  # s̄_root now: after a reset, the new clip's start
+            launch_on_torch_stream(obs_k.root_error, self.env.num_envs, self.env.device,
+                                   [self.env.root, self.motion.root_ref_wp], [self._e_root_wp])
+            parts.append(self.e_root)
+        return torch.cat(parts, dim=1)
 
     # ------------------------------------------------------------------ training
     def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None) -> dict:

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: BSD-3-Clause
-"""NumPy reference for the CrossLoco reward terms (see :mod:`crossloco.kernels.rewards`).
+"""NumPy reference for the CrossLoco reward terms (see :mod:`crossloco.kernels.rewards`) and the optional
+root-error observation (:func:`crossloco.kernels.observations.root_error`).
 
 Written from the equations, vectorised over the batch, evaluated in float64 and returned as
 float32 (``nonfinite`` as int32). Same names and argument order as the Warp kernels, with the
@@ -18,6 +19,7 @@ __all__ = [
     "weighted_reward",
     "fused_reward",
     "compute_rewards",
+    "root_error",
 ]
 
 PAPER_WEIGHTS = (1.0, 1.0, 1e-4, 5.0)  # [w_cpd, w_root, w_tor, w_lim]
@@ -94,3 +96,14 @@ def compute_rewards(
 ) -> dict[str, np.ndarray]:
     """NumPy counterpart of :func:`crossloco.kernels.rewards.compute_rewards`."""
     return fused_reward(root, root_ref, tau, q, lower, upper, soft_ratio, lim_mode, int(tor_squared), r_cpd, weights)
+
+
+def root_error(root, root_ref) -> np.ndarray:
+    """e_root (N, 3): s̄_root's planar position in the robot's heading frame, and the heading error wrapped to
+    [-pi, pi) (float64 inside, float32 out)."""
+    root, ref = _f64(root), _f64(root_ref)
+    d = ref[:, :2] - root[:, :2]
+    c, s = np.cos(root[:, 4]), np.sin(root[:, 4])
+    dh = ref[:, 4] - root[:, 4]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
+                     dh - 2 * np.pi * np.floor((dh + np.pi) / (2 * np.pi))], 1).astype(np.float32)

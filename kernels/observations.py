@@ -14,13 +14,19 @@ Outputs (CrossLoco, Sec. 4.3 "Model Representation"):
   frame, joint velocities (12), previous action (12).
 * ``root`` (5) planar root state for root tracking: x, y relative to the env origin, vx, vy (world
   frame), heading psi (yaw, rad).
+* ``e_root`` (3), optional (``EnvConfig.observe_root_error``; not in the paper): where s̄_root is from the
+  robot, in the robot's heading frame, and the heading still to turn: what the policy would need to correct a
+  drift from the reference, which s_r and x_h do not carry.
 """
 
 import warp as wp
 
+from .rewards import wrap_angle
+
 P_R_DIM = 17
 S_R_DIM = 47
 ROOT_DIM = 5
+ROOT_ERROR_DIM = 3
 NUM_JOINTS = 12
 
 
@@ -124,3 +130,17 @@ def gather_joint_dofs(
     """Pick the 12 joint entries of a per-DOF array (e.g. actuator torques) in URDF order (dim (N, 12))."""
     i, j = wp.tid()
     out[i, j] = dof_values[i * dofs_per_env + joint_dof[j]]
+
+
+@wp.kernel
+def root_error(root: wp.array2d(dtype=float), root_ref: wp.array2d(dtype=float), e_root: wp.array2d(dtype=float)):
+    """``e_root`` (N, 3) = [R(-psi) (p_ref - p) (2), wrap(psi_ref - psi)] from ``root`` and s̄_root (N, 5),
+    columns [x, y, vx, vy, heading] (launch dim N)."""
+    i = wp.tid()
+    dx = root_ref[i, 0] - root[i, 0]
+    dy = root_ref[i, 1] - root[i, 1]
+    c = wp.cos(root[i, 4])
+    s = wp.sin(root[i, 4])
+    e_root[i, 0] = c * dx + s * dy
+    e_root[i, 1] = -s * dx + c * dy
+    e_root[i, 2] = wrap_angle(root_ref[i, 4] - root[i, 4])

@@ -1,0 +1,77 @@
+"""The optional root-error observation e_root (env.observe_root_error): kernel against NumPy, its place in the
+policy input, training, export layout and the drive refusal."""
+
+import numpy as np
+import torch
+import warp as wp
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from crossloco.export_policy import observation_layout
+from crossloco.kernels import numpy_reference as ref
+from crossloco.kernels import observations as obs_k
+from crossloco.runner import Runner, make_config
+
+SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
+
+
+def test_kernel_matches_numpy():
+    assert make_config("crossloco").env.observe_root_error is False  # off by default: the paper's 235 inputs
+    rng = np.random.default_rng(7)
+    n = 2048
+    root = rng.uniform(-3, 3, (n, 5)).astype(np.float32)
+    root_ref = rng.uniform(-3, 3, (n, 5)).astype(np.float32)
+    root[:, 4] *= 2.0  # headings beyond [-pi, pi): the error must still be wrapped
+    out = wp.zeros((n, 3), dtype=float, device="cpu")
+    wp.launch(obs_k.root_error, dim=n, inputs=[wp.array(root, device="cpu"), wp.array(root_ref, device="cpu")],
+              outputs=[out], device="cpu")
+    want = ref.root_error(root, root_ref)
+    got = out.numpy()
+    np.testing.assert_allclose(got[:, :2], want[:, :2], atol=2e-5)
+    dh = (got[:, 2] - want[:, 2] + np.pi) % (2 * np.pi) - np.pi  # equal modulo 2 pi (float32 at the wrap edge)
+    assert np.abs(dh).max() < 2e-5 and np.all(np.abs(got[:, 2]) <= np.pi + 1e-6)
+
+
+def test_analytic_case():
+    """A robot facing +y (psi = pi/2) with s̄_root 1 m further along +y sees it 1 m straight ahead."""
+    root = np.array([[2.0, 3.0, 0, 0, np.pi / 2]], np.float32)
+    root_ref = np.array([[2.0, 4.0, 0, 0, np.pi / 2 + 0.25]], np.float32)
+    np.testing.assert_allclose(ref.root_error(root, root_ref), [[1.0, 0.0, 0.25]], atol=1e-6)
+
+
+def test_policy_input_carries_the_reference_walking_away(tmp_path):
+    """Standing still on the synthetic walk clip: e_root is [s_r | x_h | e_root]'s tail, starts at zero and
+    grows as s̄_root walks away, and its length is the planar distance to s̄_root."""
+    cfg = make_config("crossloco", env__num_envs=2, env__observe_root_error=True, **SMALL)
+    runner = Runner(cfg, tmp_path, log=lambda s: None)
+    assert runner.num_obs == 47 + 188 + 3
+    walk = runner.motion.names.index("walk")
+    runner.start_episodes([walk])
+    obs = runner.observations()
+    assert obs.shape == (2, 238)
+    assert torch.allclose(obs[:, 235:], torch.zeros(2, 3), atol=0.02)
+    zeros = torch.zeros(2, 12)
+    for _ in range(50):  # 1 s
+        obs, _, dones, _ = runner.step(zeros)
+        assert not dones.any()
+    root, root_ref = runner.env.obs["root"], runner.motion.reference(0)[0]
+    dist = torch.linalg.norm(root_ref[:, :2] - root[:, :2], dim=1)
+    assert torch.all(dist > 0.3)  # the walk clip covers ~0.46 m/s at robot scale
+    torch.testing.assert_close(torch.linalg.norm(obs[:, 235:237], dim=1), dist, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(obs[:, :47], runner.env.obs["s_r"])
+
+
+def test_trains_exports_and_is_refused_by_drive(tmp_path):
+    cfg = make_config("crossloco", env__num_envs=4, env__observe_root_error=True, **SMALL)
+    runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
+    runner.learn(1)
+    assert runner.policy.actor[0].in_features == 238
+    loaded = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "a", log=lambda s: None)
+    assert loaded.observations().shape == (2, 238)
+    layout = observation_layout(root_error=True)
+    assert layout["size"] == 238 and layout["groups"]["e_root"] == [235, 238]
+    assert observation_layout()["size"] == 235 and "e_root" not in observation_layout()["groups"]
+    r = CliRunner().invoke(cli, ["export", "policy", str(tmp_path / "run"), "--out", str(tmp_path / "p.pt")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["drive", str(tmp_path / "run"), "--source", "-", "--seconds", "0.1"], input="")
+    assert r.exit_code != 0 and "observes the root error" in r.output
