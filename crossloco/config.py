@@ -193,6 +193,9 @@ class PPOConfig:
     schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
+    # rewards are multiplied by this before PPO stores them; legged_gym scales every reward by the policy dt
+    # (0.02 s), which keeps returns O(1), the range the value clip (clip_param) and max_grad_norm are tuned for
+    reward_scale: float = 1.0
     amp: str = "none"  # "bf16": forward/backward of the update under bf16 autocast (CUDA); "none": fp32/TF32
 
 

@@ -39,6 +39,10 @@ class PPO:
         self.actor_critic = actor_critic.to(self.device)
         self.learning_rate = cfg.learning_rate
         self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.learning_rate)
+        # for the gradient-norm statistics: the critic's share of the one global clip
+        self._critic_params = list(self.actor_critic.critic.parameters())
+        ids = {id(p) for p in self._critic_params}
+        self._actor_params = [p for p in self.actor_critic.parameters() if id(p) not in ids]
         self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim, self.device)
         self._pending: tuple | None = None  # the half transition between act() and process_env_step()
 
@@ -72,11 +76,12 @@ class PPO:
 
     def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor, time_outs: torch.Tensor | None = None) -> None:
         """Complete the transition with ``rewards`` (N,), ``dones`` (N,) (terminal or time-out, the env
-        has reset) and ``time_outs`` (N,) bool, and store it."""
+        has reset) and ``time_outs`` (N,) bool, and store it. The stored reward is ``reward_scale`` times
+        the env's (values and returns are in those units; the policy gradient does not depend on them)."""
         if self._pending is None:
             raise RuntimeError("process_env_step() without a preceding act()")
         obs, critic_obs, actions, values, log_prob, mu, sigma = self._pending
-        rewards = rewards.detach().view(-1).to(values.dtype)
+        rewards = rewards.detach().view(-1).to(values.dtype) * self.cfg.reward_scale  # the learner's units
         if time_outs is not None:
             rewards = self.bootstrap_time_outs(rewards, values, time_outs)
         self.storage.add(obs, critic_obs, actions, rewards, dones, values, log_prob, mu, sigma)
@@ -104,10 +109,11 @@ class PPO:
 
     def update(self) -> dict[str, float]:
         """``num_learning_epochs`` x ``num_mini_batches`` PPO steps on the stored rollout, then clears it.
-        Returns means over the steps: value_loss, surrogate_loss, entropy, approx_kl, clip_fraction, and
-        the learning rate after the update."""
+        Returns means over the steps: value_loss, surrogate_loss, entropy, approx_kl, clip_fraction, the
+        actor's and the critic's gradient norms before the clip (grad_norm_actor, grad_norm_critic), and the
+        learning rate after the update."""
         cfg, ac = self.cfg, self.actor_critic
-        sums = torch.zeros(5, device=self.device)  # value, surrogate, entropy, kl, clip fraction
+        sums = torch.zeros(7, device=self.device)  # value, surrogate, entropy, kl, clip fraction, grad norms
         num_updates = 0
         for mb in self.storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs):
             # re-evaluation: reads the normalisers, never updates them (see networks.py)
@@ -142,16 +148,18 @@ class PPO:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
+            with torch.no_grad():
+                g_actor, g_critic = _grad_norm(self._actor_params), _grad_norm(self._critic_params)
             nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
 
             with torch.no_grad():
                 clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
-                sums += torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac]).detach()
+                sums += torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac, g_actor, g_critic]).detach()
             num_updates += 1
         self.storage.clear()
         means = (sums / max(num_updates, 1)).tolist()
-        keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction")
+        keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
         return {**dict(zip(keys, means)), "learning_rate": self.learning_rate}
 
     # ---- checkpoints -------------------------------------------------------------------------------
@@ -169,3 +177,11 @@ class PPO:
         self.optimizer.load_state_dict(state["optimizer"])
         self.learning_rate = float(state["learning_rate"])
         self._set_lr()
+
+
+def _grad_norm(params: list[torch.Tensor]) -> torch.Tensor:
+    """The 2-norm of the gradients of ``params`` (a device scalar, no host sync)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return torch.zeros((), device=params[0].device if params else "cpu")
+    return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))

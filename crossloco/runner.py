@@ -61,6 +61,7 @@ METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
     "acr", "rtr", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
+    "grad_norm_actor", "grad_norm_critic",
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
     "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip

@@ -201,6 +201,49 @@ def test_time_outs_bootstrap_the_value():
     assert ppo.storage.dones[0, :, 0].tolist() == [1.0, 1.0, 0.0, 1.0]
 
 
+def test_reward_scale_multiplies_the_stored_reward_before_the_bootstrap():
+    torch.manual_seed(0)
+    ac = ActorCritic(2, 2, 1, SMALL)
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9, reward_scale=0.02), 4, 2, 2, 1)
+    obs = torch.randn(4, 2)
+    ppo.act(obs, obs)
+    values = ac.evaluate(obs).view(-1)
+    rewards = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    time_outs = torch.tensor([False, True, False, True])
+    ppo.process_env_step(rewards, time_outs, time_outs)
+    torch.testing.assert_close(ppo.storage.rewards[0, :, 0], 0.02 * rewards + 0.9 * values * time_outs.float())
+
+
+def test_gradient_norms_are_reported_per_network():
+    """grad_norm_critic is the value loss's gradient alone (0 without it); grad_norm_actor matches the
+    surrogate's gradient computed here by hand for the first mini-batch of a one-step update."""
+    torch.manual_seed(0)
+    obs = torch.randn(64, 3)
+    for coef in (0.0, 1.0):
+        ac = ActorCritic(3, 3, 2, SMALL)
+        ref = copy.deepcopy(ac)
+        ppo = PPO(ac, PPOConfig(num_steps_per_env=1, num_learning_epochs=1, num_mini_batches=1, value_loss_coef=coef,
+                                entropy_coef=0.0, schedule="fixed"), 64, 3, 3, 2)
+        ppo.act(obs, obs)
+        ppo.process_env_step(torch.randn(64), torch.ones(64, dtype=torch.bool))
+        ppo.compute_returns(obs)
+        (mb,) = list(ppo.storage.mini_batch_generator(1, 1))
+        info = ppo.update()
+        ref.update_distribution(mb.obs, normalized=True)
+        adv = mb.advantages.view(-1)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        ratio = torch.exp(ref.get_actions_log_prob(mb.actions) - mb.old_actions_log_prob.view(-1))
+        surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(0.8, 1.2)).mean()
+        grads = torch.autograd.grad(surrogate, [p for n, p in ref.named_parameters() if not n.startswith("critic")],
+                                    allow_unused=True)
+        want = torch.sqrt(sum((g.square().sum() for g in grads if g is not None), torch.tensor(0.0)))
+        assert info["grad_norm_actor"] == pytest.approx(want.item(), rel=1e-4)
+        if coef == 0.0:
+            assert info["grad_norm_critic"] == 0.0
+        else:
+            assert info["grad_norm_critic"] > 0.0
+
+
 # ---- adaptive schedule -----------------------------------------------------------------------------
 
 
@@ -281,7 +324,8 @@ def test_ppo_learns_bandit():
             ppo.compute_returns(targets)
         info = ppo.update()
         history.append(torch.stack(rewards).mean().item())
-    assert set(info) == {"value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "learning_rate"}
+    assert set(info) == {"value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "learning_rate",
+                         "grad_norm_actor", "grad_norm_critic"}
     assert history[0] < -2.0  # sigma = 1 on 2 dims alone costs 2
     assert history[-1] > -0.1, history
     with torch.no_grad():
