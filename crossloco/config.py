@@ -8,8 +8,14 @@ gains, action scale, decimation and standing pose. Override any field with :func
 from __future__ import annotations
 
 import dataclasses
+import numbers
+import os
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -123,9 +129,45 @@ class EnvConfig:
         return max(1, round(self.episode_length_s / self.policy_dt))
 
 
+def _coerce(owner, name: str, value, tp):
+    """``value`` as the field's annotated type ``tp`` (int -> float, list -> tuple, path -> str), or ``TypeError``:
+    ``--set env.observe_root_error=False`` must not arrive as the (truthy) string "False"."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        for a in sorted(args, key=lambda a: a is type(None)):  # None last: "a | None" tries a first
+            try:
+                return _coerce(owner, name, value, a)
+            except TypeError:
+                pass
+    elif tp is type(None):
+        if value is None:
+            return None
+    elif tp is bool:
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+    elif tp is int:
+        if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+            return int(value)
+    elif tp is float:
+        if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, (str, os.PathLike)):
+            return os.fspath(value)
+    elif origin is tuple:
+        if isinstance(value, (tuple, list)):
+            items = args[:1] * len(value) if len(args) == 2 and args[1] is Ellipsis else args
+            if len(items) == len(value):
+                return tuple(_coerce(owner, name, v, a) for v, a in zip(value, items))
+    else:  # dataclasses and anything else: as given
+        return value
+    raise TypeError(f"{owner}.{name} must be {tp.__name__ if isinstance(tp, type) else tp}, not {value!r}")
+
+
 def override(cfg, **changes):
     """A copy of ``cfg`` with ``changes`` applied; nested fields use dotted names via ``section__field``
-    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Unknown names raise ``TypeError``."""
+    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Unknown names, and values that are not of
+    the field's type (after int -> float and list -> tuple), raise ``TypeError``."""
     nested: dict[str, dict] = {}
     flat = {}
     for key, value in changes.items():
@@ -140,6 +182,8 @@ def override(cfg, **changes):
     unknown = set(flat) - names
     if unknown:
         raise TypeError(f"{type(cfg).__name__} has no field(s) {sorted(unknown)}")
+    hints = typing.get_type_hints(type(cfg))
+    flat = {k: v if k in nested else _coerce(type(cfg).__name__, k, v, hints[k]) for k, v in flat.items()}
     return dataclasses.replace(cfg, **flat)
 
 

@@ -1,0 +1,47 @@
+"""Configuration overrides: the one place settings change is type-checked, so a CLI --set cannot slip a string
+into a number or a truthy "false" into a switch."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from crossloco.config import EnvConfig, TrainConfig, override
+
+
+def test_values_take_the_field_type():
+    cfg = override(TrainConfig(), ppo__reward_scale=1, env__observe_root_error=np.bool_(True),
+                   motion__future_offsets_s=[0.1, 0.2], motion__motions=Path("data/synthetic"), env__num_envs=np.int64(8))
+    assert cfg.ppo.reward_scale == 1.0 and type(cfg.ppo.reward_scale) is float
+    assert cfg.env.observe_root_error is True
+    assert cfg.motion.future_offsets_s == (0.1, 0.2)
+    assert cfg.motion.motions == "data/synthetic"
+    assert cfg.env.num_envs == 8 and type(cfg.env.num_envs) is int
+    assert override(EnvConfig(), stiffness=None).stiffness is None and override(EnvConfig(), stiffness=30).stiffness == 30.0
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"env__observe_root_error": "False"}, "EnvConfig.observe_root_error must be bool, not 'False'"),
+    ({"ppo__reward_scale": "abc"}, "PPOConfig.reward_scale must be float"),
+    ({"env__num_envs": 3.5}, "EnvConfig.num_envs must be int"),
+    ({"env__default_pose": (0.0, 0.6)}, "EnvConfig.default_pose must be tuple[float, float, float]"),
+    ({"env__stiffness": "stiff"}, "EnvConfig.stiffness must be float | None"),
+    ({"env__nope": 1}, "EnvConfig has no field(s) ['nope']"),
+])
+def test_wrong_types_are_refused(change, message):
+    with pytest.raises(TypeError) as e:
+        override(TrainConfig(), **change)
+    assert message in str(e.value)
+
+
+def test_cli_set_parses_json_and_names_a_bad_value(tmp_path):
+    r = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "run"), "--iterations", "1",
+                                 "--set", "env.observe_root_error=False"])
+    assert r.exit_code != 0 and "bad configuration: EnvConfig.observe_root_error must be bool, not 'False'" in r.output
+    r = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "run"), "--iterations", "1", "--num-envs", "4",
+                                 "--set", "env.observe_root_error=false", "--set", "ppo.reward_scale=1"])
+    assert r.exit_code == 0, r.output
+    cfg = (tmp_path / "run" / "config.json").read_text()
+    assert '"observe_root_error": false' in cfg and '"reward_scale": 1.0' in cfg
