@@ -57,7 +57,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
             summary["method"] = names[k]
         summaries.append(summary)
         click.echo(f"{summary['method']}: ACR {summary['ACR']:.3f}  DIV {summary['DIV']:.2f} ± {summary['DIV_std']:.2f}  "
-                   f"RTR {summary['RTR']:.3f}  upright {summary['upright']:.0%}  completion {summary['completion']:.0%}")
+                   f"RTR {summary['RTR']:.3f}  upright {summary['upright']:.0%}  completion {summary['completion']:.0%}"
+                   + (f"  locomotion distance {loco:.0%}" if (loco := summary.get("speed_ratio_locomotion")) is not None else ""))
     if compare:
         if all(ev.poses for ev in evaluations):
             click.echo("training the evaluator R2H mapper for the correct rate ...")

@@ -9,6 +9,9 @@ the joint torques and the joint-limit count; per episode:
 * upright: the episode ended by clip end or time-out, not by a fall; completion: the share of the planned
   steps it ran.
 * torque: mean ||tau|| [N m]; limit violations: joints outside their limits, summed over steps, per second.
+* speed, s̄_root speed: mean planar speed of the base and of the reference it tracks [m/s]. Over the
+  locomotion episodes (s̄_root at >= 0.2 m/s on average) their ratio of distances says whether the robot walks
+  or stands while s̄_root walks away, which RTR alone does not tell apart from a slow, accurate gait.
 
 Totals weight every step equally (so long clips count more, as in the paper's per-step averages).
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,6 +39,7 @@ from .io import atomic_output, write_text_atomic
 __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "correct_rate", "write_report", "load_evaluation", "compare_table"]
 
 TABLE_COLUMNS = ("ACR", "DIV", "RTR", "upright", "completion", "torque_Nm", "limit_violations_per_s")
+LOCOMOTION_SPEED = 0.2  # [m/s] an episode whose s̄_root moves at least this fast on average is locomotion
 
 
 @dataclass
@@ -48,6 +53,9 @@ class EpisodeResult:
     upright: bool
     torque_nm: float
     limit_violations_per_s: float
+    # mean planar speed of the base and of s̄_root over the episode [m/s] (NaN: written before they were kept)
+    speed_mps: float = float("nan")
+    ref_speed_mps: float = float("nan")
 
     @property
     def completion(self) -> float:
@@ -68,6 +76,13 @@ class Evaluation:
     # per episode: the (p_r (T, 17), p_h (T, 23)) pairs of its steps, for the Correct Rate stand-in
     poses: list = field(default_factory=list, repr=False)
 
+    def speed_ratio(self, min_ref_speed: float = LOCOMOTION_SPEED) -> float:
+        """How much ground the robot covers on locomotion: the base's distance over s̄_root's, summed over the
+        episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average (NaN if there are none)."""
+        loco = [e for e in self.episodes if e.ref_speed_mps >= min_ref_speed]
+        ref = sum(e.ref_speed_mps * e.steps for e in loco)
+        return float(sum(e.speed_mps * e.steps for e in loco) / ref) if ref > 0 else float("nan")
+
     def summary(self) -> dict:
         steps = np.array([e.steps for e in self.episodes], dtype=float)
         w = steps / steps.sum()
@@ -81,8 +96,13 @@ class Evaluation:
             "upright": float(np.mean([e.upright for e in self.episodes])),
             "completion": float(np.mean([e.completion for e in self.episodes])),
             "torque_Nm": avg("torque_nm"), "limit_violations_per_s": avg("limit_violations_per_s"),
+            "speed_ratio_locomotion": _finite_or_none(self.speed_ratio()),
             "div_subset": self.div_subset, "div_repeats": self.div_repeats, **self.totals,
         }  # fmt: skip
+
+
+def _finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None  # JSON has no NaN
 
 
 def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10, seed: int = 0):
@@ -122,7 +142,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
 
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     steps = torch.zeros(n, device=dev)
-    sums = torch.zeros(n, 4, device=dev)  # r_cpd, r_root, |tau|, limit count
+    sums = torch.zeros(n, 7, device=dev)  # r_cpd, r_root, |tau|, limit count; base and s̄_root speed, their steps
     upright = torch.zeros(n, dtype=torch.bool, device=dev)
     tau = wp.to_torch(env.tau)
     # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the (p_r, p_h) pair the
@@ -144,7 +164,12 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             p_r_log[t], p_h_log[t] = runner.pairs_r[runner._step], runner.pairs_h[runner._step]
             a = alive.float()
             limit_count = -rewards["r_lim"] if not runner.cfg.env.reward.soft_limits else (rewards["r_lim"] < 0).float()
-            sums += a[:, None] * torch.stack([rewards["r_cpd"], rewards["r_root"], tau.norm(dim=1), limit_count], 1)
+            sums[:, :4] += a[:, None] * torch.stack([rewards["r_cpd"], rewards["r_root"], tau.norm(dim=1), limit_count], 1)
+            # planar speeds of the base and of the step's s̄_root, over the steps that did not end the episode
+            # (there the observed base is already the reset one)
+            m = (a * (~dones).float())[:, None]
+            sums[:, 4:] += m * torch.stack([env.obs["root"][:, 2:4].norm(dim=1), env.root_reference[:, 2:4].norm(dim=1),
+                                            torch.ones_like(a)], 1)
             steps += a
             upright |= alive & dones & info["time_outs"]
             alive &= ~dones
@@ -163,6 +188,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             planned_steps=int(planned[i]), acr=float(sums_np[i, 0] / s), rtr=float(sums_np[i, 1] / s),
             upright=bool(upright[i]), torque_nm=float(sums_np[i, 2] / s),
             limit_violations_per_s=float(sums_np[i, 3] / (s * dt)),
+            speed_mps=float(sums_np[i, 4] / max(sums_np[i, 6], 1.0)), ref_speed_mps=float(sums_np[i, 5] / max(sums_np[i, 6], 1.0)),
         ))  # fmt: skip
     live = alive_log[:t_end].cpu()
     div_mean, div_std, subset = diversity(feats[:t_end].cpu()[live].numpy(), div_subset, div_repeats)
@@ -243,11 +269,15 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         f"{summary['completion']:.0%} | {summary['torque_Nm']:.1f} | {summary['limit_violations_per_s']:.3f} |", "",
         *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 6): mean factors {summary['r2h_factor']:.3f} and "
            f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
-        "| clip | start [s] | steps | ACR | RTR | upright | completion | torque | limits / s |", "|---|---|---|---|---|---|---|---|---|",
+        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average): the base covers {summary['speed_ratio_locomotion']:.0%} "
+         "of s̄_root's distance." if summary["speed_ratio_locomotion"] is not None else
+         f"No locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average)."), "",
+        "| clip | start [s] | steps | ACR | RTR | upright | completion | torque | limits / s | speed / s̄_root [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
     for e in ev.episodes:
         lines.append(f"| {e.clip} | {e.start_s:.1f} | {e.steps} | {e.acr:.3f} | {e.rtr:.3f} | {'yes' if e.upright else 'no'} | "
-                     f"{e.completion:.0%} | {e.torque_nm:.1f} | {e.limit_violations_per_s:.3f} |")
+                     f"{e.completion:.0%} | {e.torque_nm:.1f} | {e.limit_violations_per_s:.3f} | {e.speed_mps:.2f} / {e.ref_speed_mps:.2f} |")
     write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
     if ev.poses:
         with atomic_output(out / "poses.npz") as tmp:
@@ -257,10 +287,12 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     with atomic_output(out / "per_clip.csv") as tmp:
         with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["clip", "start_s", "steps", "planned_steps", "completion", "acr", "rtr", "upright", "torque_nm", "limit_violations_per_s"])
+            w.writerow(["clip", "start_s", "steps", "planned_steps", "completion", "acr", "rtr", "upright", "torque_nm",
+                        "limit_violations_per_s", "speed_mps", "ref_speed_mps"])
             for e in ev.episodes:
                 w.writerow([e.clip, e.start_s, e.steps, e.planned_steps, f"{e.completion:.4f}", f"{e.acr:.5f}", f"{e.rtr:.5f}",
-                            int(e.upright), f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}"])
+                            int(e.upright), f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
+                            f"{e.ref_speed_mps:.4f}"])
     return summary
 
 
@@ -276,13 +308,18 @@ def compare_table(summaries: list[dict], out_dir: str | Path) -> tuple[Path, Pat
     out.mkdir(parents=True, exist_ok=True)
     cr = all("correct_rate" in s for s in summaries)
     cyc = all("cycle_factor" in s for s in summaries)  # evaluations written before it was measured lack it
+    spd = all(s.get("speed_ratio_locomotion") is not None for s in summaries)  # likewise, or no locomotion
     lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |"
-             + (" exp(-e_cycle) |" if cyc else "") + (" correct rate* |" if cr else ""),
-             "|---|---|---|---|---|---|---|---|" + ("---|" if cyc else "") + ("---|" if cr else "")]
+             + (" exp(-e_cycle) |" if cyc else "") + (" locomotion distance† |" if spd else "") + (" correct rate* |" if cr else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if cyc else "") + ("---|" if spd else "") + ("---|" if cr else "")]
     for s in summaries:
         lines.append(f"| {s['method']} | {s['ACR']:.3f} | {s['DIV']:.2f} ± {s['DIV_std']:.2f} | {s['RTR']:.3f} | {s['upright']:.0%} | "
                      f"{s['completion']:.0%} | {s['torque_Nm']:.1f} | {s['limit_violations_per_s']:.3f} |"
-                     + (f" {s['cycle_factor']:.3f} |" if cyc else "") + (f" {s['correct_rate']:.0%} |" if cr else ""))
+                     + (f" {s['cycle_factor']:.3f} |" if cyc else "") + (f" {s['speed_ratio_locomotion']:.0%} |" if spd else "")
+                     + (f" {s['correct_rate']:.0%} |" if cr else ""))
+    if spd:
+        lines += ["", f"† the base's distance over s̄_root's on the locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on "
+                  "average; Evaluation.speed_ratio)."]
     if cr:
         lines += ["", "\\* automatic stand-in for the paper's user study: the share of robot motions whose human source an "
                   "evaluator R2H mapper, trained on the rollouts of all methods together (two-fold cross-fitted), picks "

@@ -103,3 +103,33 @@ def test_correct_rate_tells_a_faithful_method_from_an_unrelated_one():
     good, bad = correct_rate([episodes(True), episodes(False)], epochs=100)
     assert good > 0.9  # the robot motion identifies its human source
     assert bad < 0.6  # chance is 25%; 24 trials leave room for luck
+
+
+def test_speeds_match_the_reference_trajectory_and_the_base_displacement(tmp_path):
+    """ref_speed_mps is the clip's own root path (HumanClip.trajectory x the root scale, by NumPy); speed_mps
+    agrees with the base's displacement per step; speed_ratio weighs the locomotion episodes by their steps."""
+    from crossloco.evaluate import EpisodeResult, Evaluation
+
+    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "a", log=lambda s: None, env__episode_length_s=1.0)
+    ev = evaluate(runner, episodes=1)
+    m = runner.motion
+    for c, e in enumerate(ev.episodes):
+        clip = m.clips[c]
+        traj = clip.trajectory(m.cfg.root_smoothing_s)
+        # steps 1..49 (the last step is the reset one); the step's target is one frame ahead of the step's start
+        v = np.hypot(traj[2:50, 2], traj[2:50, 3]) * m.clip_scale_np[c]
+        assert e.ref_speed_mps == pytest.approx(v.mean(), rel=0.02, abs=2e-3), e.clip
+    # the base: mean speed against the mean displacement of a hand-rolled run of the same policy
+    ref = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "b", log=lambda s: None, env__episode_length_s=1.0)
+    ref.start_episodes(torch.arange(8))
+    obs, xy = ref.observations(), [ref.env.obs["root"][:, :2].clone()]
+    with torch.no_grad():
+        for _ in range(49):
+            obs, *_ = ref.step(ref.policy.act_inference(obs))
+            xy.append(ref.env.obs["root"][:, :2].clone())
+    disp = (torch.stack(xy).diff(dim=0).norm(dim=2).mean(0) / runner.cfg.env.policy_dt).numpy()
+    np.testing.assert_allclose([e.speed_mps for e in ev.episodes], disp, rtol=0.2, atol=0.03)
+    fake = Evaluation("x", "y", [EpisodeResult("a", 0, 10, 10, 1, 1, True, 0, 0, speed_mps=0.1, ref_speed_mps=0.5),
+                                 EpisodeResult("b", 0, 30, 30, 1, 1, True, 0, 0, speed_mps=0.4, ref_speed_mps=0.5),
+                                 EpisodeResult("c", 0, 50, 50, 1, 1, True, 0, 0, speed_mps=0.3, ref_speed_mps=0.1)], 0, 0, 1, 1)
+    assert fake.speed_ratio() == pytest.approx((0.1 * 10 + 0.4 * 30) / (0.5 * 40))  # "c" is not locomotion
