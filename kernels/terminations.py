@@ -11,7 +11,7 @@ TERM_NONFINITE = wp.constant(4)  # NaN/inf in the state or reward (counted, rese
 TERM_OVERFLOW = wp.constant(8)  # the solver ran out of contact/constraint rows (contacts were lost)
 TERM_TIMEOUT = wp.constant(16)  # episode length reached (a truncation, not a failure)
 TERM_ROOT_DISTANCE = wp.constant(32)  # the root is farther than allowed from s̄_root (a tracking failure, not a fall)
-FALL_BITS = 1 | 2 | 4 | 8  # the bits that mean the robot did not stay up (contact, low base, non-finite, overflow)
+FALL_BITS = TERM_CONTACT | TERM_LOW_BASE | TERM_NONFINITE | TERM_OVERFLOW  # the robot did not stay up
 
 # Newton's GeoType values for the primitives the asset uses.
 GEO_SPHERE = wp.constant(3)
