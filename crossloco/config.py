@@ -129,6 +129,9 @@ class EnvConfig:
         return max(1, round(self.episode_length_s / self.policy_dt))
 
 
+LOCOMOTION_SPEED = 0.2  # [m/s] s̄_root moving at least this fast is locomotion (the locomotion-distance metrics)
+
+
 def _coerce(owner, name: str, value, tp):
     """``value`` as the field's annotated type ``tp`` (int -> float, list -> tuple, path -> str), or ``TypeError``:
     ``--set env.observe_root_error=False`` must not arrive as the (truthy) string "False"."""

@@ -34,12 +34,12 @@ import numpy as np
 import torch
 import warp as wp
 
+from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from .io import atomic_output, write_text_atomic
 
 __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "correct_rate", "write_report", "load_evaluation", "compare_table"]
 
 TABLE_COLUMNS = ("ACR", "DIV", "RTR", "upright", "completion", "torque_Nm", "limit_violations_per_s")
-LOCOMOTION_SPEED = 0.2  # [m/s] an episode whose s̄_root moves at least this fast on average is locomotion
 
 
 @dataclass

@@ -10,7 +10,7 @@ __all__ = ["read_metrics", "plot_training"]
 
 PANELS = (
     ("ACR (mean r_cpd)", ("acr",)),
-    ("RTR (mean r_root)", ("rtr",)),
+    ("RTR (mean r_root), locomotion distance", ("rtr", "locomotion_distance")),
     ("episode length [s]", ("episode_length_s",)),
     ("upright rate", ("upright_rate",)),
     ("mapper losses", ("loss_r2h", "loss_cycle")),
@@ -62,6 +62,8 @@ def plot_training(run: str | Path | list, out: str | Path | None = None, labels:
         for j, (m, name) in enumerate(zip(metrics, labels)):
             x = [v / 1e6 for v in m["env_steps"]]
             for k, (key, style) in enumerate(zip(keys, ("-", "--", ":"))):
+                if key not in m:  # a metric newer than the run
+                    continue
                 label = " ".join(t for t in (name if len(runs) > 1 else "", key if len(keys) > 1 else "") if t)
                 ax.plot(x, m[key], style, color=colors[(j if len(runs) > 1 else k) % len(colors)], label=label or None, lw=1.4)
         ax.set_title(title, fontsize=10)

@@ -35,7 +35,7 @@ from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
-from .config import TrainConfig, override
+from .config import LOCOMOTION_SPEED, TrainConfig, override
 from .env import AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
@@ -59,7 +59,7 @@ PRESETS: dict[str, dict] = {
 
 METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
-    "acr", "rtr", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
+    "acr", "rtr", "locomotion_distance", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
     "grad_norm_actor", "grad_norm_critic",
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
@@ -295,6 +295,7 @@ class Runner:
         t_start = time.time()
         sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps
         ep = torch.zeros(3, device=self.device)  # finished episodes, their steps, falls among them
+        loco = torch.zeros(2, device=self.device)  # base and s̄_root distance over the locomotion steps
         counts_before = env.counts()
         with torch.no_grad():
             for t in range(T):
@@ -307,6 +308,10 @@ class Runner:
                 d = dones.float()
                 fell = (info["falls"] & ~info["time_outs"]).float()  # a time-out in the same step is not a fall
                 ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum()])
+                # steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's observed base is the reset one
+                v_ref, v_base = env.root_reference[:, 2:4].norm(dim=1), env.obs["root"][:, 2:4].norm(dim=1)
+                m = ((v_ref >= LOCOMOTION_SPEED) & ~dones).float()
+                loco += torch.stack([(m * v_base).sum(), (m * v_ref).sum()])
                 self.ep_len *= 1 - d
             self.ppo.compute_returns(obs)
         t_rollout = time.time()
@@ -323,13 +328,14 @@ class Runner:
         self.wall_s += t_end - t_start
         s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
         e = (dist.mean_over_ranks(ep) * self.world).tolist()
+        lo = dist.mean_over_ranks(loco).tolist()
         c = env.counts()
         delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance")}
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
             "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
-            "acr": s[1], "rtr": s[2],
+            "acr": s[1], "rtr": s[2], "locomotion_distance": lo[0] / lo[1] if lo[1] > 0 else float("nan"),
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
             **mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
@@ -375,7 +381,7 @@ class Runner:
             f"it {row['iteration']:>5d}/{total}  {row['steps_per_s']:>9,.0f} steps/s  "
             f"r {row['reward']:+.3f} (cpd {row['r_cpd']:.3f} root {row['r_root']:.3f} tor {row['r_tor']:+.1f} "
             f"lim {row['r_lim']:+.3f})  ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}  "
-            f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
+            f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f} loco {row['locomotion_distance']:.0%}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
             f"kl {row['approx_kl']:.4f} lr {row['learning_rate']:.1e}  ETA {eta_s}"
         )
 

@@ -1,7 +1,9 @@
 """Training end to end on the CPU: the CLI run, exact resume, presets and non-finite handling."""
 
 import csv
+import math
 
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
@@ -101,3 +103,27 @@ def test_plot_overlays_several_runs(tmp_path):
     assert r.exit_code != 0 and "1 labels for 2 runs" in r.output
     r = CliRunner().invoke(cli, ["plot", str(a)])  # one run: its own training.png
     assert r.exit_code == 0 and (a / "training.png").is_file()
+
+
+def test_locomotion_distance_metric_equals_a_hand_rolled_rollout(tmp_path):
+    """metrics' locomotion_distance: base over s̄_root planar speed summed over the steps whose s̄_root moves at
+    >= 0.2 m/s, leaving out the steps that ended an episode; the same seed replayed by hand gives the same number."""
+    cfg = make_config("crossloco", env__num_envs=8, env__episode_length_s=0.3, **SMALL)  # 15-step episodes: resets
+    runner = Runner(cfg, tmp_path / "a", log=lambda s: None)
+    row = runner.learn(1)
+    with open(tmp_path / "a" / "metrics.csv") as f:
+        logged = float(next(csv.DictReader(f))["locomotion_distance"])
+    ref = Runner(cfg, tmp_path / "b", log=lambda s: None)
+    obs, base, target = ref.observations(), 0.0, 0.0
+    with torch.no_grad():
+        for t in range(cfg.ppo.num_steps_per_env):
+            ref._step = t
+            obs, rewards, dones, info = ref.step(ref.ppo.act(obs, obs))
+            ref.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
+            v_ref = np.linalg.norm(ref.env.root_reference[:, 2:4].numpy(), axis=1)
+            v_base = np.linalg.norm(ref.env.obs["root"][:, 2:4].numpy(), axis=1)
+            keep = (v_ref >= 0.2) & ~dones.numpy()
+            base += v_base[keep].sum()
+            target += v_ref[keep].sum()
+    assert target > 0 and logged == pytest.approx(base / target, rel=1e-5)
+    assert row["locomotion_distance"] == logged or math.isclose(row["locomotion_distance"], logged, rel_tol=1e-6)
