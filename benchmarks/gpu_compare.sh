@@ -58,7 +58,7 @@ saved = {p: {int(f.stem[5:]) for f in (runs / p / "checkpoints").glob("ckpt_*.pt
 # a time-limited stop saves off the SAVE_INTERVAL grid, so the common iteration is the last one all have saved
 nonempty = [its for its in saved.values() if its]
 common = max(set.intersection(*nonempty), default=None) if nonempty else None
-keys = ["iteration", "env_steps", "wall_s", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "action_std"]
+keys = ["iteration", "env_steps", "wall_s", "steps_per_s", "acr", "rtr", "locomotion_distance", "episode_length_s", "upright_rate", "action_std"]
 print(f"policies at iteration {common}\n{'preset':>10s} " + " ".join(f"{k:>12s}" for k in keys))
 for p in presets:
     try:

@@ -36,9 +36,9 @@ split -n 3 -d -a 1 $run/checkpoints/last.pt "$OUT/ckpt.part-"  # 3 pieces: one r
 python3 - <<EOF
 import csv
 rows = list(csv.DictReader(open("$run/metrics.csv")))
-keys = ["iteration", "env_steps", "steps_per_s", "acr", "rtr", "episode_length_s", "upright_rate", "loss_r2h",
+keys = ["iteration", "env_steps", "steps_per_s", "acr", "rtr", "locomotion_distance", "episode_length_s", "upright_rate", "loss_r2h",
         "t_rollout_s", "t_ppo_s", "t_mapper_s"]
 print(" ".join(f"{k:>12s}" for k in keys))
 for r in rows[:: max(1, len(rows) // 12)] + rows[-1:]:
-    print(" ".join(f"{float(r[k]):12.4g}" for k in keys))
+    print(" ".join(f"{float(r.get(k) or 'nan'):12.4g}" for k in keys))
 EOF
