@@ -346,6 +346,11 @@ class AliengoEnv:
                 "falls": (term & int(term_k.FALL_BITS)) != 0}
         return StepResult(self.obs, self.rewards, dones, info)
 
+    def planar_speeds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Planar speed [m/s] of the base and of s̄_root, each (N,), after a step: the base as observed (for an env
+        that ended the step, its reset state), s̄_root the step's target."""
+        return self.obs["root"][:, 2:4].norm(dim=1), self.root_reference[:, 2:4].norm(dim=1)
+
     def _correspondence(self) -> None:
         if self.correspondence is not None:
             self._torch["r_cpd"].copy_(self.correspondence(self.obs["p_r"]))

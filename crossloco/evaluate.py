@@ -168,8 +168,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             # planar speeds of the base and of the step's s̄_root, over the steps that did not end the episode
             # (there the observed base is already the reset one)
             m = (a * (~dones).float())[:, None]
-            sums[:, 4:] += m * torch.stack([env.obs["root"][:, 2:4].norm(dim=1), env.root_reference[:, 2:4].norm(dim=1),
-                                            torch.ones_like(a)], 1)
+            sums[:, 4:] += m * torch.stack([*env.planar_speeds(), torch.ones_like(a)], 1)
             steps += a
             upright |= alive & dones & info["time_outs"]
             alive &= ~dones

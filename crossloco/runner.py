@@ -294,8 +294,8 @@ class Runner:
         n, T = env.num_envs, cfg.ppo.num_steps_per_env
         t_start = time.time()
         sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps
-        ep = torch.zeros(3, device=self.device)  # finished episodes, their steps, falls among them
-        loco = torch.zeros(2, device=self.device)  # base and s̄_root distance over the locomotion steps
+        # finished episodes, their steps, falls among them; base and s̄_root distance over the locomotion steps
+        ep = torch.zeros(5, device=self.device)
         counts_before = env.counts()
         with torch.no_grad():
             for t in range(T):
@@ -307,11 +307,10 @@ class Runner:
                 self.ep_len += 1
                 d = dones.float()
                 fell = (info["falls"] & ~info["time_outs"]).float()  # a time-out in the same step is not a fall
-                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum()])
-                # steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's observed base is the reset one
-                v_ref, v_base = env.root_reference[:, 2:4].norm(dim=1), env.obs["root"][:, 2:4].norm(dim=1)
+                # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
+                v_base, v_ref = env.planar_speeds()
                 m = ((v_ref >= LOCOMOTION_SPEED) & ~dones).float()
-                loco += torch.stack([(m * v_base).sum(), (m * v_ref).sum()])
+                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum(), (m * v_base).sum(), (m * v_ref).sum()])
                 self.ep_len *= 1 - d
             self.ppo.compute_returns(obs)
         t_rollout = time.time()
@@ -328,14 +327,13 @@ class Runner:
         self.wall_s += t_end - t_start
         s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
         e = (dist.mean_over_ranks(ep) * self.world).tolist()
-        lo = dist.mean_over_ranks(loco).tolist()
         c = env.counts()
         delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance")}
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
             "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
-            "acr": s[1], "rtr": s[2], "locomotion_distance": lo[0] / lo[1] if lo[1] > 0 else float("nan"),
+            "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
             **mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
