@@ -149,7 +149,8 @@ class PPO:
             loss.backward()
             average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
             with torch.no_grad():
-                g_actor, g_critic = _grad_norm(self._actor_params), _grad_norm(self._critic_params)
+                g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
+                                     for ps in (self._actor_params, self._critic_params))
             nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
 
@@ -178,10 +179,3 @@ class PPO:
         self.learning_rate = float(state["learning_rate"])
         self._set_lr()
 
-
-def _grad_norm(params: list[torch.Tensor]) -> torch.Tensor:
-    """The 2-norm of the gradients of ``params`` (a device scalar, no host sync)."""
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return torch.zeros((), device=params[0].device if params else "cpu")
-    return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
