@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rotations import wrap_angle
+
 __all__ = [
     "PAPER_WEIGHTS",
     "root_tracking_reward",
@@ -104,6 +106,5 @@ def root_error(root, root_ref) -> np.ndarray:
     root, ref = _f64(root), _f64(root_ref)
     d = ref[:, :2] - root[:, :2]
     c, s = np.cos(root[:, 4]), np.sin(root[:, 4])
-    dh = ref[:, 4] - root[:, 4]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
-                     dh - 2 * np.pi * np.floor((dh + np.pi) / (2 * np.pi))], 1).astype(np.float32)
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(ref[:, 4] - root[:, 4])],
+                    1).astype(np.float32)
