@@ -125,9 +125,10 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         cfg, policy, _ = load_policy(checkpoint)
     except (FileNotFoundError, CheckpointError) as exc:
         raise click.ClickException(str(exc)) from None
-    if cfg.env.observe_root_error:
-        raise click.ClickException(f"{checkpoint}: this policy observes the root error (env.observe_root_error), "
-                                   "which a live stream cannot give; drive a policy trained without it")
+    try:
+        D.check_drivable(cfg.env)  # before the source is opened
+    except ValueError as exc:
+        raise click.ClickException(f"{checkpoint}: {exc}") from None
     try:
         frames = _recorded_frames(source, skeleton_map)
     except (ValueError, OSError) as exc:

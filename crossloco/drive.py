@@ -39,7 +39,7 @@ from .human import angular_velocity, human_pose, pelvis_frame
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
 
-__all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
+__all__ = ["parse_frame", "FeatureStream", "DriveController", "check_drivable", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
@@ -149,6 +149,13 @@ class FeatureStream:
         return x_h.astype(np.float32), p_h.astype(np.float32)
 
 
+def check_drivable(env_cfg) -> None:
+    """``ValueError`` for a policy whose input a live stream cannot give (``env_cfg``: its EnvConfig)."""
+    if env_cfg.observe_root_error:  # a live stream has no reference trajectory to measure e_root against
+        raise ValueError("this policy observes the root error (env.observe_root_error), which a live stream "
+                         "cannot give: drive needs a policy trained without it")
+
+
 @dataclass
 class DriveController:
     """Policy + simulated robot + feature stream; :meth:`step` is one 50 Hz control step."""
@@ -161,9 +168,7 @@ class DriveController:
 
     def __post_init__(self):
         cfg = self.env.cfg
-        if cfg.observe_root_error:  # a live stream has no reference trajectory to measure e_root against
-            raise ValueError("this policy observes the root error (env.observe_root_error), which a live stream "
-                             "cannot give: drive needs a policy trained without it")
+        check_drivable(cfg)
         self.default_q = torch.tensor(cfg.default_pose * 4, dtype=torch.float32)
         self.scale, self.clip = cfg.action_scale, cfg.action_clip
         if self.last_action is None:
