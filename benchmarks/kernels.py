@@ -156,6 +156,16 @@ _ARGS = {
 }
 
 
+def _row(kernel: str, n: int, impl: str, t: dict, nbytes: int, copy: dict, against: str, diff: float, ok: bool,
+         **extra) -> dict:
+    """One result row: the timing ``t`` (:func:`time_call` / :func:`time_graph`), effective bandwidth and its share of
+    the measured copy bandwidth, and the check against ``against``; ``ratio_vs_numpy`` is filled in later."""
+    gbps = nbytes / t["time_s"] / 1e9
+    return {"kernel": kernel, "num_envs": n, "impl": impl, **t, "bytes": nbytes, **extra, "gbps": gbps,
+            "frac_copy_bw": gbps / copy["copy_gbps"], "ratio_vs_numpy": None, "check_against": against,
+            "max_abs_diff": diff, "match": ok}
+
+
 def _warp_reward_call(kernel: str, device: str, a: dict, n: int, weights) -> tuple[Callable, Callable]:
     import warp as wp
 
@@ -286,9 +296,7 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
                 against = "numpy" if impl == "warp" else "warp"
                 diff, ok = compare(outs[impl], outs[against])
                 timed[impl] = t["time_s"]
-                rows.append({"kernel": kernel, "num_envs": n, "impl": impl, **t, "bytes": nbytes,
-                             "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
-                             "ratio_vs_numpy": None, "check_against": against, "max_abs_diff": diff, "match": ok})
+                rows.append(_row(kernel, n, impl, t, nbytes, copy, against, diff, ok))
             # graph replay: CUDA graphs, or Warp's recorded launches (APIC) on the CPU, cycling over copies of
             # the arrays so the replay's working set is beyond the cache (bandwidth from memory, not from L2)
             try:
@@ -303,10 +311,7 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
                 diff, ok = max(c[0] for c in checks), all(c[1] for c in checks)
                 del copies
                 timed[GRAPH] = t["time_s"]
-                rows.append({"kernel": kernel, "num_envs": n, "impl": GRAPH, **t, "bytes": nbytes,
-                             "working_set_bytes": nbytes * t["copies"],
-                             "gbps": nbytes / t["time_s"] / 1e9, "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"],
-                             "ratio_vs_numpy": None, "check_against": "numpy", "max_abs_diff": diff, "match": ok})
+                rows.append(_row(kernel, n, GRAPH, t, nbytes, copy, "numpy", diff, ok, working_set_bytes=nbytes * t["copies"]))
             except Exception as e:  # a benchmark that cannot capture keeps its other columns
                 notes.append(f"graph timing failed on {kernel}: {type(e).__name__}: {str(e).splitlines()[0][:160]}")
             for r in rows:
@@ -512,9 +517,7 @@ def bench_observations(device: str, sizes: list[int], repeats: int, min_time: fl
     rows = []
 
     def add(what, n, impl, t, nbytes, diff, ok_, against):
-        rows.append({"kernel": what, "num_envs": n, "impl": impl, **t, "bytes": nbytes, "gbps": nbytes / t["time_s"] / 1e9,
-                     "frac_copy_bw": nbytes / t["time_s"] / 1e9 / copy["copy_gbps"], "ratio_vs_numpy": None,
-                     "check_against": against, "max_abs_diff": diff, "match": ok_})
+        rows.append(_row(what, n, impl, t, nbytes, copy, against, diff, ok_))
 
     for n in sizes:
         # --- robot_observations
