@@ -126,19 +126,16 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     except (FileNotFoundError, CheckpointError) as exc:
         raise click.ClickException(str(exc)) from None
     try:
-        D.check_drivable(cfg.env)  # before the source is opened
-    except ValueError as exc:
-        raise click.ClickException(f"{checkpoint}: {exc}") from None
-    try:
         frames = _recorded_frames(source, skeleton_map)
     except (ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
     poll = None if frames is not None else _live_poll(source)
-    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    # no time-out, and no reset on distance from s̄_root: a live robot keeps going (as in evaluation)
+    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
-    controller = D.DriveController(policy, env, D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale),
-                                   record=record is not None)
+    stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=cfg.motion.robot_base_height)
+    controller = D.DriveController(policy, env, stream, record=record is not None)
     sink, emit = _sink(out)
     try:
         if frames is not None:

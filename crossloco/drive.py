@@ -9,6 +9,10 @@ heading turns under them), and the result is expressed in the current heading fr
 ``x_h`` (``crossloco.human.human_feature``). Velocities are backward differences over ``velocity_window_s``
 of the stream's own timestamps, so any input rate works.
 
+The stream also gives s̄_root, where the robot should be (:meth:`FeatureStream.root_reference`): the
+human's planar path since the first frame, scaled and rotated as in training. The simulated robot's
+r_root scores it, and a policy trained with ``env.observe_root_error`` sees e_root from it.
+
 Input frames (JSON lines on stdin or as UDP datagrams, one frame each)::
 
     {"t": 12.34, "joints": {"root": [x, y, z], "spine": [...], ..., "right_foot": [...]}}
@@ -34,12 +38,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import warp as wp
 
-from .human import angular_velocity, human_pose, pelvis_frame
-from .rotations import heading_of_matrix, yaw_matrix
+from crossloco.kernels import observations as obs_k
+
+from .human import angular_velocity, human_pose, pelvis_frame, standing_hip_height
+from .rotations import heading_of_matrix, wrap_angle, yaw_matrix
 from .skeleton import CANONICAL
 
-__all__ = ["parse_frame", "FeatureStream", "DriveController", "check_drivable", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
+__all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
@@ -89,12 +96,15 @@ def extrapolated_features(p_h: np.ndarray, v_h: np.ndarray, w: np.ndarray, kp_v_
 class FeatureStream:
     """Human frames in, ``p_h`` (23) and predicted ``x_h`` (188) out."""
 
-    def __init__(self, offsets_s=(1 / 30, 2 / 30, 10 / 30, 1.0), velocity_window_s: float = 0.1, stale_s: float = 0.5):
+    def __init__(self, offsets_s=(1 / 30, 2 / 30, 10 / 30, 1.0), velocity_window_s: float = 0.1, stale_s: float = 0.5,
+                 robot_base_height: float = 0.42):
         self.offsets_s = tuple(offsets_s)
+        self.robot_base_height = robot_base_height  # numerator of s̄_root's scale (MotionConfig.robot_base_height)
         self.window = velocity_window_s
         self.stale_s = stale_s
         self.frames: deque[tuple[float, np.ndarray]] = deque()
         self.stats = StreamStats()
+        self._anchor = None  # (xy, heading, scale) of the frame s̄_root starts from
 
     def push(self, t: float, joints: np.ndarray) -> bool:
         """Add a frame; returns False (and counts why) if it is dropped."""
@@ -125,13 +135,17 @@ class FeatureStream:
     def is_stale(self, now: float) -> bool:
         return not self.frames or now - self.frames[-1][0] > self.stale_s
 
+    def _window(self):
+        """``(t0, c0, t1, c1)``: the newest frame and the one ``velocity_window_s`` before it (itself if alone)."""
+        t1, c1 = self.frames[-1]
+        old = [f for f in self.frames if f[0] <= t1 - self.window] or [self.frames[0]]
+        return (*old[-1], t1, c1)
+
     def features(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(x_h (188,), p_h (23,))`` float32 from the newest frame and the one ``velocity_window_s`` before."""
         if not self.frames:
             return None
-        t1, c1 = self.frames[-1]
-        old = [f for f in self.frames if f[0] <= t1 - self.window] or [self.frames[0]]
-        t0, c0 = old[-1]
+        t0, c0, t1, c1 = self._window()
         pair = np.stack([c0, c1])
         R = pelvis_frame(pair.copy())
         p_h = human_pose(pair[1:], R[1:])[0]
@@ -148,12 +162,29 @@ class FeatureStream:
         x_h = extrapolated_features(p_h, yaw_inv @ v, w, kp_v @ yaw_inv.T, self.offsets_s)
         return x_h.astype(np.float32), p_h.astype(np.float32)
 
+    def reanchor(self) -> None:
+        """Start s̄_root again at the newest frame (the robot was reset to its spawn pose)."""
+        self._anchor = None
 
-def check_drivable(env_cfg) -> None:
-    """``ValueError`` for a policy whose input a live stream cannot give (``env_cfg``: its EnvConfig)."""
-    if env_cfg.observe_root_error:  # a live stream has no reference trajectory to measure e_root against
-        raise ValueError("this policy observes the root error (env.observe_root_error), which a live stream "
-                         "cannot give: drive needs a policy trained without it")
+    def root_reference(self) -> np.ndarray | None:
+        """s̄_root (5,) float32 ``[x, y, vx, vy, heading]`` of the newest frame, the stream's version of
+        ``crossloco.kernels.motion.reference_frame``: the human root's planar displacement since the anchor frame
+        and its velocity, rotated into the anchor's heading frame and scaled by robot base height / human
+        standing hip height; the heading relative to the anchor's. The robot spawns at its origin facing +x,
+        so this is where it should be now. The anchor is the first frame (again after :meth:`reanchor`); the
+        hip height is measured on it (:func:`crossloco.human.standing_hip_height`, from the leg lengths).
+        Unlike training, the trajectory is not low-passed (a live stream has no future to smooth with)."""
+        if not self.frames:
+            return None
+        t0, c0, t1, c1 = self._window()
+        psi1 = float(heading_of_matrix(pelvis_frame(c1[None].copy()))[0])
+        if self._anchor is None:
+            self._anchor = (c1[0, :2].copy(), psi1, self.robot_base_height / standing_hip_height(c1[None]))
+        xy0, psi0, scale = self._anchor
+        v = (c1[0, :2] - c0[0, :2]) / (t1 - t0) if t1 > t0 else np.zeros(2)
+        R0 = yaw_matrix(np.array(-psi0))[:2, :2]
+        return np.concatenate([scale * (R0 @ (c1[0, :2] - xy0)), scale * (R0 @ v),
+                               [wrap_angle(psi1 - psi0)]]).astype(np.float32)
 
 
 @dataclass
@@ -168,7 +199,9 @@ class DriveController:
 
     def __post_init__(self):
         cfg = self.env.cfg
-        check_drivable(cfg)
+        if cfg.observe_root_error:  # e_root comes from the training kernel, on the stream's s̄_root
+            self._e_root = torch.zeros(1, obs_k.ROOT_ERROR_DIM)
+            self._e_root_wp = wp.from_torch(self._e_root)
         self.default_q = torch.tensor(cfg.default_pose * 4, dtype=torch.float32)
         self.scale, self.clip = cfg.action_scale, cfg.action_clip
         if self.last_action is None:
@@ -185,18 +218,24 @@ class DriveController:
             self.stream.stats.held_steps += 1
             action = self.last_action
         else:
-            x_h = torch.from_numpy(feats[0])[None]
-            obs = torch.cat([self.env.obs["s_r"], x_h], 1)
+            parts = [self.env.obs["s_r"], torch.from_numpy(feats[0])[None]]  # [s_r (47) | x_h (188)]
+            # s̄_root from the stream: the env's r_root scores it, and the policy may observe e_root (3)
+            self.env.root_reference[0] = torch.from_numpy(self.stream.root_reference())
+            if self.env.cfg.observe_root_error:
+                wp.launch(obs_k.root_error, dim=1, inputs=[self.env.root, self.env.root_ref], outputs=[self._e_root_wp],
+                          device=self.env.device)
+                parts.append(self._e_root)
+            obs = torch.cat(parts, 1)
             with torch.no_grad():
                 action = self.policy.act_inference(obs)
             if not bool(torch.isfinite(action).all()):
                 held, action = True, self.last_action
                 self.stream.stats.held_steps += 1
             self.last_action = action.clone()
-        _, rewards, _, _ = self.env.step(action)
+        _, rewards, dones, _ = self.env.step(action)
+        if bool(dones[0]):  # the robot fell and respawned at its origin: s̄_root starts again from here
+            self.stream.reanchor()
         if self.record and self.stream.frames:
-            import warp as wp
-
             nb = self.env.bodies_per_env
             bq = wp.to_torch(self.env.state_0.body_q)[:nb].double().numpy().copy()
             r = [float(rewards[k][0]) for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]

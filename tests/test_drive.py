@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 from crossloco.drive import DriveController, FeatureStream, parse_frame, replay
 from crossloco.human import human_feature
+from crossloco.rotations import wrap_angle, yaw_matrix
 from crossloco.skeleton import CANONICAL
 from tests.test_motion import make_clip, rigid_motion
 
@@ -39,6 +40,32 @@ def test_constant_twist_prediction_is_exact_for_a_constant_twist():
     np.testing.assert_allclose(speed, v, atol=0.01)
     # the velocity turns with the predicted heading: after 1 s it points 0.5 rad to the left
     assert math.atan2(x[3, 24], x[3, 23]) - math.atan2(x[0, 24], x[0, 23]) == pytest.approx(w * (1 - 1 / 30), abs=0.02)
+
+
+def test_stream_root_reference_matches_the_training_reference():
+    """s̄_root from the stream is training's (kernels.motion.reference_frame) on the unsmoothed trajectory: the
+    human walks a circle from heading 0.3; anchored at frame 40, then again at frame 150 after reanchor()."""
+    w, v = 0.5, 1.1
+    psi = lambda t: 0.3 + w * t  # noqa: E731
+    pos = lambda t: np.array([v / w * (np.sin(psi(t)) - np.sin(0.3)), -v / w * (np.cos(psi(t)) - np.cos(0.3)), 0.0])  # noqa: E731
+    clip = make_clip(rigid_motion(250, 50.0, psi, pos))
+    traj, scale = clip.trajectory(), 0.42 / clip.standing_hip_height
+    stream = FeatureStream(OFFSETS, velocity_window_s=0.02, robot_base_height=0.42)
+
+    def expected(f, f0):  # NumPy from the clip's trajectory, the motion-library rule
+        R0 = yaw_matrix(np.array(-traj[f0, 4]))[:2, :2]
+        return np.r_[scale * R0 @ (traj[f, :2] - traj[f0, :2]), scale * R0 @ traj[f, 2:4], wrap_angle(traj[f, 4] - traj[f0, 4])]
+
+    for k in range(40, 250):
+        stream.push(k / 50.0, clip.canonical[k])
+        if k == 150:
+            stream.reanchor()
+        got = stream.root_reference()
+        want = expected(k, 40 if k < 150 else 150)
+        np.testing.assert_allclose(got[[0, 1, 4]], want[[0, 1, 4]], atol=1e-5)
+        if k > 41:  # a backward difference against a central one on a curve of radius 2.2 m: O(v w dt) = 1 cm/s
+            np.testing.assert_allclose(got[2:4], want[2:4], atol=0.015)
+    assert np.linalg.norm(got[:2]) > 0.5 and abs(got[4]) > 0.9  # it really walked and turned since frame 150
 
 
 def test_parse_frame_formats_and_errors():

@@ -1,5 +1,5 @@
 """The optional root-error observation e_root (env.observe_root_error): kernel against NumPy, its place in the
-policy input, training, export layout and the drive refusal."""
+policy input, training, export layout and driving from a stream."""
 
 import numpy as np
 import torch
@@ -61,7 +61,7 @@ def test_policy_input_carries_the_reference_walking_away(tmp_path):
     torch.testing.assert_close(obs[:, :47], runner.env.obs["s_r"])
 
 
-def test_trains_exports_and_is_refused_by_drive(tmp_path):
+def test_trains_exports_and_drives(tmp_path):
     cfg = make_config("crossloco", env__num_envs=4, env__observe_root_error=True, **SMALL)
     runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
     runner.learn(1)
@@ -73,5 +73,35 @@ def test_trains_exports_and_is_refused_by_drive(tmp_path):
     assert observation_layout()["size"] == 235 and "e_root" not in observation_layout()["groups"]
     r = CliRunner().invoke(cli, ["export", "policy", str(tmp_path / "run"), "--out", str(tmp_path / "p.pt")])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(cli, ["drive", str(tmp_path / "run"), "--source", "-", "--seconds", "0.1"], input="")
-    assert r.exit_code != 0 and "observes the root error" in r.output
+    # drive: s̄_root comes from the stream (walking forward at 1 m/s) and e_root from the training kernel
+    out = tmp_path / "cmds.jsonl"
+    r = CliRunner().invoke(cli, ["drive", str(tmp_path / "run"), "--source", "scripted:1,1.0,0", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert len(out.read_text().splitlines()) >= 45
+
+
+def test_drive_controller_observes_the_streams_root_error(tmp_path):
+    """The e_root a driven policy sees is NumPy's root_error of the simulated robot and the stream's s̄_root."""
+    from crossloco.checkpoint import load_policy
+    from crossloco.config import override
+    from crossloco.drive import DriveController, FeatureStream
+    from crossloco.env import AliengoEnv
+    from tests.test_motion import make_clip, rigid_motion
+
+    cfg = make_config("crossloco", env__num_envs=2, env__observe_root_error=True, **SMALL)
+    Runner(cfg, tmp_path / "run", log=lambda s: None).learn(1)
+    cfg, policy, _ = load_policy(tmp_path / "run")
+    seen = []
+    forward = policy.act_inference
+    policy.act_inference = lambda obs: (seen.append(obs.clone()), forward(obs))[1]
+    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
+    stream = FeatureStream(cfg.motion.future_offsets_s)
+    ctl = DriveController(policy, env, stream)
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.4, lambda t: np.array([np.cos(0.4), np.sin(0.4), 0.0]) * t))
+    for k in range(60):
+        stream.push(k / 50.0, clip.canonical[k])
+        root = env.obs["root"].numpy().copy()  # the robot's root before this step: what the policy sees
+        ctl.step(k / 50.0)
+        want = ref.root_error(root, stream.root_reference()[None])
+        np.testing.assert_allclose(seen[-1][:, 235:].numpy(), want, atol=1e-5)
+    assert want[0, 0] > 0.3  # s̄_root walked ahead of the robot: 1 m/s x 1.2 s x 0.42 / hip height
