@@ -33,8 +33,10 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
-              type=click.Choice(["crossloco", "task-only", "r2h-only", "deepmimic"]),
-              help="crossloco: the paper's method; task-only: no correspondence reward (w_cpd = 0); "
+              type=click.Choice(["crossloco", "crossloco-paper", "task-only", "r2h-only", "deepmimic"]),
+              help="crossloco: the paper's method, with e_root observed, rewards x dt and a 1 m root-distance "
+                   "termination (docs/architecture.md); crossloco-paper: the paper's text literally (235 inputs, "
+                   "unscaled rewards, no such termination); task-only: no correspondence reward (w_cpd = 0); "
                    "r2h-only: r_cpd without the cycle term; deepmimic: the baseline, tracking an engineered "
                    "retargeting (crossloco/retarget.py).")
 @click.option("--motions", default=None, metavar="PATH",

@@ -107,12 +107,14 @@ class EnvConfig:
     env_spacing: float = 2.0  # distance between robots on the ground plane [m]
     episode_length_s: float = 20.0
     min_base_height: float = 0.18  # terminate below this base height [m]
-    # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking);
-    # 0: never (the paper). Evaluation, export and drive always run without it (Runner.from_policy).
-    max_root_distance: float = 0.0
+    # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking, as
+    # CrossLoco's code does at 1.73 m); 0: never (the paper's text). Evaluation, export and drive always run
+    # without it (Runner.from_policy). With e_root and reward x dt it lifted eval RTR 0.75 -> 0.84 (docs/RESULTS.md).
+    max_root_distance: float = 1.0
     # append e_root (3): s̄_root from the robot in its heading frame and the heading error, to the policy and
-    # critic input (235 -> 238). Not in the paper (its s_r and x_h do not say where the reference is).
-    observe_root_error: bool = False
+    # critic input (235 -> 238). Not in the paper, whose s_r and x_h do not say where the reference is: without
+    # it the policy mirrors the pose in place (eval RTR 0.38, locomotion distance 22%; docs/RESULTS.md).
+    observe_root_error: bool = True
     termination_bodies: tuple[str, ...] = ("trunk", "hip", "thigh")
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
     use_cuda_graph: bool = True  # capture the step on CUDA devices
@@ -130,6 +132,17 @@ class EnvConfig:
 
 
 LOCOMOTION_SPEED = 0.2  # [m/s] s̄_root moving at least this fast is locomotion (the locomotion-distance metrics)
+
+
+# Fields that came after the first checkpoints, with the value a checkpoint saved before them ran with. A saved
+# config that lacks one of them gets this value, not today's default (crossloco.runner.config_from_checkpoint).
+VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
+    ("EnvConfig", "max_root_distance"): 0.0,
+    ("EnvConfig", "observe_root_error"): False,
+    ("PPOConfig", "reward_scale"): 1.0,
+    ("PPOConfig", "amp"): "none",
+    ("MapperConfig", "amp"): "none",
+}
 
 
 def _coerce(owner, name: str, value, tp):
@@ -240,10 +253,13 @@ class PPOConfig:
     schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
-    # rewards are multiplied by this before PPO stores them; legged_gym scales every reward by the policy dt
-    # (0.02 s), which keeps returns O(1), the range the value clip (clip_param) and max_grad_norm are tuned for
-    reward_scale: float = 1.0
-    amp: str = "none"  # "bf16": forward/backward of the update under bf16 autocast (CUDA); "none": fp32/TF32
+    # rewards are multiplied by this before PPO stores them; legged_gym (and CrossLoco's code) scale every reward
+    # by the policy dt (0.02 s), which keeps returns O(1), the range the value clip (clip_param) and
+    # max_grad_norm are tuned for. 1.0 is the paper's text.
+    reward_scale: float = 0.02
+    # "bf16": forward/backward of the update under bf16 autocast (CUDA only; the CPU always runs fp32); "none":
+    # fp32/TF32. bf16 learned the same curves as TF32 at 16384 envs and cut the updates by 22% (docs/RESULTS.md).
+    amp: str = "bf16"
 
 
 @dataclass
@@ -256,7 +272,7 @@ class MapperConfig:
     max_grad_norm: float = 1.0
     # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2); "r2h-only": first term only
     cpd_mode: str = "crossloco"
-    amp: str = "none"  # "bf16": the mapper update under bf16 autocast (CUDA); r_cpd is always fp32
+    amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
 
 
 @dataclass

@@ -35,7 +35,7 @@ from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
-from .config import LOCOMOTION_SPEED, TrainConfig, override
+from .config import LOCOMOTION_SPEED, VALUE_BEFORE_FIELD, TrainConfig, override
 from .env import AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
@@ -46,9 +46,14 @@ from .ppo import PPO
 
 __all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint", "config_from_checkpoint"]
 
-# preset -> config overrides (``override`` syntax); the DeepMimic baseline arrives with issue 5
+# the paper's text literally: no e_root in the input, rewards unscaled, no early termination on root distance
+# (each is a default of ours beyond the paper, see config.py); the policy then mirrors the pose in place
+PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0}
+
+# preset -> config overrides (``override`` syntax)
 PRESETS: dict[str, dict] = {
     "crossloco": {},
+    "crossloco-paper": PAPER_LITERAL,
     "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
     "r2h-only": {"mapper__cpd_mode": "r2h-only"},
     # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
@@ -84,17 +89,18 @@ def _to_jsonable(cfg) -> dict:
 
 
 def _from_dict(cls, data: dict):
-    """Rebuild a (nested) config dataclass from ``asdict`` output; tuples come back as tuples."""
+    """Rebuild a (nested) config dataclass from ``asdict`` output; tuples come back as tuples. A field the saved
+    config predates gets the value it ran with (``VALUE_BEFORE_FIELD``), else today's default."""
     kwargs = {}
     for f in dataclasses.fields(cls):
-        if f.name not in data:
-            continue
-        v = data[f.name]
-        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
-            v = _from_dict(f.default_factory, v)
-        elif isinstance(v, list):
-            v = tuple(v)
-        kwargs[f.name] = v
+        factory = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(factory):  # a section: rebuilt even if absent, so its entries apply too
+            kwargs[f.name] = _from_dict(factory, data.get(f.name, {}))
+        elif f.name in data:
+            v = data[f.name]
+            kwargs[f.name] = tuple(v) if isinstance(v, list) else v
+        elif (cls.__name__, f.name) in VALUE_BEFORE_FIELD:
+            kwargs[f.name] = VALUE_BEFORE_FIELD[cls.__name__, f.name]
     return cls(**kwargs)
 
 

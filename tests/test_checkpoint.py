@@ -64,3 +64,25 @@ def test_from_policy_judges_whole_episodes(tmp_path):
     again = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "b", log=lambda s: None,
                                env__max_root_distance=0.5)
     assert again.cfg.env.max_root_distance == 0.5
+
+
+def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
+    """The shipped policy predates e_root, reward_scale and the root-distance termination: it loads with the
+    values it was trained with (235 inputs), not today's defaults; a saved value always wins."""
+    import dataclasses
+
+    from crossloco.config import VALUE_BEFORE_FIELD, EnvConfig, MapperConfig, PPOConfig
+    from crossloco.runner import config_from_checkpoint
+
+    classes = {c.__name__: c for c in (EnvConfig, PPOConfig, MapperConfig)}
+    for (cls, name), value in VALUE_BEFORE_FIELD.items():  # every entry names a real field whose default moved
+        assert getattr(classes[cls](), name) != value, (cls, name)
+        assert name in {f.name for f in dataclasses.fields(classes[cls])}
+    old = config_from_checkpoint({"config": {"env": {"num_envs": 8}, "ppo": {}}})
+    assert (old.env.observe_root_error, old.env.max_root_distance, old.ppo.reward_scale) == (False, 0.0, 1.0)
+    assert old.ppo.amp == old.mapper.amp == "none"
+    assert old.env.num_envs == 8 and old.ppo.gamma == PPOConfig().gamma  # other missing fields: today's defaults
+    new = config_from_checkpoint({"config": {"env": {"observe_root_error": True, "max_root_distance": 1.0}}})
+    assert new.env.observe_root_error is True and new.env.max_root_distance == 1.0
+    cfg, policy, _ = load_policy(SHIPPED)
+    assert cfg.env.observe_root_error is False and policy.actor[0].in_features == 235

@@ -227,8 +227,8 @@ def test_root_distance_kernel_matches_numpy():
 
 def test_root_distance_terminates_tracking_failures_not_falls():
     """With max_root_distance set, a standing robot whose s̄_root is 0.7 m away ends (and is reset and counted);
-    one 0.3 m away goes on; neither is a fall. Off by default (the paper)."""
-    assert EnvConfig().max_root_distance == 0.0
+    one 0.3 m away goes on; neither is a fall. On by default at 1 m; 0 turns it off (the paper)."""
+    assert EnvConfig().max_root_distance == 1.0  # CrossLoco's code ends episodes at 1.73 m
     env = AliengoEnv(4, "cpu", EnvConfig(num_envs=4, max_root_distance=0.5))
     env.reset()
     zeros = torch.zeros(4, 12)

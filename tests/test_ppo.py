@@ -189,7 +189,7 @@ def test_mini_batches_cover_every_transition_once_per_epoch():
 def test_time_outs_bootstrap_the_value():
     torch.manual_seed(0)
     ac = ActorCritic(2, 2, 1, SMALL)
-    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9), 4, 2, 2, 1)
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9, reward_scale=1.0), 4, 2, 2, 1)
     obs = torch.randn(4, 2)
     ppo.act(obs, obs)
     values = ac.evaluate(obs).view(-1)  # V(s_t), as act() computed it

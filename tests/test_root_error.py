@@ -16,7 +16,7 @@ SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), ne
 
 
 def test_kernel_matches_numpy():
-    assert make_config("crossloco").env.observe_root_error is False  # off by default: the paper's 235 inputs
+    assert make_config("crossloco").env.observe_root_error is True  # on by default; "crossloco-paper" has 235 inputs
     rng = np.random.default_rng(7)
     n = 2048
     root = rng.uniform(-3, 3, (n, 5)).astype(np.float32)

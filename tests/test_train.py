@@ -59,7 +59,15 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 
 
 def test_presets():
-    assert set(PRESETS) == {"crossloco", "task-only", "r2h-only", "deepmimic"}
+    assert set(PRESETS) == {"crossloco", "crossloco-paper", "task-only", "r2h-only", "deepmimic"}
+    from crossloco.cli.train import train
+
+    preset_option = next(o for o in train.params if o.name == "preset")
+    assert set(preset_option.type.choices) == set(PRESETS)  # the CLI offers every preset
+    ours, paper = make_config("crossloco"), make_config("crossloco-paper")
+    assert (ours.env.observe_root_error, ours.env.max_root_distance, ours.ppo.reward_scale) == (True, 1.0, 0.02)
+    assert (paper.env.observe_root_error, paper.env.max_root_distance, paper.ppo.reward_scale) == (False, 0.0, 1.0)
+    assert paper.env.reward.weights == ours.env.reward.weights and paper.network == ours.network
     assert make_config("task-only").env.reward.w_cpd == 0.0
     assert make_config("r2h-only").mapper.cpd_mode == "r2h-only"
     assert make_config("crossloco").env.reward.weights == (1.0, 1.0, 1e-4, 5.0)
