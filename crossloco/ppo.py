@@ -8,9 +8,9 @@ mini-batch:
         + c_v mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2))
         - c_H mean(H[pi])
 
-then one Adam step with the global gradient norm clipped at ``max_grad_norm``. The rollout path
-(``act``, ``process_env_step``) keeps everything on the device; ``update`` syncs (the adaptive schedule
-compares the KL on the host, as rsl_rl does).
+then one Adam step with the global gradient norm clipped at ``max_grad_norm``. Everything stays on the
+device: the adaptive schedule (rsl_rl's rule) changes the learning rate as a device tensor that Adam reads, so
+no mini-batch waits for the host; ``update`` syncs once, at its end, for its statistics.
 """
 
 from __future__ import annotations
@@ -37,8 +37,13 @@ class PPO:
             raise ValueError(f"schedule must be 'adaptive' or 'fixed', not {cfg.schedule!r}")
         self.device = torch.device(device)
         self.actor_critic = actor_critic.to(self.device)
-        self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.learning_rate)
+        # the learning rate lives on the device, where the adaptive schedule sets it from the KL without a host
+        # sync; Adam takes it as a tensor (fused on CUDA: one kernel per step; the CPU runs the per-tensor loop,
+        # the implementation a tensor rate allows there)
+        self._lr = torch.tensor(float(cfg.learning_rate), device=self.device)
+        cuda = self.device.type == "cuda"
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=cuda or None,
+                                          foreach=None if cuda else False)
         # for the gradient-norm statistics: the critic's share of the one global clip
         self._critic_params = list(self.actor_critic.critic.parameters())
         ids = {id(p) for p in self._critic_params}
@@ -95,17 +100,25 @@ class PPO:
 
     # ---- update ------------------------------------------------------------------------------------
 
-    def adapt_learning_rate(self, kl_mean: float) -> None:
-        """rsl_rl's adaptive schedule: kl > 2 kl* -> lr / 1.5 (>= 1e-5); 0 < kl < kl* / 2 -> lr * 1.5 (<= 1e-2)."""
-        if kl_mean > 2.0 * self.cfg.desired_kl:
-            self.learning_rate = max(MIN_LR, self.learning_rate / 1.5)
-        elif 0.0 < kl_mean < 0.5 * self.cfg.desired_kl:
-            self.learning_rate = min(MAX_LR, self.learning_rate * 1.5)
-        self._set_lr()
+    @property
+    def learning_rate(self) -> float:
+        return float(self._lr)  # a host sync: read it per update, not per mini-batch
+
+    @learning_rate.setter
+    def learning_rate(self, value: float) -> None:
+        self._lr.fill_(float(value))
+
+    def adapt_learning_rate(self, kl_mean: torch.Tensor | float) -> None:
+        """rsl_rl's adaptive schedule: kl > 2 kl* -> lr / 1.5 (>= 1e-5); 0 < kl < kl* / 2 -> lr * 1.5 (<= 1e-2);
+        else (NaN included) unchanged. On the device: ``kl_mean`` may be a tensor, nothing waits for the host."""
+        kl = torch.as_tensor(kl_mean, dtype=self._lr.dtype, device=self._lr.device)
+        target, lr = self.cfg.desired_kl, self._lr
+        lower = torch.where((kl > 0.0) & (kl < 0.5 * target), (lr * 1.5).clamp(max=MAX_LR), lr)
+        lr.copy_(torch.where(kl > 2.0 * target, (lr / 1.5).clamp(min=MIN_LR), lower))
 
     def _set_lr(self) -> None:
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+        for group in self.optimizer.param_groups:  # Adam reads the one device tensor the schedule writes
+            group["lr"] = self._lr
 
     def update(self) -> dict[str, float]:
         """``num_learning_epochs`` x ``num_mini_batches`` PPO steps on the stored rollout, then clears it.
@@ -130,7 +143,7 @@ class PPO:
                       + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
                 kl_mean = kl.mean()
             if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
-                self.adapt_learning_rate(mean_over_ranks(kl_mean).item())  # the same rate on every rank
+                self.adapt_learning_rate(mean_over_ranks(kl_mean))  # the same rate on every rank
 
             adv = mb.advantages.view(-1)
             adv_mean, adv_std = global_mean_std(adv)
@@ -177,5 +190,5 @@ class PPO:
         self.actor_critic.load_state_dict(state["actor_critic"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.learning_rate = float(state["learning_rate"])
-        self._set_lr()
+        self._set_lr()  # the loaded param groups carry a copy of the rate; point them back at the schedule's
 

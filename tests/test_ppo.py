@@ -259,11 +259,27 @@ def test_adapt_learning_rate_rule():
     assert ppo.learning_rate == pytest.approx(1e-3)
     for _ in range(50):
         ppo.adapt_learning_rate(1.0)
-    assert ppo.learning_rate == 1e-5
+    assert ppo.learning_rate == pytest.approx(1e-5, rel=1e-6)  # the floor (a float32 device tensor)
+    ppo.adapt_learning_rate(torch.tensor(float("nan")))  # a device tensor, as update() passes it; NaN: unchanged
+    assert ppo.learning_rate == pytest.approx(1e-5, rel=1e-6)
     for _ in range(50):
-        ppo.adapt_learning_rate(1e-6)
-    assert ppo.learning_rate == 1e-2
-    assert all(g["lr"] == 1e-2 for g in ppo.optimizer.param_groups)
+        ppo.adapt_learning_rate(torch.tensor(1e-4))
+    assert ppo.learning_rate == pytest.approx(1e-2, rel=1e-6)  # the ceiling
+    assert all(float(g["lr"]) == ppo.learning_rate for g in ppo.optimizer.param_groups)
+
+
+def test_adam_reads_the_schedules_rate_also_after_a_checkpoint_load():
+    """The rate is one device tensor shared with Adam's param groups; a loaded optimizer state must not leave a
+    stale copy behind (the update would then run at the checkpoint's rate forever)."""
+    cfg = PPOConfig(learning_rate=1e-3, desired_kl=0.01)
+    a = PPO(ActorCritic(2, 2, 1, SMALL), cfg, 2, 2, 2, 1)
+    a.adapt_learning_rate(1.0)
+    b = PPO(ActorCritic(2, 2, 1, SMALL), cfg, 2, 2, 2, 1)
+    b.load_state_dict(a.state_dict())
+    assert b.learning_rate == pytest.approx(1e-3 / 1.5)
+    b.adapt_learning_rate(1.0)
+    assert all(g["lr"] is b._lr for g in b.optimizer.param_groups)
+    assert float(b.optimizer.param_groups[0]["lr"]) == pytest.approx(1e-3 / 1.5**2)
 
 
 @pytest.mark.parametrize("offset,factor", [(1.0, 1 / 1.5**2), (0.1, 1.0), (0.01, 1.5**2)])
@@ -293,7 +309,7 @@ def test_update_adapts_learning_rate_to_constructed_kl(offset, factor):
     fixed.storage = ppo.storage
     ppo.storage.step = T
     fixed.update()
-    assert fixed.learning_rate == 1e-3
+    assert fixed.learning_rate == pytest.approx(1e-3, rel=1e-7)  # unchanged (a float32 device tensor)
 
 
 # ---- learning --------------------------------------------------------------------------------------
@@ -341,7 +357,9 @@ def test_ppo_learns_point_mass():
     g = torch.Generator().manual_seed(1)
     N, T, L = 128, 16, 20
     ac = ActorCritic(2, 2, 2, override(SMALL, init_noise_std=0.5))
-    ppo = PPO(ac, PPOConfig(num_steps_per_env=T), N, 2, 2, 2)
+    # rewards here are O(1) already: unscaled (the default x 0.02 is for the env's returns of ~140); it passed on
+    # 12 of 12 seeds so, on 10 of 12 with the scale
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=T, reward_scale=1.0), N, 2, 2, 2)
     reset = lambda n: torch.rand(n, 2, generator=g) * 2 - 1  # noqa: E731
     move = lambda x, a: x + 0.25 * a.clamp(-1, 1)  # noqa: E731
 
