@@ -116,6 +116,38 @@ def test_hostile_stream_is_survived_and_reported():
     assert len(out) == pytest.approx(199, abs=1)  # one command per 20 ms over 3.98 s
 
 
+def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():
+    """The env's r_root scores the stream's s̄_root; after a reset (here a fall forced on the 50th step) s̄_root
+    starts again from the robot's spawn point instead of staying metres ahead of it."""
+    from crossloco.checkpoint import load_policy
+    from crossloco.config import override
+    from crossloco.env import AliengoEnv
+
+    cfg, policy, _ = load_policy(SHIPPED)
+    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    stream = FeatureStream(OFFSETS)
+    ctl = DriveController(policy, env, stream)
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([1.0 * t, 0.0, 0.0])))
+    real_step = env.step
+
+    def falls_on_step_50(action, k=[0]):
+        k[0] += 1
+        result = real_step(action)
+        if k[0] == 50:
+            result.dones.fill_(True)
+        return result
+
+    env.step = falls_on_step_50
+    for k in range(60):
+        stream.push(k / 50.0, clip.canonical[k])
+        ctl.step(k / 50.0)
+        if k != 49:  # the step that reset: the env holds the old s̄_root until the next step writes the new one
+            np.testing.assert_array_equal(env.root_reference[0].numpy(), stream.root_reference())
+        if k == 48:
+            assert stream.root_reference()[0] > 0.3  # ~1 s at 1 m/s, scaled by 0.42 / hip height
+    assert 0.02 < stream.root_reference()[0] < 0.1  # 10 frames since the re-anchor at frame 50
+
+
 def test_cli_drive_scripted_and_bad_source(tmp_path):
     out = tmp_path / "cmd.jsonl"
     r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,1.0,0", "--out", str(out)])
