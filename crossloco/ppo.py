@@ -38,12 +38,9 @@ class PPO:
         self.device = torch.device(device)
         self.actor_critic = actor_critic.to(self.device)
         # the learning rate lives on the device, where the adaptive schedule sets it from the KL without a host
-        # sync; Adam takes it as a tensor (fused on CUDA: one kernel per step; the CPU runs the per-tensor loop,
-        # the implementation a tensor rate allows there)
+        # sync; the fused Adam (CPU and CUDA alike, so the tests run the training path) reads it as a tensor
         self._lr = torch.tensor(float(cfg.learning_rate), device=self.device)
-        cuda = self.device.type == "cuda"
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=cuda or None,
-                                          foreach=None if cuda else False)
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=True)
         # for the gradient-norm statistics: the critic's share of the one global clip
         self._critic_params = list(self.actor_critic.critic.parameters())
         ids = {id(p) for p in self._critic_params}
