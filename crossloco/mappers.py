@@ -110,7 +110,7 @@ class MapperTrainer:
     def __init__(self, mappers: Mappers, cfg: MapperConfig | None = None):
         self.mappers = mappers
         self.cfg = cfg or MapperConfig()
-        self.optimizer = torch.optim.Adam(mappers.parameters(), lr=self.cfg.learning_rate)
+        self.optimizer = torch.optim.Adam(mappers.parameters(), lr=self.cfg.learning_rate, fused=True)  # one kernel per step
 
     def update(self, p_h: torch.Tensor, p_r: torch.Tensor) -> dict[str, float]:
         """Merge the batch into the pose normalisers, then ``num_epochs`` x ``num_mini_batches`` Adam steps
