@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [RUN...]
 #
-# A RUN is a preset (crossloco, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
+# A RUN is a preset (crossloco, crossloco-paper, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
 # KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0`: an ablation sweep
 # in one call. Below, "preset" means the run's NAME.
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
