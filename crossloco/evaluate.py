@@ -76,12 +76,23 @@ class Evaluation:
     # per episode: the (p_r (T, 17), p_h (T, 23)) pairs of its steps, for the Correct Rate stand-in
     poses: list = field(default_factory=list, repr=False)
 
+    def locomotion(self, min_ref_speed: float = LOCOMOTION_SPEED) -> list[EpisodeResult]:
+        """The episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average."""
+        return [e for e in self.episodes if e.ref_speed_mps >= min_ref_speed]
+
     def speed_ratio(self, min_ref_speed: float = LOCOMOTION_SPEED) -> float:
         """How much ground the robot covers on locomotion: the base's distance over s̄_root's, summed over the
-        episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average (NaN if there are none)."""
-        loco = [e for e in self.episodes if e.ref_speed_mps >= min_ref_speed]
+        locomotion episodes (NaN if there are none)."""
+        loco = self.locomotion(min_ref_speed)
         ref = sum(e.ref_speed_mps * e.steps for e in loco)
         return float(sum(e.speed_mps * e.steps for e in loco) / ref) if ref > 0 else float("nan")
+
+    def rtr_locomotion(self, min_ref_speed: float = LOCOMOTION_SPEED) -> float:
+        """RTR over the locomotion episodes' steps (NaN if there are none): in-place clips, where standing still
+        tracks s̄_root, do not lift it."""
+        loco = self.locomotion(min_ref_speed)
+        steps = sum(e.steps for e in loco)
+        return float(sum(e.rtr * e.steps for e in loco) / steps) if steps > 0 else float("nan")
 
     def summary(self) -> dict:
         steps = np.array([e.steps for e in self.episodes], dtype=float)
@@ -97,6 +108,7 @@ class Evaluation:
             "completion": float(np.mean([e.completion for e in self.episodes])),
             "torque_Nm": avg("torque_nm"), "limit_violations_per_s": avg("limit_violations_per_s"),
             "speed_ratio_locomotion": _finite_or_none(self.speed_ratio()),
+            "RTR_locomotion": _finite_or_none(self.rtr_locomotion()),
             "div_subset": self.div_subset, "div_repeats": self.div_repeats, **self.totals,
         }  # fmt: skip
 
@@ -268,8 +280,9 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         f"{summary['completion']:.0%} | {summary['torque_Nm']:.1f} | {summary['limit_violations_per_s']:.3f} |", "",
         *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 6): mean factors {summary['r2h_factor']:.3f} and "
            f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
-        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average): the base covers {summary['speed_ratio_locomotion']:.0%} "
-         "of s̄_root's distance." if summary["speed_ratio_locomotion"] is not None else
+        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {len(ev.locomotion())} episodes): RTR "
+         f"{summary['RTR_locomotion']:.3f}, and the base covers {summary['speed_ratio_locomotion']:.0%} of s̄_root's distance."
+         if summary["speed_ratio_locomotion"] is not None else
          f"No locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average)."), "",
         "| clip | start [s] | steps | ACR | RTR | upright | completion | torque | limits / s | speed / s̄_root [m/s] |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -308,17 +321,21 @@ def compare_table(summaries: list[dict], out_dir: str | Path) -> tuple[Path, Pat
     cr = all("correct_rate" in s for s in summaries)
     cyc = all("cycle_factor" in s for s in summaries)  # evaluations written before it was measured lack it
     spd = all(s.get("speed_ratio_locomotion") is not None for s in summaries)  # likewise, or no locomotion
+    loc = all(s.get("RTR_locomotion") is not None for s in summaries)
     lines = ["| method | ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |"
-             + (" exp(-e_cycle) |" if cyc else "") + (" locomotion distance† |" if spd else "") + (" correct rate* |" if cr else ""),
-             "|---|---|---|---|---|---|---|---|" + ("---|" if cyc else "") + ("---|" if spd else "") + ("---|" if cr else "")]
+             + (" exp(-e_cycle) |" if cyc else "") + (" RTR, locomotion† |" if loc else "")
+             + (" locomotion distance† |" if spd else "") + (" correct rate* |" if cr else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if cyc else "") + ("---|" if loc else "") + ("---|" if spd else "")
+             + ("---|" if cr else "")]
     for s in summaries:
         lines.append(f"| {s['method']} | {s['ACR']:.3f} | {s['DIV']:.2f} ± {s['DIV_std']:.2f} | {s['RTR']:.3f} | {s['upright']:.0%} | "
                      f"{s['completion']:.0%} | {s['torque_Nm']:.1f} | {s['limit_violations_per_s']:.3f} |"
-                     + (f" {s['cycle_factor']:.3f} |" if cyc else "") + (f" {s['speed_ratio_locomotion']:.0%} |" if spd else "")
+                     + (f" {s['cycle_factor']:.3f} |" if cyc else "") + (f" {s['RTR_locomotion']:.3f} |" if loc else "")
+                     + (f" {s['speed_ratio_locomotion']:.0%} |" if spd else "")
                      + (f" {s['correct_rate']:.0%} |" if cr else ""))
-    if spd:
-        lines += ["", f"† the base's distance over s̄_root's on the locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on "
-                  "average; Evaluation.speed_ratio)."]
+    if spd or loc:
+        lines += ["", f"† on the locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average): RTR over their "
+                  "steps, and the base's distance over s̄_root's (Evaluation.rtr_locomotion, Evaluation.speed_ratio)."]
     if cr:
         lines += ["", "\\* automatic stand-in for the paper's user study: the share of robot motions whose human source an "
                   "evaluator R2H mapper, trained on the rollouts of all methods together (two-fold cross-fitted), picks "

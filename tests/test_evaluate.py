@@ -133,3 +133,8 @@ def test_speeds_match_the_reference_trajectory_and_the_base_displacement(tmp_pat
                                  EpisodeResult("b", 0, 30, 30, 1, 1, True, 0, 0, speed_mps=0.4, ref_speed_mps=0.5),
                                  EpisodeResult("c", 0, 50, 50, 1, 1, True, 0, 0, speed_mps=0.3, ref_speed_mps=0.1)], 0, 0, 1, 1)
     assert fake.speed_ratio() == pytest.approx((0.1 * 10 + 0.4 * 30) / (0.5 * 40))  # "c" is not locomotion
+    fake.episodes[0].rtr, fake.episodes[1].rtr, fake.episodes[2].rtr = 0.2, 0.6, 0.9
+    assert fake.rtr_locomotion() == pytest.approx((0.2 * 10 + 0.6 * 30) / 40)  # step-weighted, "c" left out
+    assert fake.summary()["RTR_locomotion"] == pytest.approx(0.5)
+    fake.episodes = fake.episodes[2:]
+    assert fake.summary()["RTR_locomotion"] is None and fake.summary()["speed_ratio_locomotion"] is None
