@@ -42,8 +42,8 @@ import warp as wp
 
 from crossloco.kernels import observations as obs_k
 
-from .human import angular_velocity, human_pose, pelvis_frame, standing_hip_height
-from .rotations import heading_of_matrix, wrap_angle, yaw_matrix
+from .human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
+from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
 
 __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
@@ -104,7 +104,7 @@ class FeatureStream:
         self.stale_s = stale_s
         self.frames: deque[tuple[float, np.ndarray]] = deque()
         self.stats = StreamStats()
-        self._anchor = None  # (xy, heading, scale) of the frame s̄_root starts from
+        self._anchor = None  # ([x, y, vx, vy, heading], scale) of the frame s̄_root starts from
 
     def push(self, t: float, joints: np.ndarray) -> bool:
         """Add a frame; returns False (and counts why) if it is dropped."""
@@ -168,23 +168,21 @@ class FeatureStream:
 
     def root_reference(self) -> np.ndarray | None:
         """s̄_root (5,) float32 ``[x, y, vx, vy, heading]`` of the newest frame, the stream's version of
-        ``crossloco.kernels.motion.reference_frame``: the human root's planar displacement since the anchor frame
-        and its velocity, rotated into the anchor's heading frame and scaled by robot base height / human
-        standing hip height; the heading relative to the anchor's. The robot spawns at its origin facing +x,
+        ``crossloco.kernels.motion.reference_frame`` (by :func:`crossloco.human.reference_root`): the human
+        root's planar displacement since the anchor frame and its velocity, rotated into the anchor's heading
+        frame and scaled by robot base height / human standing hip height; the heading relative to the anchor's. The robot spawns at its origin facing +x,
         so this is where it should be now. The anchor is the first frame (again after :meth:`reanchor`); the
         hip height is measured on it (:func:`crossloco.human.standing_hip_height`, from the leg lengths).
         Unlike training, the trajectory is not low-passed (a live stream has no future to smooth with)."""
         if not self.frames:
             return None
         t0, c0, t1, c1 = self._window()
-        psi1 = float(heading_of_matrix(pelvis_frame(c1[None].copy()))[0])
-        if self._anchor is None:
-            self._anchor = (c1[0, :2].copy(), psi1, self.robot_base_height / standing_hip_height(c1[None]))
-        xy0, psi0, scale = self._anchor
         v = (c1[0, :2] - c0[0, :2]) / (t1 - t0) if t1 > t0 else np.zeros(2)
-        R0 = yaw_matrix(np.array(-psi0))[:2, :2]
-        return np.concatenate([scale * (R0 @ (c1[0, :2] - xy0)), scale * (R0 @ v),
-                               [wrap_angle(psi1 - psi0)]]).astype(np.float32)
+        now = np.array([*c1[0, :2], *v, heading_of_matrix(pelvis_frame(c1[None].copy()))[0]])  # [x, y, vx, vy, psi]
+        if self._anchor is None:
+            self._anchor = (now, self.robot_base_height / standing_hip_height(c1[None]))
+        anchor, scale = self._anchor
+        return reference_root(np.stack([anchor, now]), 1, 0, scale).astype(np.float32)
 
 
 @dataclass
