@@ -40,8 +40,6 @@ import numpy as np
 import torch
 import warp as wp
 
-from crossloco.kernels import observations as obs_k
-
 from .human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
@@ -197,9 +195,6 @@ class DriveController:
 
     def __post_init__(self):
         cfg = self.env.cfg
-        if cfg.observe_root_error:  # e_root comes from the training kernel, on the stream's s̄_root
-            self._e_root = torch.zeros(1, obs_k.ROOT_ERROR_DIM)
-            self._e_root_wp = wp.from_torch(self._e_root)
         self.default_q = torch.tensor(cfg.default_pose * 4, dtype=torch.float32)
         self.scale, self.clip = cfg.action_scale, cfg.action_clip
         if self.last_action is None:
@@ -219,10 +214,8 @@ class DriveController:
             parts = [self.env.obs["s_r"], torch.from_numpy(feats[0])[None]]  # [s_r (47) | x_h (188)]
             # s̄_root from the stream: the env's r_root scores it, and the policy may observe e_root (3)
             self.env.root_reference[0] = torch.from_numpy(self.stream.root_reference())
-            if self.env.cfg.observe_root_error:
-                wp.launch(obs_k.root_error, dim=1, inputs=[self.env.root, self.env.root_ref], outputs=[self._e_root_wp],
-                          device=self.env.device)
-                parts.append(self._e_root)
+            if self.env.cfg.observe_root_error:  # e_root as in training (AliengoEnv.root_error)
+                parts.append(self.env.root_error(self.env.root_ref))
             obs = torch.cat(parts, 1)
             with torch.no_grad():
                 action = self.policy.act_inference(obs)

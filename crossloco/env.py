@@ -33,7 +33,7 @@ from crossloco.kernels import rewards as rew_k
 from crossloco.kernels import terminations as term_k
 
 from .config import EnvConfig, default_asset
-from .interop import torch_device_of, torch_stream
+from .interop import launch_on_torch_stream, torch_device_of, torch_stream
 from .urdf import JOINT_KINDS, LEG_ORDER
 
 JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
@@ -189,6 +189,7 @@ class AliengoEnv:
         self.s_r = z(n, obs_k.S_R_DIM)
         self.root = z(n, obs_k.ROOT_DIM)
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
+        self.e_root = z(n, obs_k.ROOT_ERROR_DIM)  # the optional observation e_root (root_error)
         self.tau = z(n, 12)
         self.r_cpd = z(n)
         self.r_root, self.r_tor, self.r_lim, self.total = z(n), z(n), z(n), z(n)
@@ -213,6 +214,7 @@ class AliengoEnv:
             "s_r": t(self.s_r),
             "root": t(self.root),
             "root_ref": t(self.root_ref),
+            "e_root": t(self.e_root),
             "r_cpd": t(self.r_cpd),
             "term": t(self.term),
         }
@@ -345,6 +347,12 @@ class AliengoEnv:
         info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0,
                 "falls": (term & int(term_k.FALL_BITS)) != 0}
         return StepResult(self.obs, self.rewards, dones, info)
+
+    def root_error(self, root_ref: wp.array) -> torch.Tensor:
+        """e_root (N, 3) of the base against ``root_ref`` (N, 5), s̄_root in the layout of ``root``
+        (``kernels/observations.root_error``): a view the next call overwrites."""
+        launch_on_torch_stream(obs_k.root_error, self.num_envs, self.device, [self.root, root_ref], [self.e_root])
+        return self._torch["e_root"]
 
     def planar_speeds(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Planar speed [m/s] of the base and of s̄_root, each (N,), after a step: the base as observed (for an env

@@ -129,8 +129,6 @@ class Runner:
         self.motion.bind(n, seed=cfg.seed + 1000 * self.rank)
         self.num_obs = 47 + self.motion.x_h_dim
         if cfg.env.observe_root_error:  # [s_r | x_h | e_root (3)]; e_root from s̄_root of the current frame
-            self.e_root = torch.zeros(n, obs_k.ROOT_ERROR_DIM, device=self.device)
-            self._e_root_wp = wp.from_torch(self.e_root)
             self.num_obs += obs_k.ROOT_ERROR_DIM
         self.policy = ActorCritic(self.num_obs, self.num_obs, 12, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, self.num_obs, self.num_obs, 12, self.device)
@@ -253,9 +251,7 @@ class Runner:
         parts = [self.env.obs["s_r"], self.motion.features()]
         if self.cfg.env.observe_root_error:
             self.motion.reference(0)  # s̄_root now: after a reset, the new clip's start
-            launch_on_torch_stream(obs_k.root_error, self.env.num_envs, self.env.device,
-                                   [self.env.root, self.motion.root_ref_wp], [self._e_root_wp])
-            parts.append(self.e_root)
+            parts.append(self.env.root_error(self.motion.root_ref_wp))
         return torch.cat(parts, dim=1)
 
     # ------------------------------------------------------------------ training
