@@ -158,10 +158,10 @@ class PPO:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
-            with torch.no_grad():
+            with torch.no_grad():  # the two networks' norms, and from them the global one the clip uses
                 g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
                                      for ps in (self._actor_params, self._critic_params))
-            nn.utils.clip_grad_norm_(ac.parameters(), cfg.max_grad_norm)
+                nn.utils.clip_grads_with_norm_(ac.parameters(), cfg.max_grad_norm, torch.hypot(g_actor, g_critic))
             self.optimizer.step()
 
             with torch.no_grad():
