@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from crossloco.config import PRESETS
+
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
 GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
@@ -33,7 +35,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
-              type=click.Choice(["crossloco", "crossloco-paper", "task-only", "r2h-only", "deepmimic"]),
+              type=click.Choice(list(PRESETS)),
               help="crossloco: the paper's method, with e_root observed, rewards x dt and a 1 m root-distance "
                    "termination (docs/architecture.md); crossloco-paper: the paper's text literally (235 inputs, "
                    "unscaled rewards, no such termination); task-only: no correspondence reward (w_cpd = 0); "

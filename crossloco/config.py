@@ -290,3 +290,28 @@ class TrainConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     mapper: MapperConfig = field(default_factory=MapperConfig)
+
+
+# the paper's text literally: no e_root in the input, rewards unscaled, no early termination on root distance
+# (each is a default of ours beyond the paper, see the fields above); the policy then mirrors the pose in place
+PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0}
+
+# preset -> config overrides (``override`` syntax)
+PRESETS: dict[str, dict] = {
+    "crossloco": {},
+    "crossloco-paper": PAPER_LITERAL,
+    "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
+    "r2h-only": {"mapper__cpd_mode": "r2h-only"},
+    # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
+    # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR
+    "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
+                  "motion__retarget": True},
+}
+
+
+def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:
+    """The preset's :class:`TrainConfig` with ``overrides`` (``section__field=value``) applied on top."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    cfg = override(TrainConfig(preset=preset), **PRESETS[preset])
+    return override(cfg, **overrides) if overrides else cfg

@@ -35,7 +35,7 @@ from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint
-from .config import LOCOMOTION_SPEED, VALUE_BEFORE_FIELD, TrainConfig, override
+from .config import LOCOMOTION_SPEED, PRESETS, VALUE_BEFORE_FIELD, TrainConfig, make_config, override
 from .env import AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
@@ -45,22 +45,6 @@ from .networks import ActorCritic
 from .ppo import PPO
 
 __all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint", "config_from_checkpoint"]
-
-# the paper's text literally: no e_root in the input, rewards unscaled, no early termination on root distance
-# (each is a default of ours beyond the paper, see config.py); the policy then mirrors the pose in place
-PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0}
-
-# preset -> config overrides (``override`` syntax)
-PRESETS: dict[str, dict] = {
-    "crossloco": {},
-    "crossloco-paper": PAPER_LITERAL,
-    "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
-    "r2h-only": {"mapper__cpd_mode": "r2h-only"},
-    # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
-    # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR
-    "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
-                  "motion__retarget": True},
-}
 
 METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
@@ -74,14 +58,6 @@ METRICS = (
 
 class TrainingError(RuntimeError):
     pass
-
-
-def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:
-    """The preset's :class:`TrainConfig` with ``overrides`` (``section__field=value``) applied on top."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
-    cfg = override(TrainConfig(preset=preset), **PRESETS[preset])
-    return override(cfg, **overrides) if overrides else cfg
 
 
 def _to_jsonable(cfg) -> dict:
