@@ -186,32 +186,22 @@ def test_mini_batches_cover_every_transition_once_per_epoch():
     assert not torch.equal(batches[0].obs, batches[3].obs)  # a fresh order per epoch
 
 
-def test_time_outs_bootstrap_the_value():
+@pytest.mark.parametrize("scale", [1.0, 0.02])
+def test_time_outs_bootstrap_the_value_after_the_reward_scale(scale):
+    """Stored reward = reward_scale r + gamma V(s_t) 1[time-out]: the scale applies to the env's reward, not to
+    the bootstrapped value (already in the learner's units)."""
     torch.manual_seed(0)
     ac = ActorCritic(2, 2, 1, SMALL)
-    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9, reward_scale=1.0), 4, 2, 2, 1)
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9, reward_scale=scale), 4, 2, 2, 1)
     obs = torch.randn(4, 2)
     ppo.act(obs, obs)
     values = ac.evaluate(obs).view(-1)  # V(s_t), as act() computed it
     rewards = torch.tensor([1.0, 2.0, 3.0, 4.0])
     time_outs = torch.tensor([False, True, False, True])
     ppo.process_env_step(rewards, time_outs | torch.tensor([True, False, False, False]), time_outs)
-    expected = rewards + 0.9 * values * time_outs.float()
+    expected = scale * rewards + 0.9 * values * time_outs.float()
     torch.testing.assert_close(ppo.storage.rewards[0, :, 0], expected)
     assert ppo.storage.dones[0, :, 0].tolist() == [1.0, 1.0, 0.0, 1.0]
-
-
-def test_reward_scale_multiplies_the_stored_reward_before_the_bootstrap():
-    torch.manual_seed(0)
-    ac = ActorCritic(2, 2, 1, SMALL)
-    ppo = PPO(ac, PPOConfig(num_steps_per_env=1, gamma=0.9, reward_scale=0.02), 4, 2, 2, 1)
-    obs = torch.randn(4, 2)
-    ppo.act(obs, obs)
-    values = ac.evaluate(obs).view(-1)
-    rewards = torch.tensor([1.0, 2.0, 3.0, 4.0])
-    time_outs = torch.tensor([False, True, False, True])
-    ppo.process_env_step(rewards, time_outs, time_outs)
-    torch.testing.assert_close(ppo.storage.rewards[0, :, 0], 0.02 * rewards + 0.9 * values * time_outs.float())
 
 
 def test_gradient_norms_are_reported_per_network():
