@@ -103,6 +103,7 @@ class FeatureStream:
         self.frames: deque[tuple[float, np.ndarray]] = deque()
         self.stats = StreamStats()
         self._anchor = None  # ([x, y, vx, vy, heading], scale) of the frame s̄_root starts from
+        self._last = None  # _window() of the newest frame
 
     def push(self, t: float, joints: np.ndarray) -> bool:
         """Add a frame; returns False (and counts why) if it is dropped."""
@@ -134,19 +135,21 @@ class FeatureStream:
         return not self.frames or now - self.frames[-1][0] > self.stale_s
 
     def _window(self):
-        """``(t0, c0, t1, c1)``: the newest frame and the one ``velocity_window_s`` before it (itself if alone)."""
+        """``(t0, c0, t1, c1, R)``: the newest frame, the one ``velocity_window_s`` before it (itself if alone) and
+        their pelvis frames R (2, 3, 3). Computed once per newest frame: features() and root_reference() share it."""
         t1, c1 = self.frames[-1]
-        old = [f for f in self.frames if f[0] <= t1 - self.window] or [self.frames[0]]
-        return (*old[-1], t1, c1)
+        if self._last is None or self._last[2] != t1:  # times strictly increase, so t1 names the newest frame
+            old = [f for f in self.frames if f[0] <= t1 - self.window] or [self.frames[0]]
+            t0, c0 = old[-1]
+            self._last = (t0, c0, t1, c1, pelvis_frame(np.stack([c0, c1])))
+        return self._last
 
     def features(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(x_h (188,), p_h (23,))`` float32 from the newest frame and the one ``velocity_window_s`` before."""
         if not self.frames:
             return None
-        t0, c0, t1, c1 = self._window()
-        pair = np.stack([c0, c1])
-        R = pelvis_frame(pair.copy())
-        p_h = human_pose(pair[1:], R[1:])[0]
+        t0, c0, t1, c1, R = self._window()
+        p_h = human_pose(c1[None], R[1:])[0]
         dt = t1 - t0
         if dt <= 0:  # one frame so far: standing still
             v = np.zeros(3)
@@ -174,9 +177,9 @@ class FeatureStream:
         Unlike training, the trajectory is not low-passed (a live stream has no future to smooth with)."""
         if not self.frames:
             return None
-        t0, c0, t1, c1 = self._window()
+        t0, c0, t1, c1, R = self._window()
         v = (c1[0, :2] - c0[0, :2]) / (t1 - t0) if t1 > t0 else np.zeros(2)
-        now = np.array([*c1[0, :2], *v, heading_of_matrix(pelvis_frame(c1[None].copy()))[0]])  # [x, y, vx, vy, psi]
+        now = np.array([*c1[0, :2], *v, heading_of_matrix(R[1])])  # [x, y, vx, vy, heading]
         if self._anchor is None:
             self._anchor = (now, self.robot_base_height / standing_hip_height(c1[None]))
         anchor, scale = self._anchor
