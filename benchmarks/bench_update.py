@@ -1,19 +1,20 @@
-"""Time one training iteration's pieces at a given env count, and the PPO / mapper updates in fp32, TF32 and bf16.
+"""Time one training iteration's pieces at a given env count, and the PPO / mapper updates in fp32, TF32 and bf16,
+eager and (on CUDA) replayed as CUDA graphs or compiled.
 
-    python -m benchmarks.bench_update --device cuda:0 --num-envs 16384 [--checkpoint RUN/checkpoints/last.pt] [--profile]
+    python -m benchmarks.bench_update --device cuda:0 --num-envs 16384 [--checkpoint RUN/checkpoints/last.pt] [--profile] [--compile]
 
-One rollout fills the PPO storage and the mapper pairs; the storage is snapshot and restored before each
-timed update, so every precision mode updates from the same data and the same network weights. Prints a
-table (ms per update, and the relative change of the losses, which must stay small for bf16 to be usable).
-With a checkpoint, its own config (input size included) is used. ``--profile`` then runs one bf16 PPO update and
-one mapper update under torch.profiler and prints the ops that take the most device time: where an update's
-time goes beyond the matmuls.
+One rollout fills the PPO storage and the mapper pairs; the storage, weights and Adam state are snapshot and
+restored in place before each timed update (in place, so a captured graph stays valid), so every mode updates
+from the same data and the same network weights. Each mode runs one untimed update first (warm-up, graph
+capture, compilation). Prints a table (ms per update, and the losses, which must agree across modes for a
+faster one to be usable). With a checkpoint, its own config (input size included) is used. ``--profile`` runs
+one eager bf16 PPO update and one mapper update under torch.profiler and prints the ops that take the most
+device time. ``--compile`` adds rows with the mini-batch steps under ``torch.compile`` (CUDA).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import time
 
 import torch
@@ -38,6 +39,7 @@ def main(argv=None):
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="also profile one bf16 PPO and mapper update")
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile'd mini-batch steps (CUDA)")
     ap.add_argument("--out", default="/tmp/bench_update", help="scratch run folder")
     a = ap.parse_args(argv)
     state = load_checkpoint(a.checkpoint) if a.checkpoint else None
@@ -49,38 +51,63 @@ def main(argv=None):
         runner.mapper_trainer.load_state_dict(state["mappers"])
     cuda = runner.device.type == "cuda"
     sync = (lambda: torch.cuda.synchronize(runner.device)) if cuda else (lambda: None)
-    runner._iteration(runner.observations())  # warm-up: compilation, graph capture
-    # one more rollout, stopped before the updates: replicate _iteration's rollout half
+    runner._iteration(runner.observations())  # warm-up: compilation, graph capture, Adam state
+    # one more rollout, stopped before the updates: keep its storage and pairs
     ppo, mt = runner.ppo, runner.mapper_trainer
     orig_update, orig_mupdate = ppo.update, mt.update
     captured = {}
-    ppo.update = lambda: captured.setdefault("storage", copy.deepcopy(ppo.storage.__dict__)) and {"x": 0.0}
+    ppo.update = lambda: captured.setdefault("storage", _tensors(ppo.storage)) and {"x": 0.0}
     mt.update = lambda p_h, p_r: captured.setdefault("pairs", (p_h.clone(), p_r.clone())) and {"x": 0.0}
     t_it, row = _timed(lambda: runner._iteration(runner.observations()), sync)
     ppo.update, mt.update = orig_update, orig_mupdate
     rollout_s = row["t_rollout_s"]
-    nets = copy.deepcopy((ppo.state_dict(), mt.state_dict()))
+    nets = {"ppo": _tensors(ppo.actor_critic), "ppo_adam": _adam_state(ppo.optimizer), "lr": ppo.learning_rate,
+            "map": _tensors(mt.mappers), "map_adam": _adam_state(mt.optimizer)}
+
+    def restore():  # in place: the addresses a captured step reads stay the same
+        _copy_into(ppo.storage, captured["storage"])
+        _copy_into(ppo.actor_critic, nets["ppo"])
+        _copy_adam(ppo.optimizer, nets["ppo_adam"])
+        ppo.learning_rate = nets["lr"]
+        _copy_into(mt.mappers, nets["map"])
+        _copy_adam(mt.optimizer, nets["map_adam"])
+        torch.manual_seed(0)
+
+    modes = [("fp32", "none", False, False), ("tf32", "none", False, False), ("bf16", "bf16", False, False)]
+    if cuda:
+        modes.append(("bf16+graph", "bf16", True, False))
+        if a.compile:
+            modes += [("bf16+compile", "bf16", False, True), ("bf16+compile+graph", "bf16", True, True)]
+    eager_steps = (ppo._step.fn, mt._step.fn)
     rows = []
-    for mode in ("fp32", "tf32", "bf16"):
+    for mode, amp, graph, compiled in modes:
         torch.backends.cuda.matmul.allow_tf32 = mode != "fp32"
         torch.backends.cudnn.allow_tf32 = mode != "fp32"
-        ppo.cfg.amp = mt.cfg.amp = "bf16" if mode == "bf16" else "none"
-        t_ppo, t_map = [], []
-        for _ in range(a.repeats):
-            ppo.load_state_dict(copy.deepcopy(nets[0]))
-            mt.load_state_dict(copy.deepcopy(nets[1]))
-            ppo.storage.__dict__.update(copy.deepcopy(captured["storage"]))
-            torch.manual_seed(0)
-            dt, losses = _timed(ppo.update, sync)
-            t_ppo.append(dt)
-            dt, mlosses = _timed(lambda: mt.update(*captured["pairs"]), sync)
-            t_map.append(dt)
+        ppo.cfg.amp = mt.cfg.amp = amp
+        for step, fn in zip((ppo._step, mt._step), eager_steps):
+            step.enabled, step.fn = graph, (torch.compile(fn) if compiled else fn)
+            step.reset()
+        try:
+            t_ppo, t_map = [], []
+            for r in range(a.repeats + 1):  # the first is the untimed warm-up (capture, compilation)
+                restore()
+                dt, losses = _timed(ppo.update, sync)
+                dt_m, mlosses = _timed(lambda: mt.update(*captured["pairs"]), sync)
+                if r:
+                    t_ppo.append(dt)
+                    t_map.append(dt_m)
+        except Exception as e:  # noqa: BLE001 - report the mode as failed, go on with the others
+            print(f"{mode}: failed ({type(e).__name__}: {e})")
+            continue
         rows.append((mode, min(t_ppo), min(t_map), losses["value_loss"], losses["surrogate_loss"], mlosses["loss_r2h"]))
+        print(f"{mode}: PPO {rows[-1][1] * 1e3:.1f} ms, mapper {rows[-1][2] * 1e3:.1f} ms", flush=True)  # if a later mode hangs
+    for step, fn in zip((ppo._step, mt._step), eager_steps):
+        step.enabled, step.fn = False, fn
     if a.profile:
         from torch.profiler import ProfilerActivity, profile
 
         ppo.cfg.amp = mt.cfg.amp = "bf16"
-        ppo.storage.__dict__.update(copy.deepcopy(captured["storage"]))
+        restore()
         with profile(activities=[ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])) as prof:
             ppo.update()
             mt.update(*captured["pairs"])
@@ -92,9 +119,33 @@ def main(argv=None):
     dev = torch.cuda.get_device_name(runner.device) if cuda else "cpu"
     print(f"\n{dev}, {a.num_envs} envs x {cfg.ppo.num_steps_per_env} steps = {n} samples per iteration; "
           f"rollout {rollout_s * 1e3:.0f} ms ({n / rollout_s / 1e6:.2f}M steps/s)")
-    print(f"{'mode':6s} {'PPO ms':>8s} {'mapper ms':>10s} {'updates/rollout':>16s} {'value loss':>11s} {'surrogate':>10s} {'L_r2h':>8s}")
+    print(f"{'mode':18s} {'PPO ms':>8s} {'mapper ms':>10s} {'updates/rollout':>16s} {'value loss':>11s} {'surrogate':>10s} {'L_r2h':>8s}")
     for mode, tp, tm, vl, sl, lm in rows:
-        print(f"{mode:6s} {tp * 1e3:8.1f} {tm * 1e3:10.1f} {(tp + tm) / rollout_s:16.2f} {vl:11.4g} {sl:10.4g} {lm:8.4g}")
+        print(f"{mode:18s} {tp * 1e3:8.1f} {tm * 1e3:10.1f} {(tp + tm) / rollout_s:16.2f} {vl:11.4g} {sl:10.4g} {lm:8.4g}")
+
+
+def _tensors(obj) -> dict:
+    """Clones of a module's state or of an object's tensor attributes (the rollout storage)."""
+    items = obj.state_dict().items() if isinstance(obj, torch.nn.Module) else vars(obj).items()
+    return {k: v.detach().clone() for k, v in items if isinstance(v, torch.Tensor)}
+
+
+def _copy_into(obj, saved: dict) -> None:
+    live = obj.state_dict() if isinstance(obj, torch.nn.Module) else vars(obj)
+    for k, v in saved.items():
+        live[k].copy_(v)
+    if not isinstance(obj, torch.nn.Module):
+        obj.step = obj.num_steps  # the storage is full, as after a rollout
+
+
+def _adam_state(opt) -> list[dict]:
+    return [{k: v.detach().clone() for k, v in opt.state[p].items()} for g in opt.param_groups for p in g["params"]]
+
+
+def _copy_adam(opt, saved: list[dict]) -> None:
+    for p, s in zip((p for g in opt.param_groups for p in g["params"]), saved):
+        for k, v in s.items():
+            opt.state[p][k].copy_(v)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
               help="Stop (with a checkpoint) after the first iteration that ends past this wall time.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
-                   "(see crossloco/config.py).")
+                   "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
 def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, gpus, max_minutes, sets):
     """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
 
@@ -68,6 +68,7 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
     with --resume and repeats exactly what an uninterrupted run would have done.
     """
     from crossloco import runner as R
+    from crossloco.cuda_graph import GraphCaptureError
 
     defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
     if out is None:
@@ -82,6 +83,12 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
         cfg = R.config_from_checkpoint(state)
         if iterations is not None:
             cfg.num_iterations = iterations
+        if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
+            try:
+                cfg = R.override(cfg, **_parse_set(sets))
+            except (TypeError, ValueError) as exc:
+                raise click.ClickException(f"bad configuration: {exc}") from None
+            click.echo(f"resuming with {', '.join(sets)} changed from the checkpoint's config")
         if device != cfg.env.device:
             cfg.env.device = device  # a run may move between machines; the state is device independent
     else:
@@ -114,6 +121,8 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
         runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
+    except GraphCaptureError as exc:  # nothing is lost: continue from the last checkpoint with graphs off
+        raise click.ClickException(f"{exc}; continue with --resume --out {out} and that --set") from None
     except KeyboardInterrupt:
         raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
     from crossloco.plots import plot_training

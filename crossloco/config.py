@@ -260,6 +260,9 @@ class PPOConfig:
     # "bf16": forward/backward of the update under bf16 autocast (CUDA only; the CPU always runs fp32); "none":
     # fp32/TF32. bf16 learned the same curves as TF32 at 16384 envs and cut the updates by 22% (docs/RESULTS.md).
     amp: str = "bf16"
+    # replay each mini-batch step as a CUDA graph (one GPU only; the same arithmetic, without the per-kernel
+    # launches from Python: crossloco/cuda_graph.py)
+    use_cuda_graph: bool = True
 
 
 @dataclass
@@ -273,6 +276,7 @@ class MapperConfig:
     # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2); "r2h-only": first term only
     cpd_mode: str = "crossloco"
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
+    use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
 
 
 @dataclass

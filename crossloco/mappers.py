@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from .config import MapperConfig, NetworkConfig
+from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
 from .distributed import average_gradients
 from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
@@ -109,8 +110,12 @@ class MapperTrainer:
 
     def __init__(self, mappers: Mappers, cfg: MapperConfig | None = None):
         self.mappers = mappers
-        self.cfg = cfg or MapperConfig()
-        self.optimizer = torch.optim.Adam(mappers.parameters(), lr=self.cfg.learning_rate, fused=True)  # one kernel per step
+        self.cfg = cfg = cfg or MapperConfig()
+        self.optimizer = adam(mappers.parameters(), cfg.learning_rate)
+        device = next(mappers.parameters()).device
+        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, device), name="mapper step",
+                                 config_key="mapper.use_cuda_graph")
+        self._pairs: tuple[torch.Tensor, torch.Tensor] | None = None  # (M, 23), (M, 17): the batch the step reads
 
     def update(self, p_h: torch.Tensor, p_r: torch.Tensor) -> dict[str, float]:
         """Merge the batch into the pose normalisers, then ``num_epochs`` x ``num_mini_batches`` Adam steps
@@ -121,25 +126,36 @@ class MapperTrainer:
         num = p_h.shape[0]
         if p_r.shape[0] != num:
             raise ValueError(f"{num} human poses but {p_r.shape[0]} robot poses")
-        mappers.update_normalizers(p_h, p_r)
         size = num // cfg.num_mini_batches
         if size == 0:
             raise ValueError(f"{cfg.num_mini_batches} mini-batches for {num} pairs")
+        mappers.update_normalizers(p_h, p_r)
+        # the step reads the pairs from buffers of its own, which a CUDA graph replay finds at the same address
+        if self._pairs is None or self._pairs[0].shape != p_h.shape or self._pairs[0].device != p_h.device:
+            self._pairs = (torch.empty_like(p_h), torch.empty_like(p_r))
+            self._step.reset()
+        self._pairs[0].copy_(p_h)
+        self._pairs[1].copy_(p_r)
         sums = torch.zeros(2, device=p_h.device)
         for _ in range(cfg.num_epochs):
-            order = torch.randperm(num, device=p_h.device)
+            order = torch.randperm(num, device=p_h.device)  # drawn here, outside a CUDA graph
             for i in range(cfg.num_mini_batches):
-                idx = order[i * size : (i + 1) * size]
-                with bf16_autocast(cfg.amp, p_h.device):
-                    loss, parts = mappers.loss(p_h[idx], p_r[idx])
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                average_gradients(mappers.parameters())  # data-parallel: the mean over ranks, before clipping
-                nn.utils.clip_grad_norm_(mappers.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
-                sums += torch.stack([parts["loss_r2h"], parts["loss_cycle"]])
+                sums += self._step(order[i * size : (i + 1) * size])
         loss_r2h, loss_cycle = (sums / (cfg.num_epochs * cfg.num_mini_batches)).tolist()
         return {"loss_r2h": loss_r2h, "loss_cycle": loss_cycle}
+
+    def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
+        """One Adam step on L_r2r over the pairs ``idx`` (B,); returns (2,): loss_r2h, loss_cycle."""
+        cfg, mappers = self.cfg, self.mappers
+        p_h, p_r = self._pairs
+        with bf16_autocast(cfg.amp, p_h.device):
+            loss, parts = mappers.loss(p_h[idx], p_r[idx])
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        average_gradients(mappers.parameters())  # data-parallel: the mean over ranks, before clipping
+        nn.utils.clip_grad_norm_(mappers.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        return torch.stack([parts["loss_r2h"], parts["loss_cycle"]])
 
     def state_dict(self) -> dict:
         """Mapper weights with the pose statistics, and the Adam state."""
@@ -147,4 +163,5 @@ class MapperTrainer:
 
     def load_state_dict(self, state: dict) -> None:
         self.mappers.load_state_dict(state["mappers"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        load_adam_state(self.optimizer, state["optimizer"])  # new Adam state tensors: a captured step is stale
+        self._step.reset()

@@ -108,7 +108,8 @@ class EmpiricalNormalization(nn.Module):
 def bf16_autocast(mode: str, device: torch.device):
     """The context for an update's network passes: bf16 autocast if ``mode == "bf16"`` on CUDA, else a no-op."""
     if mode == "bf16" and torch.device(device).type == "cuda":
-        return torch.autocast("cuda", dtype=torch.bfloat16)
+        # no weight-cast cache: each weight is cast once per pass anyway, and a CUDA graph capture needs it off
+        return torch.autocast("cuda", dtype=torch.bfloat16, cache_enabled=False)
     return contextlib.nullcontext()
 
 

@@ -10,7 +10,8 @@ mini-batch:
 
 then one Adam step with the global gradient norm clipped at ``max_grad_norm``. Everything stays on the
 device: the adaptive schedule (rsl_rl's rule) changes the learning rate as a device tensor that Adam reads, so
-no mini-batch waits for the host; ``update`` syncs once, at its end, for its statistics.
+no mini-batch waits for the host; ``update`` syncs once, at its end, for its statistics. On one GPU the
+mini-batch step is replayed as a CUDA graph (``cfg.use_cuda_graph``, crossloco/cuda_graph.py).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 from torch import nn
 
 from .config import PPOConfig
+from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
 from .distributed import average_gradients, global_mean_std, mean_over_ranks
 from .networks import ActorCritic, bf16_autocast
 from .storage import RolloutStorage
@@ -40,13 +42,15 @@ class PPO:
         # the learning rate lives on the device, where the adaptive schedule sets it from the KL without a host
         # sync; the fused Adam (CPU and CUDA alike, so the tests run the training path) reads it as a tensor
         self._lr = torch.tensor(float(cfg.learning_rate), device=self.device)
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=True)
+        self.optimizer = adam(self.actor_critic.parameters(), self._lr)
         # for the gradient-norm statistics: the critic's share of the one global clip
         self._critic_params = list(self.actor_critic.critic.parameters())
         ids = {id(p) for p in self._critic_params}
         self._actor_params = [p for p in self.actor_critic.parameters() if id(p) not in ids]
         self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim, self.device)
         self._pending: tuple | None = None  # the half transition between act() and process_env_step()
+        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, self.device), name="PPO mini-batch step",
+                                 config_key="ppo.use_cuda_graph")
 
     # ---- rollout -----------------------------------------------------------------------------------
 
@@ -122,56 +126,65 @@ class PPO:
         Returns means over the steps: value_loss, surrogate_loss, entropy, approx_kl, clip_fraction, the
         actor's and the critic's gradient norms before the clip (grad_norm_actor, grad_norm_critic), and the
         learning rate after the update."""
-        cfg, ac = self.cfg, self.actor_critic
+        cfg = self.cfg
         sums = torch.zeros(7, device=self.device)  # value, surrogate, entropy, kl, clip fraction, grad norms
         num_updates = 0
-        for mb in self.storage.mini_batch_generator(cfg.num_mini_batches, cfg.num_learning_epochs):
-            # re-evaluation: reads the normalisers, never updates them (see networks.py)
-            with bf16_autocast(self.cfg.amp, self.device):
-                ac.update_distribution(mb.obs, normalized=True)  # the stored inputs are normalised (see act)
-                values = ac.evaluate(mb.critic_obs, normalized=True).float()
-            ac.update_distribution_from(ac.action_mean.float())  # the distribution's math in fp32
-            log_prob = ac.get_actions_log_prob(mb.actions)
-            mu, sigma, entropy = ac.action_mean, ac.action_std, ac.entropy
-
-            with torch.no_grad():
-                # KL(pi_old || pi) of diagonal Gaussians, summed over action dims (rsl_rl's estimate)
-                kl = (torch.log(sigma / mb.old_sigma + 1e-5)
-                      + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
-                kl_mean = kl.mean()
-            if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
-                self.adapt_learning_rate(mean_over_ranks(kl_mean))  # the same rate on every rank
-
-            adv = mb.advantages.view(-1)
-            adv_mean, adv_std = global_mean_std(adv)
-            adv = (adv - adv_mean) / (adv_std + 1e-8)
-            ratio = torch.exp(log_prob - mb.old_actions_log_prob.view(-1))
-            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)).mean()
-
-            if cfg.use_clipped_value_loss:
-                values_clipped = mb.values + (values - mb.values).clamp(-cfg.clip_param, cfg.clip_param)
-                value_loss = torch.max((values - mb.returns).square(), (values_clipped - mb.returns).square()).mean()
-            else:
-                value_loss = (values - mb.returns).square().mean()
-
-            loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy.mean()
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
-            with torch.no_grad():  # the two networks' norms, and from them the global one the clip uses
-                g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
-                                     for ps in (self._actor_params, self._critic_params))
-                nn.utils.clip_grads_with_norm_(ac.parameters(), cfg.max_grad_norm, torch.hypot(g_actor, g_critic))
-            self.optimizer.step()
-
-            with torch.no_grad():
-                clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
-                sums += torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac, g_actor, g_critic]).detach()
+        for idx in self.storage.mini_batch_indices(cfg.num_mini_batches, cfg.num_learning_epochs):
+            sums += self._step(idx)  # the order is drawn here, outside a CUDA graph
             num_updates += 1
         self.storage.clear()
         means = (sums / max(num_updates, 1)).tolist()
         keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
         return {**dict(zip(keys, means)), "learning_rate": self.learning_rate}
+
+    def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
+        """One PPO step on the stored transitions ``idx`` (B,): the loss above, backward, the clip, Adam.
+        Returns (7,): value loss, surrogate, entropy, KL, clip fraction, actor and critic gradient norms."""
+        cfg, ac = self.cfg, self.actor_critic
+        mb = self.storage.mini_batch(idx)
+        # re-evaluation: reads the normalisers, never updates them (see networks.py)
+        with bf16_autocast(self.cfg.amp, self.device):
+            ac.update_distribution(mb.obs, normalized=True)  # the stored inputs are normalised (see act)
+            values = ac.evaluate(mb.critic_obs, normalized=True).float()
+        ac.update_distribution_from(ac.action_mean.float())  # the distribution's math in fp32
+        log_prob = ac.get_actions_log_prob(mb.actions)
+        mu, sigma, entropy = ac.action_mean, ac.action_std, ac.entropy
+
+        with torch.no_grad():
+            # KL(pi_old || pi) of diagonal Gaussians, summed over action dims (rsl_rl's estimate)
+            kl = (torch.log(sigma / mb.old_sigma + 1e-5)
+                  + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
+            kl_mean = kl.mean()
+        if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
+            self.adapt_learning_rate(mean_over_ranks(kl_mean))  # the same rate on every rank
+
+        adv = mb.advantages.view(-1)
+        adv_mean, adv_std = global_mean_std(adv)
+        adv = (adv - adv_mean) / (adv_std + 1e-8)
+        ratio = torch.exp(log_prob - mb.old_actions_log_prob.view(-1))
+        surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)).mean()
+
+        if cfg.use_clipped_value_loss:
+            values_clipped = mb.values + (values - mb.values).clamp(-cfg.clip_param, cfg.clip_param)
+            value_loss = torch.max((values - mb.returns).square(), (values_clipped - mb.returns).square()).mean()
+        else:
+            value_loss = (values - mb.returns).square().mean()
+
+        loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy.mean()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
+        with torch.no_grad():  # the two networks' norms, and from them the global one the clip uses
+            g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
+                                 for ps in (self._actor_params, self._critic_params))
+            nn.utils.clip_grads_with_norm_(ac.parameters(), cfg.max_grad_norm, torch.hypot(g_actor, g_critic))
+        self.optimizer.step()
+        # drop the distribution: it would keep this step's autograd graph, and with it the parameters' gradient
+        # accumulators and the stream they were made on, alive into the next step (a capture then fails)
+        ac.distribution = None
+        with torch.no_grad():
+            clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
+            return torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac, g_actor, g_critic]).detach()
 
     # ---- checkpoints -------------------------------------------------------------------------------
 
@@ -185,7 +198,8 @@ class PPO:
 
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["actor_critic"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        load_adam_state(self.optimizer, state["optimizer"])  # new Adam state tensors: a captured step is stale
+        self._step.reset()
         self.learning_rate = float(state["learning_rate"])
         self._set_lr()  # the loaded param groups carry a copy of the rate; point them back at the schedule's
 

@@ -90,20 +90,25 @@ class RolloutStorage:
             next_values = self.values[t]
         self.advantages.copy_(self.returns - self.values)
 
-    def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
+    def mini_batch_indices(self, num_mini_batches: int, num_epochs: int) -> Iterator[torch.Tensor]:
         """``num_epochs`` passes over the T*N transitions, each in a fresh random order, split into
-        ``num_mini_batches`` mini-batches of (T*N) // num_mini_batches (a remainder is left out)."""
+        ``num_mini_batches`` index tensors of (T*N) // num_mini_batches each (a remainder is left out)."""
         batch_size = self.num_steps * self.num_envs
         mini_batch_size = batch_size // num_mini_batches
         if mini_batch_size == 0:
             raise ValueError(f"{num_mini_batches} mini-batches for {batch_size} transitions")
-        flat = [
-            x.flatten(0, 1)
-            for x in (self.obs, self.critic_obs, self.actions, self.values, self.advantages, self.returns,
-                      self.actions_log_prob, self.mu, self.sigma)
-        ]
         for _ in range(num_epochs):
             order = torch.randperm(batch_size, device=self.device)
             for i in range(num_mini_batches):
-                idx = order[i * mini_batch_size : (i + 1) * mini_batch_size]
-                yield MiniBatch(*(x[idx] for x in flat))
+                yield order[i * mini_batch_size : (i + 1) * mini_batch_size]
+
+    def mini_batch(self, idx: torch.Tensor) -> MiniBatch:
+        """The transitions at flat indices ``idx`` (B,) into the T*N of the rollout (t * N + env)."""
+        fields = (self.obs, self.critic_obs, self.actions, self.values, self.advantages, self.returns,
+                  self.actions_log_prob, self.mu, self.sigma)
+        return MiniBatch(*(x.flatten(0, 1)[idx] for x in fields))
+
+    def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
+        """The mini-batches of :meth:`mini_batch_indices`."""
+        for idx in self.mini_batch_indices(num_mini_batches, num_epochs):
+            yield self.mini_batch(idx)

@@ -9,7 +9,7 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.runner import PRESETS, Runner, TrainingError, load_checkpoint, make_config
+from crossloco.runner import PRESETS, Runner, TrainingError, config_from_checkpoint, load_checkpoint, make_config
 
 SMALL = dict(network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
 
@@ -38,6 +38,12 @@ def test_cli_train_16_envs_3_iterations(tmp_path):
     # the same folder again without --resume refuses to overwrite the run
     r = CliRunner().invoke(cli, ["train", "--num-envs", "16", "--iterations", "3", "--out", str(out)])
     assert r.exit_code != 0 and "--resume" in r.output
+    # --resume continues it; --set there changes the named fields of the checkpoint's config, and says so
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(out), "--iterations", "4", "--set", "ppo.entropy_coef=0.005"])
+    assert r.exit_code == 0, r.output
+    assert "resumed at iteration 3" in r.output and "ppo.entropy_coef=0.005 changed" in r.output
+    state = load_checkpoint(out)
+    assert state["iteration"] == 4 and config_from_checkpoint(state).ppo.entropy_coef == 0.005
 
 
 def test_resume_reproduces_an_uninterrupted_run(tmp_path):
