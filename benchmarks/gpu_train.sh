@@ -5,7 +5,7 @@
 #
 # Needs /tmp/gpu-site (../shared/tools/gpu-deps) and .gpu-work/motions.tgz (the local mocap, packed here
 # from ../shared/data; never committed). Resumes from a checkpoint split in 3 pieces (as this script
-# returns it), carried as .gpu-work/ck1..ck3 over the calls that bring the dependency parts. Writes the run's logs, metrics and the split
+# returns it), carried as .gpu-work/ck1..ck3 in one call after the dependency parts (docs/gpu.md). Writes the run's logs, metrics and the split
 # checkpoint to $OUT.
 set -euo pipefail
 minutes=$1; shift
