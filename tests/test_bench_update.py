@@ -1,5 +1,5 @@
 """benchmarks/bench_update.py on the CPU: it runs from a fresh config and from a checkpoint of another input size
-(the shipped policy's 235), and prints its table and the profile (its columns, not its speed)."""
+(the paper's 235), and prints its table and the profile (its columns, not its speed)."""
 
 import torch
 

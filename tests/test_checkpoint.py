@@ -67,8 +67,8 @@ def test_from_policy_judges_whole_episodes(tmp_path):
 
 
 def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
-    """The shipped policy predates e_root, reward_scale and the root-distance termination: it loads with the
-    values it was trained with (235 inputs), not today's defaults; a saved value always wins."""
+    """A config saved before e_root, reward_scale and the root-distance termination (the shipped policy of
+    sessions 3-5) loads with the values it was trained with, not today's defaults; a saved value always wins."""
     import dataclasses
 
     from crossloco.config import VALUE_BEFORE_FIELD, EnvConfig, MapperConfig, PPOConfig
@@ -84,5 +84,6 @@ def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
     assert old.env.num_envs == 8 and old.ppo.gamma == PPOConfig().gamma  # other missing fields: today's defaults
     new = config_from_checkpoint({"config": {"env": {"observe_root_error": True, "max_root_distance": 1.0}}})
     assert new.env.observe_root_error is True and new.env.max_root_distance == 1.0
-    cfg, policy, _ = load_policy(SHIPPED)
-    assert cfg.env.observe_root_error is False and policy.actor[0].in_features == 235
+    cfg, policy, _ = load_policy(SHIPPED)  # the shipped policy was saved with the fields: they win
+    assert cfg.env.observe_root_error is True and policy.actor[0].in_features == 238
+    assert (cfg.env.max_root_distance, cfg.ppo.reward_scale) == (1.0, 0.02)

@@ -70,7 +70,7 @@ def run(request, exported):
 def _obs(policy, n, seed):
     g = torch.Generator().manual_seed(seed)
     norm = policy.obs_normalizer
-    x = norm.mean + torch.randn(n, 235, generator=g) * 2 * norm.std  # raw observations, a wide spread
+    x = norm.mean + torch.randn(n, norm.mean.shape[-1], generator=g) * 2 * norm.std  # raw observations, a wide spread
     return x.float()
 
 
@@ -104,11 +104,13 @@ def test_metadata(exported):
         assert meta["model"]["check"]["max_abs_diff"] <= 1e-5
         obs = meta["observation"]
         stop = 0
-        for part in obs["parts"]:  # the parts tile [0, 235) in order, no gap, no overlap
+        for part in obs["parts"]:  # the parts tile [0, 238) in order, no gap, no overlap
             assert part["start"] == stop and part["stop"] - part["start"] == part["size"] > 0
             stop = part["stop"]
-        assert stop == obs["size"] == 235 == meta["model"]["input"]["shape"][1]
-        assert obs["groups"] == {"s_r": [0, 47], "x_h": [47, 235]}
+        # the shipped policy observes e_root (the default since session 5): [s_r | x_h | e_root]
+        assert stop == obs["size"] == 238 == meta["model"]["input"]["shape"][1]
+        assert obs["groups"] == {"s_r": [0, 47], "x_h": [47, 235], "e_root": [235, 238]}
+        assert [p["name"] for p in obs["parts"][-2:]] == ["e_root.position", "e_root.heading"]
         names = {p["name"]: (p["start"], p["stop"]) for p in obs["parts"]}
         assert names["s_r.joint_pos"] == (5, 17) and names["s_r.prev_action"] == (35, 47)
         assert names["x_h[3].keypoint_vel"] == (47 + 3 * 47 + 29, 235)
@@ -121,7 +123,9 @@ def test_metadata(exported):
         assert (meta["pd"]["kp"], meta["pd"]["kd"]) == (40.0, 2.0)
         assert meta["policy_hz"] == pytest.approx(50.0)
         src = meta["source"]
-        assert src["iteration"] == 202 and src["env_steps"] > 0 and Path(src["file"]) == CHECKPOINT.resolve()
+        saved = torch.load(CHECKPOINT, map_location="cpu", weights_only=False)
+        assert (src["iteration"], src["env_steps"]) == (saved["iteration"], saved["env_steps"])
+        assert Path(src["file"]) == CHECKPOINT.resolve()
 
 
 def test_bad_checkpoint_fails_cleanly(tmp_path):
@@ -158,3 +162,13 @@ def test_onnx_without_onnx_names_the_package(tmp_path, monkeypatch):
 def test_help():
     r = CliRunner().invoke(cli, ["export", "policy", "--help"])
     assert r.exit_code == 0 and "RUN_OR_CHECKPOINT" in r.output and "--format" in r.output and "OUT.json" in r.output
+
+
+def test_layout_without_e_root_is_the_papers_235():
+    """Policies trained with the paper's input (``crossloco-paper``, or saved before e_root) export 235 inputs."""
+    from crossloco.export_policy import observation_layout
+
+    with_root, without = observation_layout(root_error=True), observation_layout(root_error=False)
+    assert without["size"] == 235 and without["groups"] == {"s_r": [0, 47], "x_h": [47, 235]}
+    assert without["parts"] == with_root["parts"][: len(without["parts"])]  # e_root only appends
+    assert with_root["size"] == 238
