@@ -61,11 +61,13 @@ def load_adam_state(optimizer: torch.optim.Adam, state: dict) -> None:
 
 
 class GraphedStep:
-    """``GraphedStep(fn, enabled, warmup=3, name="step")``; call it as ``fn``."""
+    """``GraphedStep(fn, enabled, warmup=3, name="step", config_key="")``; call it as ``fn``. ``name`` and
+    ``config_key`` (the setting that turns graphs off) go into the error a failed capture raises."""
 
     def __init__(self, fn: Callable[..., torch.Tensor], enabled: bool, warmup: int = 3, name: str = "step",
                  config_key: str = ""):
-        self.fn, self.enabled, self.warmup, self.name, self.config_key = fn, bool(enabled), int(warmup), name, config_key
+        self.fn, self.enabled, self.warmup = fn, bool(enabled), int(warmup)
+        self.name, self.config_key = name, config_key  # for the error message
         self.reset()
 
     def reset(self) -> None:
@@ -96,7 +98,8 @@ class GraphedStep:
             except Exception as e:  # noqa: BLE001 - whatever broke the capture, say what to do
                 self.reset()
                 hint = f" (train with --set {self.config_key}=false)" if self.config_key else ""
-                raise GraphCaptureError(f"CUDA graph capture of the {self.name} failed{hint}: {type(e).__name__}: {e}") from e
+                raise GraphCaptureError(
+                    f"CUDA graph capture of the {self.name} failed{hint}: {type(e).__name__}: {e}") from e
         for static, x in zip(self._static_inputs, inputs):
             static.copy_(x)
         self.graph.replay()

@@ -113,8 +113,8 @@ class MapperTrainer:
         self.cfg = cfg = cfg or MapperConfig()
         self.optimizer = adam(mappers.parameters(), cfg.learning_rate)
         device = next(mappers.parameters()).device
-        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, device), name="mapper step",
-                                 config_key="mapper.use_cuda_graph")
+        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, device),
+                                 name="mapper step", config_key="mapper.use_cuda_graph")
         self._pairs: tuple[torch.Tensor, torch.Tensor] | None = None  # (M, 23), (M, 17): the batch the step reads
 
     def update(self, p_h: torch.Tensor, p_r: torch.Tensor) -> dict[str, float]:

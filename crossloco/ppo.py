@@ -49,8 +49,8 @@ class PPO:
         self._actor_params = [p for p in self.actor_critic.parameters() if id(p) not in ids]
         self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim, self.device)
         self._pending: tuple | None = None  # the half transition between act() and process_env_step()
-        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, self.device), name="PPO mini-batch step",
-                                 config_key="ppo.use_cuda_graph")
+        self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, self.device),
+                                 name="PPO mini-batch step", config_key="ppo.use_cuda_graph")
 
     # ---- rollout -----------------------------------------------------------------------------------
 

@@ -291,6 +291,8 @@ class Runner:
                 ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum(), (m * v_base).sum(), (m * v_ref).sum()])
                 self.ep_len *= 1 - d
             self.ppo.compute_returns(obs)
+        if self.device.type == "cuda":  # the host runs ahead of the GPU: wait, or the rollout's tail counts as PPO time
+            torch.cuda.synchronize(self.device)
         t_rollout = time.time()
         losses = self.ppo.update()
         if not all(math.isfinite(v) for v in losses.values()) or not self._finite(self.policy):

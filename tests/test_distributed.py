@@ -8,6 +8,7 @@ import torch.multiprocessing as mp
 
 from crossloco import distributed as D
 from crossloco.config import MapperConfig, NetworkConfig, PPOConfig
+from crossloco.cuda_graph import graphs_usable
 from crossloco.mappers import MapperTrainer, Mappers
 from crossloco.networks import ActorCritic
 from crossloco.ppo import PPO
@@ -55,7 +56,8 @@ def one_update(rank: int, world: int) -> dict:
     trainer = MapperTrainer(mappers, MapperConfig(num_epochs=2, num_mini_batches=1))
     mloss = trainer.update(d["p_h"][pairs], d["p_r"][pairs])
     return {"policy": {k: v.clone() for k, v in ac.state_dict().items()}, "mappers": {k: v.clone() for k, v in mappers.state_dict().items()},
-            "lr": ppo.learning_rate, "losses": losses, "mapper_losses": mloss}
+            "lr": ppo.learning_rate, "losses": losses, "mapper_losses": mloss,
+            "graphs_on_cuda": graphs_usable(True, "cuda:0")}  # the rule only: no GPU needed
 
 
 def _worker(rank, world, port, path):
@@ -71,6 +73,7 @@ def test_two_processes_match_one(tmp_path):
     port = _free_port()
     mp.spawn(_worker, args=(2, port, str(tmp_path / "res")), nprocs=2, join=True)
     ranks = [torch.load(tmp_path / f"res.{r}") for r in range(2)]
+    assert single["graphs_on_cuda"] and not any(res["graphs_on_cuda"] for res in ranks)  # ranks keep all-reduces eager
     for res in ranks:
         assert res["lr"] == pytest.approx(single["lr"])
         for part in ("policy", "mappers"):
