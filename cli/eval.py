@@ -21,11 +21,14 @@ import click
 @click.option("--compare", is_flag=True,
               help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
 @click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
-    """Roll a trained policy out deterministically on every clip and write metrics.json, metrics.md and
-    per_clip.csv: ACR (average correspondence reward, from the run's own mappers), DIV (diversity of the
-    robot motions), RTR (average root-tracking reward), upright rate, completion, mean torque and
-    joint-limit violations per second. Definitions: crossloco/evaluate.py.
+@click.option("--stochastic", is_flag=True,
+              help="Sample the actions from the policy's Gaussian, as in training (seeded), instead of taking its mean. "
+                   "A policy that relies on its exploration noise falls more often without it.")
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic):
+    """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
+    metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
+    mappers), DIV (diversity of the robot motions), RTR (average root-tracking reward), upright rate,
+    completion, mean torque and joint-limit violations per second. Definitions: crossloco/evaluate.py.
 
     SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_synthetic.pt ships with
     the project); with --compare they may also be folders written by an earlier `crossloco eval`.
@@ -47,7 +50,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names):
             try:
                 # with --compare every method's own report goes into the table's folder, one sub-folder each
                 own = Path(out or "compare") / _slug(names[k] if names else path.stem) if compare else out
-                ev, summary = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None)
+                ev, summary = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
+                                            stochastic)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
@@ -74,7 +78,7 @@ def _slug(name: str) -> str:
     return "-".join("".join(c if c.isalnum() or c in "-_." else " " for c in name).split()) or "method"
 
 
-def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
+def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False):
     from crossloco import evaluate as E
     from crossloco.checkpoint import load_policy
     from crossloco.motion_library import default_motions, find_clips
@@ -84,8 +88,12 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name):
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
-    click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}")
-    ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True))
+    click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}"
+               f"{', actions sampled from the policy' if stochastic else ''}")
+    if stochastic and not name:
+        name = f"{runner.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
+    ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True),
+                    stochastic=stochastic)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = E.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")

@@ -1,8 +1,9 @@
 """Evaluation of a trained policy: ACR, DIV and RTR (the paper's Table 1) and the health of the motion.
 
 Every clip of the motion set is played from its start (``episodes`` > 1 adds starts spread evenly over the
-clip) with the deterministic policy (mean action), one env per (clip, start), until the clip ends, the
-episode length passes or the robot falls. Per step the env gives r_cpd (from the run's own mappers), r_root,
+clip) with the deterministic policy (mean action; ``stochastic=True``: actions sampled from pi as in training,
+from a seeded generator), one env per (clip, start), until the clip ends, the episode length passes or the
+robot falls. Per step the env gives r_cpd (from the run's own mappers), r_root,
 the joint torques and the joint-limit count; per episode:
 
 * ACR: mean r_cpd over its steps; RTR: mean r_root (paper Sec. 5.2).
@@ -75,6 +76,7 @@ class Evaluation:
     totals: dict = field(default_factory=dict)
     # per episode: the (p_r (T, 17), p_h (T, 23)) pairs of its steps, for the Correct Rate stand-in
     poses: list = field(default_factory=list, repr=False)
+    actions: str = "mean"  # "mean" (deployment) or "sampled, seed S" (pi's noise, as in training)
 
     def locomotion(self, min_ref_speed: float = LOCOMOTION_SPEED) -> list[EpisodeResult]:
         """The episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average."""
@@ -109,7 +111,7 @@ class Evaluation:
             "torque_Nm": avg("torque_nm"), "limit_violations_per_s": avg("limit_violations_per_s"),
             "speed_ratio_locomotion": _finite_or_none(self.speed_ratio()),
             "RTR_locomotion": _finite_or_none(self.rtr_locomotion()),
-            "div_subset": self.div_subset, "div_repeats": self.div_repeats, **self.totals,
+            "div_subset": self.div_subset, "div_repeats": self.div_repeats, "actions": self.actions, **self.totals,
         }  # fmt: skip
 
 
@@ -134,10 +136,11 @@ def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10
 
 
 def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
-             div_repeats: int = 10, progress=None, observe=None) -> Evaluation:
+             div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0) -> Evaluation:
     """Play every clip of ``runner.motion`` (a :class:`crossloco.runner.Runner`, e.g. from ``Runner.from_policy``
     with ``num_envs = clips x episodes``) as described in the module docstring. ``observe(runner) -> (N, 235)``
-    replaces the policy input (e.g. ``x_h`` predicted from the past instead of the motion library's)."""
+    replaces the policy input (e.g. ``x_h`` predicted from the past instead of the motion library's).
+    ``stochastic``: a = mu(o) + sigma * eps, eps ~ N(0, I) from a generator seeded with ``seed``."""
     env, motion = runner.env, runner.motion
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
@@ -165,12 +168,18 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     runner._step = 0
     obs = observe(runner) if observe else runner.observations()
     t_end = T
+    policy = runner.policy
+    noise = torch.Generator(device=dev).manual_seed(seed) if stochastic else None
+
+    def act(o: torch.Tensor) -> torch.Tensor:
+        mu = policy.act_inference(o)
+        return mu + policy.std * torch.randn(mu.shape, generator=noise, device=dev) if stochastic else mu
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
             feats[t] = torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)
             alive_log[t] = alive
-            obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
+            obs, rewards, dones, info = runner.step(act(obs))
             if observe:
                 obs = observe(runner)
             p_r_log[t], p_h_log[t] = runner.pairs_r[runner._step], runner.pairs_h[runner._step]
@@ -212,7 +221,8 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     return Evaluation(str(runner.cfg.motion.motions or "synthetic"), method or runner.cfg.preset, results,
-                      div_mean, div_std, subset, div_repeats, totals=totals, poses=poses)
+                      div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
+                      actions=f"sampled, seed {seed}" if stochastic else "mean")
 
 
 def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0) -> list[float]:
@@ -274,7 +284,7 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     write_text_atomic(out / "metrics.json", json.dumps({"summary": summary, "episodes": [asdict(e) | {"completion": e.completion} for e in ev.episodes]}, indent=2) + "\n")
     lines = [
         f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {summary['episodes']} episodes, {summary['steps']} steps "
-        f"(deterministic policy). DIV: subset {ev.div_subset}, {ev.div_repeats} repetitions (crossloco/evaluate.py).", "",
+        f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}). DIV: subset {ev.div_subset}, {ev.div_repeats} repetitions (crossloco/evaluate.py).", "",
         "| ACR | DIV | RTR | upright | completion | torque [N m] | limit violations / s |", "|---|---|---|---|---|---|---|",
         f"| {summary['ACR']:.3f} | {summary['DIV']:.2f} ± {summary['DIV_std']:.2f} | {summary['RTR']:.3f} | {summary['upright']:.0%} | "
         f"{summary['completion']:.0%} | {summary['torque_Nm']:.1f} | {summary['limit_violations_per_s']:.3f} |", "",
@@ -373,4 +383,4 @@ def load_evaluation(out_dir: str | Path) -> Evaluation:
         poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
     totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
     return Evaluation(summ["source"], summ["method"], episodes, summ["DIV"], summ["DIV_std"], summ["div_subset"],
-                      summ["div_repeats"], totals=totals, poses=poses)
+                      summ["div_repeats"], totals=totals, poses=poses, actions=summ.get("actions", "mean"))

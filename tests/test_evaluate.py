@@ -60,12 +60,16 @@ def test_episode_metrics_equal_a_hand_rolled_rollout(tmp_path):
 
 def test_cli_eval_and_compare(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    for out in (a, b):
-        r = CliRunner().invoke(cli, ["eval", str(SHIPPED), "--seconds", "0.5", "--out", str(out)])
+    for out, extra in ((a, []), (b, ["--stochastic"])):
+        r = CliRunner().invoke(cli, ["eval", str(SHIPPED), "--seconds", "0.5", "--out", str(out), *extra])
         assert r.exit_code == 0, r.output
         assert (out / "metrics.json").is_file() and (out / "metrics.md").is_file() and (out / "per_clip.csv").is_file()
     summary = json.loads((a / "metrics.json").read_text())["summary"]
     assert summary["episodes"] == 8 and 0 <= summary["ACR"] <= 1 and 0 <= summary["RTR"] <= 1
+    assert summary["actions"] == "mean" and "deterministic policy" in (a / "metrics.md").read_text()
+    sampled = json.loads((b / "metrics.json").read_text())["summary"]
+    assert sampled["actions"] == "sampled, seed 0" and sampled["method"].endswith("(sampled actions)")
+    assert "actions sampled, seed 0" in (b / "metrics.md").read_text()
     r = CliRunner().invoke(cli, ["eval", "--compare", str(a), str(b), "--name", "run A", "--name", "run B",
                                  "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
@@ -138,3 +142,23 @@ def test_speeds_match_the_reference_trajectory_and_the_base_displacement(tmp_pat
     assert fake.summary()["RTR_locomotion"] == pytest.approx(0.5)
     fake.episodes = fake.episodes[2:]
     assert fake.summary()["RTR_locomotion"] is None and fake.summary()["speed_ratio_locomotion"] is None
+
+
+def test_stochastic_evaluation_samples_pi_reproducibly_and_tends_to_the_mean_as_sigma_vanishes(tmp_path):
+    """--stochastic plays a = mu + sigma eps (eps from a seeded generator): the same seed gives the same episodes,
+    and with sigma -> 0 the episodes equal the deterministic ones (the analytic limit)."""
+    def run(name, stochastic, seed=0, log_std=None):
+        runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / name, log=lambda s: None,
+                                    env__episode_length_s=0.5)
+        if log_std is not None:
+            with torch.no_grad():
+                runner.policy.log_std.fill_(log_std)
+        return evaluate(runner, episodes=1, stochastic=stochastic, seed=seed)
+
+    mean, a, b, c = run("m", False), run("a", True), run("b", True), run("c", True, seed=1)
+    rtr = lambda ev: np.array([e.rtr for e in ev.episodes])  # noqa: E731
+    np.testing.assert_array_equal(rtr(a), rtr(b))
+    assert np.abs(rtr(a) - rtr(mean)).max() > 1e-4 and np.abs(rtr(a) - rtr(c)).max() > 1e-4
+    tiny = run("t", True, log_std=-30.0)  # sigma = 1e-13
+    np.testing.assert_allclose(rtr(tiny), rtr(mean), rtol=1e-6)
+    assert (a.actions, mean.actions) == ("sampled, seed 0", "mean") and a.summary()["actions"] == "sampled, seed 0"
