@@ -11,7 +11,10 @@ set -euo pipefail
 minutes=$1; shift
 repo=$(pwd)
 bash benchmarks/gpu_setup.sh
-export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
+# TensorBoard events need tensorboardX, which the image lacks: .gpu-work/tb-site (docs/gpu.md), carried or left in /tmp
+tb=""
+for d in /tmp/tb-site "$repo/.gpu-work/tb-site"; do if [ -d "$d/tensorboardX" ]; then tb=":$d"; break; fi; done
+export PYTHONPATH=/tmp/proj:/tmp/gpu-site$tb PYTHONUNBUFFERED=1
 motions=${MOTIONS:-/tmp/motions}  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
 if [ -z "${MOTIONS:-}" ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz; fi
 run=/tmp/run
@@ -32,6 +35,7 @@ python3 -m crossloco.cli.main train --device cuda:0 --motions "$motions" --out $
   "${resume[@]}" "$@" 2>&1 | tee "$OUT/train.log"
 cp $run/metrics.csv $run/config.json "$OUT/"
 cp $run/training.png "$OUT/" 2>/dev/null || true
+if [ -d $run/tensorboard ]; then tar -C $run -czf "$OUT/tensorboard.tgz" tensorboard; fi
 split -n 3 -d -a 1 $run/checkpoints/last.pt "$OUT/ckpt.part-"  # 3 pieces: one rides with each deps part
 python3 - <<EOF
 import csv
