@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click  # noqa: I001
 
+from .options import stochastic_option
+
 SOURCES = """\b
   bvh:FILE.bvh           a recorded clip, replayed frame by frame (its skeleton detected or --skeleton-map)
   humanml3d:FILE.npy     text-to-motion output (HumanML3D 22-joint positions, 20 fps, Y-up)
@@ -115,11 +117,13 @@ arrives for --stale seconds the last command is held. Sources:
 @click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
 @click.option("--record", "record", type=click.Path(path_type=Path), default=None,
               help="Also write the live simulation as an animated USD stage (.usda/.usdc, + .npz sidecar) at the end.")
-def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record):
+@stochastic_option
+def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record, stochastic):
     from crossloco import drive as D
     from crossloco.checkpoint import CheckpointError, load_policy
     from crossloco.config import override
     from crossloco.env import AliengoEnv
+    from crossloco.networks import action_noise
 
     try:
         cfg, policy, _ = load_policy(checkpoint)
@@ -135,7 +139,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
     stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=cfg.motion.robot_base_height)
-    controller = D.DriveController(policy, env, stream, record=record is not None)
+    controller = D.DriveController(policy, env, stream, record=record is not None, noise=action_noise(stochastic, "cpu"))
     sink, emit = _sink(out)
     try:
         if frames is not None:

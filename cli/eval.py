@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from .options import stochastic_option
+
 
 @click.command(name="eval")
 @click.argument("sources", nargs=-1, required=True, metavar="RUN_OR_CHECKPOINT...")
@@ -21,9 +23,7 @@ import click
 @click.option("--compare", is_flag=True,
               help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
 @click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
-@click.option("--stochastic", is_flag=True,
-              help="Sample the actions from the policy's Gaussian, as in training (seeded), instead of taking its mean. "
-                   "A policy that relies on its exploration noise falls more often without it.")
+@stochastic_option
 def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own

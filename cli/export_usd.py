@@ -1,7 +1,8 @@
 """``crossloco export usd`` (animated USD stages) and ``crossloco export video`` (side-by-side previews).
 
-Both roll the trained policy out deterministically (mean action) in one CPU env on a clip from its first
-frame (:func:`crossloco.rollout.record`), until the clip ends, ``--seconds`` pass or the robot falls.
+Both roll the trained policy out deterministically (mean action; ``--stochastic``: sampled as in training) in
+one CPU env on a clip from its first frame (:func:`crossloco.rollout.record`), until the clip ends,
+``--seconds`` pass or the robot falls.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import time
 from pathlib import Path
 
 import click
+
+from .options import stochastic_option
 
 _POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
 _MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
@@ -90,7 +93,8 @@ def _describe(rec) -> str:
 @click.option("--absolute-asset", is_flag=True,
               help="Reference the robot asset by its absolute path (default: relative to the output file).")
 @_DEVICE
-def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device):
+@stochastic_option
+def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device, stochastic):
     """Roll a policy out on a clip and write an animated USD stage.
 
     \b
@@ -105,6 +109,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
       crossloco export usd runs/walk --clip walk --out walk.usda
       crossloco export usd data/checkpoints/crossloco_synthetic.pt --batch --out usd/ --format usdc
     """
+    from crossloco.networks import action_noise
     from crossloco.rollout import record
     from crossloco.usd_export import _format_for, write_usd
 
@@ -136,7 +141,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
         click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
     for k, (name, path) in enumerate(jobs, 1):
         t1 = time.time()
-        rec = record(runner, name, seconds)
+        rec = record(runner, name, seconds, action_noise(stochastic, runner.device))
         if rec.num_frames == 0:
             msg = f"{name}: the robot terminated ({rec.termination}) on the first step, nothing to export"
             if not batch:
@@ -167,7 +172,8 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
               help="Frames per second of the video (the rollout runs at 50 Hz).")
 @click.option("--panel-px", type=int, default=400, show_default=True, help="Width and height of each panel [px].")
 @_DEVICE
-def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device):
+@stochastic_option
+def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, stochastic):
     """Render the human and the robot side by side (headless, GIF or MP4).
 
     Left: the human clip, anchored like the robot's reference (starts at the origin facing +x).
@@ -178,6 +184,7 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device):
       crossloco export video data/checkpoints/crossloco_synthetic.pt --clip walk --seconds 4 --out walk.gif
     """
     from crossloco.render import FORMATS, Skeleton, render
+    from crossloco.networks import action_noise
     from crossloco.rollout import record, robot_skeleton
     from crossloco.usd_export import set_default_mode
 
@@ -196,7 +203,7 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device):
     t0 = time.time()
     runner = _runner(policy_path, motions, device)
     t1 = time.time()
-    rec = record(runner, clip, seconds)
+    rec = record(runner, clip, seconds, action_noise(stochastic, runner.device))
     t2 = time.time()
     if rec.num_frames == 0:
         raise click.ClickException(f"{clip}: the robot terminated ({rec.termination}) on the first step, nothing to render")

@@ -195,6 +195,7 @@ class DriveController:
     stream: FeatureStream
     last_action: torch.Tensor = field(default=None)
     record: bool = False  # keep every step's robot and human pose for :meth:`recording` (USD export)
+    noise: torch.Generator | None = None  # sample the actions from pi with it (networks.action_noise); None: the mean
 
     def __post_init__(self):
         cfg = self.env.cfg
@@ -221,7 +222,7 @@ class DriveController:
                 parts.append(self.env.root_error(self.env.root_ref))
             obs = torch.cat(parts, 1)
             with torch.no_grad():
-                action = self.policy.act_inference(obs)
+                action = self.policy.act_inference(obs, self.noise)
             if not bool(torch.isfinite(action).all()):
                 held, action = True, self.last_action
                 self.stream.stats.held_steps += 1

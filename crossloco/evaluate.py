@@ -37,6 +37,7 @@ import warp as wp
 
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from .io import atomic_output, write_text_atomic
+from .networks import action_noise
 
 __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "correct_rate", "write_report", "load_evaluation", "compare_table"]
 
@@ -168,18 +169,13 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     runner._step = 0
     obs = observe(runner) if observe else runner.observations()
     t_end = T
-    policy = runner.policy
-    noise = torch.Generator(device=dev).manual_seed(seed) if stochastic else None
-
-    def act(o: torch.Tensor) -> torch.Tensor:
-        mu = policy.act_inference(o)
-        return mu + policy.std * torch.randn(mu.shape, generator=noise, device=dev) if stochastic else mu
+    noise = action_noise(stochastic, dev, seed)
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
             feats[t] = torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)
             alive_log[t] = alive
-            obs, rewards, dones, info = runner.step(act(obs))
+            obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs, noise))
             if observe:
                 obs = observe(runner)
             p_r_log[t], p_h_log[t] = runner.pairs_r[runner._step], runner.pairs_h[runner._step]

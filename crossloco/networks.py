@@ -105,6 +105,11 @@ class EmpiricalNormalization(nn.Module):
         torch.sqrt(self.var, out=self.std)
 
 
+def action_noise(stochastic: bool, device, seed: int = 0) -> torch.Generator | None:
+    """The generator :meth:`ActorCritic.act_inference` samples pi with (``stochastic``), else None: the mean."""
+    return torch.Generator(device=torch.device(device)).manual_seed(seed) if stochastic else None
+
+
 def bf16_autocast(mode: str, device: torch.device):
     """The context for an update's network passes: bf16 autocast if ``mode == "bf16"`` on CUDA, else a no-op."""
     if mode == "bf16" and torch.device(device).type == "cuda":
@@ -172,9 +177,14 @@ class ActorCritic(nn.Module):
         with torch.no_grad():
             return self.distribution.rsample()
 
-    def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
-        """The policy mean mu(obs), (N, num_actions), for deployment; statistics untouched."""
-        return self.actor(self._normalize(self.obs_normalizer, obs, False))
+    def act_inference(self, obs: torch.Tensor, noise: torch.Generator | None = None) -> torch.Tensor:
+        """The policy mean mu(obs), (N, num_actions), for deployment; statistics untouched. With a ``noise``
+        generator (:func:`action_noise`): a sample mu + sigma eps, eps ~ N(0, I) from it, i.e. pi as in training,
+        reproducibly."""
+        mu = self.actor(self._normalize(self.obs_normalizer, obs, False))
+        if noise is None:
+            return mu
+        return mu + self.std * torch.randn(mu.shape, generator=noise, device=mu.device, dtype=mu.dtype)
 
     def evaluate(self, critic_obs: torch.Tensor, update_normalizer: bool = False, normalized: bool = False) -> torch.Tensor:
         """V(critic_obs), (N, 1) (``critic_obs`` already normalised if ``normalized``)."""

@@ -141,9 +141,10 @@ def _termination(bits: int) -> str:
     return "clip_end"
 
 
-def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
+def record(runner, clip: str | int, seconds: float | None = None, noise: torch.Generator | None = None) -> Recording:
     """Roll ``runner``'s policy out deterministically in env 0 on ``clip`` from its start (see the module
-    docstring). Raises ``KeyError`` for an unknown clip, ``ValueError`` for ``seconds <= 0``."""
+    docstring); with a ``noise`` generator (``networks.action_noise``), with actions sampled from pi.
+    Raises ``KeyError`` for an unknown clip, ``ValueError`` for ``seconds <= 0``."""
     import warp as wp
 
     if seconds is not None and not seconds > 0:
@@ -164,7 +165,7 @@ def record(runner, clip: str | int, seconds: float | None = None) -> Recording:
     obs = runner.observations()
     with torch.no_grad():
         while max_frames is None or len(log) < max_frames:
-            actions = runner.policy.act_inference(obs).clone()
+            actions = runner.policy.act_inference(obs, noise).clone()
             obs, rewards, dones, info = runner.step(actions)
             bq = wp.to_torch(env.state_0.body_q)[:nb]
             log.append(torch.cat([bq.reshape(-1), obs[0, 5:17], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),

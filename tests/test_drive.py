@@ -155,6 +155,14 @@ def test_cli_drive_scripted_and_bad_source(tmp_path):
     cmds = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(cmds) == pytest.approx(50, abs=1) and all(len(c["q_target"]) == 12 for c in cmds)
     assert "0 steps held" in r.output
+    # --stochastic samples pi (seed 0): other commands than the mean's, the same on a second run
+    sampled = []
+    for k in range(2):
+        r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,1.0,0", "--stochastic",
+                                     "--out", str(tmp_path / f"s{k}.jsonl")])
+        assert r.exit_code == 0, r.output
+        sampled.append([json.loads(line)["action"] for line in (tmp_path / f"s{k}.jsonl").read_text().splitlines()])
+    assert sampled[0] == sampled[1] and sampled[0][0] != cmds[0]["action"]
     r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "tcp:nowhere"])
     assert r.exit_code != 0 and "unknown source" in r.output
     r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", "scripted:1,x"])

@@ -130,6 +130,12 @@ def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
     assert r.exit_code == 0, r.output
     assert out.is_file() and (tmp_path / "walk.npz").is_file() and "10 frames" in r.output
     assert Usd.Stage.Open(str(out)).GetEndTimeCode() == 9
+    # --stochastic plays pi's samples (seed 0): the same clip, other actions than the mean's
+    r = CliRunner().invoke(cli, ["export", "usd", str(POLICY), "--clip", "walk", "--seconds", "0.2", "--stochastic",
+                                 "--out", str(tmp_path / "sampled.usda")])
+    assert r.exit_code == 0, r.output
+    mean_a, sampled_a = (np.load(tmp_path / f"{n}.npz")["actions"] for n in ("walk", "sampled"))
+    assert mean_a.shape == sampled_a.shape and np.abs(mean_a - sampled_a).max() > 0.1
 
     gif = tmp_path / "walk.gif"
     r = CliRunner().invoke(cli, ["export", "video", str(POLICY), "--clip", "walk", "--seconds", "1", "--fps", "10",

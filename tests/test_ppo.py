@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from crossloco.config import NetworkConfig, PPOConfig, override
-from crossloco.networks import ActorCritic, EmpiricalNormalization, mlp
+from crossloco.networks import ActorCritic, EmpiricalNormalization, action_noise, mlp
 from crossloco.ppo import PPO
 from crossloco.storage import RolloutStorage
 
@@ -72,6 +72,10 @@ def test_actor_critic_shapes_and_log_prob():
     torch.testing.assert_close(ac.get_actions_log_prob(a), ref)
     torch.testing.assert_close(ac.entropy, (0.5 + 0.5 * np.log(2 * np.pi) + torch.log(sigma)).sum(-1))
     torch.testing.assert_close(ac.act_inference(obs), mu)
+    # with a noise generator: mu + sigma eps, eps the generator's own normal draws (the same seed, the same sample)
+    eps = torch.randn(5, 3, generator=torch.Generator().manual_seed(4))
+    torch.testing.assert_close(ac.act_inference(obs, action_noise(True, "cpu", seed=4)), mu + 0.7 * eps)
+    assert action_noise(False, "cpu") is None
 
 
 def test_actor_critic_normalizer_rule():
