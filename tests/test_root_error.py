@@ -93,7 +93,7 @@ def test_drive_controller_observes_the_streams_root_error(tmp_path):
     cfg, policy, _ = load_policy(tmp_path / "run")
     seen = []
     forward = policy.act_inference
-    policy.act_inference = lambda obs: (seen.append(obs.clone()), forward(obs))[1]
+    policy.act_inference = lambda obs, noise=None: (seen.append(obs.clone()), forward(obs, noise))[1]
     env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     stream = FeatureStream(cfg.motion.future_offsets_s)
     ctl = DriveController(policy, env, stream)
