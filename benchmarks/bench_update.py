@@ -134,8 +134,6 @@ def _copy_into(obj, saved: dict) -> None:
     live = obj.state_dict() if isinstance(obj, torch.nn.Module) else vars(obj)
     for k, v in saved.items():
         live[k].copy_(v)
-    if not isinstance(obj, torch.nn.Module):
-        obj.step = obj.num_steps  # the storage is full, as after a rollout
 
 
 def _adam_state(opt) -> list[dict]:

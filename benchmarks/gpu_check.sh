@@ -3,9 +3,9 @@
 #
 #   bash benchmarks/gpu_check.sh [pytest args]        # default: tests/test_cuda_graph.py
 #
-# Needs /tmp/gpu-site (../shared/tools/gpu-deps) and pytest, which the image lacks: carry .gpu-work/pytest-site,
-# a copy of pytest and its dependencies from the local venv (pure Python). The copy of tests/ keeps the checkout's
-# crossloco/ (no kernels/ inside) off sys.path, so the installed package is the one tested.
+# Needs /tmp/gpu-site (../shared/tools/gpu-deps). The image has pytest (session 6); .gpu-work/pytest-site, a copy
+# from the local venv, is on the path too if carried. The copy of tests/ keeps the checkout's crossloco/ (no
+# kernels/ inside) off sys.path, so the installed package is the one tested.
 set -euo pipefail
 repo=$(pwd)
 bash benchmarks/gpu_setup.sh

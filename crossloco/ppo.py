@@ -128,14 +128,13 @@ class PPO:
         learning rate after the update."""
         cfg = self.cfg
         sums = torch.zeros(7, device=self.device)  # value, surrogate, entropy, kl, clip fraction, grad norms
-        num_updates = 0
         for idx in self.storage.mini_batch_indices(cfg.num_mini_batches, cfg.num_learning_epochs):
             sums += self._step(idx)  # the order is drawn here, outside a CUDA graph
-            num_updates += 1
         self.storage.clear()
-        means = (sums / max(num_updates, 1)).tolist()
+        steps = max(cfg.num_mini_batches * cfg.num_learning_epochs, 1)
+        *means, lr = torch.cat([sums / steps, self._lr.view(1)]).tolist()  # the update's one host sync
         keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
-        return {**dict(zip(keys, means)), "learning_rate": self.learning_rate}
+        return {**dict(zip(keys, means)), "learning_rate": lr}
 
     def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
         """One PPO step on the stored transitions ``idx`` (B,): the loss above, backward, the clip, Adam.
