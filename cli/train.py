@@ -44,6 +44,11 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--motions", default=None, metavar="PATH",
               help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
 @click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")
+@click.option("--holdout-fraction", type=click.FloatRange(0.0, 1.0, max_open=True), default=None,
+              help="Share of the clips never trained on, for `crossloco eval` to report apart; chosen by a hash of each "
+                   "clip's name, so the same clips are held out in every run. Default 0.2 (at least one clip of two or more).")
+@click.option("--holdout", "holdout", multiple=True, metavar="CLIP",
+              help="Hold out this clip (its name: the file name without extension); repeat for several. Replaces the hash rule.")
 @click.option("--num-envs", type=int, default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
 @click.option("--iterations", type=int, default=None,
               help="Total PPO iterations (24 steps per env each). Default: 20 on the CPU, 1500 on CUDA.")
@@ -60,7 +65,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
-def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out, resume, save_interval, gpus, max_minutes, sets):
+def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, device, seed, out, resume, save_interval, gpus, max_minutes, sets):
     """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
@@ -97,7 +102,9 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
                          "env__num_envs": num_envs or defaults["num_envs"],
                          "num_iterations": iterations or defaults["iterations"],
                          "save_interval": save_interval or defaults["save_interval"],
-                         "motion__motions": motions, "motion__skeleton_map": skeleton_map, **_parse_set(sets)}
+                         "motion__motions": motions, "motion__skeleton_map": skeleton_map,
+                         **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
+                         **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
             cfg = R.make_config(preset, **overrides)
         except (TypeError, ValueError) as exc:
             raise click.ClickException(f"bad configuration: {exc}") from None
@@ -112,8 +119,8 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
         runner = R.Runner(cfg, out, log=click.echo)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"motions: {runner.motion.num_clips} clips, {runner.motion.total_seconds / 60:.1f} min "
-               f"({cfg.motion.motions or 'shipped synthetic set'})")
+    click.echo(f"motions: {runner.motion.num_clips} clips for training, {runner.motion.total_seconds / 60:.1f} min "
+               f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
         runner.resume()
         click.echo(f"resumed at iteration {runner.iteration}")
@@ -129,6 +136,11 @@ def train(preset, motions, skeleton_map, num_envs, iterations, device, seed, out
 
     png = plot_training(out)
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {png}")
+
+
+def _held_out_line(runner) -> str:
+    held = runner.motion.held_out_names
+    return f"{len(held)} held out for evaluation: {', '.join(held)}" if held else "none held out"
 
 
 @click.command()

@@ -57,13 +57,21 @@ class RewardConfig:
     w_tor: float = 1e-4
     w_lim: float = 5.0
     w_imitation: float = 0.0  # the DeepMimic baseline's tracking reward (preset "deepmimic"; ImitationConfig)
-    torque_squared: bool = False  # False: the paper's -||tau||; True: legged_gym's -||tau||^2
+    # What r_tor penalises. "action": -||a_t||, the policy's (clipped) action, as the paper's text writes it (preset
+    # crossloco-paper). "torque": -||tau_t||, the applied joint torque [N m] after the PD law and effort clipping,
+    # the default: an action is a joint-target offset, so -||a|| penalises standing away from the default pose, not
+    # effort, and the term is named a torque penalty (legged_gym, where the paper takes it from, penalises torque).
+    # "torque_squared": legged_gym's -||tau||^2.
+    torque_term: str = "torque"
     soft_limits: bool = False  # False: the paper's -sum 1[q outside limits]; True: legged_gym's distance
     soft_limit_ratio: float = 0.9  # soft limits = midpoint +- ratio * half range (legged_gym)
 
     @property
     def weights(self) -> tuple[float, float, float, float]:
         return (self.w_cpd, self.w_root, self.w_tor, self.w_lim)
+
+
+TORQUE_TERMS = ("action", "torque", "torque_squared")  # RewardConfig.torque_term
 
 
 @dataclass
@@ -142,6 +150,7 @@ VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
     ("PPOConfig", "reward_scale"): 1.0,
     ("PPOConfig", "amp"): "none",
     ("MapperConfig", "amp"): "none",
+    ("MotionConfig", "holdout_fraction"): 0.0,  # runs before the split trained on every clip
 }
 
 
@@ -205,7 +214,7 @@ def override(cfg, **changes):
 
 @dataclass
 class MotionConfig:
-    """Human motion: the clips, their skeleton and the paper's feature vectors (issue 3)."""
+    """Human motion: the clips, their skeleton, the paper's feature vectors and the held-out split."""
 
     motions: str | None = None  # a BVH file, a folder of them, or a .txt list; None: data/synthetic
     skeleton_map: str | None = None  # JSON skeleton map; None: auto-detect from joint names
@@ -219,6 +228,13 @@ class MotionConfig:
     retarget: bool = False  # also build the DeepMimic baseline's robot reference per clip (crossloco/retarget.py)
     root_smoothing_s: float = 0.4  # attenuates a 1 Hz (stride) sway 25x: exp(-2 pi^2 f^2 sigma^2)
     cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
+    # Held-out split (crossloco.motion_library.held_out): this share of the clips, chosen by a hash of each clip's
+    # name (the same clips in every run), is never trained on; evaluation reports it beside the training clips.
+    holdout_fraction: float = 0.2
+    holdout_clips: tuple[str, ...] = ()  # explicit held-out clip names; replaces the hash rule when given
+    # written by the runner when training starts: the clips the run trains on, its record of the split (evaluation
+    # labels a clip "train" only if it is listed here; () for runs saved before the split, see VALUE_BEFORE_FIELD)
+    train_clips: tuple[str, ...] = ()
 
 
 @dataclass
@@ -273,7 +289,8 @@ class MapperConfig:
     num_epochs: int = 5
     num_mini_batches: int = 4
     max_grad_norm: float = 1.0
-    # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2); "r2h-only": first term only
+    # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2), mappers trained on L_r2r (both terms);
+    # "r2h-only" (the paper's ablation): the first term only, in the reward and in the mapper loss
     cpd_mode: str = "crossloco"
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
     use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
@@ -297,8 +314,10 @@ class TrainConfig:
 
 
 # the paper's text literally: no e_root in the input, rewards unscaled, no early termination on root distance
-# (each is a default of ours beyond the paper, see the fields above); the policy then mirrors the pose in place
-PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0}
+# (each is a default of ours beyond the paper, see the fields above), r_tor = -||a_t||; the policy then mirrors the
+# pose in place
+PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0,
+                 "env__reward__torque_term": "action"}
 
 # preset -> config overrides (``override`` syntax)
 PRESETS: dict[str, dict] = {

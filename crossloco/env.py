@@ -32,7 +32,7 @@ from crossloco.kernels import observations as obs_k
 from crossloco.kernels import rewards as rew_k
 from crossloco.kernels import terminations as term_k
 
-from .config import EnvConfig, default_asset
+from .config import TORQUE_TERMS, EnvConfig, default_asset
 from .interop import launch_on_torch_stream, torch_device_of, torch_stream
 from .urdf import JOINT_KINDS, LEG_ORDER
 
@@ -68,6 +68,8 @@ class AliengoEnv:
             cfg.device = device
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
+        if cfg.reward.torque_term not in TORQUE_TERMS:
+            raise ValueError(f"reward.torque_term must be one of {', '.join(TORQUE_TERMS)}, not {cfg.reward.torque_term!r}")
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.device = wp.get_device(cfg.device)
@@ -288,8 +290,9 @@ class AliengoEnv:
             rew_k.fused_reward,
             dim=n,
             inputs=[
-                self.root, self.root_ref, self.tau, self.p_r_joints, self.lower_wp, self.upper_wp,
-                rc.soft_limit_ratio, int(rc.soft_limits), int(rc.torque_squared), self.r_cpd, wp.vec4(*rc.weights),
+                self.root, self.root_ref, self.prev_action if rc.torque_term == "action" else self.tau, self.p_r_joints,
+                self.lower_wp, self.upper_wp, rc.soft_limit_ratio, int(rc.soft_limits),
+                int(rc.torque_term == "torque_squared"), self.r_cpd, wp.vec4(*rc.weights),
             ],
             outputs=[self.r_root, self.r_tor, self.r_lim, self.total, self.reward_nonfinite],
         )

@@ -3,9 +3,11 @@
     mu_r2h: p_r (N, 17) -> p_h (N, 23)    robot pose -> human pose (mean of q_r2h(p_h | p_r))
     mu_h2r: p_h (N, 23) -> p_r (N, 17)    human pose -> robot pose (mean of q_h2r(p_r | p_h))
 
-    L_r2r = E ||p_h - mu_r2h(p_r)||^2 + E ||p_r - mu_h2r(mu_r2h(p_r))||^2            (mapper loss)
+    L_r2r = E ||p_h - mu_r2h(p_r)||^2 + E ||p_r - mu_h2r(mu_r2h(p_r))||^2            (mapper loss, crossloco)
     r_cpd = exp(-||p_h - mu_r2h(p_r)||^2 - ||p_r - mu_h2r(mu_r2h(p_r))||^2)          (crossloco)
-    r_cpd = exp(-||p_h - mu_r2h(p_r)||^2)                                            (r2h-only ablation)
+
+    The R2H-only ablation (paper Sec. 5.1) removes the cycle from both:
+    L_r2h = E ||p_h - mu_r2h(p_r)||^2,  r_cpd = exp(-||p_h - mu_r2h(p_r)||^2); mu_h2r is not trained.
 
 Normalised pose space. Every norm above is taken after mapping each pose to
 z = standardise(p) / sqrt(D), D = 23 (human) or 17 (robot), with a running per-dimension
@@ -85,13 +87,17 @@ class Mappers(nn.Module):
             return r_cpd, {"err_r2h": e_r2h, "err_cycle": e_cycle}
         return r_cpd
 
-    def loss(self, p_h: torch.Tensor, p_r: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """L_r2r = mean_batch(e_r2h + e_cycle) for p_h (M, 23), p_r (M, 17); the cycle term's gradient
-        reaches both mappers (the paper minimises L_r2r over q_r2h and q_h2r jointly).
-        Returns ``(L_r2r, {"loss_r2h", "loss_cycle"})``, the parts detached."""
+    def loss(self, p_h: torch.Tensor, p_r: torch.Tensor, mode: str = "crossloco") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The mapper loss for p_h (M, 23), p_r (M, 17). ``mode`` "crossloco": L_r2r = mean_batch(e_r2h + e_cycle);
+        the cycle term's gradient reaches both mappers (the paper minimises L_r2r over q_r2h and q_h2r jointly).
+        "r2h-only": mean_batch(e_r2h) alone; e_cycle is still measured (no gradient) for the logs.
+        Returns ``(loss, {"loss_r2h", "loss_cycle"})``, the parts detached."""
+        if mode not in CPD_MODES:
+            raise ValueError(f"mode must be one of {CPD_MODES}, not {mode!r}")
         e_r2h, e_cycle = self.errors(p_h, p_r)
         loss_r2h, loss_cycle = e_r2h.mean(), e_cycle.mean()
-        return loss_r2h + loss_cycle, {"loss_r2h": loss_r2h.detach(), "loss_cycle": loss_cycle.detach()}
+        loss = loss_r2h + loss_cycle if mode == "crossloco" else loss_r2h
+        return loss, {"loss_r2h": loss_r2h.detach(), "loss_cycle": loss_cycle.detach()}
 
     @torch.no_grad()
     def map_r2h(self, p_r: torch.Tensor) -> torch.Tensor:
@@ -105,8 +111,9 @@ class Mappers(nn.Module):
 
 
 class MapperTrainer:
-    """Supervised training of both mappers on L_r2r (Algorithm 1: after each PPO update, on the
-    iteration's pairs). ``MapperTrainer(mappers, cfg: MapperConfig)``; Adam at ``cfg.learning_rate``."""
+    """Supervised training of the mappers on L_r2r (Algorithm 1: after each PPO update, on the iteration's pairs;
+    ``cfg.cpd_mode`` "r2h-only": on L_r2h, R2H alone). ``MapperTrainer(mappers, cfg: MapperConfig)``; Adam at
+    ``cfg.learning_rate``."""
 
     def __init__(self, mappers: Mappers, cfg: MapperConfig | None = None):
         self.mappers = mappers
@@ -149,7 +156,7 @@ class MapperTrainer:
         cfg, mappers = self.cfg, self.mappers
         p_h, p_r = self._pairs
         with bf16_autocast(cfg.amp, p_h.device):
-            loss, parts = mappers.loss(p_h[idx], p_r[idx])
+            loss, parts = mappers.loss(p_h[idx], p_r[idx], cfg.cpd_mode)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         average_gradients(mappers.parameters())  # data-parallel: the mean over ranks, before clipping

@@ -8,6 +8,9 @@ s̄_root and ``p_h`` one step ahead (no Python loop over envs, no host sync).
 
 Episodes sample ``(clip, start)`` uniformly over clips, then uniformly over start frames that leave at
 least ``min_remaining_s`` of the clip; they end at the clip's last frame (:meth:`episode_steps`).
+
+Held-out split (:func:`held_out`): a share of every motion set is never trained on, chosen by each clip's name
+alone, so the same clip is held out in every run, seed and preset; evaluation reports both parts.
 """
 
 from __future__ import annotations
@@ -28,10 +31,12 @@ from .bvh import load_bvh
 from .interop import launch_on_torch_stream, torch_device_of
 from .skeleton import resolve
 
-__all__ = ["MotionLibrary", "find_clips", "load_clips", "load_motion_file", "default_motions", "X_H_DIM"]
+__all__ = ["MotionLibrary", "find_clips", "load_clips", "load_motion_file", "default_motions", "held_out", "X_H_DIM",
+           "TRAIN", "HELD_OUT"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
 CACHE_VERSION = 2  # bump when HumanClip's preparation changes
+TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
 
 
 def default_motions() -> Path:
@@ -64,6 +69,39 @@ def find_clips(path: str | Path) -> list[Path]:
             raise FileNotFoundError(f"{path}: the list names no clips")
         return files
     return [path]
+
+
+def _name_key(name: str) -> float:
+    """A clip name's fixed place in [0, 1): the first 8 bytes of its SHA-256."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big") / 2**64
+
+
+def held_out(names: list[str], fraction: float = 0.2, explicit: tuple[str, ...] = ()) -> list[bool]:
+    """Which clips of a motion set are held out of training (one flag per name).
+
+    ``explicit`` names the held-out clips (each must be in ``names``). Otherwise a clip is held out when its name's
+    hash (:func:`_name_key`) falls below ``fraction``: a property of the name, not of the set, so a clip held out
+    in one run is held out in every run. With ``fraction > 0`` and two or more clips, at least one clip is held
+    out (the lowest hash) and at least one trains (the highest).
+    """
+    if explicit:
+        unknown = sorted(set(explicit) - set(names))
+        if unknown:
+            raise ValueError(f"held-out clip(s) {', '.join(unknown)} not in the motion set ({len(names)} clips)")
+        flags = [n in explicit for n in names]
+        if all(flags):
+            raise ValueError("every clip of the motion set is held out: nothing to train on")
+        return flags
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"holdout fraction must be in [0, 1), not {fraction}")
+    keys = [_name_key(n) for n in names]
+    flags = [k < fraction for k in keys]
+    if fraction > 0 and len(set(names)) >= 2:
+        if not any(flags):
+            flags = [k == min(keys) for k in keys]
+        if all(flags):
+            flags = [k != max(keys) for k in keys]
+    return flags
 
 
 def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
@@ -139,12 +177,18 @@ def _write_cache(npz: Path, clip: HumanClip) -> None:
 class MotionLibrary:
     """``MotionLibrary(clips, device)``; :meth:`from_path` loads a motion set; :meth:`bind` gives it N envs."""
 
-    def __init__(self, clips: list[HumanClip], device: str = "cpu", cfg: MotionConfig | None = None):
+    def __init__(self, clips: list[HumanClip], device: str = "cpu", cfg: MotionConfig | None = None,
+                 splits: list[str] | None = None):
         if not clips:
             raise ValueError("a motion library needs at least one clip")
         self.cfg = cfg or MotionConfig()
         self.clips = clips
         self.names = [c.name for c in clips]
+        # per clip: TRAIN or HELD_OUT (the part of the motion set it belongs to; evaluation reports each)
+        self.splits = list(splits) if splits is not None else [TRAIN] * len(clips)
+        if len(self.splits) != len(clips):
+            raise ValueError(f"{len(self.splits)} split labels for {len(clips)} clips")
+        self.held_out_names = [n for n, s in zip(self.names, self.splits) if s == HELD_OUT]
         self.device = wp.get_device(device)
         self.torch_device = torch_device_of(self.device)
         rate = self.cfg.rate_hz
@@ -176,11 +220,27 @@ class MotionLibrary:
 
     @classmethod
     def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
-                  progress=None) -> MotionLibrary:
+                  progress=None, part: str = "all") -> MotionLibrary:
+        """The motion set at ``path`` (default ``cfg.motions``, else the shipped clips), each clip labelled with
+        its split (:func:`held_out` with ``cfg.holdout_fraction`` / ``cfg.holdout_clips``). ``part``: "all"
+        keeps every clip, "train" only the training split (what a training run sees)."""
         cfg = cfg or MotionConfig()
+        if part not in ("all", TRAIN):
+            raise ValueError(f"part must be 'all' or 'train', not {part!r}")
         files = find_clips(path or cfg.motions or default_motions())
         clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress)
-        return cls(clips, device, cfg)
+        try:
+            flags = held_out([c.name for c in clips], cfg.holdout_fraction, tuple(cfg.holdout_clips))
+        except ValueError as exc:
+            raise ValueError(f"{path or cfg.motions or default_motions()}: {exc}") from None
+        splits = [HELD_OUT if f else TRAIN for f in flags]
+        held = [c.name for c, f in zip(clips, flags) if f]
+        if part == TRAIN:
+            clips = [c for c, f in zip(clips, flags) if not f]
+            splits = [TRAIN] * len(clips)
+        library = cls(clips, device, cfg, splits)
+        library.held_out_names = held  # the set's held-out clips, whether this library plays them or not
+        return library
 
     @property
     def num_clips(self) -> int:

@@ -40,7 +40,7 @@ from .env import AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
 from .mappers import MapperTrainer, Mappers
-from .motion_library import MotionLibrary
+from .motion_library import HELD_OUT, TRAIN, MotionLibrary
 from .networks import ActorCritic
 from .ppo import PPO
 
@@ -83,7 +83,10 @@ def _from_dict(cls, data: dict):
 class Runner:
     """``Runner(cfg, out_dir)`` builds env, motion library, policy and mappers; :meth:`learn` trains."""
 
-    def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, motions: MotionLibrary | None = None):
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, motions: MotionLibrary | None = None,
+                 part: str = "train"):
+        """``part``: the clips of the motion set to play, "train" (its training split; training) or "all"
+        (evaluation and export: held-out clips too, labelled in ``motion.splits``)."""
         # data-parallel (crossloco/distributed.py): this process simulates its share of the envs on its device
         self.rank, self.world = dist.rank(), dist.world_size()
         if cfg.env.num_envs % self.world:
@@ -101,7 +104,11 @@ class Runner:
         self.env = AliengoEnv(cfg=env_cfg)
         self.device = self.env.torch_device
         n = self.env.num_envs
-        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion)
+        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion, part=part)
+        if part == TRAIN:  # the run's record of its split, in config.json and every checkpoint
+            cfg = self.cfg = override(cfg, motion__train_clips=tuple(self.motion.names))
+        elif cfg.motion.train_clips:  # a trained policy knows its training clips: every other clip is held out
+            self.motion.splits = [TRAIN if name in cfg.motion.train_clips else HELD_OUT for name in self.motion.names]
         self.motion.bind(n, seed=cfg.seed + 1000 * self.rank)
         self.num_obs = 47 + self.motion.x_h_dim
         if cfg.env.observe_root_error:  # [s_r | x_h | e_root (3)]; e_root from s̄_root of the current frame
@@ -214,7 +221,7 @@ class Runner:
         cfg, ac, mappers = load_policy(path)
         cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
                                "env__max_root_distance": 0.0, **overrides})
-        runner = cls(cfg, out_dir or tempfile.mkdtemp(prefix="crossloco-"), log=log)
+        runner = cls(cfg, out_dir or tempfile.mkdtemp(prefix="crossloco-"), log=log, part="all")
         runner.policy.load_state_dict(ac.state_dict())
         runner.mappers.load_state_dict(mappers.state_dict())
         runner.policy.eval()

@@ -175,9 +175,26 @@ def test_torques_respect_effort_limits(env):
         env.step(20 * (2 * torch.rand(N, 12, generator=g) - 1))
         tau = wp.to_torch(env.tau)
         assert (tau.abs() <= torch.from_numpy(env.effort_limit) * (1 + 1e-5)).all()
-        # r_tor is the paper's -||tau|| of those torques
+        # r_tor (torque_term "torque", the default) is -||tau|| of those torques
         np.testing.assert_allclose(env.rewards["r_tor"].numpy(), -np.linalg.norm(tau.numpy(), axis=1), rtol=1e-5)
     assert (wp.to_torch(env.tau).abs().amax(0) > 0.9 * torch.from_numpy(env.effort_limit)).any()
+
+
+def test_action_torque_term_penalises_the_clipped_action():
+    """torque_term "action" (the paper's text, preset crossloco-paper): r_tor = -||a_t|| of the clipped action, not of
+    the torques."""
+    from crossloco.config import override
+
+    env = AliengoEnv(cfg=override(EnvConfig(num_envs=N), reward__torque_term="action", action_clip=5.0))
+    g = torch.Generator().manual_seed(4)
+    for _ in range(3):
+        a = 8 * (2 * torch.rand(N, 12, generator=g) - 1)
+        env.step(a)
+        want = -np.linalg.norm(np.clip(a.numpy(), -5.0, 5.0), axis=1)
+        np.testing.assert_allclose(env.rewards["r_tor"].numpy(), want, rtol=1e-5)
+        assert not np.allclose(want, -np.linalg.norm(wp.to_torch(env.tau).numpy(), axis=1), rtol=1e-2)
+    with pytest.raises(ValueError, match="torque_term"):
+        AliengoEnv(cfg=override(EnvConfig(num_envs=2), reward__torque_term="effort"))
 
 
 def test_actions_move_joint_targets(env):

@@ -188,3 +188,35 @@ def test_state_dict_round_trip_and_exact_resume():
     assert info == info2
     for (k, v), v2 in zip(m.state_dict().items(), m2.state_dict().values()):
         assert torch.equal(v, v2), k
+
+
+def test_r2h_only_loss_gives_the_h2r_mapper_no_gradient_and_r2h_only_its_own():
+    """The paper's R2H-only ablation drops the cycle from the mapper loss: the loss is mean(e_r2h) alone (its value and
+    its gradient), and mu_h2r, reached only through the cycle term, gets no gradient."""
+    p_h, p_r = poses(np.random.default_rng(4), 256)
+    m = make(2)
+    m.update_normalizers(p_h, p_r)
+    loss, parts = m.loss(p_h, p_r, "r2h-only")
+    torch.testing.assert_close(loss, parts["loss_r2h"])
+    loss.backward()
+    assert all(p.grad is None for p in m.h2r.parameters())
+    got = [p.grad.clone() for p in m.r2h.parameters()]
+    m.zero_grad(set_to_none=True)
+    e_r2h, _ = m.errors(p_h, p_r, cycle=False)
+    e_r2h.mean().backward()
+    for g, want in zip(got, (p.grad for p in m.r2h.parameters())):
+        torch.testing.assert_close(g, want)
+    # crossloco's loss does reach mu_h2r, and the cycle adds to mu_r2h's gradient
+    m.zero_grad(set_to_none=True)
+    m.loss(p_h, p_r, "crossloco")[0].backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in m.h2r.parameters())
+    assert any(not torch.allclose(g, p.grad) for g, p in zip(got, m.r2h.parameters()))
+
+
+def test_r2h_only_trainer_leaves_h2r_untouched():
+    p_h, p_r = poses(np.random.default_rng(5), 512)
+    m = make(3)
+    h2r_before = copy.deepcopy(m.h2r.state_dict())
+    MapperTrainer(m, MapperConfig(cpd_mode="r2h-only", num_epochs=2)).update(p_h, p_r)
+    for k, v in m.h2r.state_dict().items():
+        torch.testing.assert_close(v, h2r_before[k], rtol=0, atol=0)

@@ -98,10 +98,13 @@ def test_drive_controller_observes_the_streams_root_error(tmp_path):
     stream = FeatureStream(cfg.motion.future_offsets_s)
     ctl = DriveController(policy, env, stream)
     clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.4, lambda t: np.array([np.cos(0.4), np.sin(0.4), 0.0]) * t))
+    ahead = 0.0
     for k in range(60):
         stream.push(k / 50.0, clip.canonical[k])
-        root = env.obs["root"].numpy().copy()  # the robot's root before this step: what the policy sees
+        # the robot's root and the stream's s̄_root before this step: what the policy sees (a fall in the step
+        # re-anchors the stream, so s̄_root is read before it)
+        want = ref.root_error(env.obs["root"].numpy().copy(), stream.root_reference()[None])
         ctl.step(k / 50.0)
-        want = ref.root_error(root, stream.root_reference()[None])
         np.testing.assert_allclose(seen[-1][:, 235:].numpy(), want, atol=1e-5)
-    assert want[0, 0] > 0.3  # s̄_root walked ahead of the robot: 1 m/s x 1.2 s x 0.42 / hip height
+        ahead = max(ahead, float(want[0, 0]))
+    assert ahead > 0.3  # s̄_root walked ahead of the robot: 1 m/s x 1.2 s x 0.42 / hip height, until a fall re-anchors
