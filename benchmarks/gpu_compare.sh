@@ -1,18 +1,22 @@
 #!/usr/bin/env bash
-# The four methods of the paper's Table 1 trained side by side on one GPU (issue 5), one resumable piece:
+# The methods of the paper's Table 1 trained side by side on one GPU, one resumable piece:
 #
 #   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [RUN...]
 #
 # A RUN is a preset (crossloco, crossloco-paper, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
-# KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0`: an ablation sweep
-# in one call. Below, "preset" means the run's NAME.
+# KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0` (an ablation sweep) or
+# `crossloco_s2=crossloco+seed=2` (a second seed). Below, "preset" means the run's NAME.
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
-# budget. The GPU is shared between them. Runs live in /tmp/runs/<preset> on the lent machine and
-# resume there in the next call while the machine stays warm. Back to $OUT (at most 8 files): results.tgz
-# (metrics.csv, config.json, train.log, training.png per run) and one float16 policy file per preset
-# (<preset>.pt, for `crossloco eval --compare` here). Motions: MOTIONS (default /tmp/motions, unpacked from
-# .gpu-work/motions.tgz when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
+# budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
+# the Warp kernels into the shared cache), then the others start. Runs live in /tmp/runs/<preset> on the lent machine
+# and resume there in the next call while the machine stays warm. Back to $OUT: results.tgz (metrics.csv, config.json,
+# train.log, training.png per run) and the float16 policy files (<preset>.pt, for `crossloco eval --compare` here),
+# packed three to a policies-K.tgz when there are more than six runs (a call returns at most 8 files). With EVAL=1 every
+# policy is then evaluated on the GPU on all clips of MOTIONS (train and held-out), in parallel, into evals.tgz
+# (<preset>/metrics.json, per_clip.csv, poses.npz; for `crossloco eval --compare` here; poses.npz holds human poses of
+# the mocap: keep it in ignored folders). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
+# .gpu-work/motions.tgz, when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
@@ -27,7 +31,7 @@ if [[ $device == cuda* ]]; then
 fi
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
 motions=${MOTIONS:-/tmp/motions}
-if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz; fi
+if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf "${MOTIONS_TGZ:-.gpu-work/motions.tgz}"; fi
 mkdir -p "$runs"
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
@@ -45,6 +49,9 @@ for spec in "${specs[@]}"; do
     --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" \
     "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &
   pids+=($!)
+  if [ ${#pids[@]} -eq 1 ] && [ ${#specs[@]} -gt 1 ]; then  # the first run compiles the kernels alone
+    for _ in $(seq 240); do grep -q "^it " "$run/train.log" 2>/dev/null && break; kill -0 "${pids[0]}" 2>/dev/null || break; sleep 0.5; done
+  fi
 done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
@@ -72,5 +79,22 @@ for p in presets:
     print(f"{p:>10s} " + " ".join(f"{float(rows[it].get(k) or 'nan'):12.4g}" for k in keys))
 EOF
 (cd "$runs" && tar czf "$out/results.tgz" --exclude=checkpoints --exclude=tensorboard "${presets[@]}")
+if [ "${EVAL:-0}" = 1 ]; then  # every policy on every clip (train and held-out), in parallel on the GPU
+  evals=/tmp/evals; mkdir -p "$evals"; epids=()
+  # the checkout's current evaluation code (a resumed piece trains with the code the runs started with)
+  rm -rf /tmp/proj-eval && (cd "$repo" && python3 -m pip install -q --no-deps --no-build-isolation --no-index --target /tmp/proj-eval . >/dev/null 2>&1)
+  export PYTHONPATH=/tmp/proj-eval:/tmp/gpu-site
+  for p in "${presets[@]}"; do
+    [ -f "$out/$p.pt" ] || continue  # the policy at the common iteration (above)
+    "$python" -m crossloco.cli.main eval "$out/$p.pt" --motions "$motions" --device "$device" --out "$evals/$p" > "$evals/$p.log" 2>&1 &
+    epids+=($!)
+  done
+  for pid in "${epids[@]}"; do wait "$pid" || status=1; done
+  (cd "$evals" && tar czf "$out/evals.tgz" .)
+  for p in "${presets[@]}"; do echo "--- eval $p"; tail -2 "$evals/$p.log"; done
+fi
+if [ ${#presets[@]} -gt 6 ]; then  # at most 8 files come back from a call
+  (cd "$out" && ls ./*.pt | split -l 3 - /tmp/policies- && for f in /tmp/policies-a?; do tar czf "${f#/tmp/}.tgz" $(cat "$f") && rm -f $(cat "$f") "$f"; done)
+fi
 for p in "${presets[@]}"; do echo "--- $p"; tail -3 "$runs/$p/train.log"; done
 exit $status

@@ -38,19 +38,25 @@ def test_damaged_and_foreign_files(tmp_path):
         load(tmp_path)
 
 
-def test_shipped_checkpoint_walks_the_synthetic_clips_upright(tmp_path):
-    """The committed policy (trained on the H100 on the synthetic clips) keeps every robot up on the CPU."""
-    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None)
-    obs, failures, r_cpd, r_root = runner.observations(), 0, [], []
-    for _ in range(100):  # 2 s
+def test_shipped_policy_walks_runs_and_turns_and_falls_only_where_readme_says(tmp_path):
+    """The committed policy (trained on the GPU on the synthetic clips), mean action, every clip from its start for
+    4 s on the CPU: on walk, run and the turns the base covers s̄_root's distance (within 15%: stepping in place would
+    cover none) without a fall; the in-place clips stay up; it falls on walk_back and side_step, as README says."""
+    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None, env__episode_length_s=4.0)
+    runner.start_episodes(torch.arange(8))
+    obs, alive, fell = runner.observations(), torch.ones(8, dtype=torch.bool), torch.zeros(8, dtype=torch.bool)
+    distance = torch.zeros(8, 2)  # base, s̄_root [m]
+    for _ in range(200):
         with torch.no_grad():
             obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
-        failures += int((dones & ~info["time_outs"]).sum())
-        r_cpd.append(rewards["r_cpd"].mean())
-        r_root.append(rewards["r_root"].mean())
-    assert failures == 0
-    assert torch.stack(r_cpd).mean() > 0.8  # measured 0.98 over 5 s
-    assert torch.stack(r_root).mean() > 0.3  # measured 0.46
+        distance += ((alive & ~dones).float()[:, None] * torch.stack(runner.env.planar_speeds(), 1)) * runner.cfg.env.policy_dt
+        fell |= alive & dones & ~info["time_outs"]
+        alive &= ~dones
+    by_clip = dict(zip(runner.motion.names, zip(fell.tolist(), (distance[:, 0] / distance[:, 1]).tolist(), distance[:, 1].tolist())))
+    for clip in ("walk", "run", "turn_left", "turn_right"):
+        fallen, ratio, ref = by_clip[clip]
+        assert not fallen and ref > 1.0 and 0.85 < ratio < 1.15, (clip, by_clip[clip])
+    assert {c for c, (f, _, _) in by_clip.items() if f} == {"walk_back", "side_step"}, by_clip
 
 
 def test_from_policy_judges_whole_episodes(tmp_path):
