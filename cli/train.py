@@ -49,18 +49,19 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "clip's name, so the same clips are held out in every run. Default 0.2 (at least one clip of two or more).")
 @click.option("--holdout", "holdout", multiple=True, metavar="CLIP",
               help="Hold out this clip (its name: the file name without extension); repeat for several. Replaces the hash rule.")
-@click.option("--num-envs", type=int, default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
-@click.option("--iterations", type=int, default=None,
+@click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Total PPO iterations (24 steps per env each). Default: 20 on the CPU, 1500 on CUDA.")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
-@click.option("--save-interval", type=int, default=None, help="Checkpoint every K iterations (and at the end).")
-@click.option("--gpus", type=int, default=1, show_default=True,
+@click.option("--save-interval", type=click.IntRange(min=1), default=None,
+              help="Checkpoint every K iterations (and at the end). Default: 10 on the CPU, 50 on CUDA.")
+@click.option("--gpus", type=click.IntRange(min=1), default=1, show_default=True,
               help="Data-parallel processes, one per GPU (cuda:0 .. cuda:N-1; NCCL), each with num-envs / N envs. "
                    "With --device cpu: N CPU processes over gloo (for testing).")
-@click.option("--max-minutes", type=float, default=None,
+@click.option("--max-minutes", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Stop (with a checkpoint) after the first iteration that ends past this wall time.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
@@ -81,10 +82,16 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.BadParameter("--resume needs the run folder", param_hint="--out")
         out = Path("runs") / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     if resume:
+        from crossloco.checkpoint import load_latest
+
         try:
-            state = R.load_checkpoint(out)
+            ckpt, state, problems = load_latest(out)
         except (FileNotFoundError, R.CheckpointError) as exc:
             raise click.ClickException(str(exc)) from None
+        for problem in problems:  # a damaged last.pt: say so, and continue from the newest intact checkpoint
+            click.echo(f"skipped a damaged checkpoint: {problem}")
+        if problems:
+            click.echo(f"resuming from {ckpt}")
         cfg = R.config_from_checkpoint(state)
         if iterations is not None:
             cfg.num_iterations = iterations
@@ -99,9 +106,9 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     else:
         try:
             overrides = {"seed": seed, "env__device": device,
-                         "env__num_envs": num_envs or defaults["num_envs"],
-                         "num_iterations": iterations or defaults["iterations"],
-                         "save_interval": save_interval or defaults["save_interval"],
+                         "env__num_envs": defaults["num_envs"] if num_envs is None else num_envs,
+                         "num_iterations": defaults["iterations"] if iterations is None else iterations,
+                         "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
                          "motion__motions": motions, "motion__skeleton_map": skeleton_map,
                          **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
                          **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
@@ -122,7 +129,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     click.echo(f"motions: {runner.motion.num_clips} clips for training, {runner.motion.total_seconds / 60:.1f} min "
                f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
-        runner.resume()
+        runner.resume(state)
         click.echo(f"resumed at iteration {runner.iteration}")
     try:
         runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None)

@@ -14,7 +14,7 @@ import torch
 
 from .io import atomic_output
 
-__all__ = ["load", "slim", "save_policy", "load_policy", "CheckpointError"]
+__all__ = ["load", "load_latest", "slim", "save_policy", "load_policy", "CheckpointError"]
 
 TRAINING_FORMAT = "crossloco-checkpoint-1"
 POLICY_FORMAT = "crossloco-policy-1"
@@ -38,6 +38,30 @@ def load(path: str | Path) -> dict:
     if not isinstance(state, dict) or state.get("format") not in (TRAINING_FORMAT, POLICY_FORMAT):
         raise CheckpointError(f"{path}: not a crossloco checkpoint")
     return state
+
+
+def load_latest(run_dir: str | Path) -> tuple[Path, dict, list[str]]:
+    """The newest intact training checkpoint of a run folder: ``checkpoints/last.pt``, else the ``ckpt_*.pt`` files,
+    newest first (a run killed while its disk filled, or a file damaged later, must not lose the run). Returns
+    ``(path, state, problems)``, one line in ``problems`` for each damaged file passed over; raises
+    ``FileNotFoundError`` if the run has no checkpoint and :class:`CheckpointError` if none is intact."""
+    folder = Path(run_dir) / "checkpoints"
+    candidates = [folder / "last.pt", *sorted(folder.glob("ckpt_*.pt"), reverse=True)]
+    candidates = [c for c in candidates if c.is_file()]
+    if not candidates:
+        raise FileNotFoundError(f"{folder}: no checkpoint to resume from")
+    problems = []
+    for path in candidates:
+        try:
+            state = load(path)
+        except CheckpointError as exc:
+            problems.append(str(exc))
+            continue
+        if state["format"] != TRAINING_FORMAT:
+            problems.append(f"{path}: a policy file, not a training checkpoint")
+            continue
+        return path, state, problems
+    raise CheckpointError(f"{folder}: no intact checkpoint ({'; '.join(problems)})")
 
 
 def slim(state: dict, note: str = "") -> dict:

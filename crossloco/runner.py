@@ -34,7 +34,7 @@ from crossloco.kernels import imitation as imit_k
 from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
-from .checkpoint import CheckpointError, load as load_checkpoint
+from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
 from .config import LOCOMOTION_SPEED, PRESETS, VALUE_BEFORE_FIELD, TrainConfig, make_config, override
 from .env import AliengoEnv
 from .interop import launch_on_torch_stream
@@ -47,13 +47,16 @@ from .ppo import PPO
 __all__ = ["PRESETS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint", "config_from_checkpoint"]
 
 METRICS = (
-    "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim",
+    "iteration", "env_steps", "wall_s", "steps_per_s", "reward", "r_cpd", "r_root", "r_tor", "r_lim", "r_imit",
     "acr", "rtr", "locomotion_distance", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
     "grad_norm_actor", "grad_norm_critic",
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
     "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
+
+
+REWARD_TERMS = ("r_cpd", "r_root", "r_tor", "r_lim", "r_imit")  # unweighted; r = w . terms (r_imit: preset deepmimic)
 
 
 class TrainingError(RuntimeError):
@@ -278,17 +281,18 @@ class Runner:
         cfg, env = self.cfg, self.env
         n, T = env.num_envs, cfg.ppo.num_steps_per_env
         t_start = time.time()
-        sums = torch.zeros(5, device=self.device)  # total, r_cpd, r_root, r_tor, r_lim summed over steps
+        sums = torch.zeros(6, device=self.device)  # total and the unweighted terms (REWARD_TERMS) summed over steps
         # finished episodes, their steps, falls among them; base and s̄_root distance over the locomotion steps
         ep = torch.zeros(5, device=self.device)
         counts_before = env.counts()
+        zero = torch.zeros(n, device=self.device)  # r_imit of the presets without the imitation reward
         with torch.no_grad():
             for t in range(T):
                 self._step = t
                 actions = self.ppo.act(obs, obs)
                 obs, rewards, dones, info = self.step(actions)
                 self.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
-                sums += torch.stack([rewards[k] for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]).sum(1)
+                sums += torch.stack([rewards["total"], *(rewards.get(k, zero) for k in REWARD_TERMS)]).sum(1)
                 self.ep_len += 1
                 d = dones.float()
                 fell = (info["falls"] & ~info["time_outs"]).float()  # a time-out in the same step is not a fall
@@ -319,7 +323,7 @@ class Runner:
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
-            "reward": s[0], "r_cpd": s[1], "r_root": s[2], "r_tor": s[3], "r_lim": s[4],
+            "reward": s[0], **dict(zip(REWARD_TERMS, s[1:])),
             "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
@@ -344,7 +348,7 @@ class Runner:
         except ImportError:  # pragma: no cover - a declared dependency
             self.log("tensorboardX not installed: no TensorBoard events")
             return None
-        return SummaryWriter(str(self.out / "tensorboard"), purge_step=self.iteration + 1 if self.iteration else None)
+        return SummaryWriter(str(self.out / "tensorboard"))  # a resume cut the old files back (_truncate_tensorboard)
 
     def _write_metrics(self, row: dict, writer) -> None:
         path = self.out / "metrics.csv"
@@ -361,12 +365,19 @@ class Runner:
                     writer.add_scalar(f"train/{k}", v, self.iteration)
 
     def _progress_line(self, row: dict, total: int, eta: float) -> str:
+        """One line per iteration. The reward is shown as its weighted terms, which add up to it (per step, before
+        ``ppo.reward_scale``); the episode figures read "-" until an episode has ended."""
         eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if math.isfinite(eta) else "?"
+        rc = self.cfg.env.reward
+        weights = {"r_cpd": rc.w_cpd, "r_root": rc.w_root, "r_tor": rc.w_tor, "r_lim": rc.w_lim, "r_imit": rc.w_imitation}
+        terms = " ".join(f"{k[2:]} {weights[k] * row[k]:+.3f}" for k in REWARD_TERMS if weights[k] != 0.0)
+        ended = row["episodes"] > 0
+        episodes = f"ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}" if ended else "ep - up -"
+        loco = f"{row['locomotion_distance']:.0%}" if math.isfinite(row["locomotion_distance"]) else "-"
         return (
             f"it {row['iteration']:>5d}/{total}  {row['steps_per_s']:>9,.0f} steps/s  "
-            f"r {row['reward']:+.3f} (cpd {row['r_cpd']:.3f} root {row['r_root']:.3f} tor {row['r_tor']:+.1f} "
-            f"lim {row['r_lim']:+.3f})  ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}  "
-            f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f} loco {row['locomotion_distance']:.0%}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
+            f"r {row['reward']:+.3f} = {terms}  {episodes}  "
+            f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f} loco {loco}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
             f"kl {row['approx_kl']:.4f} lr {row['learning_rate']:.1e}  ETA {eta_s}"
         )
 
@@ -426,15 +437,50 @@ class Runner:
         if "cuda" in rng and self.device.type == "cuda":
             torch.cuda.set_rng_state(rng["cuda"], self.device)
 
-    def resume(self) -> bool:
-        """Continue from ``checkpoints/last.pt`` if it exists (metrics.csv is cut back to it)."""
-        last = self.ckpt_dir / "last.pt"
-        if not last.exists():
-            return False
-        self.load_state_dict(load_checkpoint(last))  # on the CPU: RNG states must be CPU tensors
+    def resume(self, state: dict | None = None) -> bool:
+        """Continue from ``state`` or else the run's newest intact checkpoint (``checkpoints/last.pt``, or the newest
+        ``ckpt_*.pt`` if that is damaged: :func:`crossloco.checkpoint.load_latest`); False if the run has none.
+        metrics.csv and the TensorBoard events are cut back to its iteration, so replayed steps appear once."""
+        if state is None:
+            try:
+                path, state, problems = load_latest(self.out)  # on the CPU: RNG states must be CPU tensors
+            except FileNotFoundError:
+                return False
+            for problem in problems:
+                self.log(f"skipped a damaged checkpoint: {problem}")
+            if problems:
+                self.log(f"resuming from {path}")
+        self.load_state_dict(state)
         if self.rank == 0:
             self._truncate_metrics(self.iteration)
+            self._truncate_tensorboard(self.iteration)
         return True
+
+    def _truncate_tensorboard(self, iteration: int) -> None:
+        """Drop TensorBoard scalars after ``iteration`` from the run's event files (each rewritten atomically; the
+        kept records are copied byte for byte), so a resumed run's replayed iterations are logged once."""
+        folder = self.out / "tensorboard"
+        if not folder.is_dir():
+            return
+        try:
+            from tensorboardX.proto.event_pb2 import Event
+        except ImportError:  # pragma: no cover - a declared dependency
+            return
+        for path in sorted(folder.glob("events.out.tfevents.*")):
+            data, kept, pos, dropped = path.read_bytes(), [], 0, 0
+            while pos + 12 <= len(data):  # TFRecord: u64 length, u32 crc, payload, u32 crc
+                length = int.from_bytes(data[pos : pos + 8], "little")
+                end = pos + 12 + length + 4
+                if end > len(data):
+                    break  # a record cut off by a kill: dropped with what follows
+                if Event.FromString(data[pos + 12 : pos + 12 + length]).step <= iteration:
+                    kept.append(data[pos:end])
+                else:
+                    dropped += 1
+                pos = end
+            if dropped or pos != len(data):
+                with atomic_output(path) as tmp:
+                    Path(tmp).write_bytes(b"".join(kept))
 
     def _truncate_metrics(self, iteration: int) -> None:
         """Drop metrics rows after ``iteration`` (written after the last checkpoint of a killed run)."""

@@ -141,3 +141,69 @@ def test_locomotion_distance_metric_equals_a_hand_rolled_rollout(tmp_path):
             target += v_ref[keep].sum()
     assert target > 0 and logged == pytest.approx(base / target, rel=1e-5)
     assert row["locomotion_distance"] == logged or math.isclose(row["locomotion_distance"], logged, rel_tol=1e-6)
+
+
+def _tensorboard_steps(run):
+    """Every (tag, step) of the run's TensorBoard event files, read with tensorboardX's own protobuf."""
+    from tensorboardX.proto.event_pb2 import Event
+
+    seen = []
+    for path in sorted((run / "tensorboard").glob("events.out.tfevents.*")):
+        data, pos = path.read_bytes(), 0
+        while pos + 12 <= len(data):
+            n = int.from_bytes(data[pos : pos + 8], "little")
+            event = Event.FromString(data[pos + 12 : pos + 12 + n])
+            seen += [(v.tag, event.step) for v in event.summary.value]
+            pos += 16 + n
+    return seen
+
+
+def test_resume_from_a_damaged_last_checkpoint_and_tensorboard_once(tmp_path):
+    """A damaged last.pt is named and passed over for the newest intact ckpt_*.pt; the iterations replayed after it
+    appear once in metrics.csv and in TensorBoard."""
+    out = tmp_path / "run"
+    args = ["train", "--num-envs", "4", "--out", str(out), "--set", "network.actor_hidden=[32,32]",
+            "--set", "network.critic_hidden=[32,32]", "--set", "network.mapper_hidden=[32,32]"]
+    r = CliRunner().invoke(cli, [*args, "--iterations", "3", "--save-interval", "2"])
+    assert r.exit_code == 0, r.output
+    for name in ("last.pt", "ckpt_000003.pt"):  # iteration 3 lost; ckpt_000002 intact
+        (out / "checkpoints" / name).write_bytes(b"PK\x03\x04 damaged")
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(out), "--iterations", "4"])
+    assert r.exit_code == 0, r.output
+    assert "skipped a damaged checkpoint: " in r.output and "last.pt" in r.output
+    assert "ckpt_000002.pt" in r.output and "resumed at iteration 2" in r.output
+    with open(out / "metrics.csv") as f:
+        assert [int(row["iteration"]) for row in csv.DictReader(f)] == [1, 2, 3, 4]
+    steps = [s for tag, s in _tensorboard_steps(out) if tag == "train/reward"]
+    assert sorted(steps) == [1, 2, 3, 4]
+    # nothing intact at all: a one-line error naming the folder
+    for f in (out / "checkpoints").glob("*.pt"):
+        f.write_bytes(b"junk")
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(out), "--iterations", "5"])
+    assert r.exit_code != 0 and "no intact checkpoint" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("flag", ["--num-envs", "--iterations", "--save-interval", "--gpus"])
+def test_cli_train_refuses_zero(flag, tmp_path):
+    r = CliRunner().invoke(cli, ["train", flag, "0", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and flag in r.output and not (tmp_path / "x").exists()
+
+
+def test_progress_line_terms_add_up_to_the_reward():
+    """The console shows the weighted reward terms, which add up to the printed total, and '-' before any episode ended."""
+    import re
+
+    runner = Runner.__new__(Runner)  # the line needs only the config
+    runner.cfg = make_config("deepmimic")
+    row = {"iteration": 1, "steps_per_s": 10.0, "reward": 0.0, "r_cpd": 0.4, "r_root": 0.6, "r_tor": -30.0, "r_lim": -0.01,
+           "r_imit": 0.5, "episodes": 0, "episode_length_s": float("nan"), "upright_rate": float("nan"), "acr": 0.4,
+           "rtr": 0.6, "locomotion_distance": float("nan"), "loss_r2h": 0.1, "loss_cycle": 0.2, "approx_kl": 0.01,
+           "learning_rate": 1e-3}
+    rc = runner.cfg.env.reward
+    row["reward"] = rc.w_cpd * 0.4 + rc.w_root * 0.6 + rc.w_tor * -30.0 + rc.w_lim * -0.01 + rc.w_imitation * 0.5
+    line = runner._progress_line(row, 10, 5.0)
+    total, terms = line.split("r ", 1)[1].split(" = ", 1)
+    shown = [float(v) for v in re.findall(r"[a-z]+ ([+-]\d+\.\d+)", terms.split("  ")[0])]
+    assert "imit +0.500" in line and "cpd" not in terms.split("  ")[0]  # deepmimic weighs r_cpd and r_root 0
+    assert abs(sum(shown) - float(total)) < 2e-3
+    assert "nan" not in line and "ep - up -" in line and "loco -" in line
