@@ -1,8 +1,8 @@
-"""``crossloco eval``: ACR, DIV, RTR and the health of a trained policy's motion; ``--compare`` for tables."""
+"""``crossloco eval``: ACR, DIV, RTR and the health of a trained policy's motion, on its training and held-out clips;
+``--compare`` for tables over methods and seeds."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -19,19 +19,25 @@ from .options import stochastic_option
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
-                   "(each method's own report in a sub-folder named after it).")
+                   "(each source's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
 @click.option("--compare", is_flag=True,
-              help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.png).")
-@click.option("--name", "names", multiple=True, help="Method name per source for the table (default: the run's preset / folder).")
+              help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.json, "
+                   "compare.png), with the correct-rate stand-in when there are two methods or more.")
+@click.option("--name", "names", multiple=True,
+              help="Method name per source for the table (default: the run's preset / folder). Sources with the same "
+                   "name are seeds of one method: the table gives their mean and 95% intervals.")
 @stochastic_option
 def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
-    mappers), DIV (diversity of the robot motions), RTR (average root-tracking reward), upright rate,
-    completion, mean torque and joint-limit violations per second. Definitions: crossloco/evaluate.py.
+    mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
+    counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
+    completion, mean torque and joint-limit violations per second; over all clips and per split (the clips the
+    policy trained on, and the held-out ones). Definitions: crossloco/evaluate.py.
 
     SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_synthetic.pt ships with
-    the project); with --compare they may also be folders written by an earlier `crossloco eval`.
+    the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
+    sources under one --name are the seeds of one method.
     """
     from crossloco import evaluate as E
     from crossloco.checkpoint import CheckpointError
@@ -40,37 +46,44 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
         raise click.UsageError("several sources need --compare")
     if names and len(names) != len(sources):
         raise click.BadParameter(f"{len(names)} names for {len(sources)} sources", param_hint="--name")
-    summaries, evaluations = [], []
+    evaluations, folders = [], set()
     for k, src in enumerate(sources):
         path = Path(src)
         if compare and (path / "metrics.json").is_file():
             ev = E.load_evaluation(path)
-            summary = json.loads((path / "metrics.json").read_text())["summary"]
         else:
             try:
-                # with --compare every method's own report goes into the table's folder, one sub-folder each
-                own = Path(out or "compare") / _slug(names[k] if names else path.stem) if compare else out
-                ev, summary = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
-                                            stochastic)
+                # with --compare every source's own report goes into the table's folder, one sub-folder each
+                own = Path(out or "compare") / _unique(_slug(names[k] if names else path.stem), folders) if compare else out
+                ev, _ = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
+                                      stochastic)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
             ev.method = names[k]
         evaluations.append(ev)
-        if names:
-            summary["method"] = names[k]
-        summaries.append(summary)
-        click.echo(f"{summary['method']}: ACR {summary['ACR']:.3f}  DIV {summary['DIV']:.2f} ± {summary['DIV_std']:.2f}  "
-                   f"RTR {summary['RTR']:.3f}  upright {summary['upright']:.0%}  completion {summary['completion']:.0%}"
-                   + (f"  locomotion distance {loco:.0%}" if (loco := summary.get("speed_ratio_locomotion")) is not None else ""))
+        click.echo(E.summary_line(ev.summary()))
     if compare:
+        rates, one = None, len({ev.method for ev in evaluations}) < 2
+        if one:
+            click.echo("correct rate: undefined with one method (its judge is trained on the other methods' rollouts)")
         if all(ev.poses for ev in evaluations):
-            click.echo("training the evaluator R2H mapper for the correct rate ...")
-            for summary, rate in zip(summaries, E.correct_rate(evaluations)):
-                summary["correct_rate"] = rate
-        md, png = E.compare_table(summaries, out or Path("compare"))
+            if not one:
+                click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
+            rates = E.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
+        md, png = E.compare_table(evaluations, out or Path("compare"), rates)
         click.echo(md.read_text())
-        click.echo(f"wrote {md} and {png}")
+        click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
+
+
+def _unique(name: str, taken: set) -> str:
+    """``name``, or ``name-2``, ``name-3``, ... if taken (the seeds of one method each get their own folder)."""
+    k, out = 1, name
+    while out in taken:
+        k += 1
+        out = f"{name}-{k}"
+    taken.add(out)
+    return out
 
 
 def _slug(name: str) -> str:
@@ -88,7 +101,8 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
-    click.echo(f"evaluating {path}: {clips} clips x {episodes} episode(s) on {device}"
+    held = sum(s == "held-out" for s in getattr(runner.motion, "splits", None) or ())
+    click.echo(f"evaluating {path}: {clips} clips ({held} held out of training) x {episodes} episode(s) on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
     if stochastic and not name:
         name = f"{runner.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart

@@ -1,0 +1,94 @@
+"""``crossloco eval --compare`` over seeds, without a simulation: eval folders written by write_report from
+constructed evaluations, grouped into methods by repeated --name; the table's means and intervals against NumPy
+(t_{0.975,2} = 4.303 from the printed table), the chart's error bars, one method's undefined correct rate."""
+
+import json
+import math
+
+import matplotlib.axes
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from crossloco.cli.eval import _unique
+from crossloco.cli.main import cli
+from crossloco.evaluate import EpisodeResult, Evaluation, bootstrap_interval, write_report
+
+
+def _seed(method, seed):
+    """A fake evaluation: 6 training and 2 held-out clips, some falls, numbers drawn from the seed."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for k in range(8):
+        planned = 100
+        steps = int(rng.integers(30, 101)) if k % 3 == 0 else planned
+        eps.append(EpisodeResult(f"clip{k}", 0.0, steps, planned, float(rng.uniform(0.5, 1)), float(rng.uniform(0.5, 1)),
+                                 steps == planned, 20.0, 0.0, split="held-out" if k >= 6 else "train"))
+    div = {s: {"DIV": float(rng.uniform(0.5, 1.5)), "DIV_std": 0.01, "div_subset": 50} for s in ("train", "held-out")}
+    return Evaluation("fake", method, eps, float(rng.uniform(0.5, 1.5)), 0.02, 100, 10, div_by_split=div)
+
+
+def _planned_acr(eps):
+    return sum(e.acr_played * e.steps for e in eps) / sum(e.planned_steps for e in eps)
+
+
+def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, monkeypatch):
+    seeds = [_seed("crossloco", s) for s in (1, 2, 3)]
+    other = _seed("task-only", 9)
+    folders = []
+    for k, ev in enumerate([*seeds, other]):
+        folders.append(str(tmp_path / f"run{k}"))
+        write_report(ev, folders[-1])
+    bars = []
+    bar = matplotlib.axes.Axes.bar
+
+    def spy(self, x, height, *args, **kw):
+        bars.append((kw.get("label"), list(height), kw.get("yerr")))
+        return bar(self, x, height, *args, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "bar", spy)
+    names = ["--name", "CrossLoco"] * 3 + ["--name", "Task-only"]
+    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
+    body = [line for line in table[2:] if line.startswith("| ")]
+    assert [line.split(" | ")[:3] for line in body[:4]] == [["| CrossLoco", "train", "3"], ["| CrossLoco", "held-out", "3"],
+                                                            ["| Task-only", "train", "1"], ["| Task-only", "held-out", "1"]]
+    rows = json.loads((tmp_path / "cmp" / "compare.json").read_text())["methods"]
+    assert [(row["method"], row["seeds"]) for row in rows] == [("CrossLoco", 3), ("Task-only", 1)]
+    for split in ("train", "held-out"):
+        per_seed = np.array([_planned_acr([e for e in ev.episodes if e.split == split]) for ev in seeds])
+        cell = rows[0]["splits"][split]["ACR"]
+        half = 4.303 * per_seed.std(ddof=1) / math.sqrt(3)
+        assert cell["mean"] == pytest.approx(per_seed.mean())
+        lo, hi = cell["ci95"]
+        assert (lo + hi) / 2 == pytest.approx(per_seed.mean()) and (hi - lo) / 2 == pytest.approx(half, rel=2e-4)
+        boot = bootstrap_interval([[e for e in ev.episodes if e.split == split] for ev in seeds])
+        assert cell["bootstrap95"] == pytest.approx(list(boot))
+        div = np.array([ev.div_by_split[split]["DIV"] for ev in seeds])
+        assert rows[0]["splits"][split]["DIV"]["mean"] == pytest.approx(div.mean())
+        lo, hi = rows[0]["splits"][split]["DIV"]["ci95"]
+        assert (hi - lo) / 2 == pytest.approx(4.303 * div.std(ddof=1) / math.sqrt(3), rel=2e-4)
+        assert rows[1]["splits"][split]["ACR"]["ci95"] is None  # one seed: no interval over seeds
+    assert rows[0]["splits"]["all"]["ACR"]["mean"] == pytest.approx(np.mean([_planned_acr(ev.episodes) for ev in seeds]))
+    # the table's cell: mean ± t half width [bootstrap]
+    c = rows[0]["splits"]["train"]["ACR"]
+    assert f"| {c['mean']:.3f} ± {c['ci95'][1] - c['mean']:.3f} [{c['bootstrap95'][0]:.3f}, {c['bootstrap95'][1]:.3f}] |" in body[0]
+    # the chart (panels ACR, DIV, RTR; in each one bar per method and split): the error bar is the t interval
+    # (several seeds) or the bootstrap interval (one seed)
+    label, heights, ((lo0, lo1), (hi0, hi1)) = bars[0]
+    assert label == "train" and heights[0] == pytest.approx(c["mean"]) and len(bars) == 6
+    assert (lo0, hi0) == pytest.approx((c["mean"] - c["ci95"][0], c["ci95"][1] - c["mean"]))
+    single = rows[1]["splits"]["train"]["ACR"]
+    assert (lo1, hi1) == pytest.approx((single["mean"] - single["bootstrap95"][0], single["bootstrap95"][1] - single["mean"]))
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+    # one method (three seeds): no other methods to train its correct-rate judge on
+    r = CliRunner().invoke(cli, ["eval", "--compare", *folders[:3], "--out", str(tmp_path / "one")])
+    assert r.exit_code == 0 and "undefined with one method" in r.output, r.output
+    assert json.loads((tmp_path / "one" / "compare.json").read_text())["methods"][0]["seeds"] == 3  # named by the runs
+
+
+def test_repeated_names_get_their_own_folders():
+    taken = set()
+    assert [_unique(n, taken) for n in ("CrossLoco", "CrossLoco", "Task-only", "CrossLoco")] == [
+        "CrossLoco", "CrossLoco-2", "Task-only", "CrossLoco-3"]
