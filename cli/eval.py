@@ -39,6 +39,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
     the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
     sources under one --name are the seeds of one method.
     """
+    from crossloco import compare as C
     from crossloco import evaluate as E
     from crossloco.checkpoint import CheckpointError
 
@@ -70,8 +71,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
         if all(ev.poses for ev in evaluations):
             if not one:
                 click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
-            rates = E.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
-        md, png = E.compare_table(evaluations, out or Path("compare"), rates)
+            rates = C.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
+        md, png = C.compare_table(evaluations, out or Path("compare"), rates)
         click.echo(md.read_text())
         click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
 

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-import crossloco.evaluate as E
-from crossloco.evaluate import EpisodeResult, Evaluation, correct_rate
+import crossloco.compare as C
+from crossloco.compare import correct_rate
+from crossloco.evaluate import EpisodeResult, Evaluation
 
 CLIPS, T = 16, 40
 
@@ -52,7 +53,7 @@ def test_the_judge_of_a_method_never_sees_that_methods_rollouts(humans, monkeypa
     evs = [_method(humans, "A", "noise", 1), _method(humans, "B", "noise", 2), _method(humans, "B", "noise", 3),
            _method(humans, "C", "noise", 4)]
     rows = {id(ev): {r.tobytes() for p, _ in ev.poses for r in p} for ev in evs}
-    fit, calls = E._fit_judge, []
+    fit, calls = C._fit_judge, []
 
     def spy(p_r, p_h, epochs, seed):
         judge = fit(p_r, p_h, epochs, seed)
@@ -69,7 +70,7 @@ def test_the_judge_of_a_method_never_sees_that_methods_rollouts(humans, monkeypa
 
         return Spy()
 
-    monkeypatch.setattr(E, "_fit_judge", spy)
+    monkeypatch.setattr(C, "_fit_judge", spy)
     correct_rate(evs, epochs=1)
     assert len(calls) == 3  # one judge per method
     for (seen, scored), method in zip(calls, ("A", "B", "C")):

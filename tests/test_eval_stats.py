@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from crossloco.evaluate import (EpisodeResult, Evaluation, bootstrap_interval, load_evaluation, seed_interval,
-                                t_quantile, write_report)
+from crossloco.evaluate import EpisodeResult, Evaluation, load_evaluation, write_report
+from crossloco.stats import bootstrap_interval, seed_interval, t_quantile
 
 
 def _episode(clip, steps, planned, acr, rtr, split="train", upright=None):
