@@ -43,6 +43,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--torch-threads", type=int, default=None,
                     help="torch intra-op threads on the CPU (default 1: Warp's CPU backend and NumPy run on one thread, "
                          "and spare threads stall on a shared machine)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--compile", dest="compile", action="store_true", default=None, help="also time torch.compile (default: on, off in smoke)")
     g.add_argument("--no-compile", dest="compile", action="store_false")
@@ -72,13 +73,17 @@ def main(argv=None) -> int:
     prefix = "smoke_" if smoke else ""
     todo = ["rewards", "observations", "step", "iteration"] if a.what in ("all", "smoke") else [a.what]
 
+    from crossloco.progress import progress
+
     from .iteration import bench_iteration
     from .kernels import bench_observations, bench_rewards
     from .step import bench_step
 
     t0 = time.perf_counter()
     bad = []
-    for name in todo:
+    bar = progress(todo, desc="benchmarks", unit="bench", quiet=a.quiet)
+    for name in bar:
+        bar.set_postfix_str(name)
         print(f"== {name} on {a.device}", flush=True)
         if name == "rewards":
             p = bench_rewards(a.device, sizes, repeats, min_time, use_compile, copy_bytes, a.out, name=prefix + name)

@@ -1,6 +1,7 @@
 """Time crossloco.bvh load + forward kinematics on one CPU core.
 
     python benchmarks/bench_bvh.py [FILE] [--repeat N]
+    python benchmarks/bench_bvh.py --smoke     # the shipped walk clip, once: checks that it runs (CI)
 
 Without FILE it uses the longest LaFAN1 clip in ../shared/data/lafan1 (obstacles1, 5391 frames).
 Target: < 1 s for load + FK of a >= 5000-frame clip.
@@ -21,6 +22,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SMOKE_CLIP = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"
 
 
 def _frames_header(path: Path) -> int:
@@ -36,7 +38,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("file", nargs="?", type=Path)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--smoke", action="store_true", help=f"{SMOKE_CLIP.name} once, unless FILE is given")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error("--repeat must be positive")
+    if args.smoke:
+        args.file, args.repeat = args.file or SMOKE_CLIP, 1
 
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -44,6 +52,7 @@ def main(argv=None) -> int:
         pass
 
     from crossloco.bvh import forward_kinematics, load_bvh
+    from crossloco.progress import progress
 
     path = args.file
     if path is None:
@@ -54,7 +63,7 @@ def main(argv=None) -> int:
         path = max(clips, key=_frames_header)
 
     load_t, fk_t = [], []
-    for _ in range(max(1, args.repeat)):
+    for _ in progress(range(args.repeat), desc="load + FK", unit="run", quiet=args.quiet):
         t0 = time.perf_counter()
         m = load_bvh(path)
         t1 = time.perf_counter()

@@ -1,13 +1,17 @@
 """Streaming control: latency of one control step, and what predicting the future costs in ACR.
 
     python benchmarks/bench_drive.py [--checkpoint data/checkpoints/crossloco_synthetic.pt] [--motions PATH] [--seconds 5]
+    python benchmarks/bench_drive.py --smoke     # a few steps, one clip for 0.2 s: checks that it runs (CI)
 
 1. Latency (one CPU thread): FeatureStream.features() (p_h and the constant-twist x_h from the two newest
-   frames) + the policy's mean action for one robot, median and 99th percentile over 2,000 steps. The
-   simulated robot's own step is not part of the controller and is not counted.
+   frames; with a policy that observes e_root also the stream's s̄_root) + the policy's mean action for one
+   robot, median and 99th percentile over 2,000 steps. The policy input is laid out as the checkpoint's
+   config says (crossloco.export_policy.observation_layout: [s_r | x_h] or [s_r | x_h | e_root]); s_r and
+   e_root come from the robot's own state, zeros here. The simulated robot's step is not counted.
 2. ACR / RTR on recorded clips with the true future x_h (the motion library) against x_h predicted from
-   the past only (a FeatureStream per env fed the clip's frames up to now), every clip from its start,
-   deterministic policy, until the clip ends, ``--seconds`` pass or the robot falls.
+   the past only (a FeatureStream per env fed the clip's frames up to now; the rest of the input as in
+   evaluation), every clip from its start, deterministic policy, until the clip ends, ``--seconds`` pass or
+   the robot falls.
 """
 
 from __future__ import annotations
@@ -36,22 +40,39 @@ def _stick(t):
     return out
 
 
-def measure_latency(policy, offsets, steps=2000):
-    from crossloco.drive import FeatureStream
+def input_layout(cfg, policy) -> dict:
+    """The policy input's layout from its config, checked against the actor's input size."""
+    from crossloco.export_policy import observation_layout
 
+    layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error)
+    if layout["size"] != policy.actor[0].in_features:
+        raise SystemExit(f"the policy takes {policy.actor[0].in_features} inputs, its config's layout {layout['size']}")
+    return layout
+
+
+def measure_latency(policy, cfg, steps=2000, warmup=100, quiet=False):
+    from crossloco.drive import FeatureStream
+    from crossloco.progress import progress
+
+    layout = input_layout(cfg, policy)
+    (s0, s1), (x0, x1) = layout["groups"]["s_r"], layout["groups"]["x_h"]
     torch.set_num_threads(1)
-    stream = FeatureStream(offsets)
-    s_r = torch.zeros(1, 47)
+    stream = FeatureStream(cfg.motion.future_offsets_s, robot_base_height=cfg.motion.robot_base_height)
+    obs = torch.zeros(1, layout["size"])  # s_r and e_root: the robot's state, not the stream's work
+    root_error = "e_root" in layout["groups"]
     t_feat, t_pol = [], []
-    for k in range(steps + 100):
+    for k in progress(range(steps + warmup), desc="latency", unit="step", quiet=quiet):
         stream.push(k / 50.0, _stick(k / 50.0))
         a = time.perf_counter()
         x_h, _ = stream.features()
+        if root_error:
+            stream.root_reference()
         b = time.perf_counter()
+        obs[0, x0:x1] = torch.from_numpy(x_h)
         with torch.no_grad():
-            policy.act_inference(torch.cat([s_r, torch.from_numpy(x_h)[None]], 1))
+            policy.act_inference(obs)
         c = time.perf_counter()
-        if k >= 100:
+        if k >= warmup:
             t_feat.append(b - a)
             t_pol.append(c - b)
     f, p = np.array(t_feat) * 1e3, np.array(t_pol) * 1e3
@@ -60,19 +81,24 @@ def measure_latency(policy, offsets, steps=2000):
             "total_p99_ms": float(np.percentile(tot, 99))}
 
 
-def acr_true_vs_predicted(checkpoint, motions, seconds):
+def acr_true_vs_predicted(checkpoint, motions, seconds, quiet=False):
     """``crossloco.evaluate.evaluate`` twice on the same clips: with the true future ``x_h``, then with ``x_h``
     predicted by a FeatureStream per env that is fed each env's clip frames up to now."""
     from crossloco.drive import FeatureStream
     from crossloco.evaluate import evaluate
     from crossloco.motion_library import default_motions, find_clips
+    from crossloco.progress import first_run_note, progress
     from crossloco.runner import Runner
 
     n = len(find_clips(motions or default_motions()))
     results = {}
-    for mode in ("true future", "predicted"):
-        runner = Runner.from_policy(checkpoint, num_envs=n, motions=motions, log=lambda s: None, env__episode_length_s=seconds)
+    modes = ("true future", "predicted")
+    for mode in progress(modes, desc="ACR true vs predicted", unit="run", quiet=quiet):
+        with first_run_note(quiet=quiet):
+            runner = Runner.from_policy(checkpoint, num_envs=n, motions=motions, log=lambda s: None,
+                                        env__episode_length_s=seconds)
         m = runner.motion
+        x0, x1 = input_layout(runner.cfg, runner.policy)["groups"]["x_h"]
         streams = [FeatureStream(m.cfg.future_offsets_s) for _ in range(n)]
 
         def predicted(r):
@@ -81,7 +107,9 @@ def acr_true_vs_predicted(checkpoint, motions, seconds):
                 f = int(m.frame_t[i])
                 s.push(f / m.cfg.rate_hz, m.clips[int(m.clip_t[i])].canonical[f])
                 x.append(torch.from_numpy(s.features()[0]))
-            return torch.cat([r.env.obs["s_r"], torch.stack(x)], 1)
+            obs = r.observations().clone()  # s_r (and e_root) as in evaluation; only x_h is predicted
+            obs[:, x0:x1] = torch.stack(x).to(obs)
+            return obs
 
         ev = evaluate(runner, observe=predicted if mode == "predicted" else None)
         results[mode] = {"names": [e.clip for e in ev.episodes], "acr": [e.acr for e in ev.episodes],
@@ -95,14 +123,21 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=str(REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"))
     ap.add_argument("--motions", default=None)
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--seconds", type=_positive(float), default=5.0, help="longest episode of the ACR part [s]")
+    ap.add_argument("--steps", type=_positive(int), default=2000, help="timed control steps of the latency part")
+    ap.add_argument("--smoke", action="store_true",
+                    help="20 latency steps, one clip (walk) for 0.2 s: checks that the script runs, not its numbers")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
+    if a.smoke:
+        a.steps, a.seconds = 20, 0.2
+        a.motions = a.motions or str(REPO / "data" / "synthetic" / "walk.bvh")
     cfg, policy, _ = load_policy(a.checkpoint)
-    lat = measure_latency(policy, cfg.motion.future_offsets_s)
+    lat = measure_latency(policy, cfg, a.steps, warmup=5 if a.smoke else 100, quiet=a.quiet)
     print(f"control step, one CPU thread: features {lat['features_ms']:.3f} ms + policy {lat['policy_ms']:.3f} ms "
           f"= {lat['total_ms']:.3f} ms median ({lat['total_p99_ms']:.3f} ms p99)")
     torch.set_num_threads(2)
-    res = acr_true_vs_predicted(a.checkpoint, a.motions, a.seconds)
+    res = acr_true_vs_predicted(a.checkpoint, a.motions, a.seconds, quiet=a.quiet)
     t, p = res["true future"], res["predicted"]
     print("\n| clip | steps | ACR true | ACR predicted | RTR true | RTR predicted |\n|---|---|---|---|---|---|")
     for k, name in enumerate(t["names"]):
@@ -110,6 +145,15 @@ def main(argv=None):
     w_t, w_p = np.array(t["steps"]), np.array(p["steps"])
     print(f"| **all** | {int(w_p.sum())} | {np.average(t['acr'], weights=w_t):.3f} | {np.average(p['acr'], weights=w_p):.3f} | "
           f"{np.average(t['rtr'], weights=w_t):.3f} | {np.average(p['rtr'], weights=w_p):.3f} |")
+
+
+def _positive(kind):
+    def parse(s):
+        v = kind(s)
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"{s}: must be positive")
+        return v
+    return parse
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 eager and (on CUDA) replayed as CUDA graphs or compiled.
 
     python -m benchmarks.bench_update --device cuda:0 --num-envs 16384 [--checkpoint RUN/checkpoints/last.pt] [--profile] [--compile]
+    python benchmarks/bench_update.py --smoke     # CPU, 2 envs, one repeat: checks that it runs (CI)
 
 One rollout fills the PPO storage and the mapper pairs; the storage, weights and Adam state are snapshot and
 restored in place before each timed update (in place, so a captured graph stays valid), so every mode updates
@@ -41,11 +42,19 @@ def main(argv=None):
     ap.add_argument("--profile", action="store_true", help="also profile one bf16 PPO and mapper update")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd mini-batch steps (CUDA)")
     ap.add_argument("--out", default="/tmp/bench_update", help="scratch run folder")
+    ap.add_argument("--smoke", action="store_true", help="--device cpu --num-envs 2 --repeats 1: checks that it runs")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
+    if a.smoke:
+        a.device, a.num_envs, a.repeats = "cpu", 2, 1
+    if a.num_envs < 1 or a.repeats < 1:
+        ap.error("--num-envs and --repeats must be positive")
+    from crossloco.progress import first_run_note, progress
     state = load_checkpoint(a.checkpoint) if a.checkpoint else None
     cfg = config_from_checkpoint(state) if state else make_config("crossloco")
     cfg = override(cfg, env__device=a.device, env__num_envs=a.num_envs, motion__motions=a.motions)
-    runner = Runner(cfg, a.out, log=lambda s: None)
+    with first_run_note(quiet=a.quiet):
+        runner = Runner(cfg, a.out, log=lambda s: None)
     if state:
         runner.ppo.load_state_dict(state["ppo"])
         runner.mapper_trainer.load_state_dict(state["mappers"])
@@ -80,7 +89,8 @@ def main(argv=None):
             modes += [("bf16+compile", "bf16", False, True), ("bf16+compile+graph", "bf16", True, True)]
     eager_steps = (ppo._step.fn, mt._step.fn)
     rows = []
-    for mode, amp, graph, compiled in modes:
+    bar = progress(modes, desc="modes", unit="mode", quiet=a.quiet)
+    for mode, amp, graph, compiled in bar:
         torch.backends.cuda.matmul.allow_tf32 = mode != "fp32"
         torch.backends.cudnn.allow_tf32 = mode != "fp32"
         ppo.cfg.amp = mt.cfg.amp = amp
@@ -97,10 +107,10 @@ def main(argv=None):
                     t_ppo.append(dt)
                     t_map.append(dt_m)
         except Exception as e:  # noqa: BLE001 - report the mode as failed, go on with the others
-            print(f"{mode}: failed ({type(e).__name__}: {e})")
+            bar.write(f"{mode}: failed ({type(e).__name__}: {e})")
             continue
         rows.append((mode, min(t_ppo), min(t_map), losses["value_loss"], losses["surrogate_loss"], mlosses["loss_r2h"]))
-        print(f"{mode}: PPO {rows[-1][1] * 1e3:.1f} ms, mapper {rows[-1][2] * 1e3:.1f} ms", flush=True)  # if a later mode hangs
+        bar.write(f"{mode}: PPO {rows[-1][1] * 1e3:.1f} ms, mapper {rows[-1][2] * 1e3:.1f} ms")  # if a later mode hangs
     for step, fn in zip((ppo._step, mt._step), eager_steps):
         step.enabled, step.fn = False, fn
     if a.profile:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from .options import non_negative_float, positive_float
+
 
 @click.group()
 def asset():
@@ -17,8 +19,8 @@ def asset():
               help="Unitree's aliengo.urdf (e.g. ../shared/assets/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("assets/aliengo.usda"), show_default=True,
               help="Output stage (.usda text or .usdc binary); written atomically.")
-@click.option("--stiffness", type=float, default=40.0, show_default=True, help="PD drive kp [N*m/rad] (CrossLoco's Aliengo gain).")
-@click.option("--damping", type=float, default=2.0, show_default=True, help="PD drive kd [N*m*s/rad].")
+@click.option("--stiffness", type=positive_float, default=40.0, show_default=True, help="PD drive kp [N*m/rad] (CrossLoco's Aliengo gain).")
+@click.option("--damping", type=non_negative_float, default=2.0, show_default=True, help="PD drive kd [N*m*s/rad].")
 def build(urdf_path: Path, out: Path, stiffness: float, damping: float):
     """Convert the Aliengo URDF into a USD articulation: 13 bodies (fixed links merged, masses and
     inertias combined), primitive colliders, 12 revolute joints (FR, FL, RR, RL x hip, thigh, calf)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from .options import non_negative_float, positive_float, quiet_option
+
 
 @click.group()
 def data():
@@ -112,11 +114,13 @@ def _inspect_one(f: Path, skeleton_map):
 @click.argument("clip", type=click.Path(path_type=Path))
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output .gif or .mp4 (mp4 needs ffmpeg). Default: <clip>.gif in the current folder.")
-@click.option("--seconds", type=float, default=6.0, show_default=True, help="How much of the clip to render.")
-@click.option("--start", type=float, default=0.0, show_default=True, help="Start time in the clip [s].")
-@click.option("--fps", "out_fps", type=float, default=25.0, show_default=True, help="Frames per second of the preview.")
+@click.option("--seconds", type=positive_float, default=6.0, show_default=True, help="How much of the clip to render [s].")
+@click.option("--start", type=non_negative_float, default=0.0, show_default=True, help="Start time in the clip [s].")
+@click.option("--fps", "out_fps", type=positive_float, default=25.0, show_default=True, help="Frames per second of the preview.")
 @_SKELETON_MAP
-def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps: float, skeleton_map: str | None):
+@quiet_option
+def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps: float, skeleton_map: str | None,
+            quiet: bool):
     """Render a clip's human skeleton (headless) so you can see what the robot will be asked to do.
     CLIP is a BVH file or a HumanML3D .npy."""
     from crossloco.motion_library import load_motion_file
@@ -135,7 +139,7 @@ def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps:
     feet_hands = [int(c.canonical_index[CANONICAL.index(k)]) for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
     skel = Skeleton(c.positions[frames], c.parents, label=f"{c.name} ({c.skeleton})", root=0, markers=feet_hands)
     try:
-        path = render([skel], out, c.rate_hz, title=f"{c.name}: human reference", out_fps=out_fps)
+        path = render([skel], out, c.rate_hz, title=f"{c.name}: human reference", out_fps=out_fps, quiet=quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         raise click.ClickException(f"{out}: {exc}") from None
     click.echo(f"wrote {path} ({(frames.stop - frames.start - 1) / c.rate_hz:.1f} s of {c.name})")

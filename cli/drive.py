@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click  # noqa: I001
 
-from .options import stochastic_option
+from .options import positive_float, stochastic_option
 
 SOURCES = """\b
   bvh:FILE.bvh           a recorded clip, replayed frame by frame (its skeleton detected or --skeleton-map)
@@ -109,9 +109,10 @@ arrives for --stale seconds the last command is held. Sources:
 {SOURCES}""")
 @click.argument("checkpoint", metavar="RUN_OR_CHECKPOINT")
 @click.option("--source", required=True, help="Where the human poses come from (see above).")
-@click.option("--seconds", type=float, default=None, help="Stop after this much stream time.")
+@click.option("--seconds", type=positive_float, default=None, help="Stop after this much stream time [s].")
 @click.option("--realtime", is_flag=True, help="Pace recorded sources to the wall clock (live sources always are).")
-@click.option("--stale", type=float, default=0.5, show_default=True, help="Hold the last command after this long without frames [s].")
+@click.option("--stale", type=positive_float, default=0.5, show_default=True,
+              help="Hold the last command after this long without frames [s].")
 @click.option("--out", default="-", show_default=True,
               help="Where the JSON lines go: - for stdout, a file, or udp:HOST:PORT (one datagram per step).")
 @click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
@@ -135,7 +136,10 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         raise click.ClickException(str(exc)) from None
     poll = None if frames is not None else _live_poll(source)
     # no time-out, and no reset on distance from s̄_root: a live robot keeps going (as in evaluation)
-    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
+    from crossloco.progress import first_run_note
+
+    with first_run_note():  # on a terminal only (stderr), never on --out's stream
+        env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
     stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=cfg.motion.robot_base_height)

@@ -7,16 +7,16 @@ from pathlib import Path
 
 import click
 
-from .options import stochastic_option
+from .options import device_option, positive_float, positive_int, quiet_option, stochastic_option
 
 
 @click.command(name="eval")
 @click.argument("sources", nargs=-1, required=True, metavar="RUN_OR_CHECKPOINT...")
 @click.option("--motions", default=None, metavar="PATH", help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips.")
-@click.option("--episodes", type=int, default=1, show_default=True,
+@click.option("--episodes", type=positive_int, default=1, show_default=True,
               help="Episodes per clip: the first from the clip's start, the others from starts spread over the clip.")
-@click.option("--seconds", type=float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
-@click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
+@click.option("--seconds", type=positive_float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
+@device_option()
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
                    "(each source's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
@@ -27,7 +27,8 @@ from .options import stochastic_option
               help="Method name per source for the table (default: the run's preset / folder). Sources with the same "
                    "name are seeds of one method: the table gives their mean and 95% intervals.")
 @stochastic_option
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic):
+@quiet_option
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
@@ -57,7 +58,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
                 # with --compare every source's own report goes into the table's folder, one sub-folder each
                 own = Path(out or "compare") / _unique(_slug(names[k] if names else path.stem), folders) if compare else out
                 ev, _ = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
-                                      stochastic)
+                                      stochastic, quiet)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
@@ -92,7 +93,7 @@ def _slug(name: str) -> str:
     return "-".join("".join(c if c.isalnum() or c in "-_." else " " for c in name).split()) or "method"
 
 
-def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False):
+def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False):
     from crossloco import evaluate as E
     from crossloco.checkpoint import load_policy
     from crossloco.motion_library import default_motions, find_clips
@@ -101,14 +102,21 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     load_policy(path)  # fail fast on a bad file, before building anything
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
-    runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
+    from crossloco.progress import first_run_note, progress
+
+    with first_run_note(quiet=quiet):
+        runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
     held = sum(s == "held-out" for s in getattr(runner.motion, "splits", None) or ())
     click.echo(f"evaluating {path}: {clips} clips ({held} held out of training) x {episodes} episode(s) on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
     if stochastic and not name:
         name = f"{runner.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
-    ev = E.evaluate(runner, episodes, method=name, progress=lambda t, T: click.echo(f"  step {t}/{T}", err=True),
-                    stochastic=stochastic)
+    with progress(None, desc="eval", unit="step", quiet=quiet) as bar:
+        def advance(t, T):
+            bar.total, bar.n = T, t
+            bar.refresh()
+
+        ev = E.evaluate(runner, episodes, method=name, progress=advance, stochastic=stochastic)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = E.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")

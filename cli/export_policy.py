@@ -13,9 +13,10 @@ import click
               help="Model format; default from the suffix of --out (.onnx -> onnx, .pt/.ts -> torchscript).")
 def policy(source, out, fmt):
     """Export the policy of RUN_OR_CHECKPOINT (a run folder, a training checkpoint or a policy file) for
-    deployment: obs float32 (batch, 235) = [s_r (47) | x_h (188)] (238 with e_root (3) for a policy trained with
-    env.observe_root_error), raw, in; the deterministic mean action (batch, 12) out. The observation normaliser
-    is part of the model, the batch size is free.
+    deployment: obs float32 (batch, 238) = [s_r (47) | x_h (188) | e_root (3)], raw, in (the default,
+    env.observe_root_error; (batch, 235) = [s_r | x_h] for preset crossloco-paper and policies trained before
+    e_root); the deterministic mean action (batch, 12) out. The observation normaliser is part of the model,
+    the batch size is free.
 
     \b
     OUT.json tells a controller the rest: the observation layout (names and index ranges), the joint

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import click
 
-from .options import stochastic_option
+from .options import device_option, positive_float, positive_int, quiet_option, stochastic_option
 
 _POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
 _MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
                         help="BVH or HumanML3D .npy file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
-_DEVICE = click.option("--device", default="cpu", show_default=True, help="Warp/torch device of the rollout.")
+_DEVICE = device_option(help="Warp/torch device of the rollout: cpu, cuda or cuda:N (checked before any work starts).")
 
 
 def _clip_names(motions: Path | None) -> list[str]:
@@ -65,23 +65,29 @@ def _runner(policy_path: Path, motions: Path | None, device: str):
         raise click.ClickException(f"{policy_path}: {exc}") from None
 
 
-def _seconds(ctx, param, value):
-    if value is not None and not value > 0:
-        raise click.BadParameter("must be positive")
-    return value
+def _built_runner(policy_path: Path, motions: Path | None, device: str, quiet: bool):
+    """:func:`_runner`, with a note on the terminal while a first run compiles the env's Warp kernels."""
+    from crossloco.progress import first_run_note
+
+    with first_run_note(quiet=quiet):
+        return _runner(policy_path, motions, device)
+
+
+def _rewards(rec) -> str:
+    mean = rec.rewards.mean(axis=0) if rec.num_frames else [float("nan")] * 5
+    return f"mean reward {mean[0]:.3f} (cpd {mean[1]:.3f} root {mean[2]:.3f})"
 
 
 def _describe(rec) -> str:
-    mean = rec.rewards.mean(axis=0) if rec.num_frames else [float("nan")] * 5
-    return (f"{rec.num_frames} frames ({rec.duration:.2f} s), ended by {rec.termination}; "
-            f"mean reward {mean[0]:.3f} (cpd {mean[1]:.3f} root {mean[2]:.3f})")
+    """A USD recording: one frame (time code) per policy step."""
+    return f"{rec.num_frames} frames ({rec.duration:.2f} s), ended by {rec.termination}; {_rewards(rec)}"
 
 
 @click.command()
 @_POLICY
 @click.option("--clip", default=None, help="Clip to play (its file name without .bvh). Required without --batch.")
 @_MOTIONS
-@click.option("--seconds", type=float, default=None, callback=_seconds,
+@click.option("--seconds", type=positive_float, default=None,
               help="Record at most this long [s]. Default: until the clip ends (or the robot falls).")
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Output .usda/.usdc/.usd file; with --batch, the folder for one file per clip.")
@@ -94,7 +100,8 @@ def _describe(rec) -> str:
               help="Reference the robot asset by its absolute path (default: relative to the output file).")
 @_DEVICE
 @stochastic_option
-def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device, stochastic):
+@quiet_option
+def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device, stochastic, quiet):
     """Roll a policy out on a clip and write an animated USD stage.
 
     \b
@@ -135,18 +142,22 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
         jobs = [(clip, out)]
         _check_writable(out.parent if str(out.parent) else Path("."), out)
 
+    from crossloco.progress import progress
+
     t0 = time.time()
-    runner = _runner(policy_path, motions, device)
+    runner = _built_runner(policy_path, motions, device, quiet)
     if batch:
         click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
+    clips_bar = progress(len(jobs), desc="clips", unit="clip", quiet=quiet or not batch)
     for k, (name, path) in enumerate(jobs, 1):
         t1 = time.time()
-        rec = record(runner, name, seconds, action_noise(stochastic, runner.device))
+        rec = record(runner, name, seconds, action_noise(stochastic, runner.device), quiet=quiet)
+        clips_bar.update()
         if rec.num_frames == 0:
             msg = f"{name}: the robot terminated ({rec.termination}) on the first step, nothing to export"
             if not batch:
                 raise click.ClickException(msg)
-            click.echo(f"[{k}/{len(jobs)}] {msg}")
+            clips_bar.write(f"[{k}/{len(jobs)}] {msg}")
             continue
         t2 = time.time()
         try:
@@ -155,8 +166,9 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
             raise click.ClickException(f"cannot write {path}: {exc}") from None
         t3 = time.time()
         prefix = f"[{k}/{len(jobs)}] " if batch else ""
-        click.echo(f"{prefix}wrote {path} (+ {path.with_suffix('.npz').name}): {name}, {_describe(rec)}; "
-                   f"rollout {t2 - t1:.1f} s, USD {t3 - t2:.2f} s")
+        clips_bar.write(f"{prefix}wrote {path} (+ {path.with_suffix('.npz').name}): {name}, {_describe(rec)}; "
+                        f"rollout {t2 - t1:.1f} s, USD {t3 - t2:.2f} s")
+    clips_bar.close()
     if batch:
         click.echo(f"done: {len(jobs)} clips in {time.time() - t0:.1f} s")
 
@@ -165,15 +177,17 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
 @_POLICY
 @click.option("--clip", required=True, help="Clip to play (its file name without .bvh).")
 @_MOTIONS
-@click.option("--seconds", type=float, default=6.0, show_default=True, callback=_seconds,
+@click.option("--seconds", type=positive_float, default=6.0, show_default=True,
               help="Render at most this long [s] (less if the clip ends or the robot falls).")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output .gif or .mp4 (mp4 needs ffmpeg).")
-@click.option("--fps", "out_fps", type=float, default=25.0, show_default=True,
-              help="Frames per second of the video (the rollout runs at 50 Hz).")
-@click.option("--panel-px", type=int, default=400, show_default=True, help="Width and height of each panel [px].")
+@click.option("--fps", "out_fps", type=positive_float, default=25.0, show_default=True,
+              help="Frames per second of the video (at most the rollout's 50 Hz).")
+@click.option("--panel-px", type=positive_int, default=400, show_default=True,
+              help="Width and height of each panel [px], at least 64.")
 @_DEVICE
 @stochastic_option
-def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, stochastic):
+@quiet_option
+def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, stochastic, quiet):
     """Render the human and the robot side by side (headless, GIF or MP4).
 
     Left: the human clip, anchored like the robot's reference (starts at the origin facing +x).
@@ -183,15 +197,13 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
     Example:
       crossloco export video data/checkpoints/crossloco_synthetic.pt --clip walk --seconds 4 --out walk.gif
     """
-    from crossloco.render import FORMATS, Skeleton, render
+    from crossloco.render import FORMATS, Skeleton, frame_indices, render
     from crossloco.networks import action_noise
     from crossloco.rollout import record, robot_skeleton
     from crossloco.usd_export import set_default_mode
 
     if out.suffix.lower() not in FORMATS:
         raise click.BadParameter(f"{out}: use one of {', '.join(FORMATS)}", param_hint="--out")
-    if not out_fps > 0:
-        raise click.BadParameter("must be positive", param_hint="--fps")
     if panel_px < 64:
         raise click.BadParameter("must be at least 64", param_hint="--panel-px")
     names = _clip_names(motions)
@@ -201,9 +213,9 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
     _check_writable(out.parent if str(out.parent) else Path("."), out)
 
     t0 = time.time()
-    runner = _runner(policy_path, motions, device)
+    runner = _built_runner(policy_path, motions, device, quiet)
     t1 = time.time()
-    rec = record(runner, clip, seconds, action_noise(stochastic, runner.device))
+    rec = record(runner, clip, seconds, action_noise(stochastic, runner.device), quiet=quiet)
     t2 = time.time()
     if rec.num_frames == 0:
         raise click.ClickException(f"{clip}: the robot terminated ({rec.termination}) on the first step, nothing to render")
@@ -216,11 +228,14 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
     title = f"{rec.clip}: human reference | Aliengo policy"
     try:
         render([human, robot], out, fps=rec.fps, layout="side_by_side", title=title, out_fps=out_fps,
-               size_px=(2 * panel_px, panel_px + 40))
+               size_px=(2 * panel_px, panel_px + 40), quiet=quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         raise click.ClickException(f"cannot write {out}: {exc}") from None
     t3 = time.time()
     set_default_mode(out)
     size = os.path.getsize(out)
-    click.echo(f"wrote {out} ({size / 1024:.0f} KiB): {clip}, {_describe(rec)}; "
+    # the video's own frames (render shows every fps/out_fps-th policy step), not the rollout's steps
+    frames, shown_fps = len(frame_indices(rec.num_frames, rec.fps, out_fps)), min(out_fps, rec.fps)
+    click.echo(f"wrote {out} ({size / 1024:.0f} KiB, {frames} frames at {shown_fps:g} fps, {frames / shown_fps:.2f} s): "
+               f"{clip}, {rec.num_frames} policy steps, ended by {rec.termination}; {_rewards(rec)}; "
                f"env {t1 - t0:.1f} s, rollout {t2 - t1:.1f} s, render {t3 - t2:.1f} s")

@@ -1,6 +1,8 @@
-"""Click options shared by several commands."""
+"""Click options and parameter types shared by several commands."""
 
 from __future__ import annotations
+
+import re
 
 import click
 
@@ -8,3 +10,65 @@ stochastic_option = click.option(
     "--stochastic", is_flag=True,
     help="Sample the actions from the policy's Gaussian as in training (seed 0) instead of taking its mean. "
          "A policy that leans on its exploration noise falls more often without it.")
+
+quiet_option = click.option(
+    "--quiet", "-q", is_flag=True,
+    help="No progress bars (they are drawn only on a terminal anyway).")
+
+
+class _Positive(click.ParamType):
+    """A number > 0 (``minimum=0``: >= 0): 0 and negative values are refused with one line, not replaced."""
+
+    def __init__(self, kind: type, minimum: float | None = None):
+        self.kind, self.minimum = kind, minimum
+        self.name = ("non-negative " if minimum is not None else "positive ") + ("integer" if kind is int else "number")
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, self.kind) and not isinstance(value, bool):
+            x = value
+        else:
+            try:
+                x = self.kind(str(value).strip())
+            except ValueError:
+                self.fail(f"{value!r} is not {'an integer' if self.kind is int else 'a number'}", param, ctx)
+        ok = x >= self.minimum if self.minimum is not None else x > 0
+        if not ok or x != x or x in (float("inf"), float("-inf")):  # NaN and inf make no sense as sizes or times
+            self.fail(f"{value} is not a {self.name}", param, ctx)
+        return x
+
+
+positive_int = _Positive(int)
+positive_float = _Positive(float)
+non_negative_int = _Positive(int, minimum=0)
+non_negative_float = _Positive(float, minimum=0.0)
+
+_DEVICE = re.compile(r"^(cpu|cuda)(?::(\d+))?$")
+
+
+def check_device(device: str, param_hint: str = "'--device'") -> str:
+    """``device`` if this machine has it, else ``click.BadParameter`` saying what is missing and what to pass.
+
+    Call it before any work: a CUDA device that is not there otherwise fails late, with torch's or Warp's
+    "invalid device identifier". Accepts ``cpu``, ``cuda`` and ``cuda:N``."""
+    m = _DEVICE.match(str(device).strip())
+    if m is None or (m.group(1) == "cpu" and m.group(2) is not None):
+        raise click.BadParameter(f"{device!r} is not a device; give cpu, cuda or cuda:N", param_hint=param_hint)
+    if m.group(1) == "cpu":
+        return "cpu"
+    import torch
+
+    if not torch.cuda.is_available():
+        raise click.BadParameter(f"{device}: no CUDA GPU found on this machine (no driver or no device); "
+                                 "use --device cpu", param_hint=param_hint)
+    count, index = torch.cuda.device_count(), int(m.group(2) or 0)
+    if index >= count:
+        have = "cuda:0" if count == 1 else f"cuda:0 .. cuda:{count - 1}"
+        raise click.BadParameter(f"{device}: this machine has {count} CUDA device{'s' if count > 1 else ''} ({have}); "
+                                 f"use one of those or --device cpu", param_hint=param_hint)
+    return str(device).strip()
+
+
+def device_option(default: str = "cpu", help: str = "cpu, cuda or cuda:N (checked before any work starts).", **kwargs):
+    """``--device`` checked by :func:`check_device` as soon as it is parsed."""
+    return click.option("--device", default=default, show_default=True, help=help,
+                        callback=lambda ctx, param, value: check_device(value), **kwargs)

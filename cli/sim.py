@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import click
 
+from crossloco.config import SolverConfig
+
+from .options import device_option, non_negative_int, positive_int, quiet_option
+
 
 def _int_list(ctx, param, value: str) -> list[int]:
     try:
@@ -20,23 +24,31 @@ def sim():
     """The simulated environment."""
 
 
+_SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the command runs with
+
+
 @sim.command()
 @click.option("--num-envs", default="16,64", show_default=True, callback=_int_list, help="Comma-separated env counts.")
-@click.option("--device", default="cpu", show_default=True, help="Warp device: cpu or cuda:0.")
-@click.option("--steps", default=100, show_default=True, help="Timed policy steps per measurement.")
-@click.option("--warmup", default=10, show_default=True, help="Untimed steps first (compilation, graph capture).")
-@click.option("--iterations", default=None, type=int, help="Solver iterations (default 10).")
-@click.option("--ls-iterations", default=None, type=int, help="Line-search iterations (default 10).")
-@click.option("--nconmax", default=None, type=int, help="Contact capacity per world.")
-@click.option("--njmax", default=None, type=int, help="Constraint-row capacity per world.")
+@device_option(help="Warp device: cpu, cuda or cuda:N (checked before any work starts).")
+@click.option("--steps", type=positive_int, default=100, show_default=True, help="Timed policy steps per measurement.")
+@click.option("--warmup", type=non_negative_int, default=10, show_default=True,
+              help="Untimed steps first (compilation, graph capture).")
+@click.option("--iterations", default=None, type=positive_int, help=f"Solver iterations (default {_SOLVER.iterations}).")
+@click.option("--ls-iterations", default=None, type=positive_int,
+              help=f"Line-search iterations (default {_SOLVER.ls_iterations}).")
+@click.option("--nconmax", default=None, type=positive_int,
+              help=f"Contact capacity per world (default {_SOLVER.nconmax}).")
+@click.option("--njmax", default=None, type=positive_int,
+              help=f"Constraint-row capacity per world (default {_SOLVER.njmax}).")
 @click.option("--out", type=click.Path(), default=None, help="Also write the table (Markdown) to this file.")
-def bench(num_envs, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out):
+@quiet_option
+def bench(num_envs, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out, quiet):
     """Policy env-steps/s of the full env step (zero and random actions) beside the bare physics rate."""
     import warp as wp
 
-    wp.config.quiet = True
     from crossloco.bench import HEADER, bench as run_bench
     from crossloco.config import EnvConfig, override
+    from crossloco.progress import progress
 
     changes = {f"solver__{k}": v for k, v in
                dict(iterations=iterations, ls_iterations=ls_iterations, nconmax=nconmax, njmax=njmax).items() if v is not None}
@@ -47,7 +59,14 @@ def bench(num_envs, device, steps, warmup, iterations, ls_iterations, nconmax, n
     click.echo(head)
     click.echo(HEADER)
     lines = []
-    run_bench(num_envs, device, steps, warmup, cfg, log=lambda line: (click.echo(line), lines.append(line)))
+    # one bar tick per env count (each builds an env, compiles or loads its kernels, then times it)
+    with progress(len(num_envs), desc="env counts", unit="size", quiet=quiet) as bar:
+        def log(line):
+            bar.write(line)  # above the bar, on stdout
+            lines.append(line)
+            bar.update()
+
+        run_bench(num_envs, device, steps, warmup, cfg, log=log)
     if out:
         from crossloco.io import write_text_atomic
 

@@ -9,6 +9,8 @@ import click
 
 from crossloco.config import PRESETS
 
+from .options import check_device, device_option, quiet_option
+
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
 GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
@@ -52,7 +54,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Total PPO iterations (24 steps per env each). Default: 20 on the CPU, 1500 on CUDA.")
-@click.option("--device", default="cpu", show_default=True, help="cpu or cuda:0.")
+@device_option()
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
@@ -66,7 +68,9 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
-def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, device, seed, out, resume, save_interval, gpus, max_minutes, sets):
+@quiet_option
+def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, device, seed, out, resume,
+          save_interval, gpus, max_minutes, sets, quiet):
     """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
@@ -131,14 +135,19 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if resume:
         runner.resume(state)
         click.echo(f"resumed at iteration {runner.iteration}")
+    from crossloco.progress import progress
+
+    bar = progress(cfg.num_iterations, desc="train", unit="it", quiet=quiet, initial=runner.iteration)
     try:
-        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None)
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None, bar=bar)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
     except GraphCaptureError as exc:  # nothing is lost: continue from the last checkpoint with graphs off
         raise click.ClickException(f"{exc}; continue with --resume --out {out} and that --set") from None
     except KeyboardInterrupt:
         raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
+    finally:
+        bar.close()
     from crossloco.plots import plot_training
 
     png = plot_training(out)
@@ -171,13 +180,12 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
 def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
     import socket
 
-    import torch
     import torch.multiprocessing as mp
 
     if cfg.env.num_envs % gpus:
         raise click.BadParameter(f"{cfg.env.num_envs} envs do not split evenly over {gpus} processes", param_hint="--num-envs")
-    if cfg.env.device.startswith("cuda") and torch.cuda.device_count() < gpus:
-        raise click.ClickException(f"--gpus {gpus}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if cfg.env.device.startswith("cuda"):
+        check_device(f"cuda:{gpus - 1}", param_hint="'--gpus'")
     with socket.socket() as s:  # a free port for the process group's rendezvous
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

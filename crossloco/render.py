@@ -332,7 +332,7 @@ def _writer(suffix: str, fps: float, colors: Sequence[str]):
 def render(skeletons: Sequence[Skeleton], out: str | Path, fps: float, *, layout: str = "side_by_side",
            title: str = "", max_seconds: float | None = None, out_fps: float | None = 25.0,
            size_px: tuple[int, int] | None = None, dpi: int = 100, elev: float = 20.0,
-           azim: float = -60.0, camera_smoothing: float = 0.5) -> Path:
+           azim: float = -60.0, camera_smoothing: float = 0.5, quiet: bool = True) -> Path:
     """Render ``skeletons`` (all with the same frame count, sampled at ``fps``) to ``out``.
 
     ``.gif`` (Pillow) or ``.mp4`` (ffmpeg on PATH, else ``RuntimeError``); anything else is a
@@ -340,7 +340,8 @@ def render(skeletons: Sequence[Skeleton], out: str | Path, fps: float, *, layout
     truncates. ``size_px`` is the whole image, ``(width, height)``; by default 480x480 per panel
     (+40 px of height for a title). ``elev``/``azim`` fix the camera direction (degrees);
     ``camera_smoothing`` is the camera's box-filter window on the root path, in seconds (0: locked
-    to the root). Returns ``Path(out)``.
+    to the root). ``quiet=False`` shows a progress bar on a terminal (:func:`crossloco.progress.progress`).
+    Returns ``Path(out)``.
     """
     out = Path(out)
     skeletons = list(skeletons)
@@ -379,10 +380,12 @@ def render(skeletons: Sequence[Skeleton], out: str | Path, fps: float, *, layout
     if title:
         fig.text(0.5, 1.0 - 0.5 * (1.0 - top), title, ha="center", va="center", fontsize=14, color=_TEXT_COLOR)
 
+    from .progress import progress
+
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(out) as tmp:
         with writer.saving(fig, str(tmp), dpi):
-            for k, i in enumerate(frames):
+            for i in progress(frames, desc=f"render {out.name}", unit="frame", quiet=quiet):
                 for panel in panels:
                     panel.update(int(i), i / fps)
                 writer.grab_frame()

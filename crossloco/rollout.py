@@ -141,11 +141,15 @@ def _termination(bits: int) -> str:
     return "clip_end"
 
 
-def record(runner, clip: str | int, seconds: float | None = None, noise: torch.Generator | None = None) -> Recording:
+def record(runner, clip: str | int, seconds: float | None = None, noise: torch.Generator | None = None,
+           quiet: bool = True) -> Recording:
     """Roll ``runner``'s policy out deterministically in env 0 on ``clip`` from its start (see the module
     docstring); with a ``noise`` generator (``networks.action_noise``), with actions sampled from pi.
+    ``quiet=False`` shows a progress bar on a terminal (:func:`crossloco.progress.progress`).
     Raises ``KeyError`` for an unknown clip, ``ValueError`` for ``seconds <= 0``."""
     import warp as wp
+
+    from .progress import progress
 
     if seconds is not None and not seconds > 0:
         raise ValueError(f"seconds must be positive, got {seconds}")
@@ -158,18 +162,21 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
 
     runner.start_episodes(c, env_ids=[0])
     origin = env.env_origin.numpy()[0].astype(np.float64)
+    planned = int(env.episode_limit_t[0])  # the bar's length: the clip's end or the episode length
+    planned = planned if max_frames is None else min(planned, max_frames)
 
     # per step, on the device (a host sync every 25 steps, to stop at the episode's end):
     # [body_q of env 0 (nb x 7) | joint angles (12) | action (12) | reward terms (5) | done | termination bits]
     log = []
     obs = runner.observations()
-    with torch.no_grad():
+    with torch.no_grad(), progress(planned, desc=f"rollout {runner.motion.names[c]}", unit="step", quiet=quiet) as bar:
         while max_frames is None or len(log) < max_frames:
             actions = runner.policy.act_inference(obs, noise).clone()
             obs, rewards, dones, info = runner.step(actions)
             bq = wp.to_torch(env.state_0.body_q)[:nb]
             log.append(torch.cat([bq.reshape(-1), obs[0, 5:17], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),
                                   dones[:1].to(obs.dtype), info["term_bits"][:1].to(obs.dtype)]))
+            bar.update()
             if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):
                 break
     o = nb * 7

@@ -241,10 +241,15 @@ class Runner:
         return torch.cat(parts, dim=1)
 
     # ------------------------------------------------------------------ training
-    def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None) -> dict:
+    def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
+              bar=None) -> dict:
         """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
         first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end.
-        Returns the last metrics row."""
+        ``bar``: a :func:`crossloco.progress.progress` bar advanced once per iteration (the log lines go through
+        it). Returns the last metrics row."""
+        from .progress import first_run_note
+
+        log = bar.write if bar is not None else self.log
         save_interval = save_interval or self.cfg.save_interval
         self.out.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir(exist_ok=True)
@@ -257,7 +262,11 @@ class Runner:
         row = {}
         try:
             while self.iteration < num_iterations:
-                row = self._iteration(obs)
+                if self.iteration == start_iter:  # the first one compiles the step's kernels on a cold cache
+                    with first_run_note(quiet=bar is None or bool(bar.disable) or self.rank > 0):
+                        row = self._iteration(obs)
+                else:
+                    row = self._iteration(obs)
                 obs = self.observations()
                 self.iteration += 1
                 row["iteration"] = self.iteration
@@ -265,12 +274,15 @@ class Runner:
                     self._write_metrics(row, writer)
                 done_iters = self.iteration - start_iter
                 eta = (time.time() - t0) / done_iters * (num_iterations - self.iteration)
-                self.log(self._progress_line(row, num_iterations, eta))
+                if self.rank == 0:
+                    log(self._progress_line(row, num_iterations, eta))
+                    if bar is not None:
+                        bar.update()
                 out_of_time = max_seconds is not None and time.time() - t0 > max_seconds
                 if self.iteration % save_interval == 0 or self.iteration == num_iterations or out_of_time:
                     self.save()
                 if out_of_time:
-                    self.log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
+                    log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
                     break
         finally:
             if writer is not None:
