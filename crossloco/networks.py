@@ -122,19 +122,31 @@ def _normalizer(dim: int, enabled: bool) -> EmpiricalNormalization | None:
     return EmpiricalNormalization(dim) if enabled else None
 
 
+# The actor's output layer starts with its (PyTorch default) weights x 0.01 and zero bias, as Andrychowicz et al.
+# recommend ("What Matters in On-Policy RL?", ICLR 2021): the first action means are ~0 for every observation,
+# and the first Adam steps (each parameter moves by ~lr, whatever its gradient) reach the action mean through a
+# small layer. At full scale one step at lr 1e-3 moved the 3 x 512 policy by KL 0.5 on the CPU defaults, and the
+# first update by KL 1.6 (0.05 with this gain).
+ACTOR_OUTPUT_GAIN = 0.01
+
+
 class ActorCritic(nn.Module):
     """Gaussian policy pi(a | o) = N(mu(o), diag(sigma^2)) and value function V(o_c).
 
     ``ActorCritic(num_obs, num_critic_obs, num_actions, cfg)``: actor ``cfg.actor_hidden``, critic
-    ``cfg.critic_hidden`` (3 x 512 ELU by default, paper Sec. 4.3). sigma is state independent and
-    learned as log sigma (init log ``cfg.init_noise_std``): rsl_rl's plain std parameter can be
-    pushed below zero by a large step, which makes the distribution invalid; log sigma cannot.
+    ``cfg.critic_hidden`` (3 x 512 ELU by default, paper Sec. 4.3), the actor's last layer scaled by
+    :data:`ACTOR_OUTPUT_GAIN`. sigma is state independent and learned as log sigma (init log
+    ``cfg.init_noise_std``): rsl_rl's plain std parameter can be pushed below zero by a large step, which makes
+    the distribution invalid; log sigma cannot.
     """
 
     def __init__(self, num_obs: int, num_critic_obs: int, num_actions: int, cfg: NetworkConfig | None = None):
         super().__init__()
         cfg = cfg or NetworkConfig()
         self.actor = mlp(num_obs, tuple(cfg.actor_hidden), num_actions, cfg.activation)
+        with torch.no_grad():  # see ACTOR_OUTPUT_GAIN
+            self.actor[-1].weight.mul_(ACTOR_OUTPUT_GAIN)
+            self.actor[-1].bias.zero_()
         self.critic = mlp(num_critic_obs, tuple(cfg.critic_hidden), 1, cfg.activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_noise_std)))
         self.obs_normalizer = _normalizer(num_obs, cfg.normalize_observations)

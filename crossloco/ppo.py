@@ -8,13 +8,23 @@ mini-batch:
         + c_v mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2))
         - c_H mean(H[pi])
 
-then one Adam step with the global gradient norm clipped at ``max_grad_norm``. Everything stays on the
-device: the adaptive schedule (rsl_rl's rule) changes the learning rate as a device tensor that Adam reads, so
-no mini-batch waits for the host; ``update`` syncs once, at its end, for its statistics. On one GPU the
-mini-batch step is replayed as a CUDA graph (``cfg.use_cuda_graph``, crossloco/cuda_graph.py).
+then one Adam step with the global gradient norm clipped at ``max_grad_norm``.
+
+Adaptive learning rate: rsl_rl's rule (KL > 2 kl* -> lr / 1.5, KL < kl* / 2 -> lr x 1.5), applied once per
+update to the update's KL, KL(pi_old || pi) of the whole rollout after the last mini-batch. rsl_rl applies it
+at every mini-batch to the KL so far; that KL starts at 0 in each update and only grows, so the early
+mini-batches always raise the rate and, once one step overshoots, every remaining mini-batch divides it again
+although its own steps add nothing: on the CPU defaults (20 mini-batches, 192 samples each) the rate sat at
+its 1e-5 floor from the first update on, with a saw-tooth inside every update.
+
+Everything stays on the device: the schedule changes the learning rate as a device tensor that Adam reads;
+``update`` syncs once, at its end, for its statistics. On one GPU the mini-batch step is replayed as a CUDA
+graph (``cfg.use_cuda_graph``, crossloco/cuda_graph.py).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -26,6 +36,16 @@ from .networks import ActorCritic, bf16_autocast
 from .storage import RolloutStorage
 
 MIN_LR, MAX_LR = 1e-5, 1e-2  # bounds of rsl_rl's adaptive schedule
+# an update whose KL overshoots the band cuts the rate by up to 1.5^8 = 26x at once (a 1e-3 start on the CPU
+# defaults is ~15x above the rate the schedule settles at); the rate climbs back one factor 1.5 per update
+MAX_STEPS_DOWN = 8
+
+
+def gaussian_kl(old_mu: torch.Tensor, old_sigma: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
+    """KL(N(old_mu, old_sigma^2) || N(mu, sigma^2)) of diagonal Gaussians, summed over the last dim (rsl_rl's
+    estimate, with its 1e-5 inside the log)."""
+    return (torch.log(sigma / old_sigma + 1e-5) + (old_sigma.square() + (old_mu - mu).square()) / (2.0 * sigma.square())
+            - 0.5).sum(-1)
 
 
 class PPO:
@@ -109,36 +129,58 @@ class PPO:
     def learning_rate(self, value: float) -> None:
         self._lr.fill_(float(value))
 
-    def adapt_learning_rate(self, kl_mean: torch.Tensor | float) -> None:
+    def adapt_learning_rate(self, kl_mean: torch.Tensor | float, max_steps_down: int = 1) -> None:
         """rsl_rl's adaptive schedule: kl > 2 kl* -> lr / 1.5 (>= 1e-5); 0 < kl < kl* / 2 -> lr * 1.5 (<= 1e-2);
-        else (NaN included) unchanged. On the device: ``kl_mean`` may be a tensor, nothing waits for the host."""
+        else (NaN included) unchanged. With ``max_steps_down`` > 1, a KL far above the band divides the rate by
+        as many factors of 1.5 (up to that many) as bring it back into the band if the KL scales with lr^2 (the
+        small-step regime): ceil(log(kl / 2 kl*) / log(1.5^2)). On the device: ``kl_mean`` may be a tensor,
+        nothing waits for the host."""
         kl = torch.as_tensor(kl_mean, dtype=self._lr.dtype, device=self._lr.device)
         target, lr = self.cfg.desired_kl, self._lr
-        lower = torch.where((kl > 0.0) & (kl < 0.5 * target), (lr * 1.5).clamp(max=MAX_LR), lr)
-        lr.copy_(torch.where(kl > 2.0 * target, (lr / 1.5).clamp(min=MIN_LR), lower))
+        down = torch.ceil(torch.log(kl / (2.0 * target)) / math.log(1.5**2)).clamp(1, max(1, max_steps_down))
+        higher = torch.where((kl > 0.0) & (kl < 0.5 * target), (lr * 1.5).clamp(max=MAX_LR), lr)
+        lr.copy_(torch.where(kl > 2.0 * target, (lr / 1.5**down).clamp(min=MIN_LR), higher))
 
     def _set_lr(self) -> None:
         for group in self.optimizer.param_groups:  # Adam reads the one device tensor the schedule writes
             group["lr"] = self._lr
 
     def update(self) -> dict[str, float]:
-        """``num_learning_epochs`` x ``num_mini_batches`` PPO steps on the stored rollout, then clears it.
-        Returns means over the steps: value_loss, surrogate_loss, entropy, approx_kl, clip_fraction, the
-        actor's and the critic's gradient norms before the clip (grad_norm_actor, grad_norm_critic), and the
+        """``num_learning_epochs`` x ``num_mini_batches`` PPO steps on the stored rollout, then the adaptive
+        schedule on the update's KL, then clears the rollout. Returns means over the steps: value_loss,
+        surrogate_loss, entropy, clip_fraction, the actor's and the critic's gradient norms before the clip
+        (grad_norm_actor, grad_norm_critic); approx_kl, the KL of the update (what the schedule reads); and the
         learning rate after the update."""
         cfg = self.cfg
-        sums = torch.zeros(7, device=self.device)  # value, surrogate, entropy, kl, clip fraction, grad norms
+        sums = torch.zeros(6, device=self.device)  # value, surrogate, entropy, clip fraction, grad norms
         for idx in self.storage.mini_batch_indices(cfg.num_mini_batches, cfg.num_learning_epochs):
             sums += self._step(idx)  # the order is drawn here, outside a CUDA graph
-        self.storage.clear()
         steps = max(cfg.num_mini_batches * cfg.num_learning_epochs, 1)
-        *means, lr = torch.cat([sums / steps, self._lr.view(1)]).tolist()  # the update's one host sync
-        keys = ("value_loss", "surrogate_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
-        return {**dict(zip(keys, means)), "learning_rate": lr}
+        kl = mean_over_ranks(self.rollout_kl())  # the same rate on every rank
+        if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
+            self.adapt_learning_rate(kl, max_steps_down=MAX_STEPS_DOWN)
+        self.storage.clear()
+        *means, kl, lr = torch.cat([sums / steps, kl.view(1), self._lr.view(1)]).tolist()  # the update's one host sync
+        keys = ("value_loss", "surrogate_loss", "entropy", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
+        return {**dict(zip(keys, means)), "approx_kl": kl, "learning_rate": lr}
+
+    @torch.no_grad()
+    def rollout_kl(self) -> torch.Tensor:
+        """Mean KL(pi_old || pi) over the stored rollout, pi_old as sampled and pi the current policy (a device
+        scalar); in mini-batch-sized chunks, so memory stays that of one mini-batch. Draws no random numbers."""
+        st, ac = self.storage, self.actor_critic
+        obs, mu_old, sigma_old = (x.flatten(0, 1) for x in (st.obs, st.mu, st.sigma))
+        total = torch.zeros((), device=self.device)
+        chunk = -(-len(obs) // max(self.cfg.num_mini_batches, 1))
+        for lo in range(0, len(obs), chunk):
+            ac.update_distribution(obs[lo:lo + chunk], normalized=True)  # reads the normalisers, never updates them
+            total += gaussian_kl(mu_old[lo:lo + chunk], sigma_old[lo:lo + chunk], ac.action_mean, ac.action_std).sum()
+        ac.distribution = None
+        return total / max(len(obs), 1)
 
     def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
         """One PPO step on the stored transitions ``idx`` (B,): the loss above, backward, the clip, Adam.
-        Returns (7,): value loss, surrogate, entropy, KL, clip fraction, actor and critic gradient norms."""
+        Returns (6,): value loss, surrogate, entropy, clip fraction, actor and critic gradient norms."""
         cfg, ac = self.cfg, self.actor_critic
         mb = self.storage.mini_batch(idx)
         # re-evaluation: reads the normalisers, never updates them (see networks.py)
@@ -147,15 +189,7 @@ class PPO:
             values = ac.evaluate(mb.critic_obs, normalized=True).float()
         ac.update_distribution_from(ac.action_mean.float())  # the distribution's math in fp32
         log_prob = ac.get_actions_log_prob(mb.actions)
-        mu, sigma, entropy = ac.action_mean, ac.action_std, ac.entropy
-
-        with torch.no_grad():
-            # KL(pi_old || pi) of diagonal Gaussians, summed over action dims (rsl_rl's estimate)
-            kl = (torch.log(sigma / mb.old_sigma + 1e-5)
-                  + (mb.old_sigma.square() + (mb.old_mu - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
-            kl_mean = kl.mean()
-        if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
-            self.adapt_learning_rate(mean_over_ranks(kl_mean))  # the same rate on every rank
+        entropy = ac.entropy
 
         adv = mb.advantages.view(-1)
         adv_mean, adv_std = global_mean_std(adv)
@@ -183,7 +217,7 @@ class PPO:
         ac.distribution = None
         with torch.no_grad():
             clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
-            return torch.stack([value_loss, surrogate, entropy.mean(), kl_mean, clip_frac, g_actor, g_critic]).detach()
+            return torch.stack([value_loss, surrogate, entropy.mean(), clip_frac, g_actor, g_critic]).detach()
 
     # ---- checkpoints -------------------------------------------------------------------------------
 

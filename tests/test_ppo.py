@@ -276,11 +276,13 @@ def test_adam_reads_the_schedules_rate_also_after_a_checkpoint_load():
     assert float(b.optimizer.param_groups[0]["lr"]) == pytest.approx(1e-3 / 1.5**2)
 
 
-@pytest.mark.parametrize("offset,factor", [(1.0, 1 / 1.5**2), (0.1, 1.0), (0.01, 1.5**2)])
+@pytest.mark.parametrize("offset,factor", [(1.0, 1 / 1.5**5), (0.1, 1.0), (0.01, 1.5)])
 def test_update_adapts_learning_rate_to_constructed_kl(offset, factor):
     """Old means shifted by ``offset`` from the current policy (sigma = 1, 2 action dims) give
     KL = 2 offset^2 / 2 = offset^2: 1 (> 2 kl*), 0.01 (= kl*), 1e-4 (< kl*/2). Zero advantages and
-    entropy bonus keep the actor still, so the KL stays the constructed one over both mini-batches."""
+    entropy bonus keep the actor still, so the KL stays the constructed one over both mini-batches. The schedule
+    decides once per update: KL 1 is 50x the band's top, so ceil(log 50 / log 2.25) = 5 factors of 1.5 down; a
+    KL below the band raises the rate by one factor."""
     torch.manual_seed(0)
     N, T = 8, 4
     ac = ActorCritic(3, 3, 2, SMALL)
