@@ -25,6 +25,8 @@ from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_interval
 
 __all__ = ["correct_rate", "method_rows", "compare_table"]
 
+JUDGE_BATCH = 4096  # pairs per Adam step of the correct-rate judge
+
 
 
 class _Judge:
@@ -45,7 +47,7 @@ class _Judge:
 
 def _fit_judge(p_r: np.ndarray, p_h: np.ndarray, epochs: int, seed: int) -> _Judge:
     """Train an evaluator R2H mapper (3 x 256 ReLU, the paper's mapper size) on pairs (p_r (M, 17), p_h (M, 23)),
-    both standardised by their own statistics: Adam 1e-3, mini-batches of 4096, ``epochs`` passes."""
+    both standardised by their own statistics: Adam 1e-3, mini-batches of :data:`JUDGE_BATCH`, ``epochs`` passes."""
     from .networks import mlp
 
     mu_r, sd_r, mu_h, sd_h = p_r.mean(0), p_r.std(0) + 1e-6, p_h.mean(0), p_h.std(0) + 1e-6
@@ -56,7 +58,7 @@ def _fit_judge(p_r: np.ndarray, p_h: np.ndarray, epochs: int, seed: int) -> _Jud
     net = mlp(p_r.shape[1], (256, 256, 256), p_h.shape[1], "relu")
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     for _ in range(epochs):
-        for idx in torch.randperm(len(x), generator=gen).split(4096):
+        for idx in torch.randperm(len(x), generator=gen).split(JUDGE_BATCH):
             loss = (net(x[idx]) - y[idx]).square().mean()
             opt.zero_grad()
             loss.backward()
@@ -64,7 +66,8 @@ def _fit_judge(p_r: np.ndarray, p_h: np.ndarray, epochs: int, seed: int) -> _Jud
     return _Judge(net.eval(), mu_r, sd_r, mu_h, sd_h)
 
 
-def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0) -> list[dict]:
+def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0,
+                 max_steps: int = 1000) -> list[dict]:
     """An automatic stand-in for the paper's user study (Correct Rate, Sec. 5.2), in the paper's direction:
     given one human clip, which of ``candidates`` robot motions of the same method (the one played from that
     clip and ``candidates - 1`` from other clips, drawn at random from the same evaluation; chance =
@@ -88,6 +91,10 @@ def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int
     quality of a transfer that differs from the other methods' correspondence (it depends on the pool of other
     methods). With one method there are no other methods: NaN.
 
+    The judge trains for ``epochs`` passes over its pairs, at most ``max_steps`` Adam steps (a pool of 15 runs on 51
+    long clips holds ~400k pairs: 200 passes would take hours on a CPU, and 1000 steps of 4096 pairs already see
+    each pair ~10 times).
+
     Returns, per evaluation, ``{"all": rate, <split>: rate, ...}`` (the trials whose human clip is in that split).
     """
     methods = list(dict.fromkeys(ev.method for ev in evaluations))
@@ -99,8 +106,9 @@ def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int
         pool = [ev for ev in evaluations if ev.method != method and ev.poses]
         if not pool:
             continue
-        judge = _fit_judge(np.concatenate([p for ev in pool for p, _ in ev.poses]),
-                           np.concatenate([h for ev in pool for _, h in ev.poses]), epochs, seed + m)
+        p_r = np.concatenate([p for ev in pool for p, _ in ev.poses])
+        passes = min(epochs, max(1, max_steps // -(-len(p_r) // JUDGE_BATCH)))
+        judge = _fit_judge(p_r, np.concatenate([h for ev in pool for _, h in ev.poses]), passes, seed + m)
         for k, ev in enumerate(evaluations):
             if ev.method == method:
                 out[k] = _identify(ev, judge, candidates, rng)
