@@ -95,9 +95,9 @@ def save_policy(state: dict, path: str | Path, note: str = "", half_weights: boo
 def load_policy(path: str | Path, device: str | torch.device = "cpu"):
     """``(cfg, actor_critic, mappers)`` from a run folder, training checkpoint or policy file; the
     actor-critic's critic is left untrained when the file has none (it is not needed to act)."""
+    from .config import config_from_checkpoint
     from .mappers import Mappers
     from .networks import ActorCritic
-    from .runner import config_from_checkpoint
 
     state = slim(load(path))
     cfg = config_from_checkpoint(state)

@@ -143,7 +143,7 @@ LOCOMOTION_SPEED = 0.2  # [m/s] s̄_root moving at least this fast is locomotion
 
 
 # Fields that came after the first checkpoints, with the value a checkpoint saved before them ran with. A saved
-# config that lacks one of them gets this value, not today's default (crossloco.runner.config_from_checkpoint).
+# config that lacks one of them gets this value, not today's default (config_from_checkpoint).
 VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
     ("EnvConfig", "max_root_distance"): 0.0,
     ("EnvConfig", "observe_root_error"): False,
@@ -330,6 +330,34 @@ PRESETS: dict[str, dict] = {
     "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
                   "motion__retarget": True},
 }
+
+
+def config_to_dict(cfg) -> dict:
+    """A config as plain JSON types (tuples become lists, paths strings): what config.json and checkpoints hold."""
+    import json
+
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def config_from_dict(cls, data: dict):
+    """Rebuild a (nested) config dataclass from :func:`config_to_dict` output; tuples come back as tuples. A field
+    the saved config predates gets the value it ran with (``VALUE_BEFORE_FIELD``), else today's default."""
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        factory = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(factory):  # a section: rebuilt even if absent, so its entries apply too
+            kwargs[f.name] = config_from_dict(factory, data.get(f.name, {}))
+        elif f.name in data:
+            v = data[f.name]
+            kwargs[f.name] = tuple(v) if isinstance(v, list) else v
+        elif (cls.__name__, f.name) in VALUE_BEFORE_FIELD:
+            kwargs[f.name] = VALUE_BEFORE_FIELD[cls.__name__, f.name]
+    return cls(**kwargs)
+
+
+def config_from_checkpoint(state: dict) -> TrainConfig:
+    """The :class:`TrainConfig` a checkpoint or policy file was saved with."""
+    return config_from_dict(TrainConfig, state["config"])
 
 
 def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:

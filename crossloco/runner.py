@@ -19,7 +19,6 @@ clip — goes into the checkpoint, so ``--resume`` reproduces the iterations an 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import math
 import random
@@ -35,7 +34,7 @@ from crossloco.kernels import observations as obs_k
 
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
-from .config import LOCOMOTION_SPEED, PRESETS, VALUE_BEFORE_FIELD, TrainConfig, make_config, override
+from .config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config, override
 from .env import AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
@@ -61,26 +60,6 @@ REWARD_TERMS = ("r_cpd", "r_root", "r_tor", "r_lim", "r_imit")  # unweighted; r 
 
 class TrainingError(RuntimeError):
     pass
-
-
-def _to_jsonable(cfg) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
-
-
-def _from_dict(cls, data: dict):
-    """Rebuild a (nested) config dataclass from ``asdict`` output; tuples come back as tuples. A field the saved
-    config predates gets the value it ran with (``VALUE_BEFORE_FIELD``), else today's default."""
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        factory = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-        if dataclasses.is_dataclass(factory):  # a section: rebuilt even if absent, so its entries apply too
-            kwargs[f.name] = _from_dict(factory, data.get(f.name, {}))
-        elif f.name in data:
-            v = data[f.name]
-            kwargs[f.name] = tuple(v) if isinstance(v, list) else v
-        elif (cls.__name__, f.name) in VALUE_BEFORE_FIELD:
-            kwargs[f.name] = VALUE_BEFORE_FIELD[cls.__name__, f.name]
-    return cls(**kwargs)
 
 
 class Runner:
@@ -255,7 +234,7 @@ class Runner:
         self.ckpt_dir.mkdir(exist_ok=True)
         writer = None
         if self.rank == 0:  # one process logs and writes
-            write_text_atomic(self.out / "config.json", json.dumps(_to_jsonable(self.cfg), indent=2) + "\n")
+            write_text_atomic(self.out / "config.json", json.dumps(config_to_dict(self.cfg), indent=2) + "\n")
             writer = self._tensorboard()
         start_iter, t0 = self.iteration, time.time()
         obs = self.observations()
@@ -401,7 +380,7 @@ class Runner:
         return {
             "format": "crossloco-checkpoint-1",
             "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
-            "config": _to_jsonable(self.cfg),
+            "config": config_to_dict(self.cfg),
             "ppo": self.ppo.state_dict(), "mappers": self.mapper_trainer.state_dict(),
             "env": self.env.state_dict(), "motion": self.motion.state_dict(),
             "ep_len": self.ep_len.cpu(), "rng": rng,
@@ -507,12 +486,6 @@ class Runner:
                 w = csv.DictWriter(f, fieldnames=METRICS)
                 w.writeheader()
                 w.writerows(keep)
-
-
-def config_from_checkpoint(state: dict):
-    from .config import TrainConfig
-
-    return _from_dict(TrainConfig, state["config"])
 
 
 def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
