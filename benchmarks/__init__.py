@@ -1,4 +1,4 @@
-"""Benchmarks of crossloco (issue 7): ``python -m benchmarks all --device cpu|cuda:0 --out benchmarks/out/``.
+"""Benchmarks of crossloco: ``python -m benchmarks all --device cpu|cuda:0 --out benchmarks/out/``.
 
 A plain folder run from the repository root (``python -m benchmarks``), not an installed package.
 Modules: :mod:`benchmarks.common` (timing, copy bandwidth, machine info, table/JSON output),

@@ -96,7 +96,7 @@ def time_graph(fns, device: str, repeats: int, launches: int = 100) -> dict:
 
 def cache_bytes(device: str) -> int:
     """The last-level cache a graph benchmark's working set must exceed: the GPU's L2 as torch reports it (60 MiB
-    on session 5's H200), or 64 MiB on the CPU (above the L3 of common hosts; Warp does not report it)."""
+    on an H200), or 64 MiB on the CPU (above the L3 of common hosts; Warp does not report it)."""
     import warp as wp
 
     d = wp.get_device(device)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The CUDA benchmarks of issue 7 in one device call (after the three gpu-deps calls, see docs/gpu.md):
+# The CUDA benchmarks in one device call (after the three gpu-deps calls, see docs/gpu.md):
 #   [LIMIT_S=420] [WHAT="rewards iteration step observations"] [BENCH_ARGS=--no-compile] bash benchmarks/gpu_bench.sh
 #   -> $OUT/bench.tgz (*.md, *.json), $OUT/bench.log and the printed tables
 # WHAT runs in order (the targets' measurements first), each under what is left of LIMIT_S seconds; one archive

@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/gpu_check.sh [pytest args]        # default: tests/test_cuda_graph.py
 #
-# Needs /tmp/gpu-site (../shared/tools/gpu-deps). The image has pytest (session 6); .gpu-work/pytest-site, a copy
+# Needs /tmp/gpu-site (../shared/tools/gpu-deps). The image has pytest; .gpu-work/pytest-site, a copy
 # from the local venv, is on the path too if carried. The copy of tests/ keeps the checkout's crossloco/ (no
 # kernels/ inside) off sys.path, so the installed package is the one tested.
 set -euo pipefail

@@ -73,8 +73,8 @@ def test_from_policy_judges_whole_episodes(tmp_path):
 
 
 def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
-    """A config saved before e_root, reward_scale and the root-distance termination (the shipped policy of
-    sessions 3-5) loads with the values it was trained with, not today's defaults; a saved value always wins."""
+    """A config saved before e_root, reward_scale, the root-distance termination and the held-out split (an earlier
+    shipped policy) loads with the values it was trained with, not today's defaults; a saved value always wins."""
     import dataclasses
 
     from crossloco.config import VALUE_BEFORE_FIELD, EnvConfig, MapperConfig, MotionConfig, PPOConfig

@@ -107,7 +107,7 @@ def test_metadata(exported):
         for part in obs["parts"]:  # the parts tile [0, 238) in order, no gap, no overlap
             assert part["start"] == stop and part["stop"] - part["start"] == part["size"] > 0
             stop = part["stop"]
-        # the shipped policy observes e_root (the default since session 5): [s_r | x_h | e_root]
+        # the shipped policy observes e_root (the default): [s_r | x_h | e_root]
         assert stop == obs["size"] == 238 == meta["model"]["input"]["shape"][1]
         assert obs["groups"] == {"s_r": [0, 47], "x_h": [47, 235], "e_root": [235, 238]}
         assert [p["name"] for p in obs["parts"][-2:]] == ["e_root.position", "e_root.heading"]

@@ -1,4 +1,4 @@
-"""Issue 6: recorded rollouts -> animated USD stages and side-by-side previews (CPU, one env)."""
+"""Recorded rollouts -> animated USD stages and side-by-side previews (CPU, one env)."""
 
 from pathlib import Path
 
