@@ -118,7 +118,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     """
     from crossloco.networks import action_noise
     from crossloco.rollout import record
-    from crossloco.usd_export import _format_for, write_usd
+    from crossloco.usd_export import stage_format, write_usd
 
     names = _clip_names(motions)
     if batch:
@@ -134,7 +134,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
             raise click.UsageError("give --clip NAME (or --batch for every clip)")
         _check_clip(clip, names)
         try:
-            fmt = _format_for(out, fmt)
+            fmt = stage_format(out, fmt)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--out/--format") from None
         if out.is_dir():

@@ -37,7 +37,7 @@ from .config import default_asset
 from .io import atomic_output
 from .rollout import REWARD_TERMS, Recording
 
-__all__ = ["write_usd", "FORMATS", "sidecar_path"]
+__all__ = ["write_usd", "FORMATS", "sidecar_path", "stage_format"]
 
 FORMATS = ("usda", "usdc")
 _SUFFIX_FORMAT = {".usda": "usda", ".usdc": "usdc", ".usd": None}
@@ -52,7 +52,9 @@ def sidecar_path(out_path: str | Path) -> Path:
     return out_path.with_suffix(".npz")
 
 
-def _format_for(out: Path, fmt: str | None) -> str:
+def stage_format(out: Path, fmt: str | None) -> str:
+    """The USD format a stage at ``out`` is written in: ``fmt`` if given, else its suffix's (``ValueError`` for a
+    suffix that is not USD's, or an unknown format)."""
     suffix = out.suffix.lower()
     if suffix not in _SUFFIX_FORMAT:
         raise ValueError(f"{out}: a USD file must end in .usda, .usdc or .usd")
@@ -102,7 +104,7 @@ def write_usd(recording: Recording, out_path: str | Path, asset_path: str | Path
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
     out = Path(out_path)
-    fmt = _format_for(out, fmt)
+    fmt = stage_format(out, fmt)
     asset = Path(asset_path) if asset_path is not None else default_asset()
     if not asset.is_file():
         raise FileNotFoundError(f"{asset}: robot asset not found")
