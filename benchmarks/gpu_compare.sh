@@ -14,8 +14,10 @@
 # train.log, training.png per run) and the float16 policy files (<preset>.pt, for `crossloco eval --compare` here),
 # packed three to a policies-K.tgz when there are more than six runs (a call returns at most 8 files). With EVAL=1 every
 # policy is then evaluated on the GPU on all clips of MOTIONS (train and held-out), in parallel, into evals.tgz
-# (<preset>/metrics.json, per_clip.csv, poses.npz; for `crossloco eval --compare` here; poses.npz holds human poses of
-# the mocap: keep it in ignored folders). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
+# (<preset>/metrics.json, metrics.md, per_clip.csv) and poses.tar.part-K (every <preset>/poses.npz, for the correct
+# rate of `crossloco eval --compare` here: `cat poses.tar.part-* | tar x -C EVALS`; they hold human poses of the mocap:
+# keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
+# the 8 files allow). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
 # .gpu-work/motions.tgz, when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
@@ -90,10 +92,15 @@ if [ "${EVAL:-0}" = 1 ]; then  # every policy on every clip (train and held-out)
     epids+=($!)
   done
   for pid in "${epids[@]}"; do wait "$pid" || status=1; done
-  (cd "$evals" && tar czf "$out/evals.tgz" .)
+  # metrics without poses (small), and the poses (human poses of the mocap: keep them in ignored folders) in parts
+  # under the 16 MiB a returned file may have
+  (cd "$evals" && tar czf "$out/evals.tgz" --exclude=poses.npz . && tar cf /tmp/poses.tar $(find . -name poses.npz))
+  split -b 15M -d -a 1 /tmp/poses.tar "$out/poses.tar.part-" && rm -f /tmp/poses.tar
   for p in "${presets[@]}"; do echo "--- eval $p"; tail -2 "$evals/$p.log"; done
 fi
-if [ ${#presets[@]} -gt 6 ]; then  # at most 8 files come back from a call
+if [ "${EVAL:-0}" = 1 ] && [ "${KEEP_POLICIES:-0}" != 1 ]; then  # at most 8 files come back: the evaluations win
+  mkdir -p /tmp/policies && mv "$out"/*.pt /tmp/policies/
+elif [ ${#presets[@]} -gt 6 ]; then  # at most 8 files come back from a call
   (cd "$out" && ls ./*.pt | split -l 3 - /tmp/policies- && for f in /tmp/policies-a?; do tar czf "${f#/tmp/}.tgz" $(cat "$f") && rm -f $(cat "$f") "$f"; done)
 fi
 for p in "${presets[@]}"; do echo "--- $p"; tail -3 "$runs/$p/train.log"; done
