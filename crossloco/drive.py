@@ -40,6 +40,8 @@ import numpy as np
 import torch
 import warp as wp
 
+from crossloco.kernels import observations as obs_k
+
 from .human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
@@ -234,7 +236,7 @@ class DriveController:
             nb = self.env.bodies_per_env
             bq = wp.to_torch(self.env.state_0.body_q)[:nb].double().numpy().copy()
             r = [float(rewards[k][0]) for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]
-            self._frames.append((bq, self.env.obs["s_r"][0, 5:17].double().numpy().copy(),
+            self._frames.append((bq, self.env.obs["s_r"][0, obs_k.S_R_JOINT_POS].double().numpy().copy(),
                                  action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
         q = self.default_q + self.scale * action[0].clamp(-self.clip, self.clip)
         s = self.stream.stats

@@ -47,6 +47,8 @@ import numpy as np
 import torch
 import warp as wp
 
+from crossloco.kernels import observations as obs_k
+
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from .io import atomic_output, write_text_atomic
 from .networks import action_noise
@@ -246,7 +248,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
-            feats[t] = torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1)
+            feats[t] = torch.cat([s_r[:, obs_k.S_R_LIN_VEL], s_r[:, obs_k.S_R_JOINT_POS]], 1)
             alive_log[t] = alive
             obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs, noise))
             if observe:

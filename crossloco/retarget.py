@@ -27,11 +27,11 @@ import numpy as np
 from .human import HumanClip, gaussian_smooth
 from .rotations import yaw_matrix
 from .skeleton import CANONICAL
+from .urdf import LEG_ORDER
 
 __all__ = ["LEG_ORDER", "HIP_POS", "THIGH_OFFSET", "L_THIGH", "L_CALF", "FOOT_RADIUS", "leg_fk", "leg_ik",
            "nominal_feet", "retarget", "REF_DIM"]
 
-LEG_ORDER = ("FR", "FL", "RR", "RL")
 HIP_POS = np.array([[0.2407, -0.051, 0.0], [0.2407, 0.051, 0.0], [-0.2407, -0.051, 0.0], [-0.2407, 0.051, 0.0]])
 THIGH_OFFSET = np.array([-0.0868, 0.0868, -0.0868, 0.0868])  # along y, from the hip joint to the thigh joint
 L_THIGH = 0.25

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from crossloco.kernels import observations as obs_k
+
 from .io import atomic_output
 
 __all__ = ["Recording", "record", "REWARD_TERMS", "robot_skeleton", "foot_offsets", "TERMINATIONS"]
@@ -174,7 +176,7 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
             actions = runner.policy.act_inference(obs, noise).clone()
             obs, rewards, dones, info = runner.step(actions)
             bq = wp.to_torch(env.state_0.body_q)[:nb]
-            log.append(torch.cat([bq.reshape(-1), obs[0, 5:17], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),
+            log.append(torch.cat([bq.reshape(-1), obs[0, obs_k.S_R_JOINT_POS], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),
                                   dones[:1].to(obs.dtype), info["term_bits"][:1].to(obs.dtype)]))
             bar.update()
             if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):

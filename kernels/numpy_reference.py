@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rotations import wrap_angle
+from .rewards import PAPER_WEIGHTS  # [w_cpd, w_root, w_tor, w_lim]
 
 __all__ = [
     "PAPER_WEIGHTS",
@@ -24,7 +25,6 @@ __all__ = [
     "root_error",
 ]
 
-PAPER_WEIGHTS = (1.0, 1.0, 1e-4, 5.0)  # [w_cpd, w_root, w_tor, w_lim]
 
 
 def _f64(a) -> np.ndarray:

@@ -29,6 +29,10 @@ ROOT_DIM = 5
 ROOT_ERROR_DIM = 3
 NUM_JOINTS = 12
 
+# the parts of s_r (47), for the host code that reads them (one place for the layout the kernel writes)
+S_R_JOINT_POS = slice(5, 17)  # joint angles [rad], URDF order
+S_R_LIN_VEL = slice(17, 20)  # root linear velocity in the heading frame [m/s]
+
 
 @wp.func
 def heading_of(q: wp.quat) -> float:
