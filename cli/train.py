@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.config import PRESETS
+from crossloco.config import PRESETS, parse_sets
 
 from .options import check_device, device_option, quiet_option
 
@@ -17,22 +17,10 @@ GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
 
 
 def _parse_set(values: tuple[str, ...]) -> dict:
-    """``--set ppo.entropy_coef=0.005`` -> ``{"ppo__entropy_coef": 0.005}`` (values parsed as JSON when possible)."""
-    import json
-
-    out = {}
-    for item in values:
-        if "=" not in item:
-            raise click.BadParameter(f"{item!r} is not KEY=VALUE", param_hint="--set")
-        key, raw = item.split("=", 1)
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        if isinstance(value, list):
-            value = tuple(value)
-        out[key.strip().replace(".", "__")] = value
-    return out
+    try:
+        return parse_sets(values)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--set") from None
 
 
 @click.command()

@@ -332,6 +332,26 @@ PRESETS: dict[str, dict] = {
 }
 
 
+def parse_sets(items) -> dict:
+    """``["ppo.entropy_coef=0.005", "network.actor_hidden=[256,256]"]`` -> ``{"ppo__entropy_coef": 0.005,
+    "network__actor_hidden": (256, 256)}``: the :func:`override` keywords of ``KEY=VALUE`` strings (``crossloco
+    train --set``). Values are parsed as JSON where they are JSON (lists become tuples), else kept as strings;
+    :func:`override` then checks them against the fields' types. ``ValueError`` for an item without "="."""
+    import json
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"{item!r} is not KEY=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key.strip().replace(".", "__")] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
 def config_to_dict(cfg) -> dict:
     """A config as plain JSON types (tuples become lists, paths strings): what config.json and checkpoints hold."""
     import json

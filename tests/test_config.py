@@ -45,3 +45,16 @@ def test_cli_set_parses_json_and_names_a_bad_value(tmp_path):
     assert r.exit_code == 0, r.output
     cfg = (tmp_path / "run" / "config.json").read_text()
     assert '"observe_root_error": false' in cfg and '"reward_scale": 1.0' in cfg
+
+
+def test_parse_sets_gives_override_keywords_with_json_values():
+    from crossloco.config import make_config, parse_sets
+
+    sets = parse_sets(["ppo.entropy_coef=0.005", "network.actor_hidden=[64, 64]", "env.observe_root_error=false",
+                       "motion.motions=clips/a b.txt", "seed=3"])
+    assert sets == {"ppo__entropy_coef": 0.005, "network__actor_hidden": (64, 64), "env__observe_root_error": False,
+                    "motion__motions": "clips/a b.txt", "seed": 3}
+    cfg = make_config("crossloco", **sets)
+    assert (cfg.ppo.entropy_coef, cfg.network.actor_hidden, cfg.env.observe_root_error, cfg.seed) == (0.005, (64, 64), False, 3)
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        parse_sets(["ppo.entropy_coef"])
