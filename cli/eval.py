@@ -106,7 +106,7 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
 
     with first_run_note(quiet=quiet):
         runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
-    held = sum(s == "held-out" for s in getattr(runner.motion, "splits", None) or ())
+    held = len(runner.motion.held_out_names)
     click.echo(f"evaluating {path}: {clips} clips ({held} held out of training) x {episodes} episode(s) on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
     if stochastic and not name:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from .config import LOCOMOTION_SPEED
-from .evaluate import Evaluation, _finite_or_none, _interval, _nan_if_none, _ordered_splits
+from .evaluate import Evaluation, finite_or_none, format_interval, nan_if_none, ordered_splits
 from .io import atomic_output, write_text_atomic
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_interval
 
@@ -155,7 +155,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     for method, ks in groups.items():
         evs = [evaluations[k] for k in ks]
         summaries = [ev.summary() for ev in evs]
-        names = ["all", *_ordered_splits(s for ev in evs for s in ev.split_names())]
+        names = ["all", *ordered_splits(s for ev in evs for s in ev.split_names())]
         splits = {}
         for name in names:
             parts = [s if name == "all" else s["splits"].get(name) for s in summaries]
@@ -164,16 +164,16 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
             keys = ROW_KEYS + (("correct_rate",) if correct_rates else ())
             for key in keys:
                 vals = ([correct_rates[k].get(name, float("nan")) for k, p in zip(ks, parts) if p] if key == "correct_rate"
-                        else [_nan_if_none(p[key]) for p in seeds])
+                        else [nan_if_none(p[key]) for p in seeds])
                 mean, half = seed_interval(vals)
-                cell[key] = {"mean": _finite_or_none(mean),
+                cell[key] = {"mean": finite_or_none(mean),
                              "ci95": [mean - half, mean + half] if math.isfinite(half) else None}
             for key, attr in (("ACR", "acr_played"), ("RTR", "rtr_played")):
                 eps = [[e for e in ev.episodes if name == "all" or e.split == name] for ev in evs]
                 cell[key]["bootstrap95"] = list(bootstrap_interval(eps, attr, resamples, seed))
-            cell["DIV"]["sd_repeats"] = _finite_or_none(seed_interval([_nan_if_none(p["DIV_std"]) for p in seeds])[0])
+            cell["DIV"]["sd_repeats"] = finite_or_none(seed_interval([nan_if_none(p["DIV_std"]) for p in seeds])[0])
             splits[name] = cell
-        extras = {key: _finite_or_none(seed_interval([_nan_if_none(s.get(key)) for s in summaries])[0]) for key in EXTRA_KEYS}
+        extras = {key: finite_or_none(seed_interval([nan_if_none(s.get(key)) for s in summaries])[0]) for key in EXTRA_KEYS}
         rows.append({"method": method, "seeds": len(evs), "splits": splits, "extras": extras})
     return rows
 
@@ -190,7 +190,7 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
     elif c.get("sd_repeats") is not None:
         s += f" (s.d. {c['sd_repeats']:{spec}})"
     if c.get("bootstrap95") and all(math.isfinite(v) for v in c["bootstrap95"]):
-        s += " " + _interval(c["bootstrap95"], spec)
+        s += " " + format_interval(c["bootstrap95"], spec)
     return s
 
 

@@ -51,13 +51,12 @@ from crossloco.kernels import observations as obs_k
 
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from .io import atomic_output, write_text_atomic
+from .motion_library import SPLITS, TRAIN
 from .networks import action_noise
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
 
-__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "write_report", "load_evaluation", "summary_line",
-           "SPLITS"]
+__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "write_report", "load_evaluation", "summary_line"]
 
-SPLITS = ("train", "held-out")  # the labels of MotionLibrary.splits
 # what Psi(s_r) is, written into every summary (a metrics.json without it has the old, standardised DIV)
 DIV_FEATURES = "raw: root linear velocity, heading frame [m/s] (3) + joint angles [rad] (12)"
 
@@ -155,8 +154,8 @@ class Evaluation:
         return _planned_mean(self.locomotion(min_ref_speed), "rtr_played")
 
     def split_names(self) -> list[str]:
-        """The splits that have episodes (:func:`_ordered_splits`)."""
-        return _ordered_splits(e.split for e in self.episodes)
+        """The splits that have episodes (:func:`ordered_splits`)."""
+        return ordered_splits(e.split for e in self.episodes)
 
     def summary(self) -> dict:
         """The figures of the module docstring over all episodes, and per split under ``"splits"``."""
@@ -164,32 +163,32 @@ class Evaluation:
         for name in self.split_names():
             div = self.div_by_split.get(name, {})
             splits[name] = {**_step_means([e for e in self.episodes if e.split == name]),
-                            "DIV": _finite_or_none(div.get("DIV", float("nan"))),
-                            "DIV_std": _finite_or_none(div.get("DIV_std", float("nan"))),
+                            "DIV": finite_or_none(div.get("DIV", float("nan"))),
+                            "DIV_std": finite_or_none(div.get("DIV_std", float("nan"))),
                             "div_subset": div.get("div_subset", 0)}
         return {
             "method": self.method, "source": self.source, **_step_means(self.episodes),
-            "DIV": _finite_or_none(self.div_mean), "DIV_std": _finite_or_none(self.div_std),
+            "DIV": finite_or_none(self.div_mean), "DIV_std": finite_or_none(self.div_std),
             "torque_Nm": _played_mean(self.episodes, "torque_nm"),
             "limit_violations_per_s": _played_mean(self.episodes, "limit_violations_per_s"),
-            "speed_ratio_locomotion": _finite_or_none(self.speed_ratio()),
-            "RTR_locomotion": _finite_or_none(self.rtr_locomotion()),
+            "speed_ratio_locomotion": finite_or_none(self.speed_ratio()),
+            "RTR_locomotion": finite_or_none(self.rtr_locomotion()),
             "div_subset": self.div_subset, "div_repeats": self.div_repeats, "div_features": DIV_FEATURES,
             "actions": self.actions, **self.totals, "splits": splits,
         }  # fmt: skip
 
 
-def _ordered_splits(labels) -> list[str]:
+def ordered_splits(labels) -> list[str]:
     """The distinct split labels, in the order of :data:`SPLITS` (others after, as they come)."""
     present = list(dict.fromkeys(labels))
     return [s for s in SPLITS if s in present] + [s for s in present if s not in SPLITS]
 
 
-def _finite_or_none(x):
+def finite_or_none(x):
     return x if x is not None and math.isfinite(x) else None  # JSON has no NaN
 
 
-def _nan_if_none(x) -> float:
+def nan_if_none(x) -> float:
     return float("nan") if x is None else float(x)
 
 
@@ -220,7 +219,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
         raise ValueError(f"the runner has {n} envs; evaluating {C} clips x {episodes} episodes needs {C * episodes}")
-    splits = list(getattr(motion, "splits", None) or [SPLITS[0]] * C)
+    splits = motion.splits or [TRAIN] * C
     dev = runner.device
     clip = torch.arange(n, device=dev) % C
     k = torch.arange(n, device=dev) // C
@@ -287,7 +286,7 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     features = [f_all[live[:, i], i].numpy() for i in range(n)]
     div_mean, div_std, subset = diversity(np.concatenate(features), div_subset, div_repeats)
     div_by_split = {}
-    for name in _ordered_splits(r.split for r in results):
+    for name in ordered_splits(r.split for r in results):
         d = diversity(np.concatenate([f for f, r in zip(features, results) if r.split == name]), div_subset, div_repeats)
         div_by_split[name] = {"DIV": d[0], "DIV_std": d[1], "div_subset": d[2]}
     # the two factors of r_cpd = exp(-e_r2h) exp(-e_cycle) (Eq. 6), averaged over the evaluated steps like ACR:
@@ -312,7 +311,7 @@ def _f(x, spec: str = ".3f") -> str:
     return "–" if x is None or not math.isfinite(x) else format(x, spec)
 
 
-def _interval(iv, spec: str = ".3f") -> str:
+def format_interval(iv, spec: str = ".3f") -> str:
     return "–" if iv is None or not all(v is not None and math.isfinite(v) for v in iv) else f"[{iv[0]:{spec}}, {iv[1]:{spec}}]"
 
 
@@ -336,9 +335,9 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     write_text_atomic(out / "metrics.json", json.dumps({"summary": summary, "episodes": [
         asdict(e) | {"completion": e.completion, "acr": e.acr, "rtr": e.rtr} for e in ev.episodes]}, indent=2) + "\n")
     parts = {"all clips": summary, **summary["splits"]}
-    rows = [("ACR", lambda p: f"{_f(p['ACR'])} {_interval(p['ACR_bootstrap95'])}"),
+    rows = [("ACR", lambda p: f"{_f(p['ACR'])} {format_interval(p['ACR_bootstrap95'])}"),
             ("DIV", lambda p: f"{_f(p['DIV'], '.2f')} ± {_f(p['DIV_std'], '.2f')}"),
-            ("RTR", lambda p: f"{_f(p['RTR'])} {_interval(p['RTR_bootstrap95'])}"),
+            ("RTR", lambda p: f"{_f(p['RTR'])} {format_interval(p['RTR_bootstrap95'])}"),
             ("ACR, played steps", lambda p: _f(p["ACR_played"])), ("RTR, played steps", lambda p: _f(p["RTR_played"])),
             ("upright", lambda p: f"{p['upright']:.0%}"), ("completion", lambda p: f"{p['completion']:.0%}"),
             ("episodes", lambda p: str(p["episodes"])), ("steps played / planned", lambda p: f"{p['steps']} / {p['planned_steps']}")]
@@ -411,8 +410,8 @@ def load_evaluation(out_dir: str | Path) -> Evaluation:
         poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
     totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
     if "div_features" in summ:
-        div_mean, div_std = _nan_if_none(summ["DIV"]), _nan_if_none(summ["DIV_std"])
-        div_by_split = {name: {"DIV": _nan_if_none(p["DIV"]), "DIV_std": _nan_if_none(p["DIV_std"]),
+        div_mean, div_std = nan_if_none(summ["DIV"]), nan_if_none(summ["DIV_std"])
+        div_by_split = {name: {"DIV": nan_if_none(p["DIV"]), "DIV_std": nan_if_none(p["DIV_std"]),
                                "div_subset": p["div_subset"]} for name, p in summ.get("splits", {}).items()}
     else:
         div_mean = div_std = float("nan")

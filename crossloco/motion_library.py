@@ -32,11 +32,12 @@ from .interop import launch_on_torch_stream, torch_device_of
 from .skeleton import resolve
 
 __all__ = ["MotionLibrary", "find_clips", "load_clips", "load_motion_file", "default_motions", "held_out", "X_H_DIM",
-           "TRAIN", "HELD_OUT"]
+           "TRAIN", "HELD_OUT", "SPLITS"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
 CACHE_VERSION = 2  # bump when HumanClip's preparation changes
 TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
+SPLITS = (TRAIN, HELD_OUT)
 
 
 def default_motions() -> Path:
@@ -178,7 +179,7 @@ class MotionLibrary:
     """``MotionLibrary(clips, device)``; :meth:`from_path` loads a motion set; :meth:`bind` gives it N envs."""
 
     def __init__(self, clips: list[HumanClip], device: str = "cpu", cfg: MotionConfig | None = None,
-                 splits: list[str] | None = None):
+                 splits: list[str] | None = None, held_out_names: list[str] | None = None):
         if not clips:
             raise ValueError("a motion library needs at least one clip")
         self.cfg = cfg or MotionConfig()
@@ -188,7 +189,9 @@ class MotionLibrary:
         self.splits = list(splits) if splits is not None else [TRAIN] * len(clips)
         if len(self.splits) != len(clips):
             raise ValueError(f"{len(self.splits)} split labels for {len(clips)} clips")
-        self.held_out_names = [n for n, s in zip(self.names, self.splits) if s == HELD_OUT]
+        # the motion set's held-out clips, whether this library plays them (part "all") or not (part "train")
+        self.held_out_names = (list(held_out_names) if held_out_names is not None
+                               else [n for n, s in zip(self.names, self.splits) if s == HELD_OUT])
         self.device = wp.get_device(device)
         self.torch_device = torch_device_of(self.device)
         rate = self.cfg.rate_hz
@@ -222,15 +225,18 @@ class MotionLibrary:
     def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
                   progress=None, part: str = "all") -> MotionLibrary:
         """The motion set at ``path`` (default ``cfg.motions``, else the shipped clips), each clip labelled with
-        its split (:func:`held_out` with ``cfg.holdout_fraction`` / ``cfg.holdout_clips``). ``part``: "all"
-        keeps every clip, "train" only the training split (what a training run sees)."""
+        its split: a trained run's record ``cfg.train_clips`` if it has one (every other clip is held out), else
+        :func:`held_out` with ``cfg.holdout_fraction`` / ``cfg.holdout_clips``. ``part``: "all" keeps every clip,
+        "train" only the training split (what a training run sees)."""
         cfg = cfg or MotionConfig()
         if part not in ("all", TRAIN):
             raise ValueError(f"part must be 'all' or 'train', not {part!r}")
         files = find_clips(path or cfg.motions or default_motions())
         clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress)
+        names = [c.name for c in clips]
         try:
-            flags = held_out([c.name for c in clips], cfg.holdout_fraction, tuple(cfg.holdout_clips))
+            flags = ([n not in cfg.train_clips for n in names] if cfg.train_clips
+                     else held_out(names, cfg.holdout_fraction, tuple(cfg.holdout_clips)))
         except ValueError as exc:
             raise ValueError(f"{path or cfg.motions or default_motions()}: {exc}") from None
         splits = [HELD_OUT if f else TRAIN for f in flags]
@@ -238,9 +244,7 @@ class MotionLibrary:
         if part == TRAIN:
             clips = [c for c, f in zip(clips, flags) if not f]
             splits = [TRAIN] * len(clips)
-        library = cls(clips, device, cfg, splits)
-        library.held_out_names = held  # the set's held-out clips, whether this library plays them or not
-        return library
+        return cls(clips, device, cfg, splits, held)
 
     @property
     def num_clips(self) -> int:
