@@ -38,6 +38,7 @@ from .urdf import JOINT_KINDS, LEG_ORDER
 
 JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
 COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
+REWARD_TERMS = ("r_cpd", "r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards``, RewardConfig.weights order
 
 
 @dataclass
@@ -193,6 +194,8 @@ class AliengoEnv:
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
         self.e_root = z(n, obs_k.ROOT_ERROR_DIM)  # the optional observation e_root (root_error)
         self.tau = z(n, 12)
+        # what r_tor's norm is taken of: the clipped action (the paper's -||a_t||) or the applied torque
+        self._r_tor_of = self.prev_action if self.cfg.reward.torque_term == "action" else self.tau
         self.r_cpd = z(n)
         self.r_root, self.r_tor, self.r_lim, self.total = z(n), z(n), z(n), z(n)
         self.reward_nonfinite = z(n, dtype=wp.int32)
@@ -290,7 +293,7 @@ class AliengoEnv:
             rew_k.fused_reward,
             dim=n,
             inputs=[
-                self.root, self.root_ref, self.prev_action if rc.torque_term == "action" else self.tau, self.p_r_joints,
+                self.root, self.root_ref, self._r_tor_of, self.p_r_joints,
                 self.lower_wp, self.upper_wp, rc.soft_limit_ratio, int(rc.soft_limits),
                 int(rc.torque_term == "torque_squared"), self.r_cpd, wp.vec4(*rc.weights),
             ],

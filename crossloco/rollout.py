@@ -29,11 +29,12 @@ import torch
 
 from crossloco.kernels import observations as obs_k
 
+from .env import REWARD_TERMS as ENV_REWARD_TERMS
 from .io import atomic_output
 
 __all__ = ["Recording", "record", "REWARD_TERMS", "robot_skeleton", "foot_offsets", "TERMINATIONS"]
 
-REWARD_TERMS = ("total", "r_cpd", "r_root", "r_tor", "r_lim")
+REWARD_TERMS = ("total", *ENV_REWARD_TERMS)  # the recording's reward columns
 # termination reasons, in the order they are reported when several bits are set
 TERMINATIONS = ("fall", "nonfinite", "overflow", "root_distance", "clip_end", "seconds")
 DEFAULT_FOOT = (0.0, 0.0, -0.25)  # the calf's length: where the URDF's fixed foot joint sits in the calf frame

@@ -35,11 +35,11 @@ from crossloco.kernels import observations as obs_k
 from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
 from .config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config, override
-from .env import AliengoEnv
+from .env import REWARD_TERMS as ENV_REWARD_TERMS, AliengoEnv
 from .interop import launch_on_torch_stream
 from .io import atomic_output, write_text_atomic
 from .mappers import MapperTrainer, Mappers
-from .motion_library import HELD_OUT, TRAIN, MotionLibrary
+from .motion_library import TRAIN, MotionLibrary
 from .networks import ActorCritic
 from .ppo import PPO
 
@@ -55,7 +55,7 @@ METRICS = (
 )  # fmt: skip
 
 
-REWARD_TERMS = ("r_cpd", "r_root", "r_tor", "r_lim", "r_imit")  # unweighted; r = w . terms (r_imit: preset deepmimic)
+LOGGED_TERMS = (*ENV_REWARD_TERMS, "r_imit")  # unweighted; r = w . terms (r_imit: the deepmimic preset's)
 
 
 class TrainingError(RuntimeError):
@@ -89,8 +89,6 @@ class Runner:
         self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion, part=part)
         if part == TRAIN:  # the run's record of its split, in config.json and every checkpoint
             cfg = self.cfg = override(cfg, motion__train_clips=tuple(self.motion.names))
-        elif cfg.motion.train_clips:  # a trained policy knows its training clips: every other clip is held out
-            self.motion.splits = [TRAIN if name in cfg.motion.train_clips else HELD_OUT for name in self.motion.names]
         self.motion.bind(n, seed=cfg.seed + 1000 * self.rank)
         self.num_obs = 47 + self.motion.x_h_dim
         if cfg.env.observe_root_error:  # [s_r | x_h | e_root (3)]; e_root from s̄_root of the current frame
@@ -272,7 +270,7 @@ class Runner:
         cfg, env = self.cfg, self.env
         n, T = env.num_envs, cfg.ppo.num_steps_per_env
         t_start = time.time()
-        sums = torch.zeros(6, device=self.device)  # total and the unweighted terms (REWARD_TERMS) summed over steps
+        sums = torch.zeros(1 + len(LOGGED_TERMS), device=self.device)  # total and the unweighted terms, summed over steps
         # finished episodes, their steps, falls among them; base and s̄_root distance over the locomotion steps
         ep = torch.zeros(5, device=self.device)
         counts_before = env.counts()
@@ -283,7 +281,7 @@ class Runner:
                 actions = self.ppo.act(obs, obs)
                 obs, rewards, dones, info = self.step(actions)
                 self.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
-                sums += torch.stack([rewards["total"], *(rewards.get(k, zero) for k in REWARD_TERMS)]).sum(1)
+                sums += torch.stack([rewards["total"], *(rewards.get(k, zero) for k in LOGGED_TERMS)]).sum(1)
                 self.ep_len += 1
                 d = dones.float()
                 fell = (info["falls"] & ~info["time_outs"]).float()  # a time-out in the same step is not a fall
@@ -314,7 +312,7 @@ class Runner:
         return {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
-            "reward": s[0], **dict(zip(REWARD_TERMS, s[1:])),
+            "reward": s[0], **dict(zip(LOGGED_TERMS, s[1:])),
             "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
@@ -360,8 +358,8 @@ class Runner:
         ``ppo.reward_scale``); the episode figures read "-" until an episode has ended."""
         eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if math.isfinite(eta) else "?"
         rc = self.cfg.env.reward
-        weights = {"r_cpd": rc.w_cpd, "r_root": rc.w_root, "r_tor": rc.w_tor, "r_lim": rc.w_lim, "r_imit": rc.w_imitation}
-        terms = " ".join(f"{k[2:]} {weights[k] * row[k]:+.3f}" for k in REWARD_TERMS if weights[k] != 0.0)
+        weights = dict(zip(LOGGED_TERMS, (*rc.weights, rc.w_imitation)))
+        terms = " ".join(f"{k[2:]} {weights[k] * row[k]:+.3f}" for k in LOGGED_TERMS if weights[k] != 0.0)
         ended = row["episodes"] > 0
         episodes = f"ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}" if ended else "ep - up -"
         loco = f"{row['locomotion_distance']:.0%}" if math.isfinite(row["locomotion_distance"]) else "-"
