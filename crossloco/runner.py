@@ -239,10 +239,8 @@ class Runner:
         row = {}
         try:
             while self.iteration < num_iterations:
-                if self.iteration == start_iter:  # the first one compiles the step's kernels on a cold cache
-                    with first_run_note(quiet=bar is None or bool(bar.disable) or self.rank > 0):
-                        row = self._iteration(obs)
-                else:
+                first = self.iteration == start_iter  # the first one compiles the step's kernels on a cold cache
+                with first_run_note(quiet=not first or bar is None or bool(bar.disable) or self.rank > 0):
                     row = self._iteration(obs)
                 obs = self.observations()
                 self.iteration += 1
