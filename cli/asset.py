@@ -1,4 +1,4 @@
-"""``crossloco asset build``: the Aliengo URDF -> a UsdPhysics articulation."""
+"""``crossloco asset build``: a robot description (its URDF, merged) -> a UsdPhysics articulation."""
 
 from __future__ import annotations
 
@@ -15,22 +15,26 @@ def asset():
 
 
 @asset.command()
-@click.option("--urdf", "urdf_path", type=click.Path(path_type=Path), required=True,
-              help="Unitree's aliengo.urdf (e.g. ../shared/assets/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf).")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("assets/aliengo.usda"), show_default=True,
-              help="Output stage (.usda text or .usdc binary); written atomically.")
-@click.option("--stiffness", type=positive_float, default=40.0, show_default=True, help="PD drive kp [N*m/rad] (CrossLoco's Aliengo gain).")
-@click.option("--damping", type=non_negative_float, default=2.0, show_default=True, help="PD drive kd [N*m*s/rad].")
-def build(urdf_path: Path, out: Path, stiffness: float, damping: float):
-    """Convert the Aliengo URDF into a USD articulation: 13 bodies (fixed links merged, masses and
-    inertias combined), primitive colliders, 12 revolute joints (FR, FL, RR, RL x hip, thigh, calf)
-    with limits, effort/velocity limits and a PD drive."""
-    from crossloco.asset import build_usd
-    from crossloco.urdf import URDFError, load_aliengo
+@click.option("--robot", default="aliengo", show_default=True,
+              help="A shipped robot (aliengo, go2, go1, a1) or a robot description file (.toml, see docs/robots.md).")
+@click.option("--urdf", "urdf_path", type=click.Path(path_type=Path), default=None,
+              help="Read this URDF instead of the one the description names (which is looked up beside the .toml, "
+                   "in $CROSSLOCO_ROBOT_PATH, then in ../shared/assets).")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output stage (.usda text or .usdc binary); default assets/<robot>.usda. Written atomically.")
+@click.option("--stiffness", type=positive_float, default=None, help="PD drive kp [N*m/rad]; default: the description's kp.")
+@click.option("--damping", type=non_negative_float, default=None, help="PD drive kd [N*m*s/rad]; default: the description's kd.")
+def build(robot: str, urdf_path: Path | None, out: Path | None, stiffness: float | None, damping: float | None):
+    """Convert a robot's URDF into a USD articulation: 13 bodies (fixed links merged, masses and inertias
+    combined), primitive colliders, 12 revolute joints in the description's order (FR, FL, RR, RL x hip,
+    thigh, calf) with limits, effort/velocity limits and a PD drive. Numbers only: no meshes."""
+    from crossloco.asset import build_robot_asset
+    from crossloco.robot import load_robot
 
     try:
-        desc = load_aliengo(urdf_path)
-        build_usd(desc, out, stiffness=stiffness, damping=damping)
-    except (URDFError, ValueError, OSError) as exc:
+        desc = load_robot(robot)
+        out = out if out is not None else Path("assets") / f"{desc.name}.usda"
+        _, model = build_robot_asset(desc, out, urdf=urdf_path, stiffness=stiffness, damping=damping)
+    except (ValueError, OSError) as exc:  # URDFError, RobotError: one line naming the file
         raise click.ClickException(str(exc)) from None
-    click.echo(f"wrote {out}: {len(desc.bodies)} bodies, {len(desc.joints)} joints, {desc.total_mass:.3f} kg")
+    click.echo(f"wrote {out}: {desc.name}, {len(model.bodies)} bodies, {len(model.joints)} joints, {model.total_mass:.3f} kg")

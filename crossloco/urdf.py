@@ -1,16 +1,22 @@
-"""Read a legged robot's URDF into a rigid-body description with the fixed links merged.
+"""Read a legged robot's URDF into a rigid-body tree with the fixed links merged (:class:`Articulation`).
 
-The Aliengo URDF has 37 links: a massless `base`, the `trunk`, an `imu_link`, and per leg a hip, thigh,
-calf, foot and three rotor links. Only 13 of them move independently (trunk + 4 x hip/thigh/calf); the
-rest hang off fixed joints. Simulators are faster and better conditioned with those merged, so
-:func:`load_urdf` folds every fixed child into its parent: masses add, the centre of mass is the
-mass-weighted mean, and inertias are moved to the common COM with the parallel-axis theorem
+A Unitree URDF has far more links than moving parts: the Aliengo's 37 links include a massless `base`, an
+`imu_link`, per leg a foot and three rotor links; the Go1 adds cameras and ultrasound sensors, the Go2 a head
+and lower-calf collision links. Only 13 of them move independently (trunk + 4 x hip/thigh/calf); the rest hang
+off fixed joints. Simulators are faster and better conditioned with those merged, so :func:`load_urdf` folds
+every fixed child into its parent: masses add, the centre of mass is the mass-weighted mean, and inertias are
+moved to the common COM with the parallel-axis theorem
 
     I = sum_k  R_k I_k R_k^T + m_k (|d_k|^2 E - d_k d_k^T),      d_k = c_k - c
 
 (all in the parent's link frame; R_k, c_k the child inertial frame's rotation and COM). Colliders of
-merged links move into the parent frame, except those listed in ``drop_colliders_of`` (see
-:data:`ALIENGO_DROPPED_COLLIDERS`).
+merged links move into the parent frame, except those of links named in ``drop_colliders_of``.
+
+What is read: links (inertial, collision) and joints. What is ignored, on purpose: `<visual>` (the meshes are
+not shipped), `<gazebo>`, `<transmission>` and `<material>` blocks (simulator plugins and actuator wiring, no
+rigid-body data), joint `<dynamics>` (all zero in these files), and the `dont_collapse` attribute that
+Isaac Gym honours: every fixed joint is merged here, feet included, because a foot is a sphere collider on
+its calf whether or not it is a separate body, and a separate 40-60 g foot body would only cost solver time.
 """
 
 from __future__ import annotations
@@ -26,15 +32,6 @@ import numpy as np
 class URDFError(ValueError):
     """A URDF that cannot be read; the message names the file and the problem in one line."""
 
-
-# Colliders that the official URDF declares but that are stale or meaningless for simulation:
-# the rotor cylinders are commented out in unitree_ros' leg.xacro (the hip rotors sit inside the
-# trunk box) and the IMU carries a 1 mm box. See shared/assets/aliengo/PARAMETERS.md section 4.
-ALIENGO_DROPPED_COLLIDERS = ("_rotor", "imu_link")
-
-# The URDF's thigh joints are `continuous`; the hardware range from unitree_legged_sdk's
-# aliengo_const.h (PARAMETERS.md section 4.1) is the conservative limit to give them.
-ALIENGO_THIGH_LIMITS = (-0.524, 3.927)
 
 LEG_ORDER = ("FR", "FL", "RR", "RL")
 JOINT_KINDS = ("hip", "thigh", "calf")
@@ -83,6 +80,7 @@ class Body:
     inertia: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))  # about the COM, body frame
     colliders: list[Collider] = field(default_factory=list)
     merged: list[str] = field(default_factory=list)  # fixed links folded into this body
+    link_frames: dict[str, Frame] = field(default_factory=dict)  # every link of the body (itself too) in its frame
 
     def add_mass(self, mass: float, com: np.ndarray, inertia: np.ndarray) -> None:
         """Fold a point of mass ``mass`` at ``com`` with inertia ``inertia`` (about ``com``) into the body."""
@@ -114,7 +112,9 @@ class Joint:
 
 
 @dataclass
-class RobotDescription:
+class Articulation:
+    """The merged rigid-body tree of one URDF: what a simulator needs, nothing about how it is controlled."""
+
     name: str
     source: Path
     bodies: list[Body]  # bodies[0] is the root
@@ -123,9 +123,37 @@ class RobotDescription:
     def body(self, name: str) -> Body:
         return next(b for b in self.bodies if b.name == name)
 
+    def joint(self, name: str) -> Joint:
+        return next(j for j in self.joints if j.name == name)
+
+    def body_holding(self, link: str) -> Body | None:
+        """The body that ``link`` was merged into (or that is ``link``), None if the URDF has no such link."""
+        return next((b for b in self.bodies if link in b.link_frames), None)
+
     @property
     def total_mass(self) -> float:
         return sum(b.mass for b in self.bodies)
+
+    def reordered(self, joint_names) -> "Articulation":
+        """The same tree with its joints in ``joint_names`` order and its bodies as [root, child of each joint]:
+        the order every consumer (USD writer, Newton's importer, the policy's action vector) then sees.
+        ``joint_names`` must name every movable joint once, each after the joint that carries its parent."""
+        names = list(joint_names)
+        have = [j.name for j in self.joints]
+        if sorted(names) != sorted(have):
+            missing, extra = sorted(set(have) - set(names)), sorted(set(names) - set(have))
+            raise URDFError(f"{self.source}: joint order does not match the URDF's movable joints "
+                            f"(not named: {missing}, not in the URDF: {extra})")
+        seen = {self.bodies[0].name}
+        joints = []
+        for name in names:
+            j = self.joint(name)
+            if j.parent not in seen:
+                raise URDFError(f"{self.source}: joint '{name}' comes before the joint that moves its parent '{j.parent}'")
+            seen.add(j.child)
+            joints.append(j)
+        bodies = [self.bodies[0]] + [self.body(j.child) for j in joints]
+        return Articulation(self.name, self.source, bodies, joints)
 
 
 def _floats(text: str | None, n: int, default: float, where: str) -> np.ndarray:
@@ -162,12 +190,13 @@ def load_urdf(
     root: str | None = None,
     continuous_limits: dict[str, tuple[float, float]] | None = None,
     drop_colliders_of: tuple[str, ...] = (),
-) -> RobotDescription:
-    """Parse ``path`` into a :class:`RobotDescription` with fixed joints merged into their parents.
+) -> Articulation:
+    """Parse ``path`` into an :class:`Articulation` with fixed joints merged into their parents.
 
     Args:
         root: name of the link that becomes the floating root body; default: the first link with mass
-            below the URDF's root (Aliengo: ``trunk``, since ``base`` is a massless dummy).
+            below the URDF's root (Aliengo: ``trunk``, since ``base`` is a massless dummy). Links above it
+            must be massless: their mass would otherwise be lost silently.
         continuous_limits: position limits for ``continuous`` joints, keyed by a substring of the joint
             name (e.g. ``{"thigh": (-0.524, 3.927)}``); a continuous joint without one is an error,
             because an unlimited leg joint is never what a locomotion policy should see.
@@ -230,6 +259,7 @@ def load_urdf(
         if not any(s in link_name for s in drop_colliders_of):
             for col in link.findall("collision"):
                 body.colliders.append(_collider(col, to_body * _origin(col, where), link_name, where))
+        body.link_frames[link_name] = to_body
         if link_name != body.name:
             body.merged.append(link_name)
         for j in children.get(link_name, []):
@@ -250,7 +280,11 @@ def load_urdf(
     root_body = Body(root)
     bodies.append(root_body)
     fold(root, root_body, Frame())
-    return RobotDescription(robot.get("name", path.stem), path, bodies, out_joints)
+    kept = {name for b in bodies for name in b.link_frames}
+    lost = [name for name in links if name not in kept and _link_mass(links[name], path) > 0.0]
+    if lost:
+        raise URDFError(f"{path}: links {lost} carry mass but are not below the root link '{root}'")
+    return Articulation(robot.get("name", path.stem), path, bodies, out_joints)
 
 
 def _link_mass(link, path) -> float:
@@ -299,7 +333,8 @@ def _joint(j, parent: str, frame: Frame, continuous_limits, where) -> Joint:
     if jtype == "continuous":
         match = [v for k, v in continuous_limits.items() if k in name]
         if not match:
-            raise URDFError(f"{where}: continuous joint has no position limit; pass one in continuous_limits")
+            raise URDFError(f"{where}: continuous joint has no position limit (give it one: continuous_limits, "
+                           "or a position in the robot description's [limits])")
         lower, upper = match[0]
     else:
         lower, upper = _attr(lim, "lower", where), _attr(lim, "upper", where)
@@ -309,14 +344,9 @@ def _joint(j, parent: str, frame: Frame, continuous_limits, where) -> Joint:
     return Joint(name, kind, parent, j.find("child").get("link"), frame, axis, lower, upper, effort, velocity)
 
 
-def load_aliengo(path: str | Path) -> RobotDescription:
-    """The official Unitree Aliengo URDF with this project's choices: thigh limits from the SDK,
-    stale rotor/IMU colliders dropped, and the 12 joints checked to be FR, FL, RR, RL x hip, thigh, calf."""
-    desc = load_urdf(
-        path, continuous_limits={"thigh": ALIENGO_THIGH_LIMITS}, drop_colliders_of=ALIENGO_DROPPED_COLLIDERS
-    )
-    expected = [f"{leg}_{k}_joint" for leg in LEG_ORDER for k in JOINT_KINDS]
-    got = [j.name for j in desc.joints]
-    if got != expected:
-        raise URDFError(f"{path}: joints {got} are not the Aliengo's {expected}")
-    return desc
+def load_aliengo(path: str | Path) -> Articulation:
+    """The Aliengo URDF at ``path`` read with the choices of ``crossloco/robots/aliengo.toml`` (thigh limits
+    from the SDK, stale rotor/IMU colliders dropped, joints in FR, FL, RR, RL x hip, thigh, calf order)."""
+    from .robot import load_robot  # the description reads URDFs through this module
+
+    return load_robot("aliengo").articulation(path)

@@ -21,12 +21,11 @@ def _origin(e):
 
 
 def read(path):
-    """Movable joints in file order and, at q = 0, every link's mass, world COM and world inertia."""
+    """Movable joints in file order and, at q = 0, every link's mass, world COM and world inertia (links
+    with an <inertial>; ``world`` is the URDF root link's frame)."""
     root = ET.parse(path).getroot()
     joints = []
-    parent_joint = {}
     for j in root.findall("joint"):
-        parent_joint[j.find("child").get("link")] = j
         if j.get("type") in ("revolute", "continuous"):
             lim = j.find("limit")
             joints.append(
@@ -40,14 +39,7 @@ def read(path):
                 )
             )
 
-    def world(link):
-        if link not in parent_joint:
-            return np.eye(3), np.zeros(3)
-        j = parent_joint[link]
-        Rp, pp = world(j.find("parent").get("link"))
-        R, p = _origin(j)
-        return Rp @ R, Rp @ p + pp
-
+    frames = _world_frames(root)
     links = []
     for l in root.findall("link"):
         inertial = l.find("inertial")
@@ -57,7 +49,7 @@ def read(path):
         e = inertial.find("inertia")
         v = {k: float(e.get(k)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
         I = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
-        Rw, pw = world(l.get("name"))
+        Rw, pw = frames[l.get("name")]
         Ri, pi = _origin(inertial)
         R = Rw @ Ri
         links.append(dict(name=l.get("name"), mass=m, com=Rw @ pi + pw, inertia=R @ I @ R.T))
@@ -85,3 +77,56 @@ def quat_to_matrix(q):
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def _world_frames(root):
+    """Every link's frame (R, p) at q = 0 in the URDF root link's frame, composed down the joints."""
+    parent_joint = {j.find("child").get("link"): j for j in root.findall("joint")}
+    frames = {}
+
+    def world(link):
+        if link not in frames:
+            if link not in parent_joint:
+                frames[link] = (np.eye(3), np.zeros(3))
+            else:
+                j = parent_joint[link]
+                Rp, pp = world(j.find("parent").get("link"))
+                R, p = _origin(j)
+                frames[link] = (Rp @ R, Rp @ p + pp)
+        return frames[link]
+
+    for l in root.findall("link"):
+        world(l.get("name"))
+    return frames
+
+
+def tree(path):
+    """The raw kinematic tree at q = 0: ``(frames, joints, spheres)`` with every link's world frame ``(R, p)``,
+    every joint (fixed ones too) as ``name -> dict(type, parent, child, origin=world position)``, and each
+    link's sphere collider radii."""
+    root = ET.parse(path).getroot()
+    frames = _world_frames(root)
+    joints = {
+        j.get("name"): dict(type=j.get("type"), parent=j.find("parent").get("link"), child=j.find("child").get("link"),
+                            origin=frames[j.find("child").get("link")][1])
+        for j in root.findall("joint")
+    }
+    spheres = {
+        l.get("name"): [float(s.get("radius")) for s in l.findall("collision/geometry/sphere")] for l in root.findall("link")
+    }
+    return frames, joints, spheres
+
+
+def fixed_group(path, link):
+    """``link`` and every link hanging below it through fixed joints only: what merging folds into it."""
+    root = ET.parse(path).getroot()
+    below = {}
+    for j in root.findall("joint"):
+        if j.get("type") == "fixed":
+            below.setdefault(j.find("parent").get("link"), []).append(j.find("child").get("link"))
+    group, todo = [], [link]
+    while todo:
+        name = todo.pop()
+        group.append(name)
+        todo.extend(below.get(name, []))
+    return group
