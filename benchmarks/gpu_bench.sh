@@ -11,7 +11,8 @@ bash benchmarks/gpu_setup.sh || exit 1
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
 repo=$(pwd)
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
-cp -r "$repo/benchmarks" "$repo/data" /tmp/proj/  # the default motions live in data/synthetic beside the package
+# the default motions live in data/synthetic beside the package; tests/ holds the reward benchmark's references
+cp -r "$repo/benchmarks" "$repo/data" "$repo/tests" /tmp/proj/
 mkdir -p /tmp/bench
 deadline=$(( $(date +%s) + ${LIMIT_S:-420} ))
 rc=0

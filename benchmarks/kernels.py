@@ -1,7 +1,8 @@
 """Warp kernel benchmarks: the CrossLoco reward kernels and the observation / motion-library gathers.
 
-Rewards (``crossloco.kernels.rewards``): every kernel against the same computation in eager torch,
-``torch.compile``d torch and NumPy (``crossloco.kernels.numpy_reference``), at the paper's settings
+Rewards (``crossloco.kernels.rewards.fused_reward`` and the unfused kernels of ``tests/reference_kernels.py``): every
+kernel against the same computation in eager torch, ``torch.compile``d torch and NumPy (``tests/reference_kernels.py``),
+at the paper's settings
 (hard joint-limit count, -||tau||, weights 1, 1, 1e-4, 5). Observations: ``robot_observations`` (s_r,
 root) against a vectorised NumPy version, and the motion library's ``x_h`` gather (``features()``) and
 s̄_root / p_h lookup (``reference(1)``) against vectorised NumPy versions of their kernels.
@@ -79,7 +80,7 @@ def reward_inputs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
         "upper": rng.uniform(0.3, 2.0, N_DOF).astype(f),
         "r_cpd": rng.normal(0.0, 1.0, n).astype(f),
     }
-    from crossloco.kernels import numpy_reference as ref
+    from tests import reference_kernels as ref
 
     terms = ref.fused_reward(d["root"], d["root_ref"], d["tau"], d["q"], d["lower"], d["upper"], 1.0, 0, 0, d["r_cpd"])
     d["r_root"], d["r_tor"], d["r_lim"] = terms["r_root"], terms["r_tor"], terms["r_lim"]  # inputs of weighted_reward
@@ -170,34 +171,35 @@ def _warp_reward_call(kernel: str, device: str, a: dict, n: int, weights) -> tup
     import warp as wp
 
     from crossloco.kernels import rewards as rk
+    from tests import reference_kernels as ref
 
     w = wp.vec4(*weights)
     out = {k: wp.zeros(n, dtype=float, device=device) for k in ("r_root", "r_tor", "r_lim", "total")}
     out["nonfinite"] = wp.zeros(n, dtype=wp.int32, device=device)
     if kernel == "root_tracking_reward":
-        fn = lambda: wp.launch(rk.root_tracking_reward, dim=n, inputs=[a["root"], a["root_ref"]], outputs=[out["r_root"]], device=device)
+        fn = lambda: wp.launch(ref.wp_root_tracking_reward, dim=n, inputs=[a["root"], a["root_ref"]], outputs=[out["r_root"]], device=device)
     elif kernel == "torque_penalty":
-        fn = lambda: wp.launch(rk.torque_penalty, dim=n, inputs=[a["tau"], 0], outputs=[out["r_tor"]], device=device)
+        fn = lambda: wp.launch(ref.wp_torque_penalty, dim=n, inputs=[a["tau"], 0], outputs=[out["r_tor"]], device=device)
     elif kernel == "joint_limit_penalty":
-        fn = lambda: wp.launch(rk.joint_limit_penalty, dim=n, inputs=[a["q"], a["lower"], a["upper"], 1.0, rk.LIM_HARD],
+        fn = lambda: wp.launch(ref.wp_joint_limit_penalty, dim=n, inputs=[a["q"], a["lower"], a["upper"], 1.0, ref.LIM_HARD],
                                outputs=[out["r_lim"]], device=device)
     elif kernel == "weighted_reward":
-        fn = lambda: wp.launch(rk.weighted_reward, dim=n, inputs=[a["r_cpd"], a["r_root"], a["r_tor"], a["r_lim"], w],
+        fn = lambda: wp.launch(ref.wp_weighted_reward, dim=n, inputs=[a["r_cpd"], a["r_root"], a["r_tor"], a["r_lim"], w],
                                outputs=[out["total"], out["nonfinite"]], device=device)
     elif kernel == "fused_reward":
         fn = lambda: wp.launch(
             rk.fused_reward, dim=n,
-            inputs=[a["root"], a["root_ref"], a["tau"], a["q"], a["lower"], a["upper"], 1.0, rk.LIM_HARD, 0, a["r_cpd"], w],
+            inputs=[a["root"], a["root_ref"], a["tau"], a["q"], a["lower"], a["upper"], 1.0, ref.LIM_HARD, 0, a["r_cpd"], w],
             outputs=[out["r_root"], out["r_tor"], out["r_lim"], out["total"], out["nonfinite"]], device=device)
     else:
-        fn = lambda: rk.compute_rewards(a["root"], a["root_ref"], a["tau"], a["q"], a["lower"], a["upper"], a["r_cpd"],
-                                        weights=weights, out=out)
+        fn = lambda: ref.wp_compute_rewards(a["root"], a["root_ref"], a["tau"], a["q"], a["lower"], a["upper"], a["r_cpd"],
+                                            weights=weights, out=out)
     fn.outputs = out  # the graph benchmark clears them before its replays, then checks what the replays wrote
     return fn, lambda: {k: out[k].numpy() for k in REWARD_OUTS[kernel]}
 
 
 def _numpy_reward_call(kernel: str, a: dict, weights) -> tuple[Callable, Callable]:
-    from crossloco.kernels import numpy_reference as ref
+    from tests import reference_kernels as ref
 
     res = {}
     if kernel == "root_tracking_reward":
@@ -238,11 +240,12 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
     import torch
     import warp as wp
 
-    from crossloco.kernels import numpy_reference as ref
     from crossloco.kernels import rewards as rk
+    from tests import reference_kernels as ref
 
     wp.init()
     wp.load_module(rk, device=device)
+    wp.load_module(ref, device=device)
     wsync, tsync = syncs(device)
     tdev = torch.device("cpu") if wp.get_device(device).is_cpu else torch.device("cuda", wp.get_device(device).ordinal)
     weights = ref.PAPER_WEIGHTS
@@ -330,7 +333,7 @@ def bench_rewards(device: str, sizes: list[int], repeats: int, min_time: float, 
              f"{GRAPH} working set: the launches cycle over copies of their arrays (up to 100) so one replay touches at "
              f"least 2 x the {cache / 2**20:.0f} MiB cache where N allows ('graph working set' column); below that "
              "the inputs stay cache-resident and the GB/s is the cache's, not memory's",
-             "NumPy = crossloco.kernels.numpy_reference (float64 inside, float32 out); paper settings (hard limits, -||tau||)",
+             "NumPy = tests/reference_kernels.py (float64 inside, float32 out); paper settings (hard limits, -||tau||)",
              *notes]
     payload = {"benchmark": "rewards", "meta": {**info, "copy": copy, "sizes": sizes, "rtol": RTOL, "atol": ATOL, "notes": notes},
                "columns": REWARD_COLUMNS, "rows": rows}

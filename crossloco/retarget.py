@@ -16,8 +16,9 @@ they are choices, not facts about the data):
   for the foot target in the trunk frame with the trunk level; targets out of reach are pulled onto the
   reachable sphere (the leg straightens), never NaN.
 
-Leg geometry from the official URDF (``shared/assets/aliengo``): hips at (±0.2407, ±0.051, 0) in the trunk
-frame, thigh joint offset ±0.0868 along y from the hip, thigh and calf 0.25 m each, foot sphere r 0.0265.
+Leg geometry from the official URDF (``shared/assets/aliengo``, numbers in kernels/constants.py): hips at
+(±0.2407, ±0.051, 0) in the trunk frame, thigh joint offset ±0.0868 along y from the hip, thigh and calf
+0.25 m each, foot sphere r 0.0265.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .human import HumanClip, gaussian_smooth
+from .kernels.constants import FOOT_RADIUS, HIP_X, HIP_Y, L_CALF, L_THIGH, THIGH_Y
 from .rotations import yaw_matrix
 from .skeleton import CANONICAL
 from .urdf import LEG_ORDER
@@ -32,11 +34,9 @@ from .urdf import LEG_ORDER
 __all__ = ["LEG_ORDER", "HIP_POS", "THIGH_OFFSET", "L_THIGH", "L_CALF", "FOOT_RADIUS", "leg_fk", "leg_ik",
            "nominal_feet", "retarget", "REF_DIM"]
 
-HIP_POS = np.array([[0.2407, -0.051, 0.0], [0.2407, 0.051, 0.0], [-0.2407, -0.051, 0.0], [-0.2407, 0.051, 0.0]])
-THIGH_OFFSET = np.array([-0.0868, 0.0868, -0.0868, 0.0868])  # along y, from the hip joint to the thigh joint
-L_THIGH = 0.25
-L_CALF = 0.25
-FOOT_RADIUS = 0.0265
+# per leg (FR, FL, RR, RL) from the mirrored geometry that the imitation kernel uses too (kernels/constants.py)
+HIP_POS = np.array([[HIP_X, -HIP_Y, 0.0], [HIP_X, HIP_Y, 0.0], [-HIP_X, -HIP_Y, 0.0], [-HIP_X, HIP_Y, 0.0]])
+THIGH_OFFSET = np.array([-THIGH_Y, THIGH_Y, -THIGH_Y, THIGH_Y])  # along y, from the hip joint to the thigh joint
 # which human foot drives each robot leg (FR, FL, RR, RL): the diagonal pairs FL+RR and FR+RL
 DRIVER = ("right_foot", "left_foot", "left_foot", "right_foot")
 REF_DIM = 12 + 12 + 12 + 1  # q (12), qd (12), feet in the base's heading frame (4 x 3), base height (1)

@@ -16,15 +16,15 @@ result is written as 0 and flagged (the env detects and resets the non-finite st
 
 import warp as wp
 
-from ..retarget import HIP_POS, L_CALF, L_THIGH, THIGH_OFFSET
-from .rewards import wrap_angle
+from . import constants
+from .common import wrap_angle
 
-# the leg geometry of crossloco.retarget (from the URDF), one number per axis: the legs mirror each other
-HIP_X = wp.constant(float(HIP_POS[0, 0]))
-HIP_Y = wp.constant(float(abs(HIP_POS[0, 1])))
-THIGH_Y = wp.constant(float(abs(THIGH_OFFSET[0])))
-THIGH_LEN = wp.constant(float(L_THIGH))
-CALF_LEN = wp.constant(float(L_CALF))
+# the leg geometry crossloco.retarget uses too (from the URDF), one number per axis: the legs mirror each other
+HIP_X = wp.constant(constants.HIP_X)
+HIP_Y = wp.constant(constants.HIP_Y)
+THIGH_Y = wp.constant(constants.THIGH_Y)
+THIGH_LEN = wp.constant(constants.L_THIGH)
+CALF_LEN = wp.constant(constants.L_CALF)
 
 
 @wp.func

@@ -21,7 +21,7 @@ Outputs (CrossLoco, Sec. 4.3 "Model Representation"):
 
 import warp as wp
 
-from .rewards import wrap_angle
+from .common import wrap_angle
 
 P_R_DIM = 17
 S_R_DIM = 47

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: BSD-3-Clause
-"""Warp reward kernels (crossloco.kernels.rewards) against the NumPy reference, plus edge cases."""
+"""Warp reward kernels (crossloco.kernels.rewards and the unfused ones of tests/reference_kernels.py) against the NumPy
+reference, plus edge cases."""
 
 import math
 
@@ -7,8 +8,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from crossloco.kernels import numpy_reference as ref
+from crossloco.config import RewardConfig
 from crossloco.kernels import rewards
+from tests import reference_kernels as ref
 
 wp.config.quiet = True
 
@@ -22,9 +24,10 @@ SOFT_RATIO = 0.9
 
 @pytest.fixture(scope="module", autouse=True)
 def compiled():
-    """Initialise Warp and build the rewards module once for the whole file."""
+    """Initialise Warp and build the reward kernels once for the whole file."""
     wp.init()
     wp.load_module(rewards, device=DEVICE)
+    wp.load_module(ref, device=DEVICE)
 
 
 def make_inputs(n, seed):
@@ -58,20 +61,20 @@ def empty(n, dtype=float):
 
 def run_root(root, root_ref):
     out = empty(root.shape[0])
-    wp.launch(rewards.root_tracking_reward, dim=root.shape[0], inputs=[to_wp(root), to_wp(root_ref)], outputs=[out], device=DEVICE)
+    wp.launch(ref.wp_root_tracking_reward, dim=root.shape[0], inputs=[to_wp(root), to_wp(root_ref)], outputs=[out], device=DEVICE)
     return out.numpy()
 
 
 def run_torque(tau, squared):
     out = empty(tau.shape[0])
-    wp.launch(rewards.torque_penalty, dim=tau.shape[0], inputs=[to_wp(tau), int(squared)], outputs=[out], device=DEVICE)
+    wp.launch(ref.wp_torque_penalty, dim=tau.shape[0], inputs=[to_wp(tau), int(squared)], outputs=[out], device=DEVICE)
     return out.numpy()
 
 
 def run_limit(q, lower, upper, soft_ratio, mode):
     out = empty(q.shape[0])
     wp.launch(
-        rewards.joint_limit_penalty,
+        ref.wp_joint_limit_penalty,
         dim=q.shape[0],
         inputs=[to_wp(q), to_wp(lower), to_wp(upper), float(soft_ratio), int(mode)],
         outputs=[out],
@@ -84,7 +87,7 @@ def run_weighted(r_cpd, r_root, r_tor, r_lim, weights):
     n = r_cpd.shape[0]
     total, nonfinite = empty(n), empty(n, wp.int32)
     wp.launch(
-        rewards.weighted_reward,
+        ref.wp_weighted_reward,
         dim=n,
         inputs=[to_wp(r_cpd), to_wp(r_root), to_wp(r_tor), to_wp(r_lim), wp.vec4(*weights)],
         outputs=[total, nonfinite],
@@ -102,7 +105,7 @@ def run_unfused(x, lim_mode, tor_squared, weights, soft_ratio=SOFT_RATIO):
 
 
 def run_fused(x, lim_mode, tor_squared, weights, soft_ratio=SOFT_RATIO):
-    out = rewards.compute_rewards(
+    out = ref.wp_compute_rewards(
         *(to_wp(x[k]) for k in ("root", "root_ref", "tau", "q", "lower", "upper", "r_cpd")),
         weights=weights,
         soft_ratio=soft_ratio,
@@ -171,7 +174,7 @@ def test_weighted_matches_reference(seed, n):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_fused_matches_reference(seed, n, lim_mode, tor_squared):
     x = make_inputs(n, seed)
-    weights = rewards.PAPER_WEIGHTS
+    weights = ref.PAPER_WEIGHTS
     got = run_fused(x, lim_mode, tor_squared, weights)
     want = ref.fused_reward(
         x["root"], x["root_ref"], x["tau"], x["q"], x["lower"], x["upper"], SOFT_RATIO, lim_mode, int(tor_squared), x["r_cpd"], weights
@@ -264,7 +267,7 @@ def test_inf_torque_is_flagged(squared):
     x = make_inputs(5, 3)
     x["tau"][2, 4] = np.inf
     x["tau"][3, 0] = -np.inf
-    out = run_fused(x, 0, squared, rewards.PAPER_WEIGHTS)
+    out = run_fused(x, 0, squared, ref.PAPER_WEIGHTS)
     assert np.isneginf(out["r_tor"][[2, 3]]).all()
     np.testing.assert_array_equal(out["nonfinite"], [0, 0, 1, 1, 0])
     assert (out["total"][[2, 3]] == 0.0).all()
@@ -312,7 +315,7 @@ def test_nan_q_soft_mode_is_nan_and_flagged():
     r = run_limit(q, LOWER, UPPER, 0.8, 1)
     assert r[0] == 0.0 and np.isnan(r[1]) and np.isnan(r[2])
     assert np.isnan(ref.joint_limit_penalty(q, LOWER, UPPER, 0.8, 1)[1:]).all()
-    t, nf = run_weighted(np.zeros(3, np.float32), np.ones(3, np.float32), np.zeros(3, np.float32), r, rewards.PAPER_WEIGHTS)
+    t, nf = run_weighted(np.zeros(3, np.float32), np.ones(3, np.float32), np.zeros(3, np.float32), r, ref.PAPER_WEIGHTS)
     np.testing.assert_array_equal(nf, [0, 1, 1])
     np.testing.assert_array_equal(t, [1.0, 0.0, 0.0])
 
@@ -336,7 +339,7 @@ def test_soft_limit_analytic():
 
 def test_weighted_known_values():
     terms = [np.array([v], np.float32) for v in (0.5, 0.25, -100.0, -2.0)]
-    t, nf = run_weighted(*terms, rewards.PAPER_WEIGHTS)
+    t, nf = run_weighted(*terms, ref.PAPER_WEIGHTS)
     assert t[0] == pytest.approx(0.5 + 0.25 - 1e-2 - 10.0, rel=1e-6)
     assert nf[0] == 0
 
@@ -345,7 +348,7 @@ def test_nan_root_gives_zero_total_and_flag():
     x = make_inputs(4, 5)
     x["root"][1, 2] = np.nan
     x["root_ref"][3, 4] = np.nan  # NaN heading in the reference
-    out = run_fused(x, 0, False, rewards.PAPER_WEIGHTS)
+    out = run_fused(x, 0, False, ref.PAPER_WEIGHTS)
     assert np.isnan(out["r_root"][[1, 3]]).all()
     np.testing.assert_array_equal(out["nonfinite"], [0, 1, 0, 1])
     np.testing.assert_array_equal(out["total"][[1, 3]], [0.0, 0.0])
@@ -385,9 +388,9 @@ def test_zero_envs():
     assert run_root(x["root"], x["root_ref"]).shape == (0,)
     assert run_torque(x["tau"], 0).shape == (0,)
     assert run_limit(x["q"], x["lower"], x["upper"], 1.0, 0).shape == (0,)
-    t, nf = run_weighted(x["r_cpd"], x["r_cpd"], x["r_cpd"], x["r_cpd"], rewards.PAPER_WEIGHTS)
+    t, nf = run_weighted(x["r_cpd"], x["r_cpd"], x["r_cpd"], x["r_cpd"], ref.PAPER_WEIGHTS)
     assert t.shape == (0,) and nf.shape == (0,)
-    out = run_fused(x, 1, True, rewards.PAPER_WEIGHTS)
+    out = run_fused(x, 1, True, ref.PAPER_WEIGHTS)
     assert set(out) == {"r_root", "r_tor", "r_lim", "total", "nonfinite"}
     assert all(v.shape == (0,) for v in out.values())
     want = ref.fused_reward(x["root"], x["root_ref"], x["tau"], x["q"], x["lower"], x["upper"], 1.0, 1, 1, x["r_cpd"])
@@ -402,15 +405,15 @@ def test_zero_envs():
 def test_compute_rewards_defaults_and_out_reuse():
     x = make_inputs(33, 11)
     args = [to_wp(x[k]) for k in ("root", "root_ref", "tau", "q", "lower", "upper", "r_cpd")]
-    out = rewards.compute_rewards(*args)
+    out = ref.wp_compute_rewards(*args)
     assert out["total"].dtype == wp.float32 and out["nonfinite"].dtype == wp.int32
     assert all(v.shape == (33,) and v.device == wp.get_device(DEVICE) for v in out.values())
     want = ref.compute_rewards(*(x[k] for k in ("root", "root_ref", "tau", "q", "lower", "upper", "r_cpd")))
-    assert rewards.PAPER_WEIGHTS == ref.PAPER_WEIGHTS == (1.0, 1.0, 1e-4, 5.0)
+    assert RewardConfig().weights == ref.PAPER_WEIGHTS == (1.0, 1.0, 1e-4, 5.0)
     np.testing.assert_allclose(out["total"].numpy(), want["total"], rtol=RTOL, atol=1e-5)
     np.testing.assert_array_equal(out["r_lim"].numpy(), want["r_lim"])  # default: hard mode
 
-    again = rewards.compute_rewards(*args, weights=wp.vec4(*rewards.PAPER_WEIGHTS), out=out)
+    again = ref.wp_compute_rewards(*args, weights=wp.vec4(*ref.PAPER_WEIGHTS), out=out)
     assert again is out and all(again[k] is out[k] for k in out)
     np.testing.assert_array_equal(again["total"].numpy(), out["total"].numpy())
 
@@ -419,8 +422,8 @@ def test_compute_rewards_accepts_torch():
     torch = pytest.importorskip("torch")
     x = make_inputs(17, 12)
     keys = ("root", "root_ref", "tau", "q", "lower", "upper", "r_cpd")
-    got = rewards.compute_rewards(*(torch.from_numpy(x[k]) for k in keys), lim_mode=1, soft_ratio=0.8, tor_squared=True)
-    want = rewards.compute_rewards(*(to_wp(x[k]) for k in keys), lim_mode=1, soft_ratio=0.8, tor_squared=True)
+    got = ref.wp_compute_rewards(*(torch.from_numpy(x[k]) for k in keys), lim_mode=1, soft_ratio=0.8, tor_squared=True)
+    want = ref.wp_compute_rewards(*(to_wp(x[k]) for k in keys), lim_mode=1, soft_ratio=0.8, tor_squared=True)
     for k in want:
         np.testing.assert_array_equal(got[k].numpy(), want[k].numpy(), err_msg=k)
 
@@ -430,18 +433,18 @@ def test_compute_rewards_rejects_bad_inputs():
     keys = ("root", "root_ref", "tau", "q", "lower", "upper", "r_cpd")
     args = {k: to_wp(x[k]) for k in keys}
     with pytest.raises(ValueError, match="lim_mode"):
-        rewards.compute_rewards(*args.values(), lim_mode=2)
+        ref.wp_compute_rewards(*args.values(), lim_mode=2)
     with pytest.raises(ValueError):
-        rewards.compute_rewards(*{**args, "root": to_wp(x["root"][:, :4])}.values())
+        ref.wp_compute_rewards(*{**args, "root": to_wp(x["root"][:, :4])}.values())
     with pytest.raises(ValueError):
-        rewards.compute_rewards(*{**args, "r_cpd": to_wp(x["r_cpd"][:3])}.values())
+        ref.wp_compute_rewards(*{**args, "r_cpd": to_wp(x["r_cpd"][:3])}.values())
     with pytest.raises(ValueError):
-        rewards.compute_rewards(*{**args, "lower": to_wp(x["lower"][:5])}.values())
+        ref.wp_compute_rewards(*{**args, "lower": to_wp(x["lower"][:5])}.values())
     with pytest.raises(TypeError):
-        rewards.compute_rewards(*{**args, "tau": x["tau"]}.values())  # plain numpy
+        ref.wp_compute_rewards(*{**args, "tau": x["tau"]}.values())  # plain numpy
     with pytest.raises(TypeError):
-        rewards.compute_rewards(*{**args, "tau": wp.array(x["tau"], dtype=wp.float64, device=DEVICE)}.values())
+        ref.wp_compute_rewards(*{**args, "tau": wp.array(x["tau"], dtype=wp.float64, device=DEVICE)}.values())
     with pytest.raises(ValueError, match="weights"):
-        rewards.compute_rewards(*args.values(), weights=(1.0, 1.0, 1.0))
+        ref.wp_compute_rewards(*args.values(), weights=(1.0, 1.0, 1.0))
     with pytest.raises(ValueError, match="out"):
-        rewards.compute_rewards(*args.values(), out={"total": empty(4)})
+        ref.wp_compute_rewards(*args.values(), out={"total": empty(4)})
