@@ -1,4 +1,4 @@
-"""Time crossloco.bvh load + forward kinematics on one CPU core.
+"""Time crossloco.bvh load + crossloco.kinematics forward kinematics on one CPU core.
 
     python benchmarks/bench_bvh.py [FILE] [--repeat N]
     python benchmarks/bench_bvh.py --smoke     # the shipped walk clip, once: checks that it runs (CI)
@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     except (AttributeError, OSError):
         pass
 
-    from crossloco.bvh import forward_kinematics, load_bvh
+    from crossloco.bvh import load_bvh
+    from crossloco.kinematics import forward_kinematics
     from crossloco.progress import progress
 
     path = args.file

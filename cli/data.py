@@ -21,9 +21,10 @@ def data():
               help="Only this clip (repeatable). Default: all of walk, run, turn_left, turn_right, side_step, "
                    "sway, crouch, walk_back.")
 def synth(out: Path, clips: tuple[str, ...]):
-    """Write the synthetic BVH clips made by the parametric gait model in crossloco/synth.py
+    """Write the synthetic BVH clips made by the parametric gait model in crossloco/synth_gait.py
     (not motion capture): Y-up, centimetres, 30 fps, deterministic byte for byte."""
     from crossloco import synth as model
+    from crossloco.synth_gait import FPS
 
     unknown = [c for c in clips if c not in model.CLIPS]
     if unknown:
@@ -35,8 +36,8 @@ def synth(out: Path, clips: tuple[str, ...]):
         raise click.ClickException(str(exc)) from None
     for p in paths:
         spec = model.CLIPS[p.stem]
-        frames = int(round(spec.duration * model.FPS))
-        click.echo(f"{p}  {frames} frames  {frames / model.FPS:.2f} s")
+        frames = int(round(spec.duration * FPS))
+        click.echo(f"{p}  {frames} frames  {frames / FPS:.2f} s")
 
 
 _SKELETON_MAP = click.option(

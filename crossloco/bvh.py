@@ -1,4 +1,4 @@
-"""Vectorised NumPy reader for BVH motion-capture files, plus forward kinematics.
+"""Vectorised NumPy reader for BVH motion-capture files: the text -> a :class:`Motion` of local channels.
 
 Conventions (those of every clip in ``shared/data``, see its README):
 
@@ -7,8 +7,8 @@ Conventions (those of every clip in ``shared/data``, see its README):
   (intrinsic rotations, column vectors, ``child_in_parent = R @ v``).
 * Position channels, where present, *replace* the corresponding component of the joint's
   ``OFFSET`` (they are not added to it).
-* Lengths stay in file units (cm for LaFAN1 / Bandai Namco, 0.056444 m for CMU); use
-  :func:`to_z_up_metres` to get Z-up metres.
+* Lengths stay in file units (cm for LaFAN1 / Bandai Namco, 0.056444 m for CMU); world poses and
+  Z-up metres come from :mod:`crossloco.kinematics`.
 
 Only joints (``ROOT``/``JOINT``) are returned; ``End Site`` blocks are parsed and dropped.
 The MOTION block is parsed in one vectorised pass; every structural problem raises
@@ -22,28 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = [
-    "BVHError",
-    "Motion",
-    "load_bvh",
-    "parse_bvh",
-    "euler_to_matrix",
-    "forward_kinematics",
-    "to_z_up_metres",
-    "Y_UP_TO_Z_UP",
-    "SCALE_CM",
-    "SCALE_CMU",
-]
+from .rotations import euler_to_matrix
 
-#: metres per file unit for LaFAN1 / Bandai Namco (and roughly the CMU Daz-friendly file)
-SCALE_CM = 0.01
-#: metres per CMU length unit (cgspeed MotionBuilder / 3dsMax-friendly conversions)
-SCALE_CMU = 0.056444
-
-#: Basis change Y-up -> Z-up: a +90 degree rotation about X, ``(x, y, z) -> (x, -z, y)``.
-#: Up (+Y) becomes +Z, +X stays +X, and +Z (the usual BVH forward) becomes -Y. It is a proper
-#: rotation (det = +1), so handedness, bone lengths and the heading relative to the ground are kept.
-Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+__all__ = ["BVHError", "Motion", "load_bvh", "parse_bvh"]
 
 _POS_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
 _ROT_CHANNELS = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
@@ -92,38 +73,6 @@ class Motion:
             return self.names.index(name)
         except ValueError:
             raise KeyError(f"no joint {name!r} in {self.source}") from None
-
-
-# ----------------------------------------------------------------------------------------------
-# rotations
-
-
-def _axis_matrices(axis: int, rad: np.ndarray) -> np.ndarray:
-    """Rotation matrices about one coordinate axis; ``rad`` (...,) -> (..., 3, 3)."""
-    c, s = np.cos(rad), np.sin(rad)
-    m = np.zeros(rad.shape + (3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]  # the plane rotated by this axis
-    m[..., axis, axis] = 1.0
-    m[..., i, i] = c
-    m[..., j, j] = c
-    m[..., i, j] = -s
-    m[..., j, i] = s
-    return m
-
-
-def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
-    """``angles_deg`` (..., n) in the axis order ``order`` (e.g. ``"ZYX"``) -> R = R_a @ R_b @ ...
-
-    ``angles_deg[..., k]`` is the angle about axis ``order[k]``.
-    """
-    angles = np.asarray(angles_deg, dtype=np.float64)
-    if angles.shape[-1] != len(order):
-        raise ValueError(f"{len(order)} axes but angles of shape {angles.shape}")
-    rad = np.deg2rad(angles)
-    out = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
-    for k, ax in enumerate(order.upper()):
-        out = out @ _axis_matrices("XYZ".index(ax), rad[..., k])
-    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -404,45 +353,3 @@ def _parse_hierarchy(lines, err):
     if not names:
         raise err("HIERARCHY has no ROOT joint")
     return names, parents, np.asarray(offsets, dtype=np.float64).reshape(-1, 3), channels, end_sites
-
-
-# ----------------------------------------------------------------------------------------------
-# kinematics
-
-
-def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (F, J, 3) and rotations (F, J, 3, 3) in file units and axes.
-
-    ``world_rot[j] = world_rot[p] @ R[j]``, ``world_pos[j] = world_pos[p] + world_rot[p] @ t[j]``.
-    Vectorised over frames; loops over joints (parents are always listed before children).
-    """
-    pos, rot, parents = motion.positions, motion.rotations, motion.parents
-    F, J = rot.shape[:2]
-    world_pos = np.empty((F, J, 3))
-    world_rot = np.empty((F, J, 3, 3))
-    for j in range(J):
-        p = int(parents[j])
-        if p < 0:
-            world_rot[:, j] = rot[:, j]
-            world_pos[:, j] = pos[:, j]
-        else:
-            world_rot[:, j] = world_rot[:, p] @ rot[:, j]
-            world_pos[:, j] = world_pos[:, p] + np.einsum("fab,fb->fa", world_rot[:, p], pos[:, j])
-    return world_pos, world_rot
-
-
-def to_z_up_metres(pos: np.ndarray, rot: np.ndarray | None = None, scale: float = SCALE_CM):
-    """Y-up file units -> Z-up metres.
-
-    Positions: ``p' = scale * C p`` with ``C = Y_UP_TO_Z_UP`` (+90 degrees about X,
-    ``(x, y, z) -> (x, -z, y)``). Rotations (world frames): ``R' = C R C^T``.
-    ``pos`` (..., 3); ``rot`` (..., 3, 3) or None. Returns ``(pos', rot')`` (``rot'`` None if ``rot`` is).
-    """
-    C = Y_UP_TO_Z_UP
-    pos = np.asarray(pos, dtype=np.float64)
-    new_pos = scale * (pos @ C.T)
-    if rot is None:
-        return new_pos, None
-    rot = np.asarray(rot, dtype=np.float64)
-    new_rot = C @ rot @ C.T
-    return new_pos, new_rot

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import Motion, forward_kinematics, load_bvh, to_z_up_metres
+from .bvh import Motion, load_bvh
+from .kinematics import forward_kinematics, to_z_up_metres
 from .rotations import heading_of_matrix, matrix_to_quat, quat_slerp, rotation_log, wrap_angle, yaw_matrix
 from .skeleton import CANONICAL, SkeletonMap, resolve
 

@@ -28,7 +28,7 @@ joint from the pelvis, so the pelvis frame's up vector (spine - root, :func:`cro
 has the longest baseline. spine2 would tilt the frame slightly less when the chest bends, but only
 ``spine - root``'s direction is used, and for the synthetic clips spine3 reproduces the BVH exactly.
 
-Loading (:func:`load_humanml3d`): Y-up -> Z-up with :func:`crossloco.bvh.to_z_up_metres` (``(x, y, z)
+Loading (:func:`load_humanml3d`): Y-up -> Z-up with :func:`crossloco.kinematics.to_z_up_metres` (``(x, y, z)
 -> (x, -z, y)``, a proper rotation; scale 1, the file is already in metres), then linear resampling to
 ``rate_hz``. Heights are kept as given (HumanML3D puts the lowest joint of the clip on the floor; a
 model's output may float a little): nothing is lifted or lowered. The format has no rotations, so every
@@ -44,8 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import Y_UP_TO_Z_UP, forward_kinematics, load_bvh, to_z_up_metres
+from .bvh import load_bvh
 from .human import HumanClip, resample
+from .kinematics import Y_UP_TO_Z_UP, forward_kinematics, to_z_up_metres
 from .skeleton import CANONICAL
 
 __all__ = [
@@ -198,7 +199,7 @@ def write_humanml3d(clip_or_positions, path: str | Path) -> Path:
     return path
 
 
-# synthetic rig (crossloco.synth) -> SMPL22; spine1/spine2 are points along Spine -> Chest (below)
+# synthetic rig (crossloco.synth_rig) -> SMPL22; spine1/spine2 are points along Spine -> Chest (below)
 _FROM_SYNTH = {
     "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "left_knee": "LeftLeg",
     "right_knee": "RightLeg", "left_ankle": "LeftFoot", "right_ankle": "RightFoot", "spine3": "Chest",

@@ -1,4 +1,5 @@
-"""Vectorised NumPy rotation helpers shared by the motion code (quaternions are ``(x, y, z, w)``, like Warp).
+"""Vectorised NumPy rotation helpers shared by the motion code (quaternions are ``(x, y, z, w)``, like Warp;
+Euler angles are in degrees, applied in the order given, as BVH channels are).
 
 Every function takes arrays of any leading shape ``(...)``.
 """
@@ -8,6 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "axis_rotation",
+    "euler_to_matrix",
+    "euler_zyx_from_matrix",
     "matrix_to_quat",
     "quat_to_matrix",
     "quat_slerp",
@@ -103,3 +107,48 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angles wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def axis_rotation(axis: int, rad: np.ndarray) -> np.ndarray:
+    """Rotation matrices about one coordinate axis (0: x, 1: y, 2: z); ``rad`` (...,) -> (..., 3, 3)."""
+    rad = np.asarray(rad, dtype=np.float64)
+    c, s = np.cos(rad), np.sin(rad)
+    m = np.zeros(rad.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]  # the plane rotated by this axis
+    m[..., axis, axis] = 1.0
+    m[..., i, i] = c
+    m[..., j, j] = c
+    m[..., i, j] = -s
+    m[..., j, i] = s
+    return m
+
+
+def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
+    """``angles_deg`` (..., n) in the axis order ``order`` (e.g. ``"ZYX"``) -> R = R_a @ R_b @ ...
+
+    ``angles_deg[..., k]`` is the angle about axis ``order[k]`` (intrinsic rotations, column vectors: BVH's
+    ``CHANNELS`` order).
+    """
+    angles = np.asarray(angles_deg, dtype=np.float64)
+    if angles.shape[-1] != len(order):
+        raise ValueError(f"{len(order)} axes but angles of shape {angles.shape}")
+    rad = np.deg2rad(angles)
+    out = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
+    for k, ax in enumerate(order.upper()):
+        out = out @ axis_rotation("XYZ".index(ax), rad[..., k])
+    return out
+
+
+def euler_zyx_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations -> (..., 3) degrees ``[z, y, x]`` with ``R = Rz(z) @ Ry(y) @ Rx(x)``: the inverse of
+    ``euler_to_matrix(., "ZYX")``.
+
+    ``y`` is in [-90, 90]; at gimbal lock (|y| = 90) ``x`` is set to 0 and ``z`` takes the whole yaw.
+    """
+    R = np.asarray(R, float)
+    cy = np.hypot(R[..., 0, 0], R[..., 1, 0])
+    y = np.arctan2(-R[..., 2, 0], cy)
+    lock = cy < 1e-9
+    z = np.where(lock, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), np.arctan2(R[..., 1, 0], R[..., 0, 0]))
+    x = np.where(lock, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
+    return np.rad2deg(np.stack([z, y, x], axis=-1))

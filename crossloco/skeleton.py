@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import SCALE_CM, SCALE_CMU, Motion
+from .bvh import Motion
+from .kinematics import SCALE_CM, SCALE_CMU
 
 __all__ = ["CANONICAL", "SkeletonMap", "SkeletonError", "BUILTIN_MAPS", "detect", "load_map", "resolve"]
 

@@ -1,5 +1,6 @@
-"""crossloco.synth: the shipped synthetic clips parse, match the code byte for byte, and are
-physically plausible, all checked from the FK positions of the BVH files (not the model's internals)."""
+"""crossloco.synth (with synth_gait, synth_rig): the shipped synthetic clips parse, match the code byte for
+byte, and are physically plausible, all checked from the FK positions of the BVH files (not the model's
+internals)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import numpy as np
 import pytest
 
 from crossloco import synth
-from crossloco.bvh import euler_to_matrix, forward_kinematics, load_bvh, to_z_up_metres
+from crossloco.bvh import load_bvh
+from crossloco.kinematics import forward_kinematics, to_z_up_metres
+from crossloco.rotations import euler_to_matrix, euler_zyx_from_matrix
+from crossloco.synth_rig import JOINTS, rotation_from_directions
 
 SHIPPED = Path(__file__).resolve().parent.parent / "data" / "synthetic"
 NAMES = list(synth.CLIPS)
@@ -56,7 +60,7 @@ def test_format(name, clips):
     raw = (SHIPPED / f"{name}.bvh").read_bytes()
     assert b"\r" not in raw
     assert "Frame Time: 0.0333333\n" in raw.decode()
-    assert m.names == synth.JOINTS and len(m.names) == 21
+    assert m.names == JOINTS and len(m.names) == 21
     assert m.channels[0] == ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
     assert all(c == ("Zrotation", "Yrotation", "Xrotation") for c in m.channels[1:])
     assert abs(m.fps - 30) < 1e-3
@@ -178,13 +182,13 @@ def test_euler_round_trip():
     rng = np.random.default_rng(0)
     ang = rng.uniform([-180, -89, -180], [180, 89, 180], size=(2000, 3))
     R = euler_to_matrix(ang, "ZYX")
-    back = synth.euler_zyx_from_matrix(R)
+    back = euler_zyx_from_matrix(R)
     np.testing.assert_allclose(back, ang, atol=1e-8)
     np.testing.assert_allclose(euler_to_matrix(back, "ZYX"), R, atol=1e-12)
     # gimbal lock: angles differ but the rotation is the same
     lock = np.array([[30.0, 90.0, 20.0], [-50.0, -90.0, 70.0]])
     R = euler_to_matrix(lock, "ZYX")
-    np.testing.assert_allclose(euler_to_matrix(synth.euler_zyx_from_matrix(R), "ZYX"), R, atol=1e-9)
+    np.testing.assert_allclose(euler_to_matrix(euler_zyx_from_matrix(R), "ZYX"), R, atol=1e-9)
     # random rotations (not from Euler angles) round-trip as matrices
     q = rng.normal(size=(500, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -192,13 +196,13 @@ def test_euler_round_trip():
     R = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
                   np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
                   np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
-    np.testing.assert_allclose(euler_to_matrix(synth.euler_zyx_from_matrix(R), "ZYX"), R, atol=1e-12)
+    np.testing.assert_allclose(euler_to_matrix(euler_zyx_from_matrix(R), "ZYX"), R, atol=1e-12)
 
 
 def test_rotation_from_directions_maps_rest_to_target():
     rng = np.random.default_rng(1)
     d, h = rng.normal(size=(100, 3)), rng.normal(size=(100, 3))
-    R = synth.rotation_from_directions(d, h, np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    R = rotation_from_directions(d, h, np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
     np.testing.assert_allclose(R @ np.array([0.0, -1.0, 0.0]), d / np.linalg.norm(d, axis=1, keepdims=True), atol=1e-12)
