@@ -88,30 +88,29 @@ def acr_true_vs_predicted(checkpoint, motions, seconds, quiet=False):
     from crossloco.evaluate import evaluate
     from crossloco.motion_library import default_motions, find_clips
     from crossloco.progress import first_run_note, progress
-    from crossloco.runner import Runner
+    from crossloco.task import load_trained
 
     n = len(find_clips(motions or default_motions()))
     results = {}
     modes = ("true future", "predicted")
     for mode in progress(modes, desc="ACR true vs predicted", unit="run", quiet=quiet):
         with first_run_note(quiet=quiet):
-            runner = Runner.from_policy(checkpoint, num_envs=n, motions=motions, log=lambda s: None,
-                                        env__episode_length_s=seconds)
-        m = runner.motion
-        x0, x1 = input_layout(runner.cfg, runner.policy)["groups"]["x_h"]
+            trained = load_trained(checkpoint, num_envs=n, motions=motions, env__episode_length_s=seconds)
+        m = trained.task.motion
+        x0, x1 = input_layout(trained.cfg, trained.policy)["groups"]["x_h"]
         streams = [FeatureStream(m.cfg.future_offsets_s) for _ in range(n)]
 
-        def predicted(r):
+        def predicted(task):
             x = []
             for i, s in enumerate(streams):
                 f = int(m.frame_t[i])
                 s.push(f / m.cfg.rate_hz, m.clips[int(m.clip_t[i])].canonical[f])
                 x.append(torch.from_numpy(s.features()[0]))
-            obs = r.observations().clone()  # s_r (and e_root) as in evaluation; only x_h is predicted
+            obs = task.observations().clone()  # s_r (and e_root) as in evaluation; only x_h is predicted
             obs[:, x0:x1] = torch.stack(x).to(obs)
             return obs
 
-        ev = evaluate(runner, observe=predicted if mode == "predicted" else None)
+        ev = evaluate(trained.task, trained.policy, trained.mappers, observe=predicted if mode == "predicted" else None)
         results[mode] = {"names": [e.clip for e in ev.episodes], "acr": [e.acr for e in ev.episodes],
                          "rtr": [e.rtr for e in ev.episodes], "steps": [e.steps for e in ev.episodes]}
     return results

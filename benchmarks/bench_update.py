@@ -60,16 +60,18 @@ def main(argv=None):
         runner.mapper_trainer.load_state_dict(state["mappers"])
     cuda = runner.device.type == "cuda"
     sync = (lambda: torch.cuda.synchronize(runner.device)) if cuda else (lambda: None)
-    runner._iteration(runner.observations())  # warm-up: compilation, graph capture, Adam state
-    # one more rollout, stopped before the updates: keep its storage and pairs
+    obs = runner.run_iteration(runner.task.observations())[1]  # warm-up: compilation, graph capture, Adam state
+    # one more rollout, scored, without the updates: keep its storage and pairs
     ppo, mt = runner.ppo, runner.mapper_trainer
-    orig_update, orig_mupdate = ppo.update, mt.update
-    captured = {}
-    ppo.update = lambda: captured.setdefault("storage", _tensors(ppo.storage)) and {"x": 0.0}
-    mt.update = lambda p_h, p_r: captured.setdefault("pairs", (p_h.clone(), p_r.clone())) and {"x": 0.0}
-    t_it, row = _timed(lambda: runner._iteration(runner.observations()), sync)
-    ppo.update, mt.update = orig_update, orig_mupdate
-    rollout_s = row["t_rollout_s"]
+
+    def rollout():
+        next_obs, sums, _ = runner.rollout(obs)
+        runner.score_rollout(sums)
+        return next_obs
+
+    rollout_s, next_obs = _timed(rollout, sync)
+    ppo.compute_returns(next_obs)
+    captured = {"storage": _tensors(ppo.storage), "pairs": (runner.pairs_h.clone(), runner.pairs_r.clone())}
     nets = {"ppo": _tensors(ppo.actor_critic), "ppo_adam": _adam_state(ppo.optimizer), "lr": ppo.learning_rate,
             "map": _tensors(mt.mappers), "map_adam": _adam_state(mt.optimizer)}
 

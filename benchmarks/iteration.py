@@ -1,8 +1,9 @@
 """One training iteration broken down: env physics + Warp kernels, policy inference, r_cpd, motion library,
 PPO update, mapper update; ms, % of the iteration, and peak GPU memory per env.
 
-The iteration itself (``Runner._iteration``: 24 policy steps per env, then both updates) is timed whole;
-each piece is then timed alone on the same runner, the same number of times it runs in an iteration, so
+The iteration itself (``Runner.run_iteration``: 24 policy steps per env, r_cpd, then both updates) is timed
+whole, as the mean of ``CONSECUTIVE`` iterations run back to back (on one GPU each mapper update overlaps the
+next rollout, as in training); each piece is then timed alone on the same runner, the same number of times it runs in an iteration, so
 the pieces add up to about the whole ("other" is the rest: rollout bookkeeping, storage, statistics).
 One more row, not part of that sum, times the env step's own Warp kernels with the physics substeps removed.
 """
@@ -13,6 +14,7 @@ import time
 
 from .common import machine_info, markdown_table, syncs, write_outputs
 
+CONSECUTIVE = 4
 KERNELS_PIECE = "of the env step: its Warp kernels alone (physics removed)"
 COLUMNS = ["num_envs", "piece", "ms_per_iteration", "percent", "env_steps_per_s", "peak_mem_bytes_per_env"]
 
@@ -42,23 +44,28 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
         if cuda:
             torch.cuda.reset_peak_memory_stats()
         runner = Runner(make_config("crossloco", env__num_envs=n, env__device=device), f"/tmp/bench_iteration_{n}", log=lambda s: None)
+        task = runner.task
         T = runner.cfg.ppo.num_steps_per_env
-        obs = runner.observations()
-        runner._iteration(obs)  # warm-up: kernel loading, graph capture, allocator
-        obs = runner.observations()
-        total = _timed(lambda: runner._iteration(runner.observations()), tsync, repeats)
+        obs = runner.run_iteration(task.observations())[1]  # warm-up: kernel loading, graph capture, allocator
+
+        def iterations():
+            """CONSECUTIVE iterations back to back, as in training: each one's mapper update may overlap the next
+            one's rollout, and only the last one's is waited for alone."""
+            o = task.observations()
+            for _ in range(CONSECUTIVE):
+                o = runner.run_iteration(o)[1]
+
+        total = _timed(iterations, tsync, repeats) / CONSECUTIVE
         peak = None
         if cuda:
             peak = torch.cuda.max_memory_allocated() + int(getattr(wp, "get_mempool_used_mem_high", lambda d: 0)(device))
-        env, motion, ppo, mappers = runner.env, runner.motion, runner.ppo, runner.mappers
+        env, motion, ppo, mappers = task.env, task.motion, runner.ppo, runner.mappers
         actions = torch.zeros(n, 12, device=runner.device)
         p_r, p_h = env.obs["p_r"].clone(), motion.reference(1)[1].clone()
 
         def env_only():
-            hook, env.correspondence = env.correspondence, None
             for _ in range(T):
                 env.step(actions)
-            env.correspondence = hook
 
         def inference():
             with torch.no_grad():
@@ -68,18 +75,18 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
 
         def correspondence():
             for _ in range(T):
-                mappers.correspondence_reward(p_h, p_r)
+                mappers.correspondence_reward(p_h, p_r)  # the rollout scores T x N pairs at once; timed per step as before
 
         def env_kernels_only():
             """The env step with the physics substeps removed: what is left is its Warp kernels (targets,
             observations, contacts, rewards, terminations, resets), captured in a graph on CUDA like the real step."""
             solver_step, env.solver.step = env.solver.step, lambda *a, **k: None
-            env._graphs = None  # recapture without the physics (and again after, with it)
+            env.discard_graph()  # recapture without the physics (and again after, with it)
             try:
                 return _timed(env_only, tsync, repeats)
             finally:
                 env.solver.step = solver_step
-                env._graphs = None
+                env.discard_graph()
                 env.reset()
 
         def motion_lib():
@@ -111,7 +118,7 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
                                     tsync, repeats),
         }
         pieces["other (storage, statistics, bookkeeping)"] = max(total - sum(pieces.values()), 0.0)
-        # a part of the env step, not added to the sum above: the issue's "reward and observation kernels"
+        # a part of the env step, not added to the sum above: the step's own reward, observation and termination kernels
         kernels = env_kernels_only()
         for piece, t in [("iteration", total), *pieces.items(), (KERNELS_PIECE, kernels)]:
             rows.append({"num_envs": n, "piece": piece, "ms_per_iteration": 1e3 * t, "percent": 100.0 * t / total,
@@ -123,7 +130,8 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
                            [[r["num_envs"], r["piece"], r["ms_per_iteration"], r["percent"], r["env_steps_per_s"],
                              r["peak_mem_bytes_per_env"]] for r in rows])
     intro = [f"device: {info['device_name']} ({device}); versions: torch {info['torch']}, warp {info['warp']}; commit {info['git_commit']}",
-             "one iteration = 24 policy steps per env + PPO update + mapper update (crossloco preset, 3 x 512 networks)",
+             f"one iteration = 24 policy steps per env + r_cpd + PPO update + mapper update (crossloco preset, 3 x 512 networks), "
+             f"mean of {CONSECUTIVE} back to back",
              f"best of {repeats}; each piece timed alone as often as it runs in an iteration; peak memory: torch + Warp mempool (CUDA)"]
     payload = {"benchmark": "iteration", "meta": {**info, "sizes": sizes, "repeats": repeats}, "columns": COLUMNS, "rows": rows}
     write_outputs(out_dir, name, f"Training iteration breakdown ({device})", intro, table, payload, log=log)

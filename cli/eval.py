@@ -41,7 +41,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
     sources under one --name are the seeds of one method.
     """
     from crossloco import compare as C
-    from crossloco import evaluate as E
+    from crossloco import report as R
     from crossloco.checkpoint import CheckpointError
 
     if len(sources) > 1 and not compare:
@@ -52,7 +52,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
     for k, src in enumerate(sources):
         path = Path(src)
         if compare and (path / "metrics.json").is_file():
-            ev = E.load_evaluation(path)
+            ev = R.load_evaluation(path)
         else:
             try:
                 # with --compare every source's own report goes into the table's folder, one sub-folder each
@@ -64,7 +64,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
         if names:
             ev.method = names[k]
         evaluations.append(ev)
-        click.echo(E.summary_line(ev.summary()))
+        click.echo(R.summary_line(ev.summary()))
     if compare:
         rates, one = None, len({ev.method for ev in evaluations}) < 2
         if one:
@@ -95,29 +95,30 @@ def _slug(name: str) -> str:
 
 def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False):
     from crossloco import evaluate as E
+    from crossloco import report as R
     from crossloco.checkpoint import load_policy
     from crossloco.motion_library import default_motions, find_clips
-    from crossloco.runner import Runner
 
     load_policy(path)  # fail fast on a bad file, before building anything
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     from crossloco.progress import first_run_note, progress
+    from crossloco.task import load_trained
 
     with first_run_note(quiet=quiet):
-        runner = Runner.from_policy(path, num_envs=clips * episodes, device=device, motions=motions, log=lambda s: None, **extra)
-    held = len(runner.motion.held_out_names)
+        trained = load_trained(path, num_envs=clips * episodes, device=device, motions=motions, **extra)
+    held = len(trained.task.motion.held_out_names)
     click.echo(f"evaluating {path}: {clips} clips ({held} held out of training) x {episodes} episode(s) on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
     if stochastic and not name:
-        name = f"{runner.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
+        name = f"{trained.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
     with progress(None, desc="eval", unit="step", quiet=quiet) as bar:
         def advance(t, T):
             bar.total, bar.n = T, t
             bar.refresh()
 
-        ev = E.evaluate(runner, episodes, method=name, progress=advance, stochastic=stochastic)
+        ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=advance, stochastic=stochastic)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
-    summary = E.write_report(ev, out)
+    summary = R.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")
     return ev, summary

@@ -53,24 +53,24 @@ def _check_writable(folder: Path, what: Path) -> None:
         raise click.ClickException(f"cannot write {what}: {reason} ({folder})") from None
 
 
-def _runner(policy_path: Path, motions: Path | None, device: str):
+def _trained(policy_path: Path, motions: Path | None, device: str):
     from crossloco.checkpoint import CheckpointError
-    from crossloco.runner import Runner
+    from crossloco.task import load_trained
 
     if not policy_path.exists():
         raise click.ClickException(f"{policy_path}: no such run folder, checkpoint or policy file")
     try:
-        return Runner.from_policy(policy_path, num_envs=1, device=device, motions=motions, log=lambda *a: None)
+        return load_trained(policy_path, num_envs=1, device=device, motions=motions)
     except (CheckpointError, FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
         raise click.ClickException(f"{policy_path}: {exc}") from None
 
 
-def _built_runner(policy_path: Path, motions: Path | None, device: str, quiet: bool):
-    """:func:`_runner`, with a note on the terminal while a first run compiles the env's Warp kernels."""
+def _built(policy_path: Path, motions: Path | None, device: str, quiet: bool):
+    """:func:`_trained`, with a note on the terminal while a first run compiles the env's Warp kernels."""
     from crossloco.progress import first_run_note
 
     with first_run_note(quiet=quiet):
-        return _runner(policy_path, motions, device)
+        return _trained(policy_path, motions, device)
 
 
 def _rewards(rec) -> str:
@@ -145,13 +145,14 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     from crossloco.progress import progress
 
     t0 = time.time()
-    runner = _built_runner(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet)
     if batch:
         click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
     clips_bar = progress(len(jobs), desc="clips", unit="clip", quiet=quiet or not batch)
     for k, (name, path) in enumerate(jobs, 1):
         t1 = time.time()
-        rec = record(runner, name, seconds, action_noise(stochastic, runner.device), quiet=quiet)
+        rec = record(trained.task, trained.policy, trained.mappers, name, seconds, action_noise(stochastic, trained.task.device),
+                     quiet=quiet)
         clips_bar.update()
         if rec.num_frames == 0:
             msg = f"{name}: the robot terminated ({rec.termination}) on the first step, nothing to export"
@@ -213,9 +214,10 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
     _check_writable(out.parent if str(out.parent) else Path("."), out)
 
     t0 = time.time()
-    runner = _built_runner(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet)
     t1 = time.time()
-    rec = record(runner, clip, seconds, action_noise(stochastic, runner.device), quiet=quiet)
+    rec = record(trained.task, trained.policy, trained.mappers, clip, seconds, action_noise(stochastic, trained.task.device),
+                 quiet=quiet)
     t2 = time.time()
     if rec.num_frames == 0:
         raise click.ClickException(f"{clip}: the robot terminated ({rec.termination}) on the first step, nothing to render")

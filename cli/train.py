@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.config import PRESETS, parse_sets
+from crossloco.config import PRESETS, override, parse_sets
 
 from .options import check_device, device_option, quiet_option
 
@@ -89,7 +89,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             cfg.num_iterations = iterations
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
             try:
-                cfg = R.override(cfg, **_parse_set(sets))
+                cfg = override(cfg, **_parse_set(sets))
             except (TypeError, ValueError) as exc:
                 raise click.ClickException(f"bad configuration: {exc}") from None
             click.echo(f"resuming with {', '.join(sets)} changed from the checkpoint's config")
@@ -118,7 +118,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         runner = R.Runner(cfg, out, log=click.echo)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"motions: {runner.motion.num_clips} clips for training, {runner.motion.total_seconds / 60:.1f} min "
+    click.echo(f"motions: {runner.task.motion.num_clips} clips for training, {runner.task.motion.total_seconds / 60:.1f} min "
                f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
         runner.resume(state)
@@ -143,7 +143,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
 
 
 def _held_out_line(runner) -> str:
-    held = runner.motion.held_out_names
+    held = runner.task.motion.held_out_names
     return f"{len(held)} held out for evaluation: {', '.join(held)}" if held else "none held out"
 
 

@@ -19,8 +19,9 @@ import numpy as np
 import torch
 
 from .config import LOCOMOTION_SPEED
-from .evaluate import Evaluation, finite_or_none, format_interval, nan_if_none, ordered_splits
+from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
 from .io import atomic_output, write_text_atomic
+from .report import format_interval
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_interval
 
 __all__ = ["correct_rate", "method_rows", "compare_table"]

@@ -294,6 +294,8 @@ class MapperConfig:
     cpd_mode: str = "crossloco"
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
     use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
+    # one GPU: the mapper update of iteration k on a second CUDA stream, beside the rollout of k+1 (same result)
+    overlap_rollout: bool = True
 
 
 @dataclass

@@ -40,21 +40,23 @@ import numpy as np
 import torch
 import warp as wp
 
-from crossloco.kernels import observations as obs_k
-
+from .env import ENV_TERMS
 from .human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
+from .layout import S_R_JOINT_POS, policy_input
+from .task import score_pairs
 from .rotations import heading_of_matrix, yaw_matrix
 from .skeleton import CANONICAL
 
 __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
+MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dropped as malformed
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
 
 @dataclass
 class StreamStats:
     frames: int = 0  # accepted
-    malformed: int = 0  # not JSON, wrong shape, missing joints
+    malformed: int = 0  # not JSON, wrong shape, missing joints, collapsed legs
     nonfinite: int = 0
     out_of_order: int = 0
     held_steps: int = 0  # control steps that held the last command
@@ -114,6 +116,9 @@ class FeatureStream:
             return False
         if self.frames and t <= self.frames[-1][0]:
             self.stats.out_of_order += 1
+            return False
+        if not standing_hip_height(np.asarray(joints, dtype=np.float64)[None]) > MIN_HIP_HEIGHT:
+            self.stats.malformed += 1  # collapsed legs: no scale for s̄_root (it divides by the hip height)
             return False
         self.frames.append((t, np.asarray(joints, dtype=np.float64)))
         while len(self.frames) > 2 and self.frames[1][0] <= t - max(self.window, 1e-9) * 3:
@@ -198,11 +203,10 @@ class DriveController:
     last_action: torch.Tensor = field(default=None)
     record: bool = False  # keep every step's robot and human pose for :meth:`recording` (USD export)
     noise: torch.Generator | None = None  # sample the actions from pi with it (networks.action_noise); None: the mean
+    mappers: object = None  # Mappers: score r_cpd of the recorded steps (0 without)
+    cpd_mode: str = "crossloco"  # MapperConfig.cpd_mode of the policy's run
 
     def __post_init__(self):
-        cfg = self.env.cfg
-        self.default_q = torch.tensor(cfg.default_pose * 4, dtype=torch.float32)
-        self.scale, self.clip = cfg.action_scale, cfg.action_clip
         if self.last_action is None:
             self.last_action = torch.zeros(1, 12)
         self.env.reset()
@@ -217,28 +221,32 @@ class DriveController:
             self.stream.stats.held_steps += 1
             action = self.last_action
         else:
-            parts = [self.env.obs["s_r"], torch.from_numpy(feats[0])[None]]  # [s_r (47) | x_h (188)]
             # s̄_root from the stream: the env's r_root scores it, and the policy may observe e_root (3)
             self.env.root_reference[0] = torch.from_numpy(self.stream.root_reference())
-            if self.env.cfg.observe_root_error:  # e_root as in training (AliengoEnv.root_error)
-                parts.append(self.env.root_error(self.env.root_ref))
-            obs = torch.cat(parts, 1)
+            e_root = self.env.root_error(self.env.root_ref) if self.env.cfg.observe_root_error else None
+            obs = policy_input(self.env.obs["s_r"], torch.from_numpy(feats[0])[None], e_root)
             with torch.no_grad():
                 action = self.policy.act_inference(obs, self.noise)
             if not bool(torch.isfinite(action).all()):
                 held, action = True, self.last_action
                 self.stream.stats.held_steps += 1
             self.last_action = action.clone()
-        _, rewards, dones, _ = self.env.step(action)
+        step = self.env.step(action)
+        rewards, dones = step.rewards, step.dones
         if bool(dones[0]):  # the robot fell and respawned at its origin: s̄_root starts again from here
             self.stream.reanchor()
         if self.record and self.stream.frames:
             nb = self.env.bodies_per_env
             bq = wp.to_torch(self.env.state_0.body_q)[:nb].double().numpy().copy()
-            r = [float(rewards[k][0]) for k in ("total", "r_cpd", "r_root", "r_tor", "r_lim")]
-            self._frames.append((bq, self.env.obs["s_r"][0, obs_k.S_R_JOINT_POS].double().numpy().copy(),
+            r_cpd = 0.0
+            if self.mappers is not None and feats is not None:  # the pair of the step: the stream's p_h, p_r before any reset
+                r_cpd = float(score_pairs(self.mappers, torch.from_numpy(feats[1])[None], step.final_obs["p_r"],
+                                          self.cpd_mode)[0][0])
+            r = [float(rewards["total"][0]) + self.env.cfg.reward.w_cpd * r_cpd, r_cpd,
+                 *(float(rewards[k][0]) for k in ENV_TERMS)]
+            self._frames.append((bq, self.env.obs["s_r"][0, S_R_JOINT_POS].double().numpy().copy(),
                                  action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
-        q = self.default_q + self.scale * action[0].clamp(-self.clip, self.clip)
+        q = self.env.pd_targets(action)[0]
         s = self.stream.stats
         return {"t": round(now, 4), "q_target": [round(v, 5) for v in q.tolist()], "action": [round(v, 5) for v in action[0].tolist()],
                 "held": held, "frames": s.frames, "dropped": s.dropped}

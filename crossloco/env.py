@@ -4,14 +4,15 @@ One policy step (50 Hz) is::
 
     actions (torch, N x 12) --joint_targets--> PD targets --SolverMuJoCo x decimation--> state
         --robot_observations--> p_r (N x 17), s_r (N x 47), root (N x 5)
-        --ground_contacts / check_state--> termination bits
-        [correspondence(p_r) -> r_cpd (torch), if set]
+        --ground_contacts / check_state--> termination bits; s_r, root copied as the step's final state
         --fused_reward--> r_root, r_tor, r_lim, total --reset_envs--> envs that ended start again
 
-On CUDA both halves (before and after the torch correspondence hook) are captured as CUDA graphs
-and launched on torch's current stream, so a step costs two graph launches and no host sync.
-Arrays are shared with torch zero-copy (``wp.to_torch``): the tensors returned by :meth:`step` are
-views of the env's buffers and are overwritten by the next step (clone what you keep).
+The learned term r_cpd is not the env's: it needs the mappers, which learn from the robot's poses, so the
+runner scores it after the rollout from the recorded final states (``final_obs``); ``total`` here is
+w_root r_root + w_tor r_tor + w_lim r_lim. On CUDA the step is captured once as a CUDA graph and launched on
+torch's current stream: one graph launch and no host sync per step. Arrays are shared with torch zero-copy
+(``wp.to_torch``): the tensors returned by :meth:`step` are views of the env's buffers and are overwritten by
+the next step (clone what you keep).
 
 PD control runs inside MuJoCo as position actuators (implicit in velocity, so kd is stable at
 dt = 5 ms), clipped at the joints' effort limits (``forcerange``); the torques that enter r_tor are
@@ -38,17 +39,18 @@ from .urdf import JOINT_KINDS, LEG_ORDER
 
 JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
 COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
-REWARD_TERMS = ("r_cpd", "r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards``, RewardConfig.weights order
+ENV_TERMS = ("r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards`` (RewardConfig.weights after w_cpd)
 
 
 @dataclass
 class StepResult:
     """What :meth:`AliengoEnv.step` returns, as torch views on the env's device."""
 
-    obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5)
-    rewards: dict[str, torch.Tensor]  # "total", "r_cpd", "r_root", "r_tor", "r_lim" (N,)
+    obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5); after resets
+    rewards: dict[str, torch.Tensor]  # "total", "r_root", "r_tor", "r_lim" (N,)
     dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset
     info: dict[str, torch.Tensor]  # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set) (N,) bool
+    final_obs: dict[str, torch.Tensor]  # "s_r", "p_r", "root" at the step's end, before any reset
 
     def __iter__(self):  # allows ``obs, rewards, dones, info = env.step(a)``
         return iter((self.obs, self.rewards, self.dones, self.info))
@@ -75,11 +77,10 @@ class AliengoEnv:
         self.num_envs = cfg.num_envs
         self.device = wp.get_device(cfg.device)
         self.torch_device = torch_device_of(self.device)
-        self.correspondence = None  # optional callable p_r (N, 17) -> r_cpd (N,), torch, set by the runner
         with wp.ScopedDevice(self.device):
             self._build_model()
             self._allocate()
-        self._graphs = None
+        self._graph = None
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -191,12 +192,13 @@ class AliengoEnv:
         self.prev_action = z(n, 12)  # clipped actions of the last step (part of s_r)
         self.s_r = z(n, obs_k.S_R_DIM)
         self.root = z(n, obs_k.ROOT_DIM)
+        self.s_r_final, self.root_final = z(n, obs_k.S_R_DIM), z(n, obs_k.ROOT_DIM)  # before the step's resets
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
         self.e_root = z(n, obs_k.ROOT_ERROR_DIM)  # the optional observation e_root (root_error)
         self.tau = z(n, 12)
         # what r_tor's norm is taken of: the clipped action (the paper's -||a_t||) or the applied torque
         self._r_tor_of = self.prev_action if self.cfg.reward.torque_term == "action" else self.tau
-        self.r_cpd = z(n)
+        self.r_cpd = z(n)  # stays 0: r_cpd is scored after the rollout, so the env's total leaves it out
         self.r_root, self.r_tor, self.r_lim, self.total = z(n), z(n), z(n), z(n)
         self.reward_nonfinite = z(n, dtype=wp.int32)
         self.bad_action = z(n, dtype=wp.int32)
@@ -220,14 +222,14 @@ class AliengoEnv:
             "root": t(self.root),
             "root_ref": t(self.root_ref),
             "e_root": t(self.e_root),
-            "r_cpd": t(self.r_cpd),
             "term": t(self.term),
         }
         s_r = self._torch["s_r"]
         self.obs = {"s_r": s_r, "p_r": s_r[:, : obs_k.P_R_DIM], "root": self._torch["root"]}
+        s_r_final = t(self.s_r_final)
+        self.final_obs = {"s_r": s_r_final, "p_r": s_r_final[:, : obs_k.P_R_DIM], "root": t(self.root_final)}
         self.rewards = {
             "total": t(self.total),
-            "r_cpd": self._torch["r_cpd"],
             "r_root": t(self.r_root),
             "r_tor": t(self.r_tor),
             "r_lim": t(self.r_lim),
@@ -236,9 +238,14 @@ class AliengoEnv:
         self.episode_limit_t = t(self.episode_limit)  # (N,) int32, writable from torch
         self.episode_step_t = t(self.episode_step)  # (N,) int32, steps since each env's last reset
 
-    # ------------------------------------------------------------------ the step, in two halves
+    # ------------------------------------------------------------------ the step
+    def _step(self) -> None:
+        """The whole step (captured on CUDA as one graph)."""
+        self._physics_and_observe()
+        self._reward_and_reset()
+
     def _physics_and_observe(self) -> None:
-        """Targets, physics substeps, observations and state-based terminations (captured on CUDA)."""
+        """Targets, physics substeps, observations (kept as the final state) and ground contacts."""
         n, cfg = self.num_envs, self.cfg
         self.bad_action.zero_()
         wp.launch(
@@ -257,6 +264,8 @@ class AliengoEnv:
             self.state_1.assign(self.state_0)
             self.state_0, self.state_1 = self.state_1, self.state_0
         self._observe()
+        wp.copy(self.s_r_final, self.s_r)
+        wp.copy(self.root_final, self.root)
         self.term.zero_()
         m = self.model
         wp.launch(
@@ -287,7 +296,7 @@ class AliengoEnv:
         )
 
     def _reward_and_reset(self) -> None:
-        """Rewards, final termination bits, resets and fresh observations of reset envs (captured on CUDA)."""
+        """Rewards, final termination bits, resets and fresh observations of reset envs."""
         n, cfg, rc = self.num_envs, self.cfg, self.cfg.reward
         wp.launch(
             rew_k.fused_reward,
@@ -339,20 +348,21 @@ class AliengoEnv:
             raise ValueError(f"actions must have shape {tuple(a.shape)}, got {tuple(actions.shape)}")
         a.copy_(actions)
         if self._use_graphs():
-            stream = self._torch_stream()
-            wp.capture_launch(self._graphs[0], stream=stream)
-            self._correspondence()
-            wp.capture_launch(self._graphs[1], stream=stream)
+            wp.capture_launch(self._graph, stream=self._torch_stream())
         else:
             with self._scope():
-                self._physics_and_observe()
-                self._correspondence()
-                self._reward_and_reset()
+                self._step()
         term = self._torch["term"]
         dones = term != 0
         info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0,
                 "falls": (term & int(term_k.FALL_BITS)) != 0}
-        return StepResult(self.obs, self.rewards, dones, info)
+        return StepResult(self.obs, self.rewards, dones, info, self.final_obs)
+
+    def pd_targets(self, actions: torch.Tensor) -> torch.Tensor:
+        """The PD position targets (N, 12) [rad] that ``actions`` (N, 12) command, JOINT order: default_pose +
+        action_scale clip(a, -action_clip, action_clip), what ``kernels/observations.joint_targets`` writes."""
+        a = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
+        return torch.from_numpy(self.default_q).to(a.device) + self.cfg.action_scale * a
 
     def root_error(self, root_ref: wp.array) -> torch.Tensor:
         """e_root (N, 3) of the base against ``root_ref`` (N, 5), s̄_root in the layout of ``root``
@@ -364,10 +374,6 @@ class AliengoEnv:
         """Planar speed [m/s] of the base and of s̄_root, each (N,), after a step: the base as observed (for an env
         that ended the step, its reset state), s̄_root the step's target."""
         return self.obs["root"][:, 2:4].norm(dim=1), self.root_reference[:, 2:4].norm(dim=1)
-
-    def _correspondence(self) -> None:
-        if self.correspondence is not None:
-            self._torch["r_cpd"].copy_(self.correspondence(self.obs["p_r"]))
 
     def reset(self, env_ids: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Reset ``env_ids`` (all if None) to the spawn state; other envs are untouched. Returns obs."""
@@ -428,23 +434,23 @@ class AliengoEnv:
     def _use_graphs(self) -> bool:
         if not (self.device.is_cuda and self.cfg.use_cuda_graph):
             return False
-        if self._graphs is None:
+        if self._graph is None:
             self._capture()
         return True
+
+    def discard_graph(self) -> None:
+        """Forget the captured step; the next step on CUDA captures again (after changing what a step does)."""
+        self._graph = None
 
     def _capture(self) -> None:
         saved = self.state_dict()
         with self._scope():
             # one eager step loads every module (capture cannot compile), then back to the state before it
             # (not a reset: a resumed run's envs must continue where the checkpoint left them)
-            self._physics_and_observe()
-            self._reward_and_reset()
+            self._step()
         self.load_state_dict(saved)
         wp.synchronize_device(self.device)
-        graphs = []
         with wp.ScopedDevice(self.device):  # capture on Warp's own stream (torch's default one cannot capture)
-            for fn in (self._physics_and_observe, self._reward_and_reset):
-                with wp.ScopedCapture() as capture:
-                    fn()
-                graphs.append(capture.graph)
-        self._graphs = graphs
+            with wp.ScopedCapture() as capture:
+                self._step()
+        self._graph = capture.graph

@@ -31,31 +31,28 @@ every evaluated step, in raw units, form the pool of generated motion; two rando
 repeated ``div_repeats`` times, reported as mean +- std. S_d defaults to 300 (Guo et al. use 200-300) or half
 the pool if smaller. A pool of one repeated state scores 0, and DIV has the units of its features.
 
-Methods are compared over seeds, with the correct-rate stand-in, in :mod:`crossloco.compare`; the intervals
-come from :mod:`crossloco.stats`.
+The reports (metrics.json, metrics.md, per_clip.csv, poses.npz) are written and read back by
+:mod:`crossloco.report`. Methods are compared over seeds, with the correct-rate stand-in, in
+:mod:`crossloco.compare`; the intervals come from :mod:`crossloco.stats`.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 import warp as wp
 
-from crossloco.kernels import observations as obs_k
-
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
-from .io import atomic_output, write_text_atomic
+from .layout import S_R_JOINT_POS, S_R_LIN_VEL
 from .motion_library import SPLITS, TRAIN
 from .networks import action_noise
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
+from .task import score_pairs
 
-__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "write_report", "load_evaluation", "summary_line"]
+__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity"]
 
 # what Psi(s_r) is, written into every summary (a metrics.json without it has the old, standardised DIV)
 DIV_FEATURES = "raw: root linear velocity, heading frame [m/s] (3) + joint angles [rad] (12)"
@@ -209,53 +206,54 @@ def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10
     return float(np.mean(vals)), float(np.std(vals)), subset
 
 
-def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
+def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
              div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0) -> Evaluation:
-    """Play every clip of ``runner.motion`` (a :class:`crossloco.runner.Runner`, e.g. from ``Runner.from_policy``
-    with ``num_envs = clips x episodes``) as described in the module docstring. ``observe(runner) -> (N, 235)``
-    replaces the policy input (e.g. ``x_h`` predicted from the past instead of the motion library's).
-    ``stochastic``: a = mu(o) + sigma * eps, eps ~ N(0, I) from a generator seeded with ``seed``."""
-    env, motion = runner.env, runner.motion
+    """Play every clip of ``task.motion`` (a :class:`crossloco.task.CrossLocoTask` with ``num_envs = clips x
+    episodes``, e.g. from :func:`crossloco.task.load_trained`) with ``policy``, scoring r_cpd with ``mappers``, as
+    described in the module docstring. ``observe(task) -> (N, task.num_obs)`` replaces the policy input (e.g. ``x_h``
+    predicted from the past instead of the motion library's). ``stochastic``: a = mu(o) + sigma * eps,
+    eps ~ N(0, I) from a generator seeded with ``seed``."""
+    env, motion, cfg = task.env, task.motion, task.cfg
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
         raise ValueError(f"the runner has {n} envs; evaluating {C} clips x {episodes} episodes needs {C * episodes}")
     splits = motion.splits or [TRAIN] * C
-    dev = runner.device
+    dev = task.device
     clip = torch.arange(n, device=dev) % C
     k = torch.arange(n, device=dev) // C
     length = motion.clip_len_t[clip].long()
     margin = int(round(motion.cfg.min_remaining_s * motion.cfg.rate_hz))
     start = (k * torch.clamp(length - 1 - margin, min=0) // max(episodes, 1)).int()
-    runner.start_episodes(clip, start)
+    task.start_episodes(clip, start)
     planned = env.episode_limit_t.clone().long()
     T = int(planned.max())
 
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     steps = torch.zeros(n, device=dev)
-    sums = torch.zeros(n, 7, device=dev)  # r_cpd, r_root, |tau|, limit count; base and s̄_root speed, their steps
+    sums = torch.zeros(n, 7, device=dev)  # r_cpd (after the loop), r_root, |tau|, limit count; base and s̄_root speed, steps
     upright = torch.zeros(n, dtype=torch.bool, device=dev)
     tau = wp.to_torch(env.tau)
-    # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the (p_r, p_h) pair the
-    # runner's hook captured before resets, and which envs were still in their first episode
+    # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the step's (p_r, p_h) pair
+    # (p_r before resets), and which envs were still in their first episode
     feats = torch.zeros(T, n, 15, device=dev)
     p_r_log, p_h_log = torch.zeros(T, n, 17, device=dev), torch.zeros(T, n, 23, device=dev)
     alive_log = torch.zeros(T, n, dtype=torch.bool, device=dev)
-    runner._step = 0
-    obs = observe(runner) if observe else runner.observations()
+    obs = observe(task) if observe else task.observations()
     t_end = T
     noise = action_noise(stochastic, dev, seed)
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
-            feats[t] = torch.cat([s_r[:, obs_k.S_R_LIN_VEL], s_r[:, obs_k.S_R_JOINT_POS]], 1)
+            feats[t] = torch.cat([s_r[:, S_R_LIN_VEL], s_r[:, S_R_JOINT_POS]], 1)
             alive_log[t] = alive
-            obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs, noise))
+            obs, _, dones, info = task.step(policy.act_inference(obs, noise))
             if observe:
-                obs = observe(runner)
-            p_r_log[t], p_h_log[t] = runner.pairs_r[runner._step], runner.pairs_h[runner._step]
+                obs = observe(task)
+            p_r_log[t], p_h_log[t] = info["p_r"], info["p_h"]
             a = alive.float()
-            limit_count = -rewards["r_lim"] if not runner.cfg.env.reward.soft_limits else (rewards["r_lim"] < 0).float()
-            sums[:, :4] += a[:, None] * torch.stack([rewards["r_cpd"], rewards["r_root"], tau.norm(dim=1), limit_count], 1)
+            terms = info["terms"]
+            limit_count = -terms["r_lim"] if not cfg.env.reward.soft_limits else (terms["r_lim"] < 0).float()
+            sums[:, 1:4] += a[:, None] * torch.stack([terms["r_root"], tau.norm(dim=1), limit_count], 1)
             # planar speeds of the base and of the step's s̄_root, over the steps that did not end the episode
             # (there the observed base is already the reset one)
             m = (a * (~dones).float())[:, None]
@@ -268,8 +266,11 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
             if t % 25 == 24 and not bool(alive.any()):  # a sync every 25 steps, to stop once every episode ended
                 t_end = t + 1
                 break
+    with torch.no_grad():
+        r_cpd, _ = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], cfg.mapper.cpd_mode)
+        sums[:, 0] = (alive_log[:t_end].float() * r_cpd).sum(0)
     steps_np, sums_np = steps.cpu().numpy(), sums.cpu().numpy()
-    dt = runner.cfg.env.policy_dt
+    dt = cfg.env.policy_dt
     results = []
     for i in range(n):
         s = max(steps_np[i], 1.0)
@@ -293,130 +294,12 @@ def evaluate(runner, episodes: int = 1, method: str | None = None, div_subset: i
     # how much of the correspondence the cycle term carries (r2h-only trains on the first factor alone)
     with torch.no_grad():
         live_dev = alive_log[:t_end]
-        e_r2h, e_cycle = runner.mappers.errors(p_h_log[:t_end][live_dev], p_r_log[:t_end][live_dev])
+        e_r2h, e_cycle = mappers.errors(p_h_log[:t_end][live_dev], p_r_log[:t_end][live_dev])
         totals = {"r2h_factor": float(torch.exp(-e_r2h).mean()), "cycle_factor": float(torch.exp(-e_cycle).mean())}
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
-    return Evaluation(str(runner.cfg.motion.motions or "synthetic"), method or runner.cfg.preset, results,
+    return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
                       actions=f"sampled, seed {seed}" if stochastic else "mean", features=features,
                       div_by_split=div_by_split)
 
-
-# --- reports -------------------------------------------------------------------------------------------------
-
-
-def _f(x, spec: str = ".3f") -> str:
-    """A number for a table; "–" where there is none."""
-    return "–" if x is None or not math.isfinite(x) else format(x, spec)
-
-
-def format_interval(iv, spec: str = ".3f") -> str:
-    return "–" if iv is None or not all(v is not None and math.isfinite(v) for v in iv) else f"[{iv[0]:{spec}}, {iv[1]:{spec}}]"
-
-
-def summary_line(summary: dict) -> str:
-    """The console line of one evaluation: the primary ACR / RTR, the played-step ones, DIV, and the splits."""
-    s = summary
-    line = (f"{s['method']}: ACR {_f(s['ACR'])}  RTR {_f(s['RTR'])} (falls counted; played steps only: ACR "
-            f"{_f(s['ACR_played'])}, RTR {_f(s['RTR_played'])})  DIV {_f(s['DIV'], '.2f')} ± {_f(s['DIV_std'], '.2f')}  "
-            f"upright {s['upright']:.0%}  completion {s['completion']:.0%}"
-            + (f"  locomotion distance {loco:.0%}" if (loco := s.get("speed_ratio_locomotion")) is not None else ""))
-    parts = [f"{name} ({p['episodes']} episodes): ACR {_f(p['ACR'])}  RTR {_f(p['RTR'])}  DIV {_f(p['DIV'], '.2f')}  "
-             f"upright {p['upright']:.0%}  completion {p['completion']:.0%}" for name, p in s.get("splits", {}).items()]
-    return line + ("\n  " + "  |  ".join(parts) if parts else "")
-
-
-def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
-    """``metrics.json``, ``metrics.md`` and ``per_clip.csv`` in ``out_dir`` (each written atomically)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = ev.summary()
-    write_text_atomic(out / "metrics.json", json.dumps({"summary": summary, "episodes": [
-        asdict(e) | {"completion": e.completion, "acr": e.acr, "rtr": e.rtr} for e in ev.episodes]}, indent=2) + "\n")
-    parts = {"all clips": summary, **summary["splits"]}
-    rows = [("ACR", lambda p: f"{_f(p['ACR'])} {format_interval(p['ACR_bootstrap95'])}"),
-            ("DIV", lambda p: f"{_f(p['DIV'], '.2f')} ± {_f(p['DIV_std'], '.2f')}"),
-            ("RTR", lambda p: f"{_f(p['RTR'])} {format_interval(p['RTR_bootstrap95'])}"),
-            ("ACR, played steps", lambda p: _f(p["ACR_played"])), ("RTR, played steps", lambda p: _f(p["RTR_played"])),
-            ("upright", lambda p: f"{p['upright']:.0%}"), ("completion", lambda p: f"{p['completion']:.0%}"),
-            ("episodes", lambda p: str(p["episodes"])), ("steps played / planned", lambda p: f"{p['steps']} / {p['planned_steps']}")]
-    lines = [
-        f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {summary['episodes']} episodes, {summary['steps']} of "
-        f"{summary['planned_steps']} planned steps played "
-        f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}).", "",
-        "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
-        f"over episodes ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
-        f"features in raw units ({DIV_FEATURES}), subset S_d = {ev.div_subset} (over all clips), "
-        f"{ev.div_repeats} repetitions, mean ± s.d. Definitions: crossloco/evaluate.py.", "",
-        "| | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts),
-        *[f"| {label} | " + " | ".join(cell(p) for p in parts.values()) + " |" for label, cell in rows], "",
-        f"Over the played steps of all clips: torque {summary['torque_Nm']:.1f} N m, "
-        f"{summary['limit_violations_per_s']:.3f} joint-limit violations / s.", "",
-        *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 6): mean factors {summary['r2h_factor']:.3f} and "
-           f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
-        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {len(ev.locomotion())} episodes): RTR "
-         f"{summary['RTR_locomotion']:.3f}, and the base covers {summary['speed_ratio_locomotion']:.0%} of s̄_root's distance."
-         if summary["speed_ratio_locomotion"] is not None else
-         f"No locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average)."), "",
-        "| clip | split | start [s] | steps / planned | ACR | RTR | ACR, played | RTR, played | upright | torque | limits / s | speed / s̄_root [m/s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]  # fmt: skip
-    for e in ev.episodes:
-        lines.append(f"| {e.clip} | {e.split} | {e.start_s:.1f} | {e.steps} / {e.planned_steps} | {e.acr:.3f} | {e.rtr:.3f} | "
-                     f"{e.acr_played:.3f} | {e.rtr_played:.3f} | {'yes' if e.upright else 'no'} | {e.torque_nm:.1f} | "
-                     f"{e.limit_violations_per_s:.3f} | {e.speed_mps:.2f} / {e.ref_speed_mps:.2f} |")
-    write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
-    if ev.poses:
-        with atomic_output(out / "poses.npz") as tmp:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, p_r=np.concatenate([p for p, _ in ev.poses]), p_h=np.concatenate([h for _, h in ev.poses]),
-                                    lengths=np.array([len(p) for p, _ in ev.poses]), clips=np.array([e.clip for e in ev.episodes]))
-    with atomic_output(out / "per_clip.csv") as tmp:
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["clip", "split", "start_s", "steps", "planned_steps", "completion", "acr", "rtr", "acr_played",
-                        "rtr_played", "upright", "torque_nm", "limit_violations_per_s", "speed_mps", "ref_speed_mps"])
-            for e in ev.episodes:
-                w.writerow([e.clip, e.split, e.start_s, e.steps, e.planned_steps, f"{e.completion:.4f}", f"{e.acr:.5f}",
-                            f"{e.rtr:.5f}", f"{e.acr_played:.5f}", f"{e.rtr_played:.5f}", int(e.upright),
-                            f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
-                            f"{e.ref_speed_mps:.4f}"])
-    return summary
-
-
-def _episode_from_json(e: dict) -> EpisodeResult:
-    """An episode of metrics.json; files written before the falls were counted have "acr"/"rtr" as the
-    played-step means, and none has a split (all clips were training clips then)."""
-    names = {f.name for f in fields(EpisodeResult)}
-    e = dict(e)
-    if "acr_played" not in e:
-        e["acr_played"], e["rtr_played"] = e.pop("acr"), e.pop("rtr")
-    return EpisodeResult(**{k: v for k, v in e.items() if k in names})
-
-
-def load_evaluation(out_dir: str | Path) -> Evaluation:
-    """An :class:`Evaluation` back from the folder :func:`write_report` wrote (episodes, DIV, poses). A
-    metrics.json from before DIV was measured in raw units gets DIV NaN and keeps its number as
-    ``DIV_standardised`` (a different quantity, see the module docstring)."""
-    out = Path(out_dir)
-    data = json.loads((out / "metrics.json").read_text())
-    summ = data["summary"]
-    episodes = [_episode_from_json(e) for e in data["episodes"]]
-    poses = []
-    if (out / "poses.npz").is_file():
-        z = np.load(out / "poses.npz")
-        cuts = np.cumsum(z["lengths"])[:-1]
-        poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
-    totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
-    if "div_features" in summ:
-        div_mean, div_std = nan_if_none(summ["DIV"]), nan_if_none(summ["DIV_std"])
-        div_by_split = {name: {"DIV": nan_if_none(p["DIV"]), "DIV_std": nan_if_none(p["DIV_std"]),
-                               "div_subset": p["div_subset"]} for name, p in summ.get("splits", {}).items()}
-    else:
-        div_mean = div_std = float("nan")
-        div_by_split = {}
-        totals["DIV_standardised"] = summ["DIV"]
-    return Evaluation(summ["source"], summ["method"], episodes, div_mean, div_std, summ["div_subset"],
-                      summ["div_repeats"], totals=totals, poses=poses, actions=summ.get("actions", "mean"),
-                      div_by_split=div_by_split)

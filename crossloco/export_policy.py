@@ -118,6 +118,7 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
     """
     from .env import JOINT_NAMES
     from .human import FRAME_DIM, KEYPOINTS, P_H_DIM
+    from .layout import S_R_DIM, policy_input_dim, policy_input_groups
 
     joints = list(JOINT_NAMES)
     parts: list[dict] = []
@@ -148,13 +149,14 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
               "keypoint velocities in the current heading frame", "m/s", components=kp, **t)
         assert parts[-1]["stop"] - s_r_dim == (k + 1) * FRAME_DIM and P_H_DIM == 23
     x_h_stop = parts[-1]["stop"]
-    groups = {"s_r": [0, s_r_dim], "x_h": [s_r_dim, x_h_stop]}
     if root_error:
         _part(parts, "e_root.position", 2, "e_root", "s̄_root's position relative to the base, in the base's heading frame",
               "m (robot scale)")
         _part(parts, "e_root.heading", 1, "e_root", "s̄_root's heading minus the base's, wrapped to [-pi, pi)", "rad")
-        groups["e_root"] = [x_h_stop, parts[-1]["stop"]]
     size = parts[-1]["stop"]
+    # the groups are the training input's own (crossloco.layout); the parts above subdivide them
+    groups = {k: [g.start, g.stop] for k, g in policy_input_groups(x_h_stop - s_r_dim, root_error).items()}
+    assert s_r_dim == S_R_DIM and size == policy_input_dim(x_h_stop - s_r_dim, root_error)
     return {
         "size": size,
         "groups": groups,

@@ -128,14 +128,20 @@ class MapperTrainer:
         """Merge the batch into the pose normalisers, then ``num_epochs`` x ``num_mini_batches`` Adam steps
         on L_r2r over random mini-batches of p_h (M, 23), p_r (M, 17). Returns the mean loss_r2h and
         loss_cycle over the steps (an upper-bias estimate of the final loss, as the mappers improve)."""
-        cfg, mappers = self.cfg, self.mappers
+        self.stage(p_h, p_r)
+        loss_r2h, loss_cycle = self.fit().tolist()
+        return {"loss_r2h": loss_r2h, "loss_cycle": loss_cycle}
+
+    def stage(self, p_h: torch.Tensor, p_r: torch.Tensor) -> None:
+        """The first half of :meth:`update`: merge the batch into the normalisers and copy it into the trainer's
+        own buffers, so the caller's may be overwritten as soon as these copies have run."""
+        mappers = self.mappers
         p_h, p_r = p_h.detach().reshape(-1, mappers.human_dim), p_r.detach().reshape(-1, mappers.robot_dim)
         num = p_h.shape[0]
         if p_r.shape[0] != num:
             raise ValueError(f"{num} human poses but {p_r.shape[0]} robot poses")
-        size = num // cfg.num_mini_batches
-        if size == 0:
-            raise ValueError(f"{cfg.num_mini_batches} mini-batches for {num} pairs")
+        if num // self.cfg.num_mini_batches == 0:
+            raise ValueError(f"{self.cfg.num_mini_batches} mini-batches for {num} pairs")
         mappers.update_normalizers(p_h, p_r)
         # the step reads the pairs from buffers of its own, which a CUDA graph replay finds at the same address
         if self._pairs is None or self._pairs[0].shape != p_h.shape or self._pairs[0].device != p_h.device:
@@ -143,13 +149,19 @@ class MapperTrainer:
             self._step.reset()
         self._pairs[0].copy_(p_h)
         self._pairs[1].copy_(p_r)
-        sums = torch.zeros(2, device=p_h.device)
+
+    def fit(self) -> torch.Tensor:
+        """The second half of :meth:`update`: the Adam steps on the staged pairs. Returns (2,) on the device, the
+        mean loss_r2h and loss_cycle, without a host sync (so it can run on a stream of its own)."""
+        cfg = self.cfg
+        num = self._pairs[0].shape[0]
+        size = num // cfg.num_mini_batches
+        sums = torch.zeros(2, device=self._pairs[0].device)
         for _ in range(cfg.num_epochs):
-            order = torch.randperm(num, device=p_h.device)  # drawn here, outside a CUDA graph
+            order = torch.randperm(num, device=sums.device)  # drawn here, outside a CUDA graph
             for i in range(cfg.num_mini_batches):
                 sums += self._step(order[i * size : (i + 1) * size])
-        loss_r2h, loss_cycle = (sums / (cfg.num_epochs * cfg.num_mini_batches)).tolist()
-        return {"loss_r2h": loss_r2h, "loss_cycle": loss_cycle}
+        return sums / (cfg.num_epochs * cfg.num_mini_batches)
 
     def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
         """One Adam step on L_r2r over the pairs ``idx`` (B,); returns (2,): loss_r2h, loss_cycle."""

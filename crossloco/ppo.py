@@ -114,6 +114,12 @@ class PPO:
         self._pending = None
 
     @torch.no_grad()
+    def add_rewards(self, rewards: torch.Tensor) -> None:
+        """Add ``rewards`` (T, N) in the env's units to the stored rollout's, scaled as :meth:`process_env_step`
+        scales them: a reward term scored after the rollout (r_cpd), before :meth:`compute_returns`."""
+        self.storage.rewards += (rewards.view(self.storage.rewards.shape) * self.cfg.reward_scale).to(self.storage.rewards.dtype)
+
+    @torch.no_grad()
     def compute_returns(self, last_critic_obs: torch.Tensor) -> None:
         """GAE over the stored rollout, bootstrapped with V(``last_critic_obs``) (N, critic_obs_dim)."""
         last_values = self.actor_critic.evaluate(last_critic_obs)  # current statistics, not updated

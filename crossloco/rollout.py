@@ -1,7 +1,7 @@
 """Deterministic policy rollouts on one clip, recorded for export (USD stages, previews, sidecar ``.npz``).
 
-:func:`record` plays clip ``c`` from its first frame in env 0 of a :class:`~crossloco.runner.Runner` (build it
-with ``num_envs=1``) with the policy's mean action, and keeps per policy step (50 Hz):
+:func:`record` plays clip ``c`` from its first frame in env 0 of a :class:`~crossloco.task.CrossLocoTask` (build
+it with ``num_envs=1``, e.g. :func:`crossloco.task.load_trained`) with the policy's mean action, and keeps per policy step (50 Hz):
 
 * the 13 robot bodies' poses (body frame origin and orientation, relative to the env origin; quaternions xyzw),
 * the joint angles (``p_r``'s 12 joints, JOINT order: FR, FL, RR, RL x hip, thigh, calf), the actions and the
@@ -27,14 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crossloco.kernels import observations as obs_k
-
-from .env import REWARD_TERMS as ENV_REWARD_TERMS
 from .io import atomic_output
+from .layout import S_R_JOINT_POS
+from .task import REWARD_TERMS as TASK_REWARD_TERMS, score_pairs
 
 __all__ = ["Recording", "record", "REWARD_TERMS", "robot_skeleton", "foot_offsets", "TERMINATIONS"]
 
-REWARD_TERMS = ("total", *ENV_REWARD_TERMS)  # the recording's reward columns
+REWARD_TERMS = ("total", *TASK_REWARD_TERMS)  # the recording's reward columns
 # termination reasons, in the order they are reported when several bits are set
 TERMINATIONS = ("fall", "nonfinite", "overflow", "root_distance", "clip_end", "seconds")
 DEFAULT_FOOT = (0.0, 0.0, -0.25)  # the calf's length: where the URDF's fixed foot joint sits in the calf frame
@@ -106,9 +105,9 @@ def body_names(env) -> list[str]:
     return [label.rsplit("/", 1)[-1] for label in env.model.body_label[: env.bodies_per_env]]
 
 
-def clip_index(runner, clip: str | int) -> int:
-    """Index of ``clip`` (name or index) in the runner's motion set; ``KeyError`` lists the names."""
-    names = runner.motion.names
+def clip_index(task, clip: str | int) -> int:
+    """Index of ``clip`` (name or index) in the task's motion set; ``KeyError`` lists the names."""
+    names = task.motion.names
     if isinstance(clip, int):
         if not 0 <= clip < len(names):
             raise KeyError(f"clip index {clip} out of range: {len(names)} clips")
@@ -118,12 +117,12 @@ def clip_index(runner, clip: str | int) -> int:
     return names.index(clip)
 
 
-def anchored_human(runner, c: int) -> np.ndarray:
+def anchored_human(task, c: int) -> np.ndarray:
     """(T, J, 3) clip ``c``'s joints anchored at its first frame like the robot reference (unscaled)."""
     from .rotations import yaw_matrix
 
-    clip = runner.motion.clips[c]
-    traj = clip.trajectory(runner.cfg.motion.root_smoothing_s)
+    clip = task.motion.clips[c]
+    traj = clip.trajectory(task.cfg.motion.root_smoothing_s)
     R = yaw_matrix(-float(traj[0, 4]))  # (3, 3): the anchor's smoothed heading onto +x
     rel = clip.positions.astype(np.float64).copy()
     rel[..., :2] -= traj[0, :2].astype(np.float64)
@@ -144,10 +143,11 @@ def _termination(bits: int) -> str:
     return "clip_end"
 
 
-def record(runner, clip: str | int, seconds: float | None = None, noise: torch.Generator | None = None,
+def record(task, policy, mappers, clip: str | int, seconds: float | None = None, noise: torch.Generator | None = None,
            quiet: bool = True) -> Recording:
-    """Roll ``runner``'s policy out deterministically in env 0 on ``clip`` from its start (see the module
-    docstring); with a ``noise`` generator (``networks.action_noise``), with actions sampled from pi.
+    """Roll ``policy`` out deterministically in env 0 of ``task`` on ``clip`` from its start (see the module
+    docstring), r_cpd scored with ``mappers``; with a ``noise`` generator (``networks.action_noise``), with
+    actions sampled from pi.
     ``quiet=False`` shows a progress bar on a terminal (:func:`crossloco.progress.progress`).
     Raises ``KeyError`` for an unknown clip, ``ValueError`` for ``seconds <= 0``."""
     import warp as wp
@@ -156,14 +156,15 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
 
     if seconds is not None and not seconds > 0:
         raise ValueError(f"seconds must be positive, got {seconds}")
-    c = clip_index(runner, clip)
-    env, motion = runner.env, runner.motion
-    fps = float(runner.motion.cfg.rate_hz)
+    c = clip_index(task, clip)
+    env, motion = task.env, task.motion
+    fps = float(motion.cfg.rate_hz)
+    w_cpd, cpd_mode = task.cfg.env.reward.w_cpd, task.cfg.mapper.cpd_mode
     max_frames = None if seconds is None else max(1, int(round(seconds * fps)))
     nb = env.bodies_per_env
     names = body_names(env)
 
-    runner.start_episodes(c, env_ids=[0])
+    task.start_episodes(c, env_ids=[0])
     origin = env.env_origin.numpy()[0].astype(np.float64)
     planned = int(env.episode_limit_t[0])  # the bar's length: the clip's end or the episode length
     planned = planned if max_frames is None else min(planned, max_frames)
@@ -171,13 +172,17 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
     # per step, on the device (a host sync every 25 steps, to stop at the episode's end):
     # [body_q of env 0 (nb x 7) | joint angles (12) | action (12) | reward terms (5) | done | termination bits]
     log = []
-    obs = runner.observations()
-    with torch.no_grad(), progress(planned, desc=f"rollout {runner.motion.names[c]}", unit="step", quiet=quiet) as bar:
+    obs = task.observations()
+    with torch.no_grad(), progress(planned, desc=f"rollout {motion.names[c]}", unit="step", quiet=quiet) as bar:
         while max_frames is None or len(log) < max_frames:
-            actions = runner.policy.act_inference(obs, noise).clone()
-            obs, rewards, dones, info = runner.step(actions)
+            actions = policy.act_inference(obs, noise).clone()
+            obs, rewards, dones, info = task.step(actions)
+            r_cpd, _ = score_pairs(mappers, info["p_h"][:1], info["p_r"][:1], cpd_mode)
+            terms = {"r_cpd": r_cpd, **info["terms"]}
+            total = rewards[:1] + w_cpd * r_cpd
             bq = wp.to_torch(env.state_0.body_q)[:nb]
-            log.append(torch.cat([bq.reshape(-1), obs[0, obs_k.S_R_JOINT_POS], actions[0], torch.stack([rewards[k][0] for k in REWARD_TERMS]),
+            log.append(torch.cat([bq.reshape(-1), env.obs["s_r"][0, S_R_JOINT_POS], actions[0], total,
+                                  torch.stack([terms[k][0] for k in TASK_REWARD_TERMS]),
                                   dones[:1].to(obs.dtype), info["term_bits"][:1].to(obs.dtype)]))
             bar.update()
             if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):
@@ -198,7 +203,7 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
     T = len(pos)
     clip_obj = motion.clips[c]
     frames = np.arange(1, T + 1)
-    human = anchored_human(runner, c)[np.minimum(frames, clip_obj.num_frames - 1)]
+    human = anchored_human(task, c)[np.minimum(frames, clip_obj.num_frames - 1)]
     markers = []
     if clip_obj.canonical_index is not None:
         from .skeleton import CANONICAL
@@ -210,7 +215,7 @@ def record(runner, clip: str | int, seconds: float | None = None, noise: torch.G
         actions=acts, rewards=rews, human_pos=human,
         human_parents=np.asarray(clip_obj.parents, dtype=np.int64), human_names=list(clip_obj.names),
         termination=reason, terminal_rewards=terminal, clip_frames=frames, human_markers=markers,
-        foot_offsets=foot_offsets(names, runner.cfg.env.asset),
+        foot_offsets=foot_offsets(names, task.cfg.env.asset),
         meta={"clip_scale": float(motion.clip_scale_np[c]), "source": str(clip_obj.source)},
     )  # fmt: skip
 

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from crossloco.checkpoint import CheckpointError, load, load_policy, save_policy
+from crossloco.task import load_trained
 from crossloco.runner import Runner, make_config
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -18,7 +19,7 @@ def test_policy_file_round_trip(tmp_path):
     path = save_policy(load(tmp_path / "run"), tmp_path / "policy.pt", note="test")
     cfg, ac, mappers = load_policy(path)
     assert cfg.network.actor_hidden == (32, 32) and load(path)["note"] == "test"
-    obs = torch.randn(64, runner.num_obs)
+    obs = torch.randn(64, runner.task.num_obs)
     runner.policy.eval()
     torch.testing.assert_close(ac.act_inference(obs), runner.policy.act_inference(obs), rtol=0, atol=0)
     p_r, p_h = torch.randn(64, 17), torch.randn(64, 23)
@@ -42,17 +43,17 @@ def test_shipped_policy_walks_runs_and_turns_and_falls_only_where_readme_says(tm
     """The committed policy (trained on the GPU on the synthetic clips), mean action, every clip from its start for
     4 s on the CPU: on walk, run and the turns the base covers s̄_root's distance (within 15%: stepping in place would
     cover none) without a fall; the in-place clips stay up; it falls on walk_back and side_step, as README says."""
-    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None, env__episode_length_s=4.0)
-    runner.start_episodes(torch.arange(8))
-    obs, alive, fell = runner.observations(), torch.ones(8, dtype=torch.bool), torch.zeros(8, dtype=torch.bool)
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=4.0)
+    runner.task.start_episodes(torch.arange(8))
+    obs, alive, fell = runner.task.observations(), torch.ones(8, dtype=torch.bool), torch.zeros(8, dtype=torch.bool)
     distance = torch.zeros(8, 2)  # base, s̄_root [m]
     for _ in range(200):
         with torch.no_grad():
-            obs, rewards, dones, info = runner.step(runner.policy.act_inference(obs))
-        distance += ((alive & ~dones).float()[:, None] * torch.stack(runner.env.planar_speeds(), 1)) * runner.cfg.env.policy_dt
+            obs, rewards, dones, info = runner.task.step(runner.policy.act_inference(obs))
+        distance += ((alive & ~dones).float()[:, None] * torch.stack(runner.task.env.planar_speeds(), 1)) * runner.cfg.env.policy_dt
         fell |= alive & dones & ~info["time_outs"]
         alive &= ~dones
-    by_clip = dict(zip(runner.motion.names, zip(fell.tolist(), (distance[:, 0] / distance[:, 1]).tolist(), distance[:, 1].tolist())))
+    by_clip = dict(zip(runner.task.motion.names, zip(fell.tolist(), (distance[:, 0] / distance[:, 1]).tolist(), distance[:, 1].tolist())))
     for clip in ("walk", "run", "turn_left", "turn_right"):
         fallen, ratio, ref = by_clip[clip]
         assert not fallen and ref > 1.0 and 0.85 < ratio < 1.15, (clip, by_clip[clip])
@@ -64,10 +65,10 @@ def test_from_policy_judges_whole_episodes(tmp_path):
     cfg = make_config("crossloco", env__num_envs=4, env__max_root_distance=0.5, **SMALL)
     runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
     runner.learn(1)
-    assert runner.env.cfg.max_root_distance == 0.5
-    loaded = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "a", log=lambda s: None)
+    assert runner.task.env.cfg.max_root_distance == 0.5
+    loaded = load_trained(tmp_path / "run", num_envs=2)
     assert loaded.cfg.env.max_root_distance == 0.0
-    again = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "b", log=lambda s: None,
+    again = load_trained(tmp_path / "run", num_envs=2,
                                env__max_root_distance=0.5)
     assert again.cfg.env.max_root_distance == 0.5
 

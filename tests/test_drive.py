@@ -253,3 +253,12 @@ def test_cli_export_usd_from_a_humanml3d_motion(tmp_path):
     assert r.exit_code == 0, r.output
     stage = Usd.Stage.Open(str(out))
     assert stage.GetEndTimeCode() == 49 and stage.GetPrimAtPath("/World/Human").IsValid()
+
+
+def test_a_collapsed_skeleton_is_dropped_not_fatal():
+    """All joints at one point (legs of zero length) gives no hip height to scale s̄_root by: the frame is dropped
+    and counted as malformed, and the stream goes on with the next good frame."""
+    stream = FeatureStream(OFFSETS)
+    clip = make_clip(rigid_motion(5, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    assert not stream.push(0.0, np.zeros((15, 3))) and stream.stats.malformed == 1 and stream.root_reference() is None
+    assert stream.push(0.02, clip.canonical[1]) and np.isfinite(stream.root_reference()).all()

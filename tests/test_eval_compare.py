@@ -12,7 +12,8 @@ from click.testing import CliRunner
 
 from crossloco.cli.eval import _unique
 from crossloco.cli.main import cli
-from crossloco.evaluate import EpisodeResult, Evaluation, write_report
+from crossloco.evaluate import EpisodeResult, Evaluation
+from crossloco.report import write_report
 from crossloco.stats import bootstrap_interval
 
 

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from crossloco.evaluate import EpisodeResult, Evaluation, load_evaluation, write_report
+from crossloco.evaluate import EpisodeResult, Evaluation
+from crossloco.report import load_evaluation, write_report
 from crossloco.stats import bootstrap_interval, seed_interval, t_quantile
 
 

@@ -12,8 +12,9 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.evaluate import EpisodeResult, Evaluation, diversity, evaluate, load_evaluation, write_report
-from crossloco.runner import Runner
+from crossloco.evaluate import EpisodeResult, Evaluation, diversity, evaluate
+from crossloco.report import load_evaluation, write_report
+from crossloco.task import load_trained
 
 from .test_mappers import numpy_reward
 
@@ -25,10 +26,9 @@ SPLITS = ["train", "held-out", "train", "train", "held-out", "train", "train", "
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
     """The shipped policy on the eight synthetic clips for 1 s, with three clips labelled held-out: (runner, ev)."""
-    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path_factory.mktemp("shipped"), log=lambda s: None,
-                                env__episode_length_s=1.0)
-    runner.motion.splits = list(SPLITS)
-    return runner, evaluate(runner, episodes=1)
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.0)
+    runner.task.motion.splits = list(SPLITS)
+    return runner, evaluate(runner.task, runner.policy, runner.mappers, episodes=1)
 
 
 def test_diversity_is_the_mean_paired_distance_in_raw_units():
@@ -64,9 +64,9 @@ class _Stand:
 
 def test_a_standing_policy_is_less_diverse_than_the_walking_one_on_the_same_clips(shipped, tmp_path):
     runner, walking = shipped
-    stand = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None, env__episode_length_s=1.0)
+    stand = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.0)
     stand.policy = _Stand()
-    standing = evaluate(stand, episodes=1)
+    standing = evaluate(stand.task, stand.policy, stand.mappers, episodes=1)
     assert all(e.upright for e in standing.episodes)  # it stands, it does not fall
     assert standing.div_mean < 0.5 * walking.div_mean
     # DIV is the raw-unit diversity of the pooled Psi(s_r) of every played step
@@ -77,18 +77,18 @@ def test_a_standing_policy_is_less_diverse_than_the_walking_one_on_the_same_clip
 
 def test_episode_metrics_equal_a_hand_rolled_rollout(shipped, tmp_path):
     runner, ev = shipped
-    assert [e.clip for e in ev.episodes] == runner.motion.names and all(e.steps == 50 for e in ev.episodes)
+    assert [e.clip for e in ev.episodes] == runner.task.motion.names and all(e.steps == 50 for e in ev.episodes)
     # the same thing by hand: every env on its clip from frame 0, mean action, 50 steps
-    ref = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "b", log=lambda s: None, env__episode_length_s=1.0)
-    ref.start_episodes(torch.arange(8))
-    obs, cpd, root, psi = ref.observations(), [], [], []
+    ref = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.0)
+    ref.task.start_episodes(torch.arange(8))
+    obs, cpd, root, psi = ref.task.observations(), [], [], []
     with torch.no_grad():
         for _ in range(50):
-            s_r = ref.env.obs["s_r"]  # Psi(s_r) of the state the step starts from: v_root (heading frame), q
+            s_r = ref.task.env.obs["s_r"]  # Psi(s_r) of the state the step starts from: v_root (heading frame), q
             psi.append(torch.cat([s_r[:, 17:20], s_r[:, 5:17]], 1).clone())
-            obs, rewards, dones, info = ref.step(ref.policy.act_inference(obs))
-            cpd.append(rewards["r_cpd"].clone())
-            root.append(rewards["r_root"].clone())
+            obs, rewards, dones, info = ref.task.step(ref.policy.act_inference(obs))
+            cpd.append(ref.mappers.correspondence_reward(info["p_h"], info["p_r"]))
+            root.append(info["terms"]["r_root"].clone())
     assert bool(dones.all() and info["time_outs"].all())  # the 1 s episode length ends them together
     np.testing.assert_allclose([e.acr_played for e in ev.episodes], torch.stack(cpd).mean(0).numpy(), rtol=1e-5)
     np.testing.assert_allclose([e.rtr_played for e in ev.episodes], torch.stack(root).mean(0).numpy(), rtol=1e-5)
@@ -107,18 +107,19 @@ def test_falls_count_the_unplayed_steps_as_zero(tmp_path):
     """A base-height limit the gait dips below makes most episodes fall: per episode and in total, ACR and RTR are
     the sums of the rewards up to the fall over the planned steps (NumPy on the reward stream the rollout itself
     produced), ACR_played and RTR_played the means over the played steps; a library without splits is "train"."""
-    runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path, log=lambda s: None, env__episode_length_s=1.0,
-                                env__min_base_height=0.4)
-    runner.motion.splits = None
-    stream, step = [], runner.step
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.0, env__min_base_height=0.4)
+    runner.task.motion.splits = None
+    stream, step = [], runner.task.step
 
     def spy(actions):
         out = step(actions)
-        stream.append((out[1]["r_cpd"].clone(), out[1]["r_root"].clone(), out[2].clone(), out[3]["time_outs"].clone()))
+        extras = out[3]
+        stream.append((runner.mappers.correspondence_reward(extras["p_h"], extras["p_r"]), extras["terms"]["r_root"].clone(),
+                       out[2].clone(), extras["time_outs"].clone()))
         return out
 
-    runner.step = spy
-    ev = evaluate(runner, episodes=1)
+    runner.task.step = spy
+    ev = evaluate(runner.task, runner.policy, runner.mappers, episodes=1)
     cpd, root, done, timeout = (torch.stack(x).numpy() for x in zip(*stream))
     first = done.argmax(0)  # the step each episode ended on (every one ends within the second)
     assert done.any(0).all()
@@ -213,7 +214,7 @@ def test_speeds_match_the_reference_trajectory_and_the_base_displacement(shipped
     """ref_speed_mps is the clip's own root path (HumanClip.trajectory x the root scale, by NumPy); speed_mps
     agrees with the base's displacement per step; speed_ratio weighs the locomotion episodes by their steps."""
     runner, ev = shipped
-    m = runner.motion
+    m = runner.task.motion
     for c, e in enumerate(ev.episodes):
         clip = m.clips[c]
         traj = clip.trajectory(m.cfg.root_smoothing_s)
@@ -221,13 +222,13 @@ def test_speeds_match_the_reference_trajectory_and_the_base_displacement(shipped
         v = np.hypot(traj[2:50, 2], traj[2:50, 3]) * m.clip_scale_np[c]
         assert e.ref_speed_mps == pytest.approx(v.mean(), rel=0.02, abs=2e-3), e.clip
     # the base: mean speed against the mean displacement of a hand-rolled run of the same policy
-    ref = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / "b", log=lambda s: None, env__episode_length_s=1.0)
-    ref.start_episodes(torch.arange(8))
-    obs, xy = ref.observations(), [ref.env.obs["root"][:, :2].clone()]
+    ref = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.0)
+    ref.task.start_episodes(torch.arange(8))
+    obs, xy = ref.task.observations(), [ref.task.env.obs["root"][:, :2].clone()]
     with torch.no_grad():
         for _ in range(49):
-            obs, *_ = ref.step(ref.policy.act_inference(obs))
-            xy.append(ref.env.obs["root"][:, :2].clone())
+            obs, *_ = ref.task.step(ref.policy.act_inference(obs))
+            xy.append(ref.task.env.obs["root"][:, :2].clone())
     disp = (torch.stack(xy).diff(dim=0).norm(dim=2).mean(0) / runner.cfg.env.policy_dt).numpy()
     np.testing.assert_allclose([e.speed_mps for e in ev.episodes], disp, rtol=0.2, atol=0.03)
     fake = Evaluation("x", "y", [EpisodeResult("a", 0, 10, 10, 1, 1, True, 0, 0, speed_mps=0.1, ref_speed_mps=0.5),
@@ -246,12 +247,12 @@ def test_stochastic_evaluation_samples_pi_reproducibly_and_tends_to_the_mean_as_
     """--stochastic plays a = mu + sigma eps (eps from a seeded generator): the same seed gives the same episodes,
     and with sigma -> 0 the episodes equal the deterministic ones (the analytic limit)."""
     def run(name, stochastic, seed=0, log_std=None):
-        runner = Runner.from_policy(SHIPPED, num_envs=8, out_dir=tmp_path / name, log=lambda s: None,
+        runner = load_trained(SHIPPED, num_envs=8,
                                     env__episode_length_s=0.5)
         if log_std is not None:
             with torch.no_grad():
                 runner.policy.log_std.fill_(log_std)
-        return evaluate(runner, episodes=1, stochastic=stochastic, seed=seed)
+        return evaluate(runner.task, runner.policy, runner.mappers, episodes=1, stochastic=stochastic, seed=seed)
 
     mean, a, b, c = run("m", False), run("a", True), run("b", True), run("c", True, seed=1)
     rtr = lambda ev: np.array([e.rtr for e in ev.episodes])  # noqa: E731

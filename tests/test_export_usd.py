@@ -20,14 +20,14 @@ POLICY = REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"
 
 @pytest.fixture(scope="module")
 def runner():
-    from crossloco.runner import Runner
+    from crossloco.task import load_trained
 
-    return Runner.from_policy(POLICY, num_envs=1, log=lambda *a: None)
+    return load_trained(POLICY, num_envs=1)
 
 
 @pytest.fixture(scope="module")
 def walk(runner):
-    return record(runner, "walk", seconds=1.0)
+    return record(runner.task, runner.policy, runner.mappers, "walk", seconds=1.0)
 
 
 def test_record_walk(runner, walk):
@@ -41,16 +41,16 @@ def test_record_walk(runner, walk):
     assert rec.body_names[0] == "trunk" and len(set(rec.body_names)) == 13
     assert np.isfinite(rec.rewards).all() and np.allclose(np.linalg.norm(rec.body_quat, axis=-1), 1, atol=1e-12)
     # the last frame is the env's current state (the rollout stopped on seconds, no reset)
-    bq = wp.to_torch(runner.env.state_0.body_q)[:13].double().numpy()
-    origin = runner.env.env_origin.numpy()[0]
+    bq = wp.to_torch(runner.task.env.state_0.body_q)[:13].double().numpy()
+    origin = runner.task.env.env_origin.numpy()[0]
     np.testing.assert_allclose(rec.body_pos[-1], bq[:, :3] - origin, atol=1e-6)
     np.testing.assert_allclose(np.abs((rec.body_quat[-1] * bq[:, 3:]).sum(-1)), 1.0, atol=1e-6)
-    np.testing.assert_allclose(rec.joint_angles[-1], runner.env.obs["s_r"][0, 5:17].double().numpy(), atol=1e-7)
+    np.testing.assert_allclose(rec.joint_angles[-1], runner.task.env.obs["s_r"][0, 5:17].double().numpy(), atol=1e-7)
     # the human is anchored: the root starts at the origin (planar) and heads along +x
     assert np.abs(rec.human_pos[0, 0, :2]).max() < 0.1
     assert rec.human_pos[-1, 0, 0] > 0.5  # walked forward along +x
     # deterministic: the same rollout again
-    again = record(runner, "walk", seconds=0.2)
+    again = record(runner.task, runner.policy, runner.mappers, "walk", seconds=0.2)
     np.testing.assert_array_equal(again.body_pos, rec.body_pos[:10])
     pos, parents, names = robot_skeleton(rec)
     assert pos.shape == (50, 17, 3) and parents[0] == -1 and names[-1].endswith("_foot")
@@ -58,7 +58,7 @@ def test_record_walk(runner, walk):
 
 def test_unknown_clip_raises(runner):
     with pytest.raises(KeyError, match="available: .*walk"):
-        record(runner, "no_such_clip", seconds=0.1)
+        record(runner.task, runner.policy, runner.mappers, "no_such_clip", seconds=0.1)
 
 
 def _check_stage(path: Path, rec: Recording, offset=(0.0, 1.0, 0.0)):
@@ -124,7 +124,7 @@ def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
     from crossloco.render import frame_indices
     from PIL import Image
 
-    monkeypatch.setattr(m, "_runner", lambda *a, **k: runner)  # reuse the module's env (build ~3-6 s)
+    monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)  # reuse the module's env (build ~3-6 s)
     out = tmp_path / "walk.usda"
     r = CliRunner().invoke(cli, ["export", "usd", str(POLICY), "--clip", "walk", "--seconds", "0.2", "--out", str(out)])
     assert r.exit_code == 0, r.output
@@ -149,7 +149,7 @@ def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
 def test_cli_batch(tmp_path, runner, monkeypatch):
     import crossloco.cli.export_usd as m
 
-    monkeypatch.setattr(m, "_runner", lambda *a, **k: runner)
+    monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)
     r = CliRunner().invoke(cli, ["export", "usd", str(POLICY), "--batch", "--seconds", "0.04", "--format", "usdc",
                                  "--out", str(tmp_path / "usd")])
     assert r.exit_code == 0, r.output

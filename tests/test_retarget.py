@@ -128,6 +128,7 @@ def test_deepmimic_preset_runs(tmp_path):
     assert cfg.env.reward.w_cpd == 0 and cfg.env.reward.w_root == 0 and cfg.motion.retarget
     runner = Runner(cfg, tmp_path, log=lambda s: None)
     row = runner.learn(1)
-    obs, rewards, *_ = runner.step(torch.zeros(4, 12))
-    assert "r_imit" in rewards and bool(((rewards["r_imit"] >= 0) & (rewards["r_imit"] <= 1)).all())
+    obs, rewards, dones, extras = runner.task.step(torch.zeros(4, 12))
+    terms = extras["terms"]
+    assert "r_imit" in terms and bool(((terms["r_imit"] >= 0) & (terms["r_imit"] <= 1)).all())
     assert 0 <= row["acr"] <= 1  # the mappers are co-trained, so ACR is measured

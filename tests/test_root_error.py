@@ -8,9 +8,10 @@ from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 from crossloco.export_policy import observation_layout
-from crossloco.kernels import numpy_reference as ref
 from crossloco.kernels import observations as obs_k
+from crossloco.task import load_trained
 from crossloco.runner import Runner, make_config
+from tests import reference_kernels as ref
 
 SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
 
@@ -44,21 +45,21 @@ def test_policy_input_carries_the_reference_walking_away(tmp_path):
     grows as s̄_root walks away, and its length is the planar distance to s̄_root."""
     cfg = make_config("crossloco", env__num_envs=2, env__observe_root_error=True, **SMALL)
     runner = Runner(cfg, tmp_path, log=lambda s: None)
-    assert runner.num_obs == 47 + 188 + 3
-    walk = runner.motion.names.index("walk")
-    runner.start_episodes([walk])
-    obs = runner.observations()
+    assert runner.task.num_obs == 47 + 188 + 3
+    walk = runner.task.motion.names.index("walk")
+    runner.task.start_episodes([walk])
+    obs = runner.task.observations()
     assert obs.shape == (2, 238)
     assert torch.allclose(obs[:, 235:], torch.zeros(2, 3), atol=0.02)
     zeros = torch.zeros(2, 12)
     for _ in range(50):  # 1 s
-        obs, _, dones, _ = runner.step(zeros)
+        obs, _, dones, _ = runner.task.step(zeros)
         assert not dones.any()
-    root, root_ref = runner.env.obs["root"], runner.motion.reference(0)[0]
+    root, root_ref = runner.task.env.obs["root"], runner.task.motion.reference(0)[0]
     dist = torch.linalg.norm(root_ref[:, :2] - root[:, :2], dim=1)
     assert torch.all(dist > 0.3)  # the walk clip covers ~0.46 m/s at robot scale
     torch.testing.assert_close(torch.linalg.norm(obs[:, 235:237], dim=1), dist, atol=1e-4, rtol=1e-4)
-    torch.testing.assert_close(obs[:, :47], runner.env.obs["s_r"])
+    torch.testing.assert_close(obs[:, :47], runner.task.env.obs["s_r"])
 
 
 def test_trains_exports_and_drives(tmp_path):
@@ -66,8 +67,8 @@ def test_trains_exports_and_drives(tmp_path):
     runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
     runner.learn(1)
     assert runner.policy.actor[0].in_features == 238
-    loaded = Runner.from_policy(tmp_path / "run", num_envs=2, out_dir=tmp_path / "a", log=lambda s: None)
-    assert loaded.observations().shape == (2, 238)
+    loaded = load_trained(tmp_path / "run", num_envs=2)
+    assert loaded.task.observations().shape == (2, 238)
     layout = observation_layout(root_error=True)
     assert layout["size"] == 238 and layout["groups"]["e_root"] == [235, 238]
     assert observation_layout()["size"] == 235 and "e_root" not in observation_layout()["groups"]

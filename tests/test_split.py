@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 from crossloco.config import MotionConfig, make_config
 from crossloco.motion_library import HELD_OUT, TRAIN, MotionLibrary, default_motions, held_out
+from crossloco.task import load_trained
 from crossloco.runner import Runner, load_checkpoint
 
 SYNTHETIC = ["crouch", "run", "side_step", "sway", "turn_left", "turn_right", "walk", "walk_back"]
@@ -57,15 +58,15 @@ def test_library_parts_and_labels(tmp_path):
 def test_training_never_plays_a_held_out_clip_and_evaluation_labels_it(tmp_path):
     cfg = make_config("crossloco", env__num_envs=8, motion__holdout_clips=("walk", "run"), **SMALL)
     runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
-    assert "walk" not in runner.motion.names and "run" not in runner.motion.names
+    assert "walk" not in runner.task.motion.names and "run" not in runner.task.motion.names
     runner.learn(1)
     # every env's clip over the iteration came from the training part; the record is in config.json and the checkpoint
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["motion"]
     assert saved["train_clips"] == [n for n in SYNTHETIC if n not in ("walk", "run")]
     assert load_checkpoint(tmp_path / "run")["config"]["motion"]["train_clips"] == saved["train_clips"]
-    played = Runner.from_policy(tmp_path / "run", num_envs=8, log=lambda s: None)
-    assert played.motion.names == SYNTHETIC
-    assert dict(zip(played.motion.names, played.motion.splits)) == {n: HELD_OUT if n in ("walk", "run") else TRAIN for n in SYNTHETIC}
+    played = load_trained(tmp_path / "run", num_envs=8)
+    assert played.task.motion.names == SYNTHETIC
+    assert dict(zip(played.task.motion.names, played.task.motion.splits)) == {n: HELD_OUT if n in ("walk", "run") else TRAIN for n in SYNTHETIC}
 
 
 def test_a_policy_labels_clips_it_never_saw_as_held_out(tmp_path):
@@ -78,8 +79,8 @@ def test_a_policy_labels_clips_it_never_saw_as_held_out(tmp_path):
     folder.mkdir()
     for name in ("walk", "run"):
         (folder / f"{name}_renamed.bvh").write_bytes((default_motions() / f"{name}.bvh").read_bytes())
-    runner = Runner.from_policy("data/checkpoints/crossloco_synthetic.pt", num_envs=2, motions=folder, log=lambda s: None)
-    assert runner.motion.splits == [HELD_OUT, HELD_OUT]
+    runner = load_trained("data/checkpoints/crossloco_synthetic.pt", num_envs=2, motions=folder)
+    assert runner.task.motion.splits == [HELD_OUT, HELD_OUT]
 
 
 def test_cli_train_holdout_options(tmp_path):

@@ -9,6 +9,8 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
+from crossloco.logger import progress_line
+from crossloco.task import LOGGED_TERMS
 from crossloco.runner import PRESETS, Runner, TrainingError, config_from_checkpoint, load_checkpoint, make_config
 
 SMALL = dict(network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
@@ -128,14 +130,13 @@ def test_locomotion_distance_metric_equals_a_hand_rolled_rollout(tmp_path):
     with open(tmp_path / "a" / "metrics.csv") as f:
         logged = float(next(csv.DictReader(f))["locomotion_distance"])
     ref = Runner(cfg, tmp_path / "b", log=lambda s: None)
-    obs, base, target = ref.observations(), 0.0, 0.0
+    obs, base, target = ref.task.observations(), 0.0, 0.0
     with torch.no_grad():
         for t in range(cfg.ppo.num_steps_per_env):
-            ref._step = t
-            obs, rewards, dones, info = ref.step(ref.ppo.act(obs, obs))
-            ref.ppo.process_env_step(rewards["total"], dones, info["time_outs"])
-            v_ref = np.linalg.norm(ref.env.root_reference[:, 2:4].numpy(), axis=1)
-            v_base = np.linalg.norm(ref.env.obs["root"][:, 2:4].numpy(), axis=1)
+            obs, rewards, dones, info = ref.task.step(ref.ppo.act(obs, obs))
+            ref.ppo.process_env_step(rewards, dones, info["time_outs"])
+            v_ref = np.linalg.norm(ref.task.env.root_reference[:, 2:4].numpy(), axis=1)
+            v_base = np.linalg.norm(ref.task.env.obs["root"][:, 2:4].numpy(), axis=1)
             keep = (v_ref >= 0.2) & ~dones.numpy()
             base += v_base[keep].sum()
             target += v_ref[keep].sum()
@@ -193,17 +194,65 @@ def test_progress_line_terms_add_up_to_the_reward():
     """The console shows the weighted reward terms, which add up to the printed total, and '-' before any episode ended."""
     import re
 
-    runner = Runner.__new__(Runner)  # the line needs only the config
-    runner.cfg = make_config("deepmimic")
+    cfg = make_config("deepmimic")
     row = {"iteration": 1, "steps_per_s": 10.0, "reward": 0.0, "r_cpd": 0.4, "r_root": 0.6, "r_tor": -30.0, "r_lim": -0.01,
            "r_imit": 0.5, "episodes": 0, "episode_length_s": float("nan"), "upright_rate": float("nan"), "acr": 0.4,
            "rtr": 0.6, "locomotion_distance": float("nan"), "loss_r2h": 0.1, "loss_cycle": 0.2, "approx_kl": 0.01,
            "learning_rate": 1e-3}
-    rc = runner.cfg.env.reward
+    rc = cfg.env.reward
     row["reward"] = rc.w_cpd * 0.4 + rc.w_root * 0.6 + rc.w_tor * -30.0 + rc.w_lim * -0.01 + rc.w_imitation * 0.5
-    line = runner._progress_line(row, 10, 5.0)
+    line = progress_line(row, 10, 5.0, dict(zip(LOGGED_TERMS, (*rc.weights, rc.w_imitation))))
     total, terms = line.split("r ", 1)[1].split(" = ", 1)
     shown = [float(v) for v in re.findall(r"[a-z]+ ([+-]\d+\.\d+)", terms.split("  ")[0])]
     assert "imit +0.500" in line and "cpd" not in terms.split("  ")[0]  # deepmimic weighs r_cpd and r_root 0
     assert abs(sum(shown) - float(total)) < 2e-3
     assert "nan" not in line and "ep - up -" in line and "loco -" in line
+
+
+def test_r_cpd_scored_after_the_rollout_gives_the_returns_of_scoring_every_step(tmp_path):
+    """With the mappers fixed, r_cpd scored once after the rollout from the stored pairs gives, bit for bit, the
+    returns of scoring each step as it happens with the step's pair (p_h one step ahead, p_r before any reset).
+    Scoring the post-reset p_r instead gives other returns (the episodes are short, so envs reset mid-rollout)."""
+    cfg = make_config("crossloco", env__num_envs=8, env__episode_length_s=0.3, **SMALL)
+    a = Runner(cfg, tmp_path / "a", log=lambda s: None)
+    obs, sums, _ = a.rollout(a.task.observations())
+    assert int(a.score_rollout(sums)) == 0
+    a.ppo.compute_returns(obs)
+
+    def per_step(final_p_r: bool):
+        b = Runner(cfg, tmp_path / "b", log=lambda s: None)  # same seed: the same actions
+        obs, resets = b.task.observations(), 0
+        with torch.no_grad():
+            for t in range(cfg.ppo.num_steps_per_env):
+                obs, rewards, dones, extras = b.task.step(b.ppo.act(obs, obs))
+                p_r = extras["p_r"] if final_p_r else b.task.env.obs["p_r"]
+                r_cpd = b.mappers.correspondence_reward(extras["p_h"], p_r)
+                b.ppo.process_env_step(rewards, dones, extras["time_outs"])
+                b.ppo.storage.rewards[t] += cfg.ppo.reward_scale * (cfg.env.reward.w_cpd * r_cpd).view(-1, 1)
+                resets += int(dones.sum())
+            b.ppo.compute_returns(obs)
+        return b.ppo.storage.returns, resets
+
+    returns, resets = per_step(final_p_r=True)
+    assert resets > 0 and torch.equal(a.ppo.storage.returns, returns)
+    assert not torch.equal(a.ppo.storage.returns, per_step(final_p_r=False)[0])
+
+
+def test_a_nonfinite_r_cpd_scores_zero_and_is_counted(tmp_path):
+    """A pair the mappers score NaN (here a NaN robot pose) adds nothing to the stored rewards and is counted;
+    every other reward is the same as without it."""
+    cfg = make_config("crossloco", env__num_envs=4, **SMALL)
+    runs = []
+    for poison in (False, True):
+        r = Runner(cfg, tmp_path / str(poison), log=lambda s: None)
+        obs, sums, _ = r.rollout(r.task.observations())
+        before = r.ppo.storage.rewards.clone()
+        if poison:
+            r.pairs_r[3, 1, 0] = float("nan")
+        runs.append((int(r.score_rollout(sums)), r.ppo.storage.rewards.clone(), before))
+    (n_clean, clean, _), (n_bad, bad, bad_before) = runs
+    assert n_clean == 0 and n_bad == 1 and torch.isfinite(bad).all()
+    assert bad[3, 1] == bad_before[3, 1]  # scored 0: only the env's reward
+    keep = torch.ones_like(bad, dtype=torch.bool)
+    keep[3, 1] = False
+    assert torch.equal(bad[keep], clean[keep])
