@@ -30,6 +30,7 @@ from .config import TrainConfig, override
 from .env import ENV_TERMS, AliengoEnv
 from .interop import launch_on_torch_stream
 from .layout import policy_input, policy_input_dim
+from .human import P_H_DIM
 from .mappers import Mappers
 from .motion_library import TRAIN, MotionLibrary
 from .networks import ActorCritic
@@ -65,6 +66,7 @@ class CrossLocoTask:
         self.num_actions = 12
         self.imitation = cfg.env.reward.w_imitation != 0.0
         self.r_imit = torch.zeros(n, device=self.device)
+        self.p_h = torch.zeros(n, P_H_DIM, device=self.device)  # p_h of the step's pair (one step ahead)
         if self.imitation:
             self._setup_imitation()
         self._start_episodes()
@@ -114,6 +116,7 @@ class CrossLocoTask:
         (N, 17), the step's pair for r_cpd and L_r2r (p_r before any reset), "time_outs", "falls", "term_bits"
         (N,). All are views the next step overwrites."""
         root_ref, p_h = self.motion.reference(1)
+        self.p_h.copy_(p_h)  # the library's buffer: observations() below overwrites it with the next frame's
         self.env.root_reference.copy_(root_ref)
         result = self.env.step(actions)
         rewards, terms = result.rewards["total"], {k: result.rewards[k] for k in ENV_TERMS}
@@ -123,7 +126,7 @@ class CrossLocoTask:
             terms["r_imit"] = self.r_imit
         self.motion.advance(result.dones)
         self._sync_episode_limits(result.dones)
-        extras = {"terms": terms, "p_h": p_h, "p_r": result.final_obs["p_r"], **result.info}
+        extras = {"terms": terms, "p_h": self.p_h, "p_r": result.final_obs["p_r"], **result.info}
         return self.observations(), rewards, result.dones, extras
 
     def planar_speeds(self) -> tuple[torch.Tensor, torch.Tensor]:

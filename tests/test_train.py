@@ -256,3 +256,17 @@ def test_a_nonfinite_r_cpd_scores_zero_and_is_counted(tmp_path):
     keep = torch.ones_like(bad, dtype=torch.bool)
     keep[3, 1] = False
     assert torch.equal(bad[keep], clean[keep])
+
+
+def test_the_steps_pair_holds_the_ending_episodes_human_pose(tmp_path):
+    """extras["p_h"] is p_h one step ahead of the frame the step started from, also for the envs the step ended and
+    restarted on another clip (their next observation already shows the new episode)."""
+    cfg = make_config("crossloco", env__num_envs=8, env__episode_length_s=0.1, **SMALL)  # 5-step episodes
+    task = Runner(cfg, tmp_path, log=lambda s: None).task
+    resets = 0
+    for _ in range(12):
+        expected = task.motion.reference(1)[1].clone()
+        _, _, dones, extras = task.step(torch.zeros(8, 12))
+        resets += int(dones.sum())
+        assert torch.equal(extras["p_h"], expected)
+    assert resets > 0
