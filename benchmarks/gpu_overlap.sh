@@ -29,11 +29,11 @@ for spec in "$@"; do
   export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
   for what in ${WHAT:-bench train}; do
     if [ "$what" = bench ] && [ "$name" = "$base" ]; then
-      (cd "$proj" && python3 -m benchmarks iteration --device cuda:0 --step-sizes "$ENVS" --out "/tmp/overlap/bench_$name" --quiet) 2>&1 \
+      (cd "$proj" && python3 -m benchmarks iteration --device "${DEVICE:-cuda:0}" --step-sizes "$ENVS" --out "/tmp/overlap/bench_$name" --quiet) 2>&1 \
         | grep -v "iterations limit\|disable the print" | tail -15 | tee "/tmp/overlap/bench_$name.log"
     elif [ "$what" = train ]; then
       tag=${name//:/_}
-      (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$ENVS" --device cuda:0 --iterations "$ITERS" --seed 1 \
+      (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$ENVS" --device "${DEVICE:-cuda:0}" --iterations "$ITERS" --seed 1 \
         --out "/tmp/overlap/run_$tag" --quiet $set_arg) > "/tmp/overlap/train_$tag.log" 2>&1
       echo "train $name: rc=$? $(tail -1 /tmp/overlap/run_$tag/metrics.csv 2>/dev/null | cut -c1-80)"
     fi
