@@ -9,7 +9,9 @@ from .data import data
 from .drive import drive
 from .eval import eval_cmd
 from .export import export
+from .export_html import view
 from .sim import sim
+from .sim2sim import sim2sim
 from .train import plot, train
 
 
@@ -19,13 +21,15 @@ def cli():
     """CrossLoco: human motion capture -> control of a Unitree Aliengo, simulated with Newton on Warp.
 
     \b
-    crossloco asset build   convert the Aliengo URDF into assets/aliengo.usda
+    crossloco asset build   a robot's USD asset from its URDF and description (aliengo, go2, go1, a1)
     crossloco sim bench     environment-step and bare-physics throughput
     crossloco data          synth / inspect / preview human motion clips
     crossloco train         train a policy (PPO + co-trained R2H/H2R mappers)
     crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy; --compare for the paper's table
-    crossloco export        deployable policies, USD trajectories, videos
+    crossloco export        deployable policies, USD trajectories, videos, HTML players
+    crossloco view          play a rollout in the browser (an HTML player page)
+    crossloco sim2sim       the exported policy in C MuJoCo (ONNX Runtime), eval's table
     crossloco drive         live control from a stream of human poses
     """
 
@@ -38,6 +42,8 @@ cli.add_command(plot)
 cli.add_command(eval_cmd)
 cli.add_command(drive)
 cli.add_command(export)
+cli.add_command(view)
+cli.add_command(sim2sim)
 
 
 def main():

@@ -1,0 +1,97 @@
+"""``crossloco sim2sim``: a trained policy in C MuJoCo, outside the simulator it trained in; ``crossloco export mjcf``:
+the robot as MuJoCo XML. :func:`register` adds both to the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .options import positive_float, positive_int, quiet_option
+
+
+@click.command()
+@click.option("--robot", default="aliengo", show_default=True, metavar="NAME_OR_TOML",
+              help="A shipped robot (aliengo, a1, go1, go2) or a robot description .toml.")
+@click.option("--out", "-o", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="MJCF file to write (.xml).")
+@click.option("--urdf", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Read this URDF instead of the one the description names.")
+@click.option("--physics-dt", type=positive_float, default=0.002, show_default=True, help="<option timestep> [s].")
+def mjcf(robot, out, urdf, physics_dt):
+    """Write the robot as an MJCF model for MuJoCo: the merged bodies (masses, COM, full inertia tensors), primitive
+    colliders, joint limits, free base, PD position actuators (kp, kv = kd, forcerange = the effort limits), a ground
+    plane with the training friction and contact softness, and a `spawn` keyframe (default pose at the spawn
+    height). The same source as the USD asset (`crossloco asset build`); mapping: crossloco/mjcf.py.
+
+    \b
+    crossloco export mjcf --out aliengo.xml
+    python -m mujoco.viewer --mjcf aliengo.xml
+    """
+    from crossloco.mjcf import build_robot_mjcf
+    from crossloco.robot import RobotError, load_robot
+    from crossloco.urdf import URDFError
+
+    try:
+        path, model = build_robot_mjcf(load_robot(robot), out, urdf=urdf, timestep=physics_dt)
+    except (RobotError, URDFError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    except OSError as exc:
+        raise click.ClickException(f"cannot write {out}: {exc.strerror or exc}") from None
+    click.echo(f"wrote {path} ({len(model.bodies)} bodies, {len(model.joints)} actuated joints, "
+               f"{sum(len(b.colliders) for b in model.bodies)} colliders, {model.total_mass:.3f} kg)")
+
+
+@click.command()
+@click.argument("policy", metavar="POLICY", type=click.Path(exists=True, path_type=Path))
+@click.option("--motions", default=None, metavar="PATH",
+              help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips.")
+@click.option("--clip", "clips", multiple=True, metavar="NAME",
+              help="Play only this clip (repeatable). Default: every clip.")
+@click.option("--seconds", type=positive_float, default=None,
+              help="Cap each episode at this length (default: the run's episode length, 20 s).")
+@click.option("--physics-dt", type=positive_float, default=0.002, show_default=True,
+              help="MuJoCo's physics step [s]; it must divide the 20 ms policy step.")
+@click.option("--solver", type=click.Choice(["newton", "cg"], case_sensitive=False), default="newton", show_default=True,
+              help="MuJoCo's constraint solver.")
+@click.option("--iterations", type=positive_int, default=None, help="Solver iterations (default: MuJoCo's, 100).")
+@click.option("--mjcf", "mjcf_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Simulate this MJCF instead of the one built from the robot description (it needs the joints, one "
+                   "actuator per joint and a `spawn` keyframe; `crossloco export mjcf` writes one).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder. Default: ./sim2sim/<policy name>.")
+@quiet_option
+def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjcf_path, out, quiet):
+    """Play POLICY in C MuJoCo (CPU) on every clip from its start and score it as `crossloco eval` does: upright,
+    completion, RTR (and ACR with the run's mappers), speed against s̄_root, per clip. POLICY is a run folder,
+    checkpoint or policy file (exported to ONNX first) or an .onnx file with its .onnx.json; the policy runs
+    through onnxruntime, the observations are computed from MuJoCo's state in NumPy, at MuJoCo's own physics step
+    and solver settings. Writes metrics.json, metrics.md, per_clip.csv, poses.npz (eval's format), sim2sim.json
+    (the settings) and model.xml (the MJCF). Conventions and measurements: docs/sim2sim.md.
+
+    \b
+    crossloco sim2sim data/checkpoints/crossloco_synthetic.pt --seconds 8 --out sim2sim/
+    crossloco sim2sim policy.onnx --clip walk --physics-dt 0.001 --solver cg
+    """
+    from crossloco.checkpoint import CheckpointError
+    from crossloco.export_policy import ExportError
+    from crossloco.progress import progress
+    from crossloco.report import summary_line
+    from crossloco.sim2sim import sim2sim as run, write_sim2sim_report
+
+    out = out or Path("sim2sim") / policy.stem
+    click.echo(f"sim2sim {policy}: MuJoCo at {physics_dt * 1000:g} ms, {solver} solver, policy through onnxruntime")
+    try:
+        with progress(None, desc="sim2sim", unit="clip", quiet=quiet) as bar:
+            def advance(k, n, name):
+                bar.total, bar.n = n, k
+                bar.set_postfix_str(name, refresh=True)
+
+            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations, advance)
+    except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
+        raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    summary = write_sim2sim_report(ev, info, out)
+    click.echo(summary_line(summary))
+    if info["falls"]:
+        click.echo("fell: " + ", ".join(f"{clip} ({why})" for clip, why in info["falls"].items()))
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz, sim2sim.json, model.xml")
