@@ -9,6 +9,7 @@ from .data import data
 from .drive import drive
 from .eval import eval_cmd
 from .export import export
+from .robustness import robustness
 from .export_html import view
 from .sim import sim
 from .sim2sim import sim2sim
@@ -27,6 +28,7 @@ def cli():
     crossloco train         train a policy (PPO + co-trained R2H/H2R mappers)
     crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy; --compare for the paper's table
+    crossloco robustness    the same under pushes, friction, latency and payload changes
     crossloco export        deployable policies, USD trajectories, videos, HTML players
     crossloco view          play a rollout in the browser (an HTML player page)
     crossloco sim2sim       the exported policy in C MuJoCo (ONNX Runtime), eval's table
@@ -40,6 +42,7 @@ cli.add_command(data)
 cli.add_command(train)
 cli.add_command(plot)
 cli.add_command(eval_cmd)
+cli.add_command(robustness)
 cli.add_command(drive)
 cli.add_command(export)
 cli.add_command(view)

@@ -98,6 +98,39 @@ class ImitationConfig:
 
 
 @dataclass
+class RandomizationConfig:
+    """Domain randomisation of the env, off by default (crossloco/randomization.py; docs/randomization.md).
+
+    Ranges are (low, high), sampled uniformly per env; a range (x, x) fixes the quantity, as the robustness table's
+    perturbations do (:data:`crossloco.randomization.PERTURBATIONS`). Sources of the ranges: legged_gym
+    (``LeggedRobotCfg.domain_rand`` and ``noise``), unitree_rl_gym (Go2/G1 configs), MuJoCo Playground (Go1
+    ``randomize.py``), walk-these-ways (Kp/Kd factors) and IsaacLab's ``randomize_actuator_gains``.
+    """
+
+    enabled: bool = False
+    # sampled again at every reset of an env, inside the captured step
+    friction: tuple[float, float] = (0.3, 1.25)  # foot/ground friction (legged_gym 0.5-1.25, unitree_rl_gym 0.1-1.25)
+    kp_scale: tuple[float, float] = (0.8, 1.2)  # x PD stiffness, per joint (walk-these-ways 0.8-1.3, IsaacLab)
+    kd_scale: tuple[float, float] = (0.8, 1.2)  # x PD damping, per joint
+    effort_scale: tuple[float, float] = (0.8, 1.2)  # x effort limit (motor strength), per joint
+    joint_damping: tuple[float, float] = (0.0, 0.1)  # passive viscous damping [N m s/rad], per joint (kd is 2)
+    latency_s: tuple[float, float] = (0.0, 0.02)  # PD targets lag by this, in whole physics substeps (5 ms)
+    push_velocity: tuple[float, float] = (0.0, 1.0)  # planar base kick [m/s], random direction; (0, 0): no pushes
+    push_interval_s: tuple[float, float] = (5.0, 10.0)  # between pushes (unitree_rl_gym 5, legged_gym 15)
+    # sampled once per env when the env is built (MuJoCo then recomputes its mass-dependent constants)
+    base_mass_kg: tuple[float, float] = (-1.0, 3.0)  # added to the trunk's 12.23 kg (unitree_rl_gym -1..3)
+    base_com_m: float = 0.03  # trunk centre of mass moved by U(-c, c) per axis [m] (Playground 0.05)
+    joint_armature: tuple[float, float] = (0.0, 0.02)  # reflected rotor inertia [kg m^2], per joint (nominal 0)
+    # uniform noise on the s_r the policy sees, scale * noise_level * U(-1, 1) (legged_gym's noise_scales, raw units)
+    noise_level: float = 1.0
+    noise_lin_vel: float = 0.1  # [m/s]
+    noise_ang_vel: float = 0.2  # [rad/s]
+    noise_dof_pos: float = 0.01  # [rad]
+    noise_dof_vel: float = 1.5  # [rad/s]
+    noise_orientation: float = 0.05  # rotation-vector components [rad] (legged_gym's projected-gravity 0.05)
+
+
+@dataclass
 class EnvConfig:
     """The batched Aliengo environment."""
 
@@ -129,6 +162,7 @@ class EnvConfig:
     solver: SolverConfig = field(default_factory=SolverConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
 
     @property
     def policy_dt(self) -> float:
@@ -331,6 +365,8 @@ PRESETS: dict[str, dict] = {
     # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR
     "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
                   "motion__retarget": True},
+    # ours with domain randomisation (friction, mass, motor strength, latency, noise, pushes: RandomizationConfig)
+    "crossloco-dr": {"env__randomization__enabled": True},
 }
 
 

@@ -17,6 +17,10 @@ the next step (clone what you keep).
 PD control runs inside MuJoCo as position actuators (implicit in velocity, so kd is stable at
 dt = 5 ms), clipped at the joints' effort limits (``forcerange``); the torques that enter r_tor are
 the actuator forces MuJoCo applied in the last physics substep (``qfrc_actuator``).
+
+With ``cfg.randomization.enabled`` the step also randomises friction, motor strength, latency, pushes and the
+policy's observation noise, all inside the same captured graph (crossloco/randomization.py); off, the step runs
+exactly the kernels it runs without that module. The model and solver are built by crossloco/scene.py.
 """
 
 from __future__ import annotations
@@ -27,17 +31,14 @@ import numpy as np
 import torch
 import warp as wp
 
-import mujoco_warp
-import newton
 from crossloco.kernels import observations as obs_k
 from crossloco.kernels import rewards as rew_k
 from crossloco.kernels import terminations as term_k
 
-from .config import TORQUE_TERMS, EnvConfig, default_asset
+from .config import TORQUE_TERMS, EnvConfig
 from .interop import launch_on_torch_stream, torch_device_of, torch_stream
-from .urdf import JOINT_KINDS, LEG_ORDER
-
-JOINT_NAMES = tuple(f"{leg}_{kind}_joint" for leg in LEG_ORDER for kind in JOINT_KINDS)
+from .randomization import DomainRandomization, policy_view
+from .scene import JOINT_NAMES, build_scene  # noqa: F401 (JOINT_NAMES: part of this module's interface)
 COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
 ENV_TERMS = ("r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards`` (RewardConfig.weights after w_cpd)
 
@@ -57,13 +58,17 @@ class StepResult:
 
 
 class AliengoEnv:
-    """``AliengoEnv(num_envs, device="cpu" | "cuda:0", cfg=EnvConfig(...))``.
+    """``AliengoEnv(num_envs, device="cpu" | "cuda:0", cfg=EnvConfig(...), seed=0)``.
 
     Joint order everywhere (actions, ``p_r``, ``s_r``): FR, FL, RR, RL x hip, thigh, calf
-    (the URDF's and the Unitree SDK's), whatever order Newton's importer gives its DOFs.
+    (the URDF's and the Unitree SDK's), whatever order Newton's importer gives its DOFs. ``seed`` seeds the
+    domain randomisation (``randomization``: a :class:`crossloco.randomization.DomainRandomization`, or None
+    when ``cfg.randomization.enabled`` is off); ``policy_s_r`` is the s_r the policy reads (with observation noise,
+    a noisy copy of ``obs["s_r"]``, else the same tensor).
     """
 
-    def __init__(self, num_envs: int | None = None, device: str | None = None, cfg: EnvConfig | None = None):
+    def __init__(self, num_envs: int | None = None, device: str | None = None, cfg: EnvConfig | None = None,
+                 seed: int = 0):
         cfg = cfg or EnvConfig()
         if num_envs is not None:
             cfg.num_envs = num_envs
@@ -78,98 +83,21 @@ class AliengoEnv:
         self.device = wp.get_device(cfg.device)
         self.torch_device = torch_device_of(self.device)
         with wp.ScopedDevice(self.device):
-            self._build_model()
+            self.scene = sc = build_scene(cfg, self.num_envs)
+            self.model, self.solver, self.observables = sc.model, sc.solver, sc.observables
+            self.coords_per_env, self.dofs_per_env = sc.coords_per_env, sc.dofs_per_env
+            self.shapes_per_env, self.bodies_per_env = sc.shapes_per_env, sc.bodies_per_env
+            self.default_q, self.joint_lower, self.joint_upper = sc.default_q, sc.joint_lower, sc.joint_upper
+            self.effort_limit, self.kp, self.kd = sc.effort_limit, sc.kp, sc.kd
+            self._joint_coord, self._joint_dof, self._watched = sc.joint_coord, sc.joint_dof, sc.watched
+            self._root_com = wp.vec3(*sc.trunk_com)
+            self._capacity_bits, self._iteration_bits = sc.capacity_bits, sc.iteration_bits
             self._allocate()
+            # domain randomisation (EnvConfig.randomization), seeded with ``seed``; None: off, the step untouched
+            self.randomization = DomainRandomization(self, cfg.randomization, seed) if cfg.randomization.enabled else None
+        self.policy_s_r = policy_view(self)  # the s_r the policy reads: with observation noise, a noisy copy
         self._graph = None
         self.reset()
-
-    # ------------------------------------------------------------------ construction
-    def _build_model(self) -> None:
-        cfg = self.cfg
-        asset = cfg.asset or str(default_asset())
-        robot = newton.ModelBuilder()
-        newton.solvers.SolverMuJoCo.register_custom_attributes(robot)
-        robot.add_usd(
-            asset,
-            xform=wp.transform(wp.vec3(0.0, 0.0, cfg.spawn_height), wp.quat_identity()),
-            floating=True,
-            enable_self_collisions=False,
-        )
-        names = [label.rsplit("/", 1)[-1] for label in robot.joint_label]
-        missing = [n for n in JOINT_NAMES if n not in names]
-        if missing or robot.joint_type[0] != newton.JointType.FREE:
-            raise ValueError(f"{asset}: not an Aliengo articulation with a floating base (missing joints {missing})")
-        # Map URDF-order joint j -> its coordinate and DOF index inside one env.
-        jid = [names.index(n) for n in JOINT_NAMES]
-        self._joint_coord = np.array([robot.joint_q_start[k] for k in jid], dtype=np.int32)
-        self._joint_dof = np.array([robot.joint_qd_start[k] for k in jid], dtype=np.int32)
-        self.coords_per_env = robot.joint_coord_count
-        self.dofs_per_env = robot.joint_dof_count
-        self.shapes_per_env = robot.shape_count
-        self.bodies_per_env = robot.body_count
-
-        default_q = np.tile(np.asarray(cfg.default_pose, dtype=np.float32), len(LEG_ORDER))
-        self.default_q = default_q
-        for j in range(12):
-            c, d = self._joint_coord[j], self._joint_dof[j]
-            robot.joint_q[c] = float(default_q[j])
-            robot.joint_target_q[c] = float(default_q[j])  # targets follow the coordinate layout
-            if cfg.stiffness is not None:
-                robot.joint_target_ke[d] = cfg.stiffness
-            if cfg.damping is not None:
-                robot.joint_target_kd[d] = cfg.damping
-        self.joint_lower = np.array([robot.joint_limit_lower[d] for d in self._joint_dof], dtype=np.float32)
-        self.joint_upper = np.array([robot.joint_limit_upper[d] for d in self._joint_dof], dtype=np.float32)
-        self.effort_limit = np.array([robot.joint_effort_limit[d] for d in self._joint_dof], dtype=np.float32)
-        self.kp = np.array([robot.joint_target_ke[d] for d in self._joint_dof], dtype=np.float32)
-        self.kd = np.array([robot.joint_target_kd[d] for d in self._joint_dof], dtype=np.float32)
-        trunk = [i for i, b in enumerate(robot.body_label) if b.endswith("trunk")]
-        if trunk != [0]:
-            raise ValueError(f"{asset}: the first body must be the trunk, got {robot.body_label[:1]}")
-        self._root_com = wp.vec3(*robot.body_com[0])
-        self._watched = np.array(
-            [
-                s
-                for s in range(robot.shape_count)
-                if any(t in robot.body_label[robot.shape_body[s]].rsplit("/", 1)[-1] for t in cfg.termination_bodies)
-            ],
-            dtype=np.int32,
-        )
-
-        scene = newton.ModelBuilder()
-        scene.replicate(robot, self.num_envs, spacing=(cfg.env_spacing, cfg.env_spacing, 0.0))
-        scene.add_ground_plane()
-        self.model = scene.finalize()
-        # The kernels index env i's shapes as i * shapes_per_env + k: check the layout once.
-        shape_body = self.model.shape_body.numpy()
-        local = np.arange(self.shapes_per_env)
-        for i in (0, self.num_envs - 1):
-            expected = np.asarray(robot.shape_body)[local] + i * self.bodies_per_env
-            if not np.array_equal(shape_body[i * self.shapes_per_env + local], expected):
-                raise RuntimeError("unexpected shape layout after replicate()")
-
-        s = cfg.solver
-        if s.contact_timeconst > 0.0:
-            solref = np.tile(np.array([s.contact_timeconst, 1.0], dtype=np.float32), (self.model.shape_count, 1))
-            self.model.mujoco.solref.assign(solref)
-            self.model.mujoco.solref_mode.fill_(1)  # SOLREF_MODE_RAW: use solref as written
-        self.solver = newton.solvers.SolverMuJoCo(
-            self.model,
-            solver=s.solver,
-            iterations=s.iterations,
-            ls_iterations=s.ls_iterations,
-            nconmax=s.nconmax,
-            njmax=s.njmax,
-            cone=s.cone,
-        )
-        bits = newton.solvers.SolverMuJoCo.OverflowBits
-        mjw_bits = mujoco_warp.OverflowType
-        self._capacity_bits = int(
-            mjw_bits.NEFC | mjw_bits.NJMAX_NNZ | mjw_bits.BROADPHASE | mjw_bits.NARROWPHASE | mjw_bits.NVMAX
-        ) | int(bits.CONTACT_PIPELINE | bits.SOLVER_NCONMAX)
-        self._iteration_bits = int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS)
-        kinds = {self.solver.ObservableKind.OVERFLOW, self.solver.ObservableKind.QFRC_ACTUATOR}
-        self.observables = self.solver.observables(kinds)
 
     def _allocate(self) -> None:
         n, m = self.num_envs, self.model
@@ -254,8 +182,13 @@ class AliengoEnv:
             inputs=[self.actions, self.default_q_wp, cfg.action_scale, cfg.action_clip, self.coords_per_env, self.joint_coord],
             outputs=[self.prev_action, self.control.joint_target_q, self.bad_action],
         )
+        dr = self.randomization
+        if dr is not None:
+            dr.before_physics()  # pushes that are due; the latency's hold of the previous targets
         self.overflow.zero_()
-        for _ in range(cfg.decimation):
+        for substep in range(cfg.decimation):
+            if dr is not None:
+                dr.before_substep(substep)
             self.solver.step(self.state_0, self.state_1, self.control, None, cfg.sim_dt, observables=self.observables)
             self.state_0, self.state_1 = self.state_1, self.state_0
             wp.launch(term_k.accumulate_overflow, dim=n, inputs=[self.observables.overflow], outputs=[self.overflow])
@@ -338,7 +271,11 @@ class AliengoEnv:
                 self.solver.mjw_data.qacc_warmstart, self.prev_action, self.episode_step,
             ],
         )
+        if self.randomization is not None:
+            self.randomization.on_reset()
         self._observe()
+        if self.randomization is not None:
+            self.randomization.observe()
 
     # ------------------------------------------------------------------ public API
     def step(self, actions: torch.Tensor) -> StepResult:
@@ -403,9 +340,12 @@ class AliengoEnv:
             "episode_step": self.episode_step, "episode_limit": self.episode_limit,
             "qacc_warmstart": self.solver.mjw_data.qacc_warmstart, "counts": self.counts_array,
             "bad_action_count": self.bad_action_count, "root_distance_count": self.root_distance_count,
+            **(self.randomization.state_arrays() if self.randomization is not None else {}),
         }  # fmt: skip
 
-    _OPTIONAL_STATE = ("root_distance_count",)  # absent from checkpoints written before it existed: kept at 0
+    # absent from checkpoints written before they existed, or without randomisation: kept as they are
+    _OPTIONAL_STATE = ("root_distance_count", "dr_episode", "dr_friction", "dr_gains", "dr_latency", "dr_push_next",
+                       "dr_held_targets")
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything the next step depends on (for checkpoints that resume bit-for-bit), on the CPU."""
@@ -420,7 +360,11 @@ class AliengoEnv:
                 raise ValueError(f"env state {k!r} has shape {tuple(state[k].shape)}, this env {tuple(dst.shape)}")
             dst.copy_(state[k])
         with self._scope():
+            if self.randomization is not None:
+                self.randomization.publish()  # the loaded samples into the model and the solver
             self._observe()
+            if self.randomization is not None:
+                self.randomization.observe()
 
     def counts(self) -> dict[str, int]:
         """Totals since construction: resets and each termination reason, plus non-finite actions (host sync)."""

@@ -30,8 +30,8 @@ from .config import TrainConfig, override
 from .env import ENV_TERMS, AliengoEnv
 from .interop import launch_on_torch_stream
 from .layout import policy_input, policy_input_dim
-from .human import P_H_DIM
 from .mappers import Mappers
+from .human import P_H_DIM
 from .motion_library import TRAIN, MotionLibrary
 from .networks import ActorCritic
 
@@ -54,7 +54,7 @@ class CrossLocoTask:
         env_cfg = override(cfg.env, num_envs=cfg.env.num_envs // world)
         if world > 1 and env_cfg.device.startswith("cuda"):
             env_cfg = override(env_cfg, device=f"cuda:{rank}")
-        self.env = AliengoEnv(cfg=env_cfg)
+        self.env = AliengoEnv(cfg=env_cfg, seed=cfg.seed + 1000 * rank)  # the domain randomisation's seed
         self.device = self.env.torch_device
         self.num_envs = n = self.env.num_envs
         self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion, part=part)
@@ -103,12 +103,14 @@ class CrossLocoTask:
     # ------------------------------------------------------------------ the step
     def observations(self) -> torch.Tensor:
         """Policy and critic input (N, 235): [s_r (47) | x_h (188)], with ``env.observe_root_error`` then
-        e_root (3) (N, 238), s̄_root of the current frame (after a reset, the new clip's start)."""
+        e_root (3) (N, 238), s̄_root of the current frame (after a reset, the new clip's start). With the env's
+        observation noise (``env.randomization``) s_r is the noisy copy; p_r, the rewards and the mappers keep the
+        true state."""
         e_root = None
         if self.cfg.env.observe_root_error:
             self.motion.reference(0)
             e_root = self.env.root_error(self.motion.root_ref_wp)
-        return policy_input(self.env.obs["s_r"], self.motion.features(), e_root)
+        return policy_input(self.env.policy_s_r, self.motion.features(), e_root)  # s_r with any observation noise
 
     def step(self, actions: torch.Tensor):
         """One policy step with ``actions`` (N, 12). Returns ``(obs, rewards (N,), dones (N,), extras)``; extras:
@@ -188,11 +190,12 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, **overr
     """The policy of a run folder, checkpoint or policy file on its task with ``num_envs``, ``device`` and
     ``motions`` (None: the shipped clips), every clip of the set (held-out ones labelled). The training-only
     early termination on root distance is off (an episode is judged whole), unless ``env__max_root_distance``
-    is passed."""
+    is passed, and so is any domain randomisation the policy trained with (the nominal robot), unless
+    ``env__randomization__...`` overrides are passed (``crossloco robustness``)."""
     from .checkpoint import load_policy
 
     cfg, ac, mappers = load_policy(path)
     cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
-                           "env__max_root_distance": 0.0, **overrides})
+                           "env__max_root_distance": 0.0, "env__randomization__enabled": False, **overrides})
     task = CrossLocoTask(cfg, part="all")
     return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
