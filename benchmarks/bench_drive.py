@@ -44,7 +44,9 @@ def input_layout(cfg, policy) -> dict:
     """The policy input's layout from its config, checked against the actor's input size."""
     from crossloco.export_policy import observation_layout
 
-    layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error)
+    from crossloco.embodiment import env_robot
+
+    layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error, env_robot(cfg.env).joint_names)
     if layout["size"] != policy.actor[0].in_features:
         raise SystemExit(f"the policy takes {policy.actor[0].in_features} inputs, its config's layout {layout['size']}")
     return layout
@@ -52,12 +54,13 @@ def input_layout(cfg, policy) -> dict:
 
 def measure_latency(policy, cfg, steps=2000, warmup=100, quiet=False):
     from crossloco.drive import FeatureStream
+    from crossloco.embodiment import motion_base_height
     from crossloco.progress import progress
 
     layout = input_layout(cfg, policy)
     (s0, s1), (x0, x1) = layout["groups"]["s_r"], layout["groups"]["x_h"]
     torch.set_num_threads(1)
-    stream = FeatureStream(cfg.motion.future_offsets_s, robot_base_height=cfg.motion.robot_base_height)
+    stream = FeatureStream(cfg.motion.future_offsets_s, robot_base_height=motion_base_height(cfg))
     obs = torch.zeros(1, layout["size"])  # s_r and e_root: the robot's state, not the stream's work
     root_error = "e_root" in layout["groups"]
     t_feat, t_pol = [], []

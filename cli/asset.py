@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .options import non_negative_float, positive_float
+from .options import non_negative_float, positive_float, robot_option
 
 
 @click.group()
@@ -15,8 +15,7 @@ def asset():
 
 
 @asset.command()
-@click.option("--robot", default="aliengo", show_default=True,
-              help="A shipped robot (aliengo, go2, go1, a1) or a robot description file (.toml, see docs/robots.md).")
+@robot_option(default="aliengo")
 @click.option("--urdf", "urdf_path", type=click.Path(path_type=Path), default=None,
               help="Read this URDF instead of the one the description names (which is looked up beside the .toml, "
                    "in $CROSSLOCO_ROBOT_PATH, then in ../shared/assets).")

@@ -8,7 +8,7 @@ import click
 
 from crossloco.drive_io import SOURCES, SpecError
 
-from .options import positive_float, stochastic_option
+from .options import positive_float, robot_option, stochastic_option
 
 
 def _open(opener, spec, option, *args):
@@ -41,17 +41,19 @@ arrives for --stale seconds the last command is held. Sources:
 @click.option("--skeleton-map", default=None, help="Skeleton map for bvh: sources (default: detected).")
 @click.option("--record", "record", type=click.Path(path_type=Path), default=None,
               help="Also write the live simulation as an animated USD stage (.usda/.usdc, + .npz sidecar) at the end.")
+@robot_option(policy=True)
 @stochastic_option
-def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record, stochastic):
+def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record, robot, stochastic):
     from crossloco import drive as D
     from crossloco.checkpoint import CheckpointError, load_policy
     from crossloco.config import override
     from crossloco.drive_io import RecordedSource, open_sink, open_source
-    from crossloco.env import AliengoEnv
+    from crossloco.embodiment import motion_base_height
+    from crossloco.env import QuadrupedEnv
     from crossloco.networks import action_noise
 
     try:
-        cfg, policy, mappers = load_policy(checkpoint)
+        cfg, policy, mappers = load_policy(checkpoint, robot=robot)
     except (FileNotFoundError, CheckpointError) as exc:
         raise click.ClickException(str(exc)) from None
     src = _open(open_source, source, "--source", skeleton_map)
@@ -59,10 +61,10 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     from crossloco.progress import first_run_note
 
     with first_run_note():  # on a terminal only (stderr), never on --out's stream
-        env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
+        env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
-    stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=cfg.motion.robot_base_height)
+    stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=motion_base_height(cfg))
     controller = D.DriveController(policy, env, stream, record=record is not None, noise=action_noise(stochastic, "cpu"),
                                    mappers=mappers, cpd_mode=cfg.mapper.cpd_mode)
     with src, _open(open_sink, out, "--out") as sink:
@@ -77,7 +79,8 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         from crossloco.usd_export import write_usd
 
         try:
-            click.echo(f"wrote {write_usd(D.recording(controller, Path(str(source)).stem or 'drive'), record)}", err=True)
+            rec = D.recording(controller, Path(str(source)).stem or "drive")
+            click.echo(f"wrote {write_usd(rec, record, asset_path=env.robot.asset())}", err=True)
         except (ValueError, OSError) as exc:
             raise click.ClickException(f"{record}: {exc}") from None
     click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "

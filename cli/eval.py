@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .options import device_option, positive_float, positive_int, quiet_option, stochastic_option
+from .options import device_option, positive_float, positive_int, quiet_option, robot_option, stochastic_option
 
 
 @click.command(name="eval")
@@ -26,9 +26,10 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 @click.option("--name", "names", multiple=True,
               help="Method name per source for the table (default: the run's preset / folder). Sources with the same "
                    "name are seeds of one method: the table gives their mean and 95% intervals.")
+@robot_option(policy=True)
 @stochastic_option
 @quiet_option
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, stochastic, quiet):
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, robot, stochastic, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
@@ -58,7 +59,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, s
                 # with --compare every source's own report goes into the table's folder, one sub-folder each
                 own = Path(out or "compare") / _unique(_slug(names[k] if names else path.stem), folders) if compare else out
                 ev, _ = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
-                                      stochastic, quiet)
+                                      stochastic, quiet, robot)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
@@ -93,13 +94,13 @@ def _slug(name: str) -> str:
     return "-".join("".join(c if c.isalnum() or c in "-_." else " " for c in name).split()) or "method"
 
 
-def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False):
+def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False, robot=None):
     from crossloco import evaluate as E
     from crossloco import report as R
     from crossloco.checkpoint import load_policy
     from crossloco.motion_library import default_motions, find_clips
 
-    load_policy(path)  # fail fast on a bad file, before building anything
+    load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     from crossloco.progress import first_run_note, progress

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import click
 
-from .export_usd import _DEVICE, _MOTIONS, _POLICY, _built, _check_clip, _check_writable, _clip_names, _describe
+from .export_usd import _DEVICE, _MOTIONS, _POLICY, _ROBOT, _built, _check_clip, _check_writable, _clip_names, _describe
 from .options import positive_float, quiet_option, stochastic_option
 
 _SECONDS = click.option("--seconds", type=positive_float, default=None,
@@ -39,7 +39,7 @@ def _page(trained, policy_path: Path, clip: str, seconds, stochastic: bool, quie
     rec = record(task, trained.policy, trained.mappers, clip, seconds, noise, quiet=quiet)
     if rec.num_frames == 0:
         return rec, None
-    shapes = collider_shapes(rec.body_names, task.cfg.env.asset)
+    shapes = collider_shapes(rec.body_names, task.env.robot.asset())
     data = page_data(rec, str(policy_path), reference=root_reference(task, rec),
                      planned=planned_steps(task, clip, seconds), shapes=shapes, human_offset=human_offset,
                      index_href=index_href)
@@ -65,9 +65,10 @@ def _summary(rec, metrics) -> str:
 @click.option("--batch", is_flag=True, help="A page for every clip of the motion set, and an index.html, in --out.")
 @_HUMAN_OFFSET
 @_DEVICE
+@_ROBOT
 @stochastic_option
 @quiet_option
-def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, stochastic, quiet):
+def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, robot, stochastic, quiet):
     """Roll a policy out on a clip and write a self-contained HTML player.
 
     \b
@@ -106,7 +107,7 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
         _check_writable(out.parent if str(out.parent) else Path("."), out)
 
     t0 = time.time()
-    trained = _built(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet, robot)
     if batch:
         click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/, env built in {time.time() - t0:.1f} s")
     entries = []
@@ -147,9 +148,10 @@ def has_display() -> bool:
 @_SECONDS
 @_HUMAN_OFFSET
 @_DEVICE
+@_ROBOT
 @stochastic_option
 @quiet_option
-def view(policy_path, clip, motions, seconds, human_offset, device, stochastic, quiet):
+def view(policy_path, clip, motions, seconds, human_offset, device, robot, stochastic, quiet):
     """Roll a policy out on a clip and open the HTML player in the default browser.
 
     The page (as `crossloco export html` writes it) goes to a temporary folder; without a
@@ -161,7 +163,7 @@ def view(policy_path, clip, motions, seconds, human_offset, device, stochastic, 
     """
     names = _clip_names(motions)
     _check_clip(clip, names)
-    trained = _built(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet, robot)
     out = Path(tempfile.mkdtemp(prefix="crossloco-view-")) / f"{clip}.html"
     rec, metrics = _page(trained, policy_path, clip, seconds, stochastic, quiet, out, human_offset)
     if metrics is None:

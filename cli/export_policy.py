@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from .options import robot_option
+
 
 @click.command()
 @click.argument("source", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=str))
@@ -11,7 +13,8 @@ import click
               help="Model file to write (.onnx, .pt or .ts); its metadata goes to OUT.json beside it.")
 @click.option("--format", "fmt", type=click.Choice(["onnx", "torchscript"], case_sensitive=False), default=None,
               help="Model format; default from the suffix of --out (.onnx -> onnx, .pt/.ts -> torchscript).")
-def policy(source, out, fmt):
+@robot_option(policy=True)
+def policy(source, out, fmt, robot):
     """Export the policy of RUN_OR_CHECKPOINT (a run folder, a training checkpoint or a policy file) for
     deployment: obs float32 (batch, 238) = [s_r (47) | x_h (188) | e_root (3)], raw, in (the default,
     env.observe_root_error; (batch, 235) = [s_r | x_h] for preset crossloco-paper and policies trained before
@@ -20,8 +23,8 @@ def policy(source, out, fmt):
 
     \b
     OUT.json tells a controller the rest: the observation layout (names and index ranges), the joint
-    order, target_q = default_pose + action_scale * clip(action), the PD gains, the 50 Hz policy rate
-    and the source checkpoint. The written model is loaded back and checked against the policy.
+    order, target_q = default_pose + action_scale * clip(action), the PD gains, the 50 Hz policy rate,
+    the robot and the source checkpoint. The written model is loaded back and checked against the policy.
 
     \b
     crossloco export policy runs/crossloco-2026-12-12 --out policy.onnx
@@ -32,7 +35,7 @@ def policy(source, out, fmt):
     from crossloco.export_policy import ExportError, export_policy
 
     try:
-        r = export_policy(source, out, fmt)
+        r = export_policy(source, out, fmt, robot=robot)
     except (ExportError, CheckpointError, FileNotFoundError) as e:
         raise click.ClickException(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
     except OSError as e:

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import click
 
-from .options import device_option, positive_float, positive_int, quiet_option, stochastic_option
+from .options import device_option, positive_float, positive_int, quiet_option, robot_option, stochastic_option
 
 _POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
 _MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
                         help="BVH or HumanML3D .npy file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
 _DEVICE = device_option(help="Warp/torch device of the rollout: cpu, cuda or cuda:N (checked before any work starts).")
+_ROBOT = robot_option(policy=True)
 
 
 def _clip_names(motions: Path | None) -> list[str]:
@@ -53,24 +54,25 @@ def _check_writable(folder: Path, what: Path) -> None:
         raise click.ClickException(f"cannot write {what}: {reason} ({folder})") from None
 
 
-def _trained(policy_path: Path, motions: Path | None, device: str):
+def _trained(policy_path: Path, motions: Path | None, device: str, robot: str | None = None):
     from crossloco.checkpoint import CheckpointError
     from crossloco.task import load_trained
 
     if not policy_path.exists():
         raise click.ClickException(f"{policy_path}: no such run folder, checkpoint or policy file")
     try:
-        return load_trained(policy_path, num_envs=1, device=device, motions=motions)
+        return load_trained(policy_path, num_envs=1, device=device, motions=motions, robot=robot)
     except (CheckpointError, FileNotFoundError, ValueError, KeyError, RuntimeError) as exc:
-        raise click.ClickException(f"{policy_path}: {exc}") from None
+        msg = str(exc)  # most name the file already ("RUN was trained on go2, not aliengo")
+        raise click.ClickException(msg if msg.startswith(str(policy_path)) else f"{policy_path}: {msg}") from None
 
 
-def _built(policy_path: Path, motions: Path | None, device: str, quiet: bool):
+def _built(policy_path: Path, motions: Path | None, device: str, quiet: bool, robot: str | None = None):
     """:func:`_trained`, with a note on the terminal while a first run compiles the env's Warp kernels."""
     from crossloco.progress import first_run_note
 
     with first_run_note(quiet=quiet):
-        return _trained(policy_path, motions, device)
+        return _trained(policy_path, motions, device, robot)
 
 
 def _rewards(rec) -> str:
@@ -99,14 +101,16 @@ def _describe(rec) -> str:
 @click.option("--absolute-asset", is_flag=True,
               help="Reference the robot asset by its absolute path (default: relative to the output file).")
 @_DEVICE
+@_ROBOT
 @stochastic_option
 @quiet_option
-def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device, stochastic, quiet):
+def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, absolute_asset, device, robot, stochastic,
+        quiet):
     """Roll a policy out on a clip and write an animated USD stage.
 
     \b
     The stage (Z up, metres, 50 time codes per second, one per policy step) holds
-      /World/Robot   the Aliengo asset (referenced), each body's pose time-sampled,
+      /World/Robot   the robot's asset (referenced), each body's pose time-sampled,
                      joint angles, actions and reward terms as crossloco:* attributes
       /World/Human   the human skeleton (spheres + bone curves), offset by --human-offset
     and a sidecar <out>.npz with every recorded array (crossloco.rollout.Recording.load_npz).
@@ -145,7 +149,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     from crossloco.progress import progress
 
     t0 = time.time()
-    trained = _built(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet, robot)
     if batch:
         click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
     clips_bar = progress(len(jobs), desc="clips", unit="clip", quiet=quiet or not batch)
@@ -162,7 +166,8 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
             continue
         t2 = time.time()
         try:
-            write_usd(rec, path, human_offset=human_offset, fmt=fmt, relative_asset=not absolute_asset)
+            write_usd(rec, path, trained.task.env.robot.asset(), human_offset=human_offset, fmt=fmt,
+                      relative_asset=not absolute_asset)
         except (OSError, ValueError) as exc:
             raise click.ClickException(f"cannot write {path}: {exc}") from None
         t3 = time.time()
@@ -186,9 +191,10 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
 @click.option("--panel-px", type=positive_int, default=400, show_default=True,
               help="Width and height of each panel [px], at least 64.")
 @_DEVICE
+@_ROBOT
 @stochastic_option
 @quiet_option
-def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, stochastic, quiet):
+def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, robot, stochastic, quiet):
     """Render the human and the robot side by side (headless, GIF or MP4).
 
     Left: the human clip, anchored like the robot's reference (starts at the origin facing +x).
@@ -214,7 +220,7 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
     _check_writable(out.parent if str(out.parent) else Path("."), out)
 
     t0 = time.time()
-    trained = _built(policy_path, motions, device, quiet)
+    trained = _built(policy_path, motions, device, quiet, robot)
     t1 = time.time()
     rec = record(trained.task, trained.policy, trained.mappers, clip, seconds, action_noise(stochastic, trained.task.device),
                  quiet=quiet)
@@ -227,7 +233,7 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, s
                      markers=rec.human_markers)
     robot = Skeleton(pos, parents, label="robot (policy)", color="tab:orange", root=0, markers=feet,
                      line_width=3.5, joint_size=4.0)
-    title = f"{rec.clip}: human reference | Aliengo policy"
+    title = f"{rec.clip}: human reference | {trained.task.env.robot.description.title} policy"
     try:
         render([human, robot], out, fps=rec.fps, layout="side_by_side", title=title, out_fps=out_fps,
                size_px=(2 * panel_px, panel_px + 40), quiet=quiet)

@@ -19,7 +19,8 @@ from .train import plot, train
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(package_name="crossloco")
 def cli():
-    """CrossLoco: human motion capture -> control of a Unitree Aliengo, simulated with Newton on Warp.
+    """CrossLoco: human motion capture -> control of a quadruped (the Unitree Aliengo, or any robot given with --robot),
+    simulated with Newton on Warp.
 
     \b
     crossloco asset build   a robot's USD asset from its URDF and description (aliengo, go2, go1, a1)

@@ -72,3 +72,31 @@ def device_option(default: str = "cpu", help: str = "cpu, cuda or cuda:N (checke
     """``--device`` checked by :func:`check_device` as soon as it is parsed."""
     return click.option("--device", default=default, show_default=True, help=help,
                         callback=lambda ctx, param, value: check_device(value), **kwargs)
+
+
+def _robot(ctx, param, value):
+    """A ``--robot`` value checked as soon as it is parsed: the description must load (one line if not); shipped
+    names stay names, description files become absolute paths (:func:`crossloco.embodiment.robot_spec`)."""
+    if value is None:
+        return None
+    from crossloco.embodiment import robot_spec
+    from crossloco.robot import RobotError
+
+    try:
+        return robot_spec(value)
+    except RobotError as exc:  # one line naming the file (no usage text: the value's form was right)
+        raise click.ClickException(str(exc)) from None
+
+
+def robot_option(policy: bool = False, default: str | None = None):
+    """``--robot NAME|TOML``: a shipped robot (aliengo, a1, go1, go2) or a robot description .toml (docs/robots.md).
+    ``policy``: for commands that load a trained policy, where the option is optional and only checked against the
+    robot the policy was trained on (the policy's own robot runs); else it picks the robot (``default``, None: the
+    config's, aliengo)."""
+    if policy:
+        help = ("Refuse the policy unless it was trained on this robot (a shipped name or a robot description "
+                ".toml). Default: no check; the policy's own robot runs either way.")
+    else:
+        help = ("The robot: a shipped one (aliengo, a1, go1, go2) or a robot description .toml (docs/robots.md). "
+                "Default: aliengo.")
+    return click.option("--robot", default=default, metavar="NAME|TOML", callback=_robot, help=help)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .options import device_option, positive_float, positive_int, quiet_option
+from .options import device_option, positive_float, positive_int, quiet_option, robot_option
 
 # what each condition does, for the table ({interval}: --push-interval); the keys after "nominal" are those of
 # crossloco.randomization.PERTURBATIONS (named here so that `crossloco --help` need not import Newton)
@@ -43,8 +43,9 @@ def _conditions() -> list[str]:
 @device_option()
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/robustness for a run folder, ./robustness/<name> for a file.")
+@robot_option(policy=True)
 @quiet_option
-def robustness(policy, motions, episodes, seconds, conditions, push_interval, seed, device, out, quiet):
+def robustness(policy, motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/randomization.py, PERTURBATIONS). Every
@@ -62,7 +63,7 @@ def robustness(policy, motions, episodes, seconds, conditions, push_interval, se
     path = Path(policy)
     names = ["nominal", *dict.fromkeys(conditions or _conditions())]
     try:
-        load_policy(path)  # fail fast on a bad file, before building anything
+        load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
         clips = len(find_clips(motions or default_motions()))
     except (FileNotFoundError, CheckpointError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from crossloco.config import SolverConfig
 
-from .options import device_option, non_negative_int, positive_int, quiet_option
+from .options import device_option, non_negative_int, positive_int, quiet_option, robot_option
 
 
 def _int_list(ctx, param, value: str) -> list[int]:
@@ -29,6 +31,7 @@ _SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the c
 
 @sim.command()
 @click.option("--num-envs", default="16,64", show_default=True, callback=_int_list, help="Comma-separated env counts.")
+@robot_option()
 @device_option(help="Warp device: cpu, cuda or cuda:N (checked before any work starts).")
 @click.option("--steps", type=positive_int, default=100, show_default=True, help="Timed policy steps per measurement.")
 @click.option("--warmup", type=non_negative_int, default=10, show_default=True,
@@ -42,7 +45,7 @@ _SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the c
               help=f"Constraint-row capacity per world (default {_SOLVER.njmax}).")
 @click.option("--out", type=click.Path(), default=None, help="Also write the table (Markdown) to this file.")
 @quiet_option
-def bench(num_envs, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out, quiet):
+def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out, quiet):
     """Policy env-steps/s of the full env step (zero and random actions) beside the bare physics rate."""
     import warp as wp
 
@@ -52,9 +55,9 @@ def bench(num_envs, device, steps, warmup, iterations, ls_iterations, nconmax, n
 
     changes = {f"solver__{k}": v for k, v in
                dict(iterations=iterations, ls_iterations=ls_iterations, nconmax=nconmax, njmax=njmax).items() if v is not None}
-    cfg = override(EnvConfig(), **changes)
+    cfg = override(EnvConfig(), **changes, **({"robot": robot} if robot is not None else {}))
     s = cfg.solver
-    head = (f"device {wp.get_device(device).name} ({device}); solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
+    head = (f"robot {Path(cfg.robot).stem}; device {wp.get_device(device).name} ({device}); solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
             f"nconmax {s.nconmax}, njmax {s.njmax}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps")
     click.echo(head)
     click.echo(HEADER)

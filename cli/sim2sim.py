@@ -7,12 +7,11 @@ from pathlib import Path
 
 import click
 
-from .options import positive_float, positive_int, quiet_option
+from .options import positive_float, positive_int, quiet_option, robot_option
 
 
 @click.command()
-@click.option("--robot", default="aliengo", show_default=True, metavar="NAME_OR_TOML",
-              help="A shipped robot (aliengo, a1, go1, go2) or a robot description .toml.")
+@robot_option(default="aliengo")
 @click.option("--out", "-o", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="MJCF file to write (.xml).")
 @click.option("--urdf", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
@@ -60,13 +59,14 @@ def mjcf(robot, out, urdf, physics_dt):
                    "actuator per joint and a `spawn` keyframe; `crossloco export mjcf` writes one).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder. Default: ./sim2sim/<policy name>.")
+@robot_option(policy=True)
 @quiet_option
-def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjcf_path, out, quiet):
+def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjcf_path, out, robot, quiet):
     """Play POLICY in C MuJoCo (CPU) on every clip from its start and score it as `crossloco eval` does: upright,
     completion, RTR (and ACR with the run's mappers), speed against s̄_root, per clip. POLICY is a run folder,
     checkpoint or policy file (exported to ONNX first) or an .onnx file with its .onnx.json; the policy runs
-    through onnxruntime, the observations are computed from MuJoCo's state in NumPy, at MuJoCo's own physics step
-    and solver settings. Writes metrics.json, metrics.md, per_clip.csv, poses.npz (eval's format), sim2sim.json
+    through onnxruntime, on the robot it was trained on; the observations are computed from MuJoCo's state in
+    NumPy, at MuJoCo's own physics step and solver settings. Writes metrics.json, metrics.md, per_clip.csv, poses.npz (eval's format), sim2sim.json
     (the settings) and model.xml (the MJCF). Conventions and measurements: docs/sim2sim.md.
 
     \b
@@ -87,7 +87,8 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
                 bar.total, bar.n = n, k
                 bar.set_postfix_str(name, refresh=True)
 
-            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations, advance)
+            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations, advance,
+                           robot)
     except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
         raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     summary = write_sim2sim_report(ev, info, out)

@@ -9,7 +9,7 @@ import click
 
 from crossloco.config import PRESETS, override, parse_sets
 
-from .options import check_device, device_option, quiet_option
+from .options import check_device, device_option, quiet_option, robot_option
 
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
@@ -42,6 +42,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--num-envs", type=click.IntRange(min=1), default=None, help="Parallel envs. Default: 32 on the CPU, 4096 on CUDA.")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Total PPO iterations (24 steps per env each). Default: 20 on the CPU, 1500 on CUDA.")
+@robot_option()
 @device_option()
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
@@ -57,9 +58,10 @@ def _parse_set(values: tuple[str, ...]) -> dict:
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
 @quiet_option
-def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, device, seed, out, resume,
-          save_interval, gpus, max_minutes, sets, quiet):
-    """Train a CrossLoco policy: PPO on the Aliengo with co-trained R2H/H2R mappers (Algorithm 1).
+def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed, out,
+          resume, save_interval, gpus, max_minutes, sets, quiet):
+    """Train a CrossLoco policy: PPO on the robot (--robot, default the Aliengo) with co-trained R2H/H2R mappers
+    (Algorithm 1). With --resume, --robot is only checked against the run's.
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
     (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
@@ -85,6 +87,12 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         if problems:
             click.echo(f"resuming from {ckpt}")
         cfg = R.config_from_checkpoint(state)
+        from crossloco.embodiment import RobotMismatch, check_robot
+
+        try:
+            check_robot(out, cfg.env.robot, robot)
+        except RobotMismatch as exc:
+            raise click.ClickException(str(exc)) from None
         if iterations is not None:
             cfg.num_iterations = iterations
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
@@ -102,6 +110,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
                          "num_iterations": defaults["iterations"] if iterations is None else iterations,
                          "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
                          "motion__motions": motions, "motion__skeleton_map": skeleton_map,
+                         **({"env__robot": robot} if robot is not None else {}),
                          **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
                          **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
             cfg = R.make_config(preset, **overrides)
@@ -109,7 +118,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.ClickException(f"bad configuration: {exc}") from None
         if (out / "checkpoints" / "last.pt").exists():
             raise click.ClickException(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    click.echo(f"run folder {out}  preset {cfg.preset}  {cfg.env.num_envs} envs on {cfg.env.device}"
+    click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
                f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
     if gpus > 1:
         _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus)

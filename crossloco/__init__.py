@@ -1,4 +1,5 @@
-"""CrossLoco: human-motion-driven control of a Unitree Aliengo (Li, Jung, Gombolay, Ha; ICLR 2024).
+"""CrossLoco: human-motion-driven control of a quadruped, the Unitree Aliengo by default (Li, Jung, Gombolay,
+Ha; ICLR 2024).
 
 Data flows one way: motion library -> environment (:mod:`crossloco.env`, Newton physics + the Warp
 kernels of :mod:`crossloco.kernels`) -> rollout buffer -> PPO and mapper updates.

@@ -1,6 +1,6 @@
 """Throughput of the environment step against the bare physics of the same model (``crossloco sim bench``).
 
-For each env count: the full :meth:`AliengoEnv.step` (physics + observation, termination and reward
+For each env count: the full :meth:`QuadrupedEnv.step` (physics + observation, termination and reward
 kernels + resets) with zero actions, the captured ``SolverMuJoCo`` substeps alone on the same model,
 solver and standing start state, then the full step with uniform random actions in [-1, 1] (robots
 stumble and fall, so contacts, solver work and resets grow). Rates are policy env-steps/s
@@ -16,7 +16,7 @@ import torch
 import warp as wp
 
 from .config import EnvConfig, override
-from .env import AliengoEnv
+from .env import QuadrupedEnv
 
 
 @dataclass
@@ -35,12 +35,12 @@ class BenchRow:
         return self.zero_sps / self.physics_sps if self.physics_sps else float("nan")
 
 
-def _sync(env: AliengoEnv) -> None:
+def _sync(env: QuadrupedEnv) -> None:
     if env.device.is_cuda:
         torch.cuda.synchronize(env.torch_device)
 
 
-def _timed(env: AliengoEnv, steps: int, fn) -> float:
+def _timed(env: QuadrupedEnv, steps: int, fn) -> float:
     _sync(env)
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -49,7 +49,7 @@ def _timed(env: AliengoEnv, steps: int, fn) -> float:
     return time.perf_counter() - t0
 
 
-def bare_physics_rate(env: AliengoEnv, steps: int) -> float:
+def bare_physics_rate(env: QuadrupedEnv, steps: int) -> float:
     """Policy env-steps/s of ``decimation`` solver substeps alone (captured on CUDA)."""
     cfg = env.cfg
     s0, s1 = env.state_0, env.state_1
@@ -80,8 +80,8 @@ def bench(num_envs: list[int], device: str, steps: int, warmup: int, cfg: EnvCon
     for n in num_envs:
         c = override(cfg or EnvConfig(), num_envs=n, device=device)
         t0 = time.perf_counter()
-        env = AliengoEnv(cfg=c)
-        zeros = torch.zeros(n, 12, device=env.torch_device)
+        env = QuadrupedEnv(cfg=c)
+        zeros = torch.zeros(n, env.num_joints, device=env.torch_device)
         for _ in range(warmup):
             env.step(zeros)
         _sync(env)
@@ -90,7 +90,7 @@ def bench(num_envs: list[int], device: str, steps: int, warmup: int, cfg: EnvCon
         env.reset()
         phys = bare_physics_rate(env, steps)  # same standing state and default targets as the zero-action run
         gen = torch.Generator(device=env.torch_device).manual_seed(0)
-        rand = torch.empty(n, 12, device=env.torch_device)
+        rand = torch.empty(n, env.num_joints, device=env.torch_device)
         before = env.counts()
         t_rand = _timed(env, steps, lambda: env.step(rand.uniform_(-1.0, 1.0, generator=gen)))
         after = env.counts()

@@ -3,7 +3,8 @@
 A training checkpoint (``RUN/checkpoints/*.pt``, written by :class:`crossloco.runner.Runner`) holds all
 that resuming needs: networks, optimisers, normalisers, RNG states, env and motion-library state.
 A policy file (``crossloco-policy-1``) keeps what using a trained policy needs: the config, the actor with
-its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB.
+its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB. Either records the
+robot it was trained on in its config (``env.robot``); :func:`load_policy` refuses it for another robot.
 """
 
 from __future__ import annotations
@@ -92,21 +93,28 @@ def save_policy(state: dict, path: str | Path, note: str = "", half_weights: boo
     return path
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu"):
+def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str | None = None):
     """``(cfg, actor_critic, mappers)`` from a run folder, training checkpoint or policy file; the
-    actor-critic's critic is left untrained when the file has none (it is not needed to act)."""
+    actor-critic's critic is left untrained when the file has none (it is not needed to act). ``robot`` (a name or
+    a description .toml): :class:`CheckpointError` "PATH was trained on aliengo, not go2" if the policy's robot
+    is another one."""
     from .config import config_from_checkpoint
+    from .embodiment import RobotMismatch, check_robot
     from .mappers import Mappers
     from .networks import ActorCritic
 
     state = slim(load(path))
     cfg = config_from_checkpoint(state)
+    try:
+        check_robot(path, cfg.env.robot, robot)
+    except RobotMismatch as exc:
+        raise CheckpointError(str(exc)) from None
     num_obs = state["actor"]["actor.0.weight"].shape[1]
     num_actions = state["actor"]["log_std"].shape[0]
     ac = ActorCritic(num_obs, num_obs, num_actions, cfg.network)
     missing, unexpected = ac.load_state_dict(state["actor"], strict=False)
     if unexpected or any(not k.startswith(("critic.", "critic_obs_normalizer.")) for k in missing):
         raise CheckpointError(f"{path}: actor weights do not fit the network of its config ({missing + unexpected})")
-    mappers = Mappers(cfg.network)
+    mappers = Mappers(cfg.network, robot_dim=state["mappers"]["norm_r.mean"].shape[-1])  # p_r's size: the robot's
     mappers.load_state_dict(state["mappers"])
     return cfg, ac.to(device).eval(), mappers.to(device).eval()

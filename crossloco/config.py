@@ -1,8 +1,11 @@
 """Configuration as data: one dataclass per concept, defaults from the paper and CrossLoco's Aliengo setup.
 
 Sources: CrossLoco (ICLR 2024) Sec. 4.3 for the reward weights; EasyPaperSniper/CrossLoco's Isaac Gym
-config (`aliengo_config.py`, summarised in shared/assets/aliengo/PARAMETERS.md sections 6-8) for the PD
-gains, action scale, decimation and standing pose. Override any field with :func:`override`.
+config (`aliengo_config.py`, summarised in shared/assets/aliengo/PARAMETERS.md sections 6-8) for the
+decimation. What belongs to a robot (its asset, joints, standing pose, PD gains, action scale, spawn height,
+termination bodies, standing base height) comes from its description (``EnvConfig.robot``, crossloco/robot.py,
+resolved by crossloco/embodiment.py): the fields here that name those are None unless set to override the
+robot's. Override any field with :func:`override`.
 """
 
 from __future__ import annotations
@@ -18,16 +21,6 @@ from pathlib import Path
 import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-
-
-def default_asset() -> Path:
-    """``assets/aliengo.usda`` of the checkout, or the copy installed as package data."""
-    repo = REPO_ROOT / "assets" / "aliengo.usda"
-    if repo.is_file():
-        return repo
-    from importlib.resources import files
-
-    return Path(str(files("crossloco.assets").joinpath("aliengo.usda")))
 
 
 @dataclass
@@ -118,7 +111,7 @@ class RandomizationConfig:
     push_velocity: tuple[float, float] = (0.0, 1.0)  # planar base kick [m/s], random direction; (0, 0): no pushes
     push_interval_s: tuple[float, float] = (5.0, 10.0)  # between pushes (unitree_rl_gym 5, legged_gym 15)
     # sampled once per env when the env is built (MuJoCo then recomputes its mass-dependent constants)
-    base_mass_kg: tuple[float, float] = (-1.0, 3.0)  # added to the trunk's 12.23 kg (unitree_rl_gym -1..3)
+    base_mass_kg: tuple[float, float] = (-1.0, 3.0)  # added to the trunk's mass (Aliengo 12.23 kg; unitree_rl_gym -1..3)
     base_com_m: float = 0.03  # trunk centre of mass moved by U(-c, c) per axis [m] (Playground 0.05)
     joint_armature: tuple[float, float] = (0.0, 0.02)  # reflected rotor inertia [kg m^2], per joint (nominal 0)
     # uniform noise on the s_r the policy sees, scale * noise_level * U(-1, 1) (legged_gym's noise_scales, raw units)
@@ -132,19 +125,23 @@ class RandomizationConfig:
 
 @dataclass
 class EnvConfig:
-    """The batched Aliengo environment."""
+    """The batched quadruped environment. The robot's own numbers come from its description (``robot``); each field
+    below that is None by default takes the robot's value (crossloco.embodiment.env_robot), a value overrides it."""
 
     num_envs: int = 16
     device: str = "cpu"
-    asset: str | None = None  # None: assets/aliengo.usda
+    robot: str = "aliengo"  # a shipped robot (crossloco/robots/<name>.toml) or a robot description .toml (docs/robots.md)
+    asset: str | None = None  # None: the robot's assets/<name>.usda (a user's .toml: built into ~/.cache/crossloco/assets)
     sim_dt: float = 0.005  # physics step [s]
     decimation: int = 4  # physics steps per policy step: the policy runs at 1 / (0.005 * 4) = 50 Hz
-    action_scale: float = 0.25  # target = default_pose + action_scale * action
+    action_scale: float | None = None  # target = default_pose + action_scale * action; None: the robot's
     action_clip: float = 100.0  # legged_gym's clip_actions
-    default_pose: tuple[float, float, float] = (0.0, 0.6, -1.25)  # hip, thigh, calf [rad], every leg
-    stiffness: float | None = None  # PD kp [N*m/rad]; None: the asset's drive (40)
-    damping: float | None = None  # PD kd [N*m*s/rad]; None: the asset's drive (2)
-    spawn_height: float = 0.42  # base height at reset [m]
+    # the PD target at action 0 [rad]: one value per joint (the robot's joint order), or 3 = hip, thigh, calf of every
+    # leg (what checkpoints saved before per-joint poses hold); None: the robot's default_joint_pos
+    default_pose: tuple[float, ...] | None = None
+    stiffness: float | None = None  # PD kp [N*m/rad]; None: the asset's drive (the robot's kp)
+    damping: float | None = None  # PD kd [N*m*s/rad]; None: the asset's drive (the robot's kd)
+    spawn_height: float | None = None  # base height at reset [m]; None: the robot's
     env_spacing: float = 2.0  # distance between robots on the ground plane [m]
     episode_length_s: float = 20.0
     min_base_height: float = 0.18  # terminate below this base height [m]
@@ -156,7 +153,8 @@ class EnvConfig:
     # critic input (235 -> 238). Not in the paper, whose s_r and x_h do not say where the reference is: without
     # it the policy mirrors the pose in place (eval RTR 0.38, locomotion distance 22%; docs/RESULTS.md).
     observe_root_error: bool = True
-    termination_bodies: tuple[str, ...] = ("trunk", "hip", "thigh")
+    # bodies whose ground contact ends an episode: a body counts when its name contains one of these; None: the robot's
+    termination_bodies: tuple[str, ...] | None = None
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
     use_cuda_graph: bool = True  # capture the step on CUDA devices
     solver: SolverConfig = field(default_factory=SolverConfig)
@@ -179,6 +177,7 @@ LOCOMOTION_SPEED = 0.2  # [m/s] s̄_root moving at least this fast is locomotion
 # Fields that came after the first checkpoints, with the value a checkpoint saved before them ran with. A saved
 # config that lacks one of them gets this value, not today's default (config_from_checkpoint).
 VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
+    ("EnvConfig", "robot"): "aliengo",  # the only robot before descriptions (its numbers are in those configs)
     ("EnvConfig", "max_root_distance"): 0.0,
     ("EnvConfig", "observe_root_error"): False,
     ("PPOConfig", "reward_scale"): 1.0,
@@ -255,7 +254,8 @@ class MotionConfig:
     rate_hz: float = 50.0  # the policy rate the clips are resampled to
     # x_h looks 1, 2, 10 and 30 frames ahead at the dataset's 30 fps (paper Sec. 4.3)
     future_offsets_s: tuple[float, ...] = (1 / 30, 2 / 30, 10 / 30, 30 / 30)
-    robot_base_height: float = 0.42  # standing base height of the Aliengo [m], numerator of the root scale
+    # numerator of the root scale (robot base height / human hip height) [m]; None: the robot's standing base height
+    robot_base_height: float | None = None
     min_remaining_s: float = 1.0  # episodes never start in a clip's last second
     # Gaussian low-pass of the root trajectory the robot tracks [s] (std); 0 tracks the raw pelvis, which
     # sways and yaws at every human step (HumanClip.trajectory)

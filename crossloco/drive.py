@@ -24,8 +24,8 @@ valid frame has arrived for ``stale_s`` the controller holds its last command (o
 and says so in its output (``"held": true``).
 
 Output, one JSON line per control step: ``{"t", "q_target" (12, rad, JOINT order), "action" (12),
-"held", "frames", "dropped"}``. The robot state ``s_r`` comes from a simulated Aliengo the controller
-steps with its own targets (a hardware bridge would put the real robot's state here instead).
+"held", "frames", "dropped"}``. The robot state ``s_r`` comes from the policy's robot, simulated; the controller
+steps it with its own targets (a hardware bridge would put the real robot's state here instead).
 """
 
 from __future__ import annotations
@@ -99,8 +99,13 @@ class FeatureStream:
     """Human frames in, ``p_h`` (23) and predicted ``x_h`` (188) out."""
 
     def __init__(self, offsets_s=(1 / 30, 2 / 30, 10 / 30, 1.0), velocity_window_s: float = 0.1, stale_s: float = 0.5,
-                 robot_base_height: float = 0.42):
+                 robot_base_height: float | None = None):
         self.offsets_s = tuple(offsets_s)
+        if robot_base_height is None:  # the default robot's (crossloco.embodiment.motion_base_height)
+            from .config import TrainConfig
+            from .embodiment import motion_base_height
+
+            robot_base_height = motion_base_height(TrainConfig())
         self.robot_base_height = robot_base_height  # numerator of s̄_root's scale (MotionConfig.robot_base_height)
         self.window = velocity_window_s
         self.stale_s = stale_s
@@ -198,7 +203,7 @@ class DriveController:
     """Policy + simulated robot + feature stream; :meth:`step` is one 50 Hz control step."""
 
     policy: torch.nn.Module  # ActorCritic (act_inference)
-    env: object  # AliengoEnv with one env (s_r source, and the live simulation)
+    env: object  # QuadrupedEnv with one env (s_r source, and the live simulation)
     stream: FeatureStream
     last_action: torch.Tensor = field(default=None)
     record: bool = False  # keep every step's robot and human pose for :meth:`recording` (USD export)
@@ -208,7 +213,7 @@ class DriveController:
 
     def __post_init__(self):
         if self.last_action is None:
-            self.last_action = torch.zeros(1, 12)
+            self.last_action = torch.zeros(1, self.env.num_joints)
         self.env.reset()
         self._frames: list[tuple] = []
 
@@ -277,7 +282,7 @@ def recording(controller: DriveController, name: str = "drive"):
         joint_angles=np.stack([f[1] for f in controller._frames]), actions=np.stack([f[2] for f in controller._frames]),
         rewards=np.array([f[3] for f in controller._frames]), human_pos=human, human_parents=CANONICAL_PARENTS,
         human_names=list(CANONICAL), termination="stream_end", human_markers=markers,
-        foot_offsets=foot_offsets(names, env.cfg.asset),
+        foot_offsets=foot_offsets(names, env.robot.asset()),
     )  # fmt: skip
 
 

@@ -1,6 +1,7 @@
-"""The batched Aliengo environment: N robots on a ground plane, Newton + MuJoCo Warp, state on the device.
+"""The batched quadruped environment: N robots on a ground plane, Newton + MuJoCo Warp, state on the device.
 
-One policy step (50 Hz) is::
+The robot is ``EnvConfig.robot`` (:attr:`QuadrupedEnv.robot`, crossloco/embodiment.py); sizes below are for its
+12 joints (``num_joints``, ``p_r_dim``, ``s_r_dim``). One policy step (50 Hz) is::
 
     actions (torch, N x 12) --joint_targets--> PD targets --SolverMuJoCo x decimation--> state
         --robot_observations--> p_r (N x 17), s_r (N x 47), root (N x 5)
@@ -35,17 +36,19 @@ from crossloco.kernels import observations as obs_k
 from crossloco.kernels import rewards as rew_k
 from crossloco.kernels import terminations as term_k
 
+from . import layout
 from .config import TORQUE_TERMS, EnvConfig
+from .embodiment import env_robot
 from .interop import launch_on_torch_stream, torch_device_of, torch_stream
 from .randomization import DomainRandomization, policy_view
-from .scene import JOINT_NAMES, build_scene  # noqa: F401 (JOINT_NAMES: part of this module's interface)
+from .scene import build_scene
 COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
 ENV_TERMS = ("r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards`` (RewardConfig.weights after w_cpd)
 
 
 @dataclass
 class StepResult:
-    """What :meth:`AliengoEnv.step` returns, as torch views on the env's device."""
+    """What :meth:`QuadrupedEnv.step` returns, as torch views on the env's device."""
 
     obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5); after resets
     rewards: dict[str, torch.Tensor]  # "total", "r_root", "r_tor", "r_lim" (N,)
@@ -57,14 +60,16 @@ class StepResult:
         return iter((self.obs, self.rewards, self.dones, self.info))
 
 
-class AliengoEnv:
-    """``AliengoEnv(num_envs, device="cpu" | "cuda:0", cfg=EnvConfig(...), seed=0)``.
+class QuadrupedEnv:
+    """``QuadrupedEnv(num_envs, device="cpu" | "cuda:0", cfg=EnvConfig(...), seed=0)``: ``cfg.robot``'s robot
+    (``robot``: a :class:`crossloco.embodiment.EnvRobot`; its asset, joints, default pose, gains, action scale,
+    spawn height, trunk and termination bodies, each overridable in ``cfg``).
 
-    Joint order everywhere (actions, ``p_r``, ``s_r``): FR, FL, RR, RL x hip, thigh, calf
-    (the URDF's and the Unitree SDK's), whatever order Newton's importer gives its DOFs. ``seed`` seeds the
-    domain randomisation (``randomization``: a :class:`crossloco.randomization.DomainRandomization`, or None
-    when ``cfg.randomization.enabled`` is off); ``policy_s_r`` is the s_r the policy reads (with observation noise,
-    a noisy copy of ``obs["s_r"]``, else the same tensor).
+    Joint order everywhere (actions, ``p_r``, ``s_r``): the description's, FR, FL, RR, RL x hip, thigh, calf
+    (``joint_names``), whatever order Newton's importer gives its DOFs. ``seed`` seeds the domain randomisation
+    (``randomization``: a :class:`crossloco.randomization.DomainRandomization`, or None when
+    ``cfg.randomization.enabled`` is off); ``policy_s_r`` is the s_r the policy reads (with observation noise, a
+    noisy copy of ``obs["s_r"]``, else the same tensor).
     """
 
     def __init__(self, num_envs: int | None = None, device: str | None = None, cfg: EnvConfig | None = None,
@@ -79,11 +84,16 @@ class AliengoEnv:
         if cfg.reward.torque_term not in TORQUE_TERMS:
             raise ValueError(f"reward.torque_term must be one of {', '.join(TORQUE_TERMS)}, not {cfg.reward.torque_term!r}")
         self.cfg = cfg
+        self.robot = robot = env_robot(cfg)
+        if robot.num_joints != obs_k.NUM_JOINTS:  # the descriptions require it; the kernels are written for it
+            raise ValueError(f"{robot.name} has {robot.num_joints} joints; the env's kernels drive {obs_k.NUM_JOINTS}")
+        self.joint_names, self.num_joints = robot.joint_names, robot.num_joints
+        self.p_r_dim, self.s_r_dim = layout.p_r_dim(self.num_joints), layout.s_r_dim(self.num_joints)
         self.num_envs = cfg.num_envs
         self.device = wp.get_device(cfg.device)
         self.torch_device = torch_device_of(self.device)
         with wp.ScopedDevice(self.device):
-            self.scene = sc = build_scene(cfg, self.num_envs)
+            self.scene = sc = build_scene(cfg, robot, self.num_envs)
             self.model, self.solver, self.observables = sc.model, sc.solver, sc.observables
             self.coords_per_env, self.dofs_per_env = sc.coords_per_env, sc.dofs_per_env
             self.shapes_per_env, self.bodies_per_env = sc.shapes_per_env, sc.bodies_per_env
@@ -106,7 +116,7 @@ class AliengoEnv:
         self.init_q = wp.clone(m.joint_q)
         self.init_target_q = wp.array(m.joint_target_q.numpy()[: self.coords_per_env], dtype=float)
         q0 = self.init_q.numpy().reshape(n, self.coords_per_env)
-        self.env_origin = wp.array(q0[:, :3] - np.array([0.0, 0.0, self.cfg.spawn_height]), dtype=wp.vec3)
+        self.env_origin = wp.array(q0[:, :3] - np.array([0.0, 0.0, self.robot.spawn_height]), dtype=wp.vec3)
 
         self.joint_coord = wp.array(self._joint_coord, dtype=int)
         self.joint_dof = wp.array(self._joint_dof, dtype=int)
@@ -116,14 +126,15 @@ class AliengoEnv:
         self.upper_wp = wp.array(self.joint_upper, dtype=float)
 
         z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
-        self.actions = z(n, 12)  # the policy's raw actions, copied in from torch each step
-        self.prev_action = z(n, 12)  # clipped actions of the last step (part of s_r)
-        self.s_r = z(n, obs_k.S_R_DIM)
+        nj = self.num_joints
+        self.actions = z(n, nj)  # the policy's raw actions, copied in from torch each step
+        self.prev_action = z(n, nj)  # clipped actions of the last step (part of s_r)
+        self.s_r = z(n, self.s_r_dim)
         self.root = z(n, obs_k.ROOT_DIM)
-        self.s_r_final, self.root_final = z(n, obs_k.S_R_DIM), z(n, obs_k.ROOT_DIM)  # before the step's resets
+        self.s_r_final, self.root_final = z(n, self.s_r_dim), z(n, obs_k.ROOT_DIM)  # before the step's resets
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
         self.e_root = z(n, obs_k.ROOT_ERROR_DIM)  # the optional observation e_root (root_error)
-        self.tau = z(n, 12)
+        self.tau = z(n, nj)
         # what r_tor's norm is taken of: the clipped action (the paper's -||a_t||) or the applied torque
         self._r_tor_of = self.prev_action if self.cfg.reward.torque_term == "action" else self.tau
         self.r_cpd = z(n)  # stays 0: r_cpd is scored after the rollout, so the env's total leaves it out
@@ -141,8 +152,8 @@ class AliengoEnv:
         self.bad_action_count = z(1, dtype=wp.int64)
         self.root_distance_count = z(1, dtype=wp.int64)  # TERM_ROOT_DISTANCE terminations
 
-        # p_r is the first 17 columns of s_r (paper: s_r contains p_r): views, no second copy per step
-        self.p_r_joints = self.s_r[:, 5 : obs_k.P_R_DIM]  # (N, 12) joint angles, input of r_lim
+        # p_r is the first p_r_dim (17) columns of s_r (paper: s_r contains p_r): views, no second copy per step
+        self.p_r_joints = self.s_r[:, 5 : self.p_r_dim]  # (N, 12) joint angles (the end of p_r), input of r_lim
         t = wp.to_torch
         self._torch = {
             "actions": t(self.actions),
@@ -153,9 +164,9 @@ class AliengoEnv:
             "term": t(self.term),
         }
         s_r = self._torch["s_r"]
-        self.obs = {"s_r": s_r, "p_r": s_r[:, : obs_k.P_R_DIM], "root": self._torch["root"]}
+        self.obs = {"s_r": s_r, "p_r": s_r[:, : self.p_r_dim], "root": self._torch["root"]}
         s_r_final = t(self.s_r_final)
-        self.final_obs = {"s_r": s_r_final, "p_r": s_r_final[:, : obs_k.P_R_DIM], "root": t(self.root_final)}
+        self.final_obs = {"s_r": s_r_final, "p_r": s_r_final[:, : self.p_r_dim], "root": t(self.root_final)}
         self.rewards = {
             "total": t(self.total),
             "r_root": t(self.r_root),
@@ -178,8 +189,9 @@ class AliengoEnv:
         self.bad_action.zero_()
         wp.launch(
             obs_k.joint_targets,
-            dim=(n, 12),
-            inputs=[self.actions, self.default_q_wp, cfg.action_scale, cfg.action_clip, self.coords_per_env, self.joint_coord],
+            dim=(n, self.num_joints),
+            inputs=[self.actions, self.default_q_wp, self.robot.action_scale, cfg.action_clip, self.coords_per_env,
+                    self.joint_coord],
             outputs=[self.prev_action, self.control.joint_target_q, self.bad_action],
         )
         dr = self.randomization
@@ -212,7 +224,7 @@ class AliengoEnv:
         )
         wp.launch(
             obs_k.gather_joint_dofs,
-            dim=(n, 12),
+            dim=(n, self.num_joints),
             inputs=[self.observables.qfrc_actuator, self.dofs_per_env, self.joint_dof],
             outputs=[self.tau],
         )
@@ -296,10 +308,10 @@ class AliengoEnv:
         return StepResult(self.obs, self.rewards, dones, info, self.final_obs)
 
     def pd_targets(self, actions: torch.Tensor) -> torch.Tensor:
-        """The PD position targets (N, 12) [rad] that ``actions`` (N, 12) command, JOINT order: default_pose +
+        """The PD position targets (N, 12) [rad] that ``actions`` (N, 12) command, joint order: default_pose +
         action_scale clip(a, -action_clip, action_clip), what ``kernels/observations.joint_targets`` writes."""
         a = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
-        return torch.from_numpy(self.default_q).to(a.device) + self.cfg.action_scale * a
+        return torch.from_numpy(self.default_q).to(a.device) + self.robot.action_scale * a
 
     def root_error(self, root_ref: wp.array) -> torch.Tensor:
         """e_root (N, 3) of the base against ``root_ref`` (N, 5), s̄_root in the layout of ``root``
@@ -398,3 +410,4 @@ class AliengoEnv:
             with wp.ScopedCapture() as capture:
                 self._step()
         self._graph = capture.graph
+

@@ -46,6 +46,7 @@ import torch
 import warp as wp
 
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
+from .human import P_H_DIM
 from .layout import S_R_JOINT_POS, S_R_LIN_VEL
 from .motion_library import SPLITS, TRAIN
 from .networks import action_noise
@@ -236,7 +237,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the step's (p_r, p_h) pair
     # (p_r before resets), and which envs were still in their first episode
     feats = torch.zeros(T, n, 15, device=dev)
-    p_r_log, p_h_log = torch.zeros(T, n, 17, device=dev), torch.zeros(T, n, 23, device=dev)
+    p_r_log, p_h_log = torch.zeros(T, n, env.p_r_dim, device=dev), torch.zeros(T, n, P_H_DIM, device=dev)
     alive_log = torch.zeros(T, n, dtype=torch.bool, device=dev)
     obs = observe(task) if observe else task.observations()
     t_end = T

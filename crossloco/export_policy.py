@@ -9,7 +9,7 @@ observation goes in: the normaliser ``(obs - mean) / (std + eps)`` is part of th
 traced). Beside the model, ``<out>.json`` tells a controller what it needs: the observation layout (names
 and index ranges), the joint order, how actions become PD targets (``target = default_pose + action_scale
 * clip(action, -action_clip, action_clip)``), the PD gains, the 50 Hz policy rate and where the weights
-came from.
+came from, and the robot (its name and description) it was trained on.
 
 ONNX uses torch's TorchScript-based exporter (``dynamo=False``), which needs only the ``onnx`` package
 (``pip install 'crossloco[export]'``); torch's default dynamo exporter would also need ``onnxscript``.
@@ -43,8 +43,6 @@ METADATA_FORMAT = "crossloco-deployed-policy-1"
 ONNX_OPSET = 17
 VERIFY_BATCH = 64
 VERIFY_TOL = 1e-4  # max |exported - act_inference| accepted at export time (observed: ~1e-6)
-ASSET_STIFFNESS = 40.0  # the PD drive of assets/aliengo.usda [N*m/rad], used when EnvConfig.stiffness is None
-ASSET_DAMPING = 2.0  # [N*m*s/rad]
 ONNX_INSTALL = "pip install 'crossloco[export]'  (or: pip install onnx)"
 
 
@@ -109,29 +107,35 @@ def _part(parts: list, name: str, size: int, group: str, description: str, units
                   "description": description, "units": units, **extra})
 
 
-def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root_error: bool = False) -> dict:
-    """The policy input: names and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``, and of
-    ``e_root`` for a policy trained with ``env.observe_root_error`` (``root_error``).
+def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root_error: bool = False,
+                       joint_names=None) -> dict:
+    """The policy input of a robot with ``joint_names`` (None: the default robot's, ``EnvConfig.robot``): names
+    and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``, and of ``e_root`` for a policy trained
+    with ``env.observe_root_error`` (``root_error``).
 
-    Layouts from ``crossloco/kernels/observations.py`` (``s_r``) and ``crossloco/human.py`` /
-    ``crossloco/kernels/motion.py`` (``x_h``); quaternions are xyzw, joints in :data:`JOINT_NAMES` order.
+    Layouts from ``crossloco/layout.py`` (``s_r``) and ``crossloco/human.py`` / ``crossloco/kernels/motion.py``
+    (``x_h``); quaternions are xyzw, joints in ``joint_names`` order.
     """
-    from .env import JOINT_NAMES
     from .human import FRAME_DIM, KEYPOINTS, P_H_DIM
-    from .layout import S_R_DIM, policy_input_dim, policy_input_groups
+    from .layout import policy_input_dim, policy_input_groups, s_r_dim
 
-    joints = list(JOINT_NAMES)
+    if joint_names is None:
+        from .config import EnvConfig
+        from .embodiment import env_robot
+
+        joint_names = env_robot(EnvConfig()).joint_names
+    joints, nj = list(joint_names), len(joint_names)
     parts: list[dict] = []
     s = "s_r"
     _part(parts, "s_r.root_height", 1, s, "base (trunk origin) height above the ground", "m")
     _part(parts, "s_r.root_quat", 4, s, "base orientation with the heading (yaw) removed, xyzw, w >= 0", "1")
-    _part(parts, "s_r.joint_pos", 12, s, "joint angles (absolute, not relative to default_pose)", "rad", joints=joints)
+    _part(parts, "s_r.joint_pos", nj, s, "joint angles (absolute, not relative to default_pose)", "rad", joints=joints)
     _part(parts, "s_r.root_lin_vel", 3, s, "base (trunk origin) linear velocity in the heading frame", "m/s")
     _part(parts, "s_r.root_ang_vel", 3, s, "base angular velocity in the heading frame", "rad/s")
-    _part(parts, "s_r.joint_vel", 12, s, "joint velocities", "rad/s", joints=joints)
-    _part(parts, "s_r.prev_action", 12, s, "the previous policy action, after clipping (before action_scale)", "1",
+    _part(parts, "s_r.joint_vel", nj, s, "joint velocities", "rad/s", joints=joints)
+    _part(parts, "s_r.prev_action", nj, s, "the previous policy action, after clipping (before action_scale)", "1",
           joints=joints)
-    s_r_dim = parts[-1]["stop"]
+    s_r_size = parts[-1]["stop"]
     kp = [f"{k}.{c}" for k in KEYPOINTS for c in "xyz"]
     for k, o in enumerate(future_offsets_s):
         g, t = f"x_h[{k}]", {"offset_s": float(o), "offset_frames_50hz": float(o) * 50.0}
@@ -147,7 +151,7 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
               "rad/s", **t)
         _part(parts, f"{g}.keypoint_vel", 3 * len(KEYPOINTS), "x_h",
               "keypoint velocities in the current heading frame", "m/s", components=kp, **t)
-        assert parts[-1]["stop"] - s_r_dim == (k + 1) * FRAME_DIM and P_H_DIM == 23
+        assert parts[-1]["stop"] - s_r_size == (k + 1) * FRAME_DIM and P_H_DIM == 23
     x_h_stop = parts[-1]["stop"]
     if root_error:
         _part(parts, "e_root.position", 2, "e_root", "s̄_root's position relative to the base, in the base's heading frame",
@@ -155,8 +159,8 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
         _part(parts, "e_root.heading", 1, "e_root", "s̄_root's heading minus the base's, wrapped to [-pi, pi)", "rad")
     size = parts[-1]["stop"]
     # the groups are the training input's own (crossloco.layout); the parts above subdivide them
-    groups = {k: [g.start, g.stop] for k, g in policy_input_groups(x_h_stop - s_r_dim, root_error).items()}
-    assert s_r_dim == S_R_DIM and size == policy_input_dim(x_h_stop - s_r_dim, root_error)
+    groups = {k: [g.start, g.stop] for k, g in policy_input_groups(x_h_stop - s_r_size, root_error, nj).items()}
+    assert s_r_size == s_r_dim(nj) and size == policy_input_dim(x_h_stop - s_r_size, root_error, nj)
     return {
         "size": size,
         "groups": groups,
@@ -174,31 +178,32 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
 
 def policy_metadata(cfg, num_obs: int, num_actions: int, source: dict, fmt: str) -> dict:
     """The JSON a controller reads beside the model (see the module docstring)."""
-    from .env import JOINT_NAMES
+    from .embodiment import env_robot
 
-    env = cfg.env
-    layout = observation_layout(cfg.motion.future_offsets_s, env.observe_root_error)
+    env, robot = cfg.env, env_robot(cfg.env)
+    layout = observation_layout(cfg.motion.future_offsets_s, env.observe_root_error, robot.joint_names)
     if layout["size"] != num_obs:
         raise ExportError(f"the actor takes {num_obs} observations but the layout of its config has {layout['size']}")
-    default = [float(v) for v in env.default_pose] * (len(JOINT_NAMES) // len(env.default_pose))
     return {
         "format": METADATA_FORMAT,
         "model": {"format": fmt, "input": {"name": "obs", "dtype": "float32", "shape": ["batch", num_obs]},
                   "output": {"name": "actions", "dtype": "float32", "shape": ["batch", num_actions]},
                   "note": "raw observations in (the normaliser is part of the model); the policy mean out"},
         "observation": layout,
-        "joint_names": list(JOINT_NAMES),
+        "robot": {"name": robot.name, "description": env.robot, "title": robot.description.title,
+                  "spawn_height": float(robot.spawn_height)},
+        "joint_names": list(robot.joint_names),
         "action": {
             "size": num_actions,
-            "scale": float(env.action_scale),
+            "scale": float(robot.action_scale),
             "clip": float(env.action_clip),
-            "default_pose": default,
+            "default_pose": [float(v) for v in robot.default_pose],
             "target": "target_q = default_pose + scale * clip(action, -clip, clip)  (PD position target, rad)",
             "prev_action": "s_r.prev_action of the next step is clip(action, -clip, clip)",
         },
         "pd": {
-            "kp": float(env.stiffness if env.stiffness is not None else ASSET_STIFFNESS),
-            "kd": float(env.damping if env.damping is not None else ASSET_DAMPING),
+            "kp": float(robot.kp),
+            "kd": float(robot.kd),
             "units": ["N*m/rad", "N*m*s/rad"],
             "law": "tau = kp (target_q - q) - kd qd, clipped at the joints' effort limits",
             "from_asset": env.stiffness is None and env.damping is None,
@@ -257,7 +262,7 @@ def _write_onnx(module: nn.Module, example: torch.Tensor, path: Path, opset: int
 
 
 def load_exported(path: str | Path, fmt: str | None = None):
-    """A callable ``f(obs: np.ndarray float32 (B, 235)) -> np.ndarray (B, 12)`` of an exported model, and what
+    """A callable ``f(obs: np.ndarray float32 (B, 238)) -> np.ndarray (B, 12)`` of an exported model, and what
     runs it (``torch.jit``, ``onnxruntime``); ``None`` for an ONNX file when onnxruntime is not installed."""
     import numpy as np
 
@@ -307,9 +312,11 @@ def _verify(path: Path, fmt: str, actor_critic, num_obs: int) -> tuple[float, st
     return diff, " + ".join(checked + [runner])
 
 
-def export_policy(source: str | Path, out: str | Path, fmt: str | None = None, *, opset: int = ONNX_OPSET) -> ExportResult:
+def export_policy(source: str | Path, out: str | Path, fmt: str | None = None, *, opset: int = ONNX_OPSET,
+                  robot: str | None = None) -> ExportResult:
     """Export the actor of ``source`` (run folder, training checkpoint or policy file) to ``out`` and
-    ``<out>.json``; ``fmt`` (onnx | torchscript) defaults to ``out``'s suffix.
+    ``<out>.json``; ``fmt`` (onnx | torchscript) defaults to ``out``'s suffix. ``robot``: refuse a policy trained on
+    another robot (:class:`crossloco.checkpoint.CheckpointError`).
 
     Raises :class:`ExportError` (format, missing ``onnx``, failed check), ``FileNotFoundError`` /
     :class:`crossloco.checkpoint.CheckpointError` (source) and ``OSError`` (writing); on any error neither
@@ -324,8 +331,8 @@ def export_policy(source: str | Path, out: str | Path, fmt: str | None = None, *
         require_onnx()  # before the (slow) checkpoint load
     if out.is_dir():
         raise ExportError(f"{out}: is a folder; give a file name such as {out / ('policy.' + fmt.replace('torchscript', 'pt'))}")
+    cfg, actor_critic, _ = load_policy(source, robot=robot)
     info = _source_info(Path(source))
-    cfg, actor_critic, _ = load_policy(source)
     actor_critic = actor_critic.float().eval()
     num_obs = actor_critic.actor[0].in_features
     num_actions = actor_critic.actor[-1].out_features

@@ -77,7 +77,7 @@ def collider_shapes(body_names, asset_path: str | Path | None = None) -> list[di
     ``body_names``; bodies the asset lacks raise ``ValueError``."""
     from pxr import Usd, UsdGeom
 
-    from .config import default_asset
+    from .embodiment import default_asset
 
     asset = Path(asset_path) if asset_path is not None else default_asset()
     stage = Usd.Stage.Open(str(asset))

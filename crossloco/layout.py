@@ -1,46 +1,68 @@
 """Where each quantity sits in the robot vectors and in the policy input: one place for every reader.
 
-``s_r`` (47, paper Sec. 4.3, written by ``kernels/observations.robot_observations``)::
+``s_r`` (paper Sec. 4.3, written by ``kernels/observations.robot_observations``) for a robot of n joints
+(n = 12 for every shipped robot: 47 values)::
 
-    [0] base height | [1:5] heading-free base quaternion (xyzw, w >= 0) | [5:17] joint angles
-    [17:20] base linear velocity, heading frame | [20:23] angular velocity | [23:35] joint velocities
-    [35:47] previous (clipped) action
+    [0] base height | [1:5] heading-free base quaternion (xyzw, w >= 0) | [5:5+n] joint angles
+    [5+n:8+n] base linear velocity, heading frame | [8+n:11+n] angular velocity | [11+n:11+2n] joint velocities
+    [11+2n:11+3n] previous (clipped) action
 
-``p_r`` (17) = ``s_r[:17]``. The policy and critic input is ``[s_r (47) | x_h (188) | e_root (3)]``, e_root only
-for a policy trained with ``env.observe_root_error`` (:func:`policy_input`).
+``p_r`` (5 + n = 17) = ``s_r[:5+n]``. The policy and critic input is ``[s_r (47) | x_h (188) | e_root (3)]``, e_root
+only for a policy trained with ``env.observe_root_error`` (:func:`policy_input`). The functions take the robot's
+joint count; the constants are those of the kernels' (``NUM_JOINTS``, 12).
 """
 
 from __future__ import annotations
 
 import torch
 
-from crossloco.kernels.observations import P_R_DIM, ROOT_ERROR_DIM, S_R_DIM, S_R_JOINT_POS, S_R_LIN_VEL
+from crossloco.kernels.observations import NUM_JOINTS, ROOT_ERROR_DIM
 
-__all__ = ["S_R_DIM", "P_R_DIM", "ROOT_ERROR_DIM", "S_R", "S_R_JOINT_POS", "S_R_LIN_VEL", "policy_input",
-           "policy_input_dim", "policy_input_groups"]
+__all__ = ["NUM_JOINTS", "S_R_DIM", "P_R_DIM", "ROOT_ERROR_DIM", "S_R", "P_R", "S_R_JOINT_POS", "S_R_LIN_VEL",
+           "s_r_dim", "p_r_dim", "s_r_layout", "policy_input", "policy_input_dim", "policy_input_groups"]
 
-S_R = {
-    "root_height": slice(0, 1),
-    "root_quat": slice(1, 5),
-    "joint_pos": S_R_JOINT_POS,
-    "root_lin_vel": S_R_LIN_VEL,
-    "root_ang_vel": slice(20, 23),
-    "joint_vel": slice(23, 35),
-    "prev_action": slice(35, S_R_DIM),
-}
+
+def p_r_dim(num_joints: int = NUM_JOINTS) -> int:
+    """Size of ``p_r``: base height (1), heading-free quaternion (4), joint angles (num_joints)."""
+    return 5 + num_joints
+
+
+def s_r_dim(num_joints: int = NUM_JOINTS) -> int:
+    """Size of ``s_r``: ``p_r``, base velocities (6), joint velocities and previous action (num_joints each)."""
+    return p_r_dim(num_joints) + 6 + 2 * num_joints
+
+
+def s_r_layout(num_joints: int = NUM_JOINTS) -> dict[str, slice]:
+    """The parts of ``s_r``, in order, as slices."""
+    n, p = num_joints, p_r_dim(num_joints)
+    return {
+        "root_height": slice(0, 1),
+        "root_quat": slice(1, 5),
+        "joint_pos": slice(5, p),
+        "root_lin_vel": slice(p, p + 3),
+        "root_ang_vel": slice(p + 3, p + 6),
+        "joint_vel": slice(p + 6, p + 6 + n),
+        "prev_action": slice(p + 6 + n, s_r_dim(n)),
+    }
+
+
+S_R = s_r_layout()
+S_R_DIM, P_R_DIM = s_r_dim(), p_r_dim()
 P_R = slice(0, P_R_DIM)
+S_R_JOINT_POS, S_R_LIN_VEL = S_R["joint_pos"], S_R["root_lin_vel"]
 
 
-def policy_input_groups(x_h_dim: int, root_error: bool) -> dict[str, slice]:
+def policy_input_groups(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS) -> dict[str, slice]:
     """The policy input's parts: "s_r", "x_h" and, with ``root_error``, "e_root", as slices of its columns."""
-    groups = {"s_r": slice(0, S_R_DIM), "x_h": slice(S_R_DIM, S_R_DIM + x_h_dim)}
+    s = s_r_dim(num_joints)
+    groups = {"s_r": slice(0, s), "x_h": slice(s, s + x_h_dim)}
     if root_error:
-        groups["e_root"] = slice(S_R_DIM + x_h_dim, S_R_DIM + x_h_dim + ROOT_ERROR_DIM)
+        groups["e_root"] = slice(s + x_h_dim, s + x_h_dim + ROOT_ERROR_DIM)
     return groups
 
 
-def policy_input_dim(x_h_dim: int, root_error: bool) -> int:
-    return S_R_DIM + x_h_dim + (ROOT_ERROR_DIM if root_error else 0)
+def policy_input_dim(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS) -> int:
+    return s_r_dim(num_joints) + x_h_dim + (ROOT_ERROR_DIM if root_error else 0)
 
 
 def policy_input(s_r: torch.Tensor, x_h: torch.Tensor, e_root: torch.Tensor | None = None) -> torch.Tensor:

@@ -25,7 +25,7 @@ import warp as wp
 
 from crossloco.kernels import motion as motion_k
 
-from .config import REPO_ROOT, MotionConfig
+from .config import REPO_ROOT, MotionConfig, TrainConfig, override
 from .human import FRAME_DIM, P_H_DIM, HumanClip, clip_from_motion
 from .bvh import load_bvh
 from .interop import launch_on_torch_stream, torch_device_of
@@ -179,10 +179,16 @@ class MotionLibrary:
     """``MotionLibrary(clips, device)``; :meth:`from_path` loads a motion set; :meth:`bind` gives it N envs."""
 
     def __init__(self, clips: list[HumanClip], device: str = "cpu", cfg: MotionConfig | None = None,
-                 splits: list[str] | None = None, held_out_names: list[str] | None = None):
+                 splits: list[str] | None = None, held_out_names: list[str] | None = None, reference=None):
         if not clips:
             raise ValueError("a motion library needs at least one clip")
-        self.cfg = cfg or MotionConfig()
+        self.cfg = cfg = cfg or MotionConfig()
+        if cfg.robot_base_height is None:  # a library without a task: scaled to the default robot (EnvConfig.robot)
+            from .embodiment import motion_base_height
+
+            self.cfg = override(cfg, robot_base_height=motion_base_height(TrainConfig(motion=cfg)))
+        if self.cfg.retarget and reference is None:
+            raise ValueError("MotionConfig.retarget needs the robot's reference function (crossloco.retarget.retarget)")
         self.clips = clips
         self.names = [c.name for c in clips]
         # per clip: TRAIN or HELD_OUT (the part of the motion set it belongs to; evaluation reports each)
@@ -212,10 +218,7 @@ class MotionLibrary:
             self.offsets = wp.array(self.offsets_frames, dtype=float)
         self.ref_table = None  # the DeepMimic baseline's robot reference, (total frames, 37), if cfg.retarget
         if self.cfg.retarget:
-            from .retarget import retarget
-
-            ref = np.concatenate([retarget(c, s, self.cfg.robot_base_height, smoothing_s=self.cfg.root_smoothing_s)
-                                  for c, s in zip(clips, self.clip_scale_np)])
+            ref = np.concatenate([reference(c, s) for c, s in zip(clips, self.clip_scale_np)])
             self.ref_table = torch.as_tensor(ref, device=self.torch_device)
             self.clip_start_t = torch.as_tensor(self.clip_start_np, device=self.torch_device)
         self.x_h_dim = FRAME_DIM * len(self.offsets_frames)
@@ -223,11 +226,12 @@ class MotionLibrary:
 
     @classmethod
     def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
-                  progress=None, part: str = "all") -> MotionLibrary:
+                  progress=None, part: str = "all", reference=None) -> MotionLibrary:
         """The motion set at ``path`` (default ``cfg.motions``, else the shipped clips), each clip labelled with
         its split: a trained run's record ``cfg.train_clips`` if it has one (every other clip is held out), else
         :func:`held_out` with ``cfg.holdout_fraction`` / ``cfg.holdout_clips``. ``part``: "all" keeps every clip,
-        "train" only the training split (what a training run sees)."""
+        "train" only the training split (what a training run sees). ``reference(clip, scale)``: the robot's
+        reference (T, 37) of a clip, which ``cfg.retarget`` needs (the task passes the robot's retargeting)."""
         cfg = cfg or MotionConfig()
         if part not in ("all", TRAIN):
             raise ValueError(f"part must be 'all' or 'train', not {part!r}")
@@ -244,7 +248,7 @@ class MotionLibrary:
         if part == TRAIN:
             clips = [c for c, f in zip(clips, flags) if not f]
             splits = [TRAIN] * len(clips)
-        return cls(clips, device, cfg, splits, held)
+        return cls(clips, device, cfg, splits, held, reference)
 
     @property
     def num_clips(self) -> int:

@@ -1,4 +1,4 @@
-"""The Aliengo in C MuJoCo (the ``mujoco`` package, CPU): the MJCF model stepped with PD targets, and what training
+"""A robot in C MuJoCo (the ``mujoco`` package, CPU): the MJCF model stepped with PD targets, and what training
 observes of it computed in NumPy from MuJoCo's ``qpos`` / ``qvel``.
 
 Conventions: MuJoCo's free joint ``qpos[3:7]`` is the base quaternion (w, x, y, z), ``qvel[0:3]`` the velocity of
@@ -30,7 +30,7 @@ def robot_state(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarray) -> 
 
     ``qpos`` (19) = [base position (3), base quaternion (w, x, y, z) (4), joint angles (12)], ``qvel`` (18) =
     [base origin velocity, world frame (3), angular velocity, body frame (3), joint rates (12)], joints in
-    :data:`crossloco.env.JOINT_NAMES` order; ``prev_action`` (12) the last clipped action. ``root`` is relative
+    the robot's joint order (``QuadrupedEnv.joint_names``); ``prev_action`` (12) the last clipped action. ``root`` is relative
     to the world origin (where the robot spawns)."""
     qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
     w, x, y, z = qpos[3:7] / np.linalg.norm(qpos[3:7])
@@ -49,10 +49,10 @@ def robot_state(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarray) -> 
 def mujoco_state_from_newton(joint_q: np.ndarray, joint_qd: np.ndarray, root_com: np.ndarray,
                              joint_coord=None, joint_dof=None) -> tuple[np.ndarray, np.ndarray]:
     """One Newton env's ``joint_q`` / ``joint_qd`` (free root first: [p, q xyzw, joints], [v_com, omega, rates],
-    world frame) as MuJoCo's ``qpos`` (19) / ``qvel`` (18) of the MJCF (joints in JOINT_NAMES order).
+    world frame) as MuJoCo's ``qpos`` (19) / ``qvel`` (18) of the MJCF (joints in the robot's order).
 
     ``root_com``: the trunk's centre of mass in its body frame; ``joint_coord`` / ``joint_dof``: where each
-    joint (JOINT_NAMES order) sits in ``joint_q`` / ``joint_qd`` (``AliengoEnv._joint_coord`` / ``_joint_dof``;
+    joint (the robot's order) sits in ``joint_q`` / ``joint_qd`` (``QuadrupedEnv._joint_coord`` / ``_joint_dof``;
     None: right after the root, in order)."""
     q, qd = np.asarray(joint_q, dtype=np.float64), np.asarray(joint_qd, dtype=np.float64)
     coord = np.arange(7, 19) if joint_coord is None else np.asarray(joint_coord)
@@ -102,12 +102,12 @@ def lowest_point_z(geom_type: int, size: np.ndarray, pos: np.ndarray, R: np.ndar
 class MujocoRobot:
     """The robot of an MJCF in C MuJoCo: reset to the ``spawn`` keyframe, PD targets, policy steps, state.
 
-    ``termination_bodies``: substrings of the body names whose colliders end an episode on ground contact
-    (``EnvConfig.termination_bodies``); ``solver``: one of :data:`SOLVERS`; ``iterations`` /
+    ``termination_bodies``: substrings of the body names whose colliders end an episode on ground contact (the
+    env's, :attr:`crossloco.embodiment.EnvRobot.termination_bodies`); ``solver``: one of :data:`SOLVERS`; ``iterations`` /
     ``ls_iterations``: None keeps the MJCF's (MuJoCo's defaults unless it sets them)."""
 
     def __init__(self, xml: str, joint_names, physics_dt: float = 0.002, solver: str = "newton",
-                 termination_bodies=("trunk", "hip", "thigh"), min_base_height: float = 0.18,
+                 termination_bodies=(), min_base_height: float = 0.18,
                  iterations: int | None = None, ls_iterations: int | None = None):
         import mujoco
 

@@ -1,4 +1,4 @@
-"""Domain randomisation of :class:`crossloco.env.AliengoEnv` (``EnvConfig.randomization``; docs/randomization.md),
+"""Domain randomisation of :class:`crossloco.env.QuadrupedEnv` (``EnvConfig.randomization``; docs/randomization.md),
 and the fixed perturbations of the robustness table (``crossloco robustness``).
 
 What is randomised, and when (ranges: :class:`crossloco.config.RandomizationConfig`)::
@@ -23,10 +23,10 @@ as legged_gym, IsaacLab's locomotion tasks (``mode="startup"``) and MuJoCo Playg
 recomputed exactly then; across thousands of envs the policy still sees the whole range.
 
 Samples are reproducible: each is a hash of (seed, what, env, episode, step) (kernels/randomization.py), the seed
-being the run's (``TrainConfig.seed``, offset per process) and the counters part of :meth:`AliengoEnv.state_dict`.
+being the run's (``TrainConfig.seed``, offset per process) and the counters part of :meth:`QuadrupedEnv.state_dict`.
 Friction: MuJoCo takes the larger of the two geoms' frictions, so the ground's is set to 0 and every shape of env i
 carries env i's value. Observation noise goes on a copy of s_r that only the policy reads
-(:attr:`AliengoEnv.policy_s_r`); p_r, the rewards, the mappers and the evaluation features see the true state.
+(:attr:`QuadrupedEnv.policy_s_r`); p_r, the rewards, the mappers and the evaluation features see the true state.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ PER_RESET = newton.ModelFlags.SHAPE_PROPERTIES | newton.ModelFlags.JOINT_DOF_FOR
 PER_ENV = newton.ModelFlags.BODY_INERTIAL_PROPERTIES | newton.ModelFlags.JOINT_DOF_INERTIAL_PROPERTIES
 GAIN_COLUMNS = ("kp_scale", "kd_scale", "effort_scale", "joint_damping")  # DomainRandomization.gains[..., k]
 
-# every quantity at the asset's own value (friction 1 is assets/aliengo.usda's, and legged_gym's plane), no noise, no
+# every quantity at the asset's own value (friction 1 is every robot asset's, and legged_gym's plane), no noise, no
 # pushes: randomisation on, nothing randomised. A perturbation changes one of these.
 NOMINAL = {
     "friction": (1.0, 1.0), "kp_scale": (1.0, 1.0), "kd_scale": (1.0, 1.0), "effort_scale": (1.0, 1.0),
@@ -98,7 +98,7 @@ def _check(cfg: RandomizationConfig, trunk_mass: float) -> None:
 
 
 class DomainRandomization:
-    """The randomisation of one env, built by :class:`crossloco.env.AliengoEnv` when ``cfg.randomization.enabled``;
+    """The randomisation of one env, built by :class:`crossloco.env.QuadrupedEnv` when ``cfg.randomization.enabled``;
     the env calls :meth:`on_reset`, :meth:`before_physics`, :meth:`before_substep` and :meth:`observe` from its
     step. The samples of every env are readable as torch views: ``friction`` (N,), ``gains`` (N, 12, 4) (the
     factors of kp, kd and the effort limit and the joint damping, :data:`GAIN_COLUMNS`), ``latency`` (N,)
@@ -108,12 +108,12 @@ class DomainRandomization:
     def __init__(self, env, cfg: RandomizationConfig, seed: int):
         self.env, self.cfg, self.seed = env, cfg, int(seed)
         self._check_and_convert(cfg, env.scene.trunk_mass)
-        n = env.num_envs
+        n, nj = env.num_envs, env.num_joints
         z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
         self.episode_wp = z(n, dtype=wp.int32)  # episodes started per env (the counter of the reset samples)
-        self.friction_wp, self.gains_wp, self.latency_wp = z(n), z(n, 12, 4), z(n, dtype=wp.int32)
-        self.push_next_wp, self.held_targets_wp, self.kick_wp = z(n, dtype=wp.int32), z(n, 12), z(n, dtype=wp.vec2)
-        self.mass_delta_wp, self.com_delta_wp, self.armature_wp = z(n), z(n, dtype=wp.vec3), z(n, 12)
+        self.friction_wp, self.gains_wp, self.latency_wp = z(n), z(n, nj, 4), z(n, dtype=wp.int32)
+        self.push_next_wp, self.held_targets_wp, self.kick_wp = z(n, dtype=wp.int32), z(n, nj), z(n, dtype=wp.vec2)
+        self.mass_delta_wp, self.com_delta_wp, self.armature_wp = z(n), z(n, dtype=wp.vec3), z(n, nj)
         self.s_r_policy = z(n, env.s_r.shape[1]) if self.noise else env.s_r
         sc = env.scene
         self._nominal = [wp.array(a, dtype=float) for a in (sc.kp, sc.kd, sc.effort_limit)]
@@ -204,7 +204,7 @@ class DomainRandomization:
         if self.lags:
             wp.launch(
                 dr_k.hold_targets,
-                dim=(env.num_envs, 12),
+                dim=(env.num_envs, env.num_joints),
                 inputs=[self.latency_wp, env.coords_per_env, env.joint_coord],
                 outputs=[self.held_targets_wp, env.control.joint_target_q],
             )
@@ -215,7 +215,7 @@ class DomainRandomization:
             env = self.env
             wp.launch(
                 dr_k.release_targets,
-                dim=(env.num_envs, 12),
+                dim=(env.num_envs, env.num_joints),
                 inputs=[substep, self.latency_wp, env.coords_per_env, env.joint_coord, self.held_targets_wp],
                 outputs=[env.control.joint_target_q],
             )

@@ -3,7 +3,8 @@
 The URDF says what a robot *is* (links, masses, joints, limits); a description says how this project *uses*
 it: which 12 joints the policy drives and in which order (FR, FL, RR, RL x hip, thigh, calf), the standing
 pose that actions offset, PD gains and action scale, limits the URDF lacks or gets wrong (each override with
-its source), where the robot spawns, and which ground contacts end an episode. Everything geometric (masses,
+its source), where the robot spawns, its standing base height (the scale human motion is brought to), and which
+ground contacts end an episode. Everything geometric (masses,
 inertias, hip positions, leg lengths, foot radius) is read from the URDF, never typed in, so a description
 cannot disagree with its robot. The format is documented in ``docs/robots.md``.
 
@@ -69,6 +70,28 @@ class LegGeometry:
     calf_length: float  # [m]
     foot_radius: float  # [m]
 
+    def foot(self, q, leg: int) -> np.ndarray:
+        """Foot centre (..., 3) in the trunk frame for joint angles ``q`` (..., 3) = (hip, thigh, calf) of ``leg``:
+        the foot hangs ``calf_length`` below the calf joint and that ``thigh_length`` below the thigh joint, both
+        rotated about y (Unitree convention), in the leg plane ``thigh_offset`` from the hip, which turns about x."""
+        q = np.asarray(q, dtype=np.float64)
+        h, t, c = q[..., 0], q[..., 1], q[..., 2]
+        x = -self.thigh_length * np.sin(t) - self.calf_length * np.sin(t + c)
+        z = -self.thigh_length * np.cos(t) - self.calf_length * np.cos(t + c)
+        y = self.thigh_offset[leg] * np.ones_like(x)
+        ch, sh = np.cos(h), np.sin(h)
+        return self.hip_pos[leg] + np.stack([x, ch * y - sh * z, sh * y + ch * z], -1)
+
+    def feet(self, q) -> np.ndarray:
+        """Foot centres (..., 4, 3) for joint angles ``q`` (..., 12), legs FR, FL, RR, RL x hip, thigh, calf."""
+        q = np.asarray(q, dtype=np.float64)
+        return np.stack([self.foot(q[..., 3 * k : 3 * k + 3], k) for k in range(4)], -2)
+
+    def standing_height(self, q) -> float:
+        """Base height [m] with the trunk level and the feet of pose ``q`` (12) on the ground: the mean foot depth
+        below the base plus the foot radius."""
+        return float(-self.feet(q)[:, 2].mean() + self.foot_radius)
+
 
 @dataclass(frozen=True)
 class RobotDescription:
@@ -91,6 +114,17 @@ class RobotDescription:
     control_source: str
     spawn_height: float  # base height at reset [m]
     limits: tuple[LimitOverride, ...]
+    # standing base height [m], the numerator of the root scale (robot base height / human hip height); None: the
+    # kinematic height of the default pose (standing_height())
+    base_height: float | None = None
+
+    def standing_height(self, urdf: str | Path | None = None) -> float:
+        """The base height human motion is scaled to: ``base_height`` if the TOML gives one, else the kinematic
+        height of the default pose (trunk level, feet on the ground: the legs' mean foot depth below the base plus
+        the foot radius), which reads the URDF."""
+        if self.base_height is not None:
+            return self.base_height
+        return self.leg_geometry(urdf).standing_height(self.default_joint_pos)
 
     def urdf_search_path(self) -> list[Path]:
         """Folders a relative ``urdf`` is looked up in, first match wins."""
@@ -196,7 +230,7 @@ class RobotDescription:
 # ---------------------------------------------------------------------------------------------- reading TOML
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # a USD prim name and a file stem
-_TOP = {"name", "title", "spawn_height", "joints", "urdf", "bodies", "default_joint_pos", "control", "limits"}
+_TOP = {"name", "title", "spawn_height", "base_height", "joints", "urdf", "bodies", "default_joint_pos", "control", "limits"}
 
 
 def load_robot(name_or_path: str | Path) -> RobotDescription:
@@ -326,4 +360,5 @@ def _parse(data: dict, path: Path) -> RobotDescription:
         control_source=control.get("source", "str"),
         spawn_height=top.positive("spawn_height"),
         limits=tuple(limits),
+        base_height=top.positive("base_height", default=None),
     )

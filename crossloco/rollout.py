@@ -45,7 +45,7 @@ class Recording:
 
     clip: str
     fps: float
-    body_names: list[str]  # (13,) names of the prims under /aliengo in the asset
+    body_names: list[str]  # (13,) names of the prims under the asset's /<robot>
     body_pos: np.ndarray  # (T, 13, 3) float64, metres, relative to the env origin
     body_quat: np.ndarray  # (T, 13, 4) float64, xyzw, renormalised in float64
     joint_angles: np.ndarray  # (T, 12) rad, JOINT order
@@ -101,7 +101,7 @@ class Recording:
 
 
 def body_names(env) -> list[str]:
-    """The robot's body names in env order (the prim names under /aliengo in the asset)."""
+    """The robot's body names in env order (the prim names under the asset's /<robot>)."""
     return [label.rsplit("/", 1)[-1] for label in env.model.body_label[: env.bodies_per_env]]
 
 
@@ -188,7 +188,8 @@ def record(task, policy, mappers, clip: str | int, seconds: float | None = None,
             if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):
                 break
     o = nb * 7
-    J, A, R = slice(o, o + 12), slice(o + 12, o + 24), slice(o + 24, o + 24 + len(REWARD_TERMS))
+    nj = env.num_joints
+    J, A, R = slice(o, o + nj), slice(o + nj, o + 2 * nj), slice(o + 2 * nj, o + 2 * nj + len(REWARD_TERMS))
     rows = torch.stack(log).double().cpu().numpy() if log else np.zeros((0, R.stop + 2))
     terminal = np.full(len(REWARD_TERMS), np.nan)
     reason = "seconds"
@@ -215,15 +216,15 @@ def record(task, policy, mappers, clip: str | int, seconds: float | None = None,
         actions=acts, rewards=rews, human_pos=human,
         human_parents=np.asarray(clip_obj.parents, dtype=np.int64), human_names=list(clip_obj.names),
         termination=reason, terminal_rewards=terminal, clip_frames=frames, human_markers=markers,
-        foot_offsets=foot_offsets(names, task.cfg.env.asset),
-        meta={"clip_scale": float(motion.clip_scale_np[c]), "source": str(clip_obj.source)},
+        foot_offsets=foot_offsets(names, env.robot.asset()),
+        meta={"clip_scale": float(motion.clip_scale_np[c]), "source": str(clip_obj.source), "robot": env.robot.name},
     )  # fmt: skip
 
 
 def foot_offsets(body_names, asset_path=None) -> np.ndarray:
     """(n_calves, 3) where each calf's foot sits in the calf frame, read from the asset's foot collider
     (``collision_*_foot`` sphere under the calf); (0, 0, -0.25) where the asset has none."""
-    from .config import default_asset
+    from .embodiment import default_asset
 
     calves = [n for n in body_names if n.endswith("_calf")]
     out = np.tile(np.array(DEFAULT_FOOT), (len(calves), 1))
@@ -244,8 +245,9 @@ def foot_offsets(body_names, asset_path=None) -> np.ndarray:
 
 
 def robot_skeleton(rec: Recording) -> tuple[np.ndarray, list[int], list[str]]:
-    """The robot as a stick figure: ``(positions (T, 13 + feet, 3), parents, names)``; trunk is the root,
-    hip -> trunk, thigh -> hip, calf -> thigh, and one foot point per calf (its calf frame's foot offset)."""
+    """The robot as a stick figure: ``(positions (T, 13 + feet, 3), parents, names)``; the trunk (the first body)
+    is the root, hip -> trunk, thigh -> hip, calf -> thigh, and one foot point per calf (its calf frame's foot
+    offset)."""
     from .rotations import quat_to_matrix  # xyzw
 
     names = list(rec.body_names)
@@ -253,7 +255,7 @@ def robot_skeleton(rec: Recording) -> tuple[np.ndarray, list[int], list[str]]:
     parents = []
     for n in names:
         leg, _, kind = n.partition("_")
-        parent = {"hip": "trunk", "thigh": f"{leg}_hip", "calf": f"{leg}_thigh"}.get(kind)
+        parent = {"hip": names[0], "thigh": f"{leg}_hip", "calf": f"{leg}_thigh"}.get(kind)
         parents.append(idx[parent] if parent in idx else -1)
     calves = [k for k, n in enumerate(names) if n.endswith("_calf")]
     offs = rec.foot_offsets if rec.foot_offsets is not None else np.tile(DEFAULT_FOOT, (len(calves), 1))

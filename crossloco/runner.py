@@ -34,6 +34,7 @@ from . import distributed as dist
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
 from .config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
 from .io import atomic_output, write_text_atomic
+from .human import P_H_DIM
 from .logger import METRICS, RunLogger, progress_line
 from .mappers import MapperTrainer, Mappers
 from .motion_library import TRAIN
@@ -73,15 +74,15 @@ class Runner:
         self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
         self.policy = ActorCritic(num_obs, num_obs, self.task.num_actions, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_obs, self.task.num_actions, self.device)
-        self.mappers = Mappers(cfg.network).to(self.device)
+        self.mappers = Mappers(cfg.network, robot_dim=self.task.env.p_r_dim).to(self.device)
         self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
         if self.world > 1:
             dist.broadcast_module(self.policy)
             dist.broadcast_module(self.mappers)
             torch.manual_seed(cfg.seed + 1000 * self.rank)  # each rank explores with its own action noise
         T = cfg.ppo.num_steps_per_env
-        self.pairs_h = torch.zeros(T, n, 23, device=self.device)  # (p_h, p_r) of the iteration: r_cpd and L_r2r
-        self.pairs_r = torch.zeros(T, n, 17, device=self.device)
+        self.pairs_h = torch.zeros(T, n, P_H_DIM, device=self.device)  # (p_h, p_r) of the iteration: r_cpd and L_r2r
+        self.pairs_r = torch.zeros(T, n, self.task.env.p_r_dim, device=self.device)
         # the mapper update on a stream of its own (one process: NCCL collectives must not race across streams)
         overlap = cfg.mapper.overlap_rollout and self.device.type == "cuda" and self.world == 1
         self._mapper_stream = torch.cuda.Stream(self.device) if overlap else None

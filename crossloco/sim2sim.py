@@ -1,10 +1,11 @@
-"""Sim-to-sim: an exported policy driving the Aliengo in C MuJoCo, a simulator it was not trained in.
+"""Sim-to-sim: an exported policy driving its robot in C MuJoCo, a simulator it was not trained in.
 
 Training steps the robot with Newton's MuJoCo Warp solver at 5 ms x 4 (:mod:`crossloco.env`). Here the same
 robot (:mod:`crossloco.mjcf`, from the description and URDF its USD asset comes from) runs in C MuJoCo (the
 ``mujoco`` package, CPU) at its own physics step (2 ms by default, the 50 Hz policy every 10 steps) and its own
 solver settings (MuJoCo's defaults: 100 iterations, 50 line-search iterations, Newton or CG), and the policy runs
-through onnxruntime from its ONNX export (:mod:`crossloco.export_policy`), not through torch. What changes is the
+through onnxruntime from its ONNX export (:mod:`crossloco.export_policy`), not through torch. The robot is the
+policy's (its JSON's ``robot``; "aliengo" for exports that predate the field). What changes is the
 physics and the numerics; what must not change is the observation, so everything the policy sees is computed
 the way training computes it, in NumPy:
 
@@ -53,7 +54,7 @@ __all__ = ["Sim2SimPolicy", "load_sim2sim_policy", "play_clip", "sim2sim", "writ
 class Sim2SimPolicy:
     """An ONNX policy and what playing it needs: its metadata, the run's config and mappers where known."""
 
-    run: object  # obs float32 (B, num_obs) -> actions (B, 12), through onnxruntime
+    run: object  # obs float32 (B, num_obs) -> actions (B, num_joints), through onnxruntime
     model: Path
     meta: dict  # <model>.json (crossloco.export_policy.policy_metadata)
     cfg: object | None  # TrainConfig of the checkpoint; None for an .onnx whose checkpoint is not here
@@ -63,11 +64,25 @@ class Sim2SimPolicy:
     def root_error(self) -> bool:
         return "e_root" in self.meta["observation"]["groups"]
 
+    @property
+    def robot(self) -> str:
+        """The robot it was trained on (EnvConfig.robot: a shipped name or a description .toml)."""
+        if self.cfg is not None:
+            return self.cfg.env.robot
+        return self.meta.get("robot", {}).get("description", "aliengo")  # exports before the field: the Aliengo's
 
-def load_sim2sim_policy(source: str | Path, workdir: str | Path) -> Sim2SimPolicy:
+    def env_config(self):
+        """The run's EnvConfig, or for an .onnx whose checkpoint is not here the defaults on its robot."""
+        from .config import EnvConfig
+
+        return self.cfg.env if self.cfg is not None else EnvConfig(robot=self.robot)
+
+
+def load_sim2sim_policy(source: str | Path, workdir: str | Path, robot: str | None = None) -> Sim2SimPolicy:
     """``source``: an ``.onnx`` file with its ``.onnx.json`` beside it, or a run folder / checkpoint / policy file,
     which is exported to ONNX in ``workdir`` first (:func:`crossloco.export_policy.export_policy`). The config
-    and mappers come from the checkpoint (for an ``.onnx``: the one its JSON names, if it is here unchanged)."""
+    and mappers come from the checkpoint (for an ``.onnx``: the one its JSON names, if it is here unchanged).
+    ``robot``: refuse a policy trained on another robot (``ValueError``, one line)."""
     from .export_policy import ExportError, export_policy, load_exported, metadata_path
 
     source = Path(source)
@@ -80,7 +95,7 @@ def load_sim2sim_policy(source: str | Path, workdir: str | Path) -> Sim2SimPolic
     else:
         from .checkpoint import load_policy
 
-        model = export_policy(source, Path(workdir) / "policy.onnx", "onnx").model
+        model = export_policy(source, Path(workdir) / "policy.onnx", "onnx", robot=robot).model
         cfg, _, mappers = load_policy(source)
     meta = json.loads(metadata_path(model).read_text())
     if cfg is None:
@@ -88,11 +103,14 @@ def load_sim2sim_policy(source: str | Path, workdir: str | Path) -> Sim2SimPolic
     run, runner = load_exported(model, "onnx")
     if runner != "onnxruntime":
         raise ExportError("sim2sim runs the policy with onnxruntime, which is not installed (pip install 'crossloco[sim2sim]')")
-    from .env import JOINT_NAMES
+    from .embodiment import check_robot, env_robot
 
-    if list(meta["joint_names"]) != list(JOINT_NAMES):
-        raise ValueError(f"{model}: joint order {meta['joint_names']} is not {list(JOINT_NAMES)}")
-    return Sim2SimPolicy(run, model, meta, cfg, mappers)
+    policy = Sim2SimPolicy(run, model, meta, cfg, mappers)
+    check_robot(source, policy.robot, robot)
+    joints = env_robot(policy.env_config()).joint_names
+    if list(meta["joint_names"]) != list(joints):
+        raise ValueError(f"{model}: joint order {meta['joint_names']} is not {policy.robot}'s {list(joints)}")
+    return policy
 
 
 def _source_run(source: dict):
@@ -136,7 +154,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     heading, last = traj[:, 4], clip.num_frames - 1
     planned = int(min(max(last, 1), max_steps))
     robot.reset()
-    prev = np.zeros(12)
+    prev = np.zeros(len(policy.meta["joint_names"]))
     s_r, root = robot.observe(prev)
     steps = n_moving = 0
     rtr = torque = limits = speed = ref_speed = 0.0
@@ -185,50 +203,51 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
 
 
 def _robot_xml(policy: Sim2SimPolicy, physics_dt: float, mjcf: str | Path | None) -> str:
-    """The MJCF to simulate: ``mjcf`` as given, or the Aliengo built with the policy's gains, pose and contacts."""
+    """The MJCF to simulate: ``mjcf`` as given, or the policy's robot built with its gains, pose and contacts."""
     if mjcf is not None:
         return Path(mjcf).read_text()
-    from .config import EnvConfig
+    from .embodiment import env_robot
     from .mjcf import robot_mjcf_xml
-    from .robot import load_robot
 
-    env = policy.cfg.env if policy.cfg is not None else EnvConfig()
-    pd = policy.meta["pd"]
-    xml, _ = robot_mjcf_xml(load_robot("aliengo"), stiffness=pd["kp"], damping=pd["kd"],
+    env = policy.env_config()
+    robot, pd = env_robot(env), policy.meta["pd"]
+    xml, _ = robot_mjcf_xml(robot.description, stiffness=pd["kp"], damping=pd["kd"],
                             contact_timeconst=env.solver.contact_timeconst, timestep=physics_dt,
-                            default_joint_pos=policy.meta["action"]["default_pose"], spawn_height=env.spawn_height)
+                            default_joint_pos=policy.meta["action"]["default_pose"], spawn_height=robot.spawn_height)
     return xml
 
 
 def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), seconds: float | None = None,
             physics_dt: float = 0.002, solver: str = "newton", mjcf: str | Path | None = None,
-            iterations: int | None = None, progress=None):
+            iterations: int | None = None, progress=None, robot: str | None = None):
     """Play every clip of the motion set (``motions``; default the shipped synthetic clips; ``clips``: only those
     names) with the policy of ``source`` in C MuJoCo. Returns ``(evaluation, info)``: a
     :class:`crossloco.evaluate.Evaluation` for :func:`crossloco.report.write_report`, and the settings and the
     MJCF text it ran with. ``seconds`` caps each episode (default: the run's episode length, 20 s);
-    ``progress(k, n, clip_name)`` is called after each clip."""
+    ``progress(k, n, clip_name)`` is called after each clip; ``robot``: refuse a policy trained on another robot."""
     import mujoco
     import onnxruntime
     import torch
 
-    from .config import EnvConfig, MotionConfig, override
-    from .env import JOINT_NAMES
+    from .config import MotionConfig, TrainConfig, override
+    from .embodiment import env_robot, motion_base_height
     from .evaluate import Evaluation, diversity, ordered_splits
     from .motion_library import MotionLibrary
 
     with tempfile.TemporaryDirectory(prefix="crossloco-sim2sim-") as tmp:
-        policy = load_sim2sim_policy(source, tmp)
+        policy = load_sim2sim_policy(source, tmp, robot)
     cfg = policy.cfg
-    env = cfg.env if cfg is not None else EnvConfig()
+    env = policy.env_config()
     policy_dt = float(policy.meta["policy_dt"])
     substeps = round(policy_dt / physics_dt)
     if substeps < 1 or abs(substeps * physics_dt - policy_dt) > 1e-9:
         raise ValueError(f"physics dt {physics_dt} s does not divide the policy step {policy_dt} s")
     offsets_s = tuple(policy.meta["observation"]["x_h"]["future_offsets_s"])
     mcfg = cfg.motion if cfg is not None else MotionConfig(future_offsets_s=offsets_s)
-    # the motion set as eval reads it: the run's own split, its recorded path replaced by this machine's
-    mcfg = override(mcfg, motions=str(motions) if motions else None)
+    # the motion set as eval reads it: the run's own split, its recorded path replaced by this machine's, scaled to the
+    # robot (no deepmimic reference: only the task's reward reads it)
+    mcfg = override(mcfg, motions=str(motions) if motions else None, retarget=False,
+                    robot_base_height=motion_base_height(TrainConfig(env=env, motion=mcfg)))
     library = MotionLibrary.from_path(mcfg.motions, "cpu", mcfg)
     chosen = list(range(library.num_clips))
     if clips:
@@ -238,7 +257,8 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
         chosen = [k for k, n in enumerate(library.names) if n in clips]
     max_steps = max(1, round((seconds if seconds else env.episode_length_s) / policy_dt))
     xml = _robot_xml(policy, physics_dt, mjcf)
-    robot = MujocoRobot(xml, JOINT_NAMES, physics_dt, solver, env.termination_bodies, env.min_base_height, iterations)
+    er = env_robot(env)
+    robot = MujocoRobot(xml, er.joint_names, physics_dt, solver, er.termination_bodies, env.min_base_height, iterations)
     runs = []
     for n, k in enumerate(chosen):
         runs.append(play_clip(robot, policy, library.clips[k], float(library.clip_scale_np[k]), library.offsets_frames,

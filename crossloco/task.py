@@ -1,4 +1,4 @@
-"""The CrossLoco task: the Aliengo env playing human motion, shaped like rsl_rl's VecEnv.
+"""The CrossLoco task: the robot's env playing human motion, shaped like rsl_rl's VecEnv.
 
 ``task.step(actions) -> (obs, rewards, dones, extras)``, one 50 Hz policy step of every env::
 
@@ -13,11 +13,13 @@ the task hands out in ``extras`` ("p_h", and "p_r" before any reset) and adds w_
 (:meth:`crossloco.runner.Runner.rollout`). Evaluation and export do the same per step (:func:`score_pairs`).
 
 The policy input is ``[s_r (47) | x_h (188)]`` (paper Sec. 4.2), then e_root (3) with ``env.observe_root_error``
-(:func:`crossloco.layout.policy_input`).
+(:func:`crossloco.layout.policy_input`); s_r's size, and the actions', follow the robot's joint count (12: 47).
+Human motion is scaled to the robot's standing base height (:func:`crossloco.embodiment.motion_base_height`).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -27,13 +29,15 @@ from crossloco.kernels import imitation as imit_k
 
 from . import distributed as dist
 from .config import TrainConfig, override
-from .env import ENV_TERMS, AliengoEnv
+from .embodiment import motion_base_height
+from .env import ENV_TERMS, QuadrupedEnv
 from .interop import launch_on_torch_stream
 from .layout import policy_input, policy_input_dim
 from .mappers import Mappers
 from .human import P_H_DIM
 from .motion_library import TRAIN, MotionLibrary
 from .networks import ActorCritic
+from .retarget import retarget
 
 __all__ = ["CrossLocoTask", "REWARD_TERMS", "LOGGED_TERMS", "Trained", "load_trained", "score_pairs"]
 
@@ -54,22 +58,34 @@ class CrossLocoTask:
         env_cfg = override(cfg.env, num_envs=cfg.env.num_envs // world)
         if world > 1 and env_cfg.device.startswith("cuda"):
             env_cfg = override(env_cfg, device=f"cuda:{rank}")
-        self.env = AliengoEnv(cfg=env_cfg, seed=cfg.seed + 1000 * rank)  # the domain randomisation's seed
+        self.env = QuadrupedEnv(cfg=env_cfg, seed=cfg.seed + 1000 * rank)  # the domain randomisation's seed
         self.device = self.env.torch_device
         self.num_envs = n = self.env.num_envs
-        self.motion = motions or MotionLibrary.from_path(cfg.motion.motions, env_cfg.device, cfg.motion, part=part)
+        self.imitation = cfg.env.reward.w_imitation != 0.0
+        # the deepmimic preset's leg model: the robot's, from its URDF (as sim2sim and `export mjcf` read it)
+        self._legs = self.env.robot.description.leg_geometry() if self.imitation or cfg.motion.retarget else None
+        self.motion = motions or self._motion_library(cfg, env_cfg.device, part)
         if part == TRAIN:  # the run's record of its split, in config.json and every checkpoint
             cfg = override(cfg, motion__train_clips=tuple(self.motion.names))
         self.cfg = cfg
         self.motion.bind(n, seed=cfg.seed + 1000 * rank)
-        self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error)
-        self.num_actions = 12
-        self.imitation = cfg.env.reward.w_imitation != 0.0
+        self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints)
+        self.num_actions = self.env.num_joints
         self.r_imit = torch.zeros(n, device=self.device)
         self.p_h = torch.zeros(n, P_H_DIM, device=self.device)  # p_h of the step's pair (one step ahead)
         if self.imitation:
             self._setup_imitation()
         self._start_episodes()
+
+    def _motion_library(self, cfg: TrainConfig, device: str, part: str) -> MotionLibrary:
+        """The motion set of ``cfg``, scaled to the robot's base height, with the robot's reference per clip for
+        the deepmimic preset (``motion.retarget``)."""
+        mcfg = override(cfg.motion, robot_base_height=motion_base_height(cfg))
+        reference = None
+        if mcfg.retarget:
+            reference = functools.partial(retarget, legs=self._legs, default_pose=self.env.robot.default_pose,
+                                          smoothing_s=mcfg.root_smoothing_s)
+        return MotionLibrary.from_path(mcfg.motions, device, mcfg, part=part, reference=reference)
 
     # ------------------------------------------------------------------ episodes
     def _start_episodes(self) -> None:
@@ -146,8 +162,12 @@ class CrossLocoTask:
         self._imit_nonfinite = torch.zeros(n, dtype=torch.int32, device=self.device)
         self._imit_ref = torch.zeros(n, self.motion.ref_table.shape[1], device=self.device)  # gathered each step
         t, env = wp.from_torch, self.env  # Warp views of the tensors the kernel reads and writes, wrapped once
+        legs = self._legs
+        with wp.ScopedDevice(env.device):
+            self._imit_legs = [wp.array(legs.hip_pos, dtype=wp.vec3), wp.array(legs.thigh_offset, dtype=float),
+                               float(legs.thigh_length), float(legs.calf_length)]
         self._imit_inputs = [t(env.final_obs["s_r"]), t(env.final_obs["root"]), t(env.root_reference), t(self._imit_ref),
-                             t(self._imit_w), t(self._imit_k)]
+                             t(self._imit_w), t(self._imit_k), *self._imit_legs]
         self._imit_out = [t(self.r_imit), t(self.imit_terms), t(self._imit_nonfinite)]
 
     def _imitation_reward(self) -> None:
@@ -186,15 +206,17 @@ class Trained:
         return self.task.cfg
 
 
-def load_trained(path, num_envs: int, device: str = "cpu", motions=None, **overrides) -> Trained:
+def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: str | None = None,
+                 **overrides) -> Trained:
     """The policy of a run folder, checkpoint or policy file on its task with ``num_envs``, ``device`` and
     ``motions`` (None: the shipped clips), every clip of the set (held-out ones labelled). The training-only
     early termination on root distance is off (an episode is judged whole), unless ``env__max_root_distance``
     is passed, and so is any domain randomisation the policy trained with (the nominal robot), unless
-    ``env__randomization__...`` overrides are passed (``crossloco robustness``)."""
+    ``env__randomization__...`` overrides are passed (``crossloco robustness``). ``robot``: refuse a policy trained
+    on another robot (:func:`crossloco.checkpoint.load_policy`)."""
     from .checkpoint import load_policy
 
-    cfg, ac, mappers = load_policy(path)
+    cfg, ac, mappers = load_policy(path, robot=robot)
     cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
                            "env__max_root_distance": 0.0, "env__randomization__enabled": False, **overrides})
     task = CrossLocoTask(cfg, part="all")

@@ -3,7 +3,7 @@
 Layout (Z up, metres, ``timeCodesPerSecond`` = the recording's fps (50), time codes 0 .. T-1 = frames)::
 
     /World                      Xform (default prim)
-        Robot                   Xform, references the asset's /aliengo (assets/aliengo.usda)
+        Robot                   Xform, references the robot asset's /<robot> (e.g. /aliengo of assets/aliengo.usda)
             trunk, FR_hip, ...  over: xformOpOrder = [xformOp:translate:pose (double3), xformOp:orient:pose
                                 (quatd)], time-sampled: the body's pose relative to the env origin (its colliders
                                 follow). Double-precision quaternions: USD turns an orient op into a matrix via
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .asset import new_stage
-from .config import default_asset
+from .embodiment import default_asset
 from .io import atomic_output
 from .rollout import REWARD_TERMS, Recording
 
@@ -135,14 +135,15 @@ def write_usd(recording: Recording, out_path: str | Path, asset_path: str | Path
     stage.SetDefaultPrim(world.GetPrim())
     robot = UsdGeom.Xform.Define(stage, "/World/Robot")
     # composed from the absolute path while in memory; the stored path is swapped in at the end
-    robot.GetPrim().GetReferences().AddReference(asset.resolve().as_posix(), "/aliengo")
+    root_prim = Sdf.Path(f"/{Sdf.Layer.FindOrOpen(str(asset)).defaultPrim}")  # the robot's prim, /<robot name>
+    robot.GetPrim().GetReferences().AddReference(asset.resolve().as_posix(), root_prim)
 
     # bodies: local = world * parent_world^-1 (Gf row-vector convention); the parent (/World/Robot/..) is static
     times = [Usd.TimeCode(float(t)) for t in range(T)]
     for b, name in enumerate(rec.body_names):
         prim = stage.GetPrimAtPath(f"/World/Robot/{name}")
         if not prim or not prim.IsValid():
-            raise ValueError(f"{asset}: no body prim /aliengo/{name} for the recording's body {name!r}")
+            raise ValueError(f"{asset}: no body prim {root_prim}/{name} for the recording's body {name!r}")
         xf = UsdGeom.Xformable(prim)
         parent_inv = UsdGeom.Xformable(prim.GetParent()).ComputeLocalToWorldTransform(Usd.TimeCode.Default()).GetInverse()
         identity = parent_inv == Gf.Matrix4d(1.0)
@@ -210,7 +211,7 @@ def write_usd(recording: Recording, out_path: str | Path, asset_path: str | Path
     final.TransferContent(layer)  # no stage on this copy: the relative path is not composed from memory
     final.GetPrimAtPath("/World/Robot").referenceList.ClearEdits()
     final.GetPrimAtPath("/World/Robot").referenceList.prependedItems = [
-        Sdf.Reference(_asset_ref(asset, out, relative_asset), Sdf.Path("/aliengo"))]
+        Sdf.Reference(_asset_ref(asset, out, relative_asset), root_prim)]
 
     if sidecar:
         with atomic_output(side) as tmp_side, atomic_output(out) as tmp:

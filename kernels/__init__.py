@@ -5,7 +5,7 @@
 - ``imitation``: the DeepMimic baseline's tracking reward.
 - ``terminations``: ground contact, non-finite state, solver overflow, time-out and resets.
 - ``motion``: the motion library's gathers (x_h, p_h, s̄_root).
-- ``common``: ``@wp.func`` helpers shared by those modules; ``constants``: the Aliengo's leg geometry.
+- ``common``: ``@wp.func`` helpers shared by those modules.
 
 The NumPy references of the reward and root-error kernels, and the unfused reward kernels, live in
 tests/reference_kernels.py.

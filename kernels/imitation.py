@@ -11,35 +11,24 @@ base, base height (1)] of the step's end (crossloco/retarget.py):
     r_imit = w_p r_pose + w_v r_vel + w_e r_ee + w_rp r_rp + w_rv r_rv
 
 The planar root target is the env's s̄_root (``root_ref``), so both methods chase the same path. A non-finite
-result is written as 0 and flagged (the env detects and resets the non-finite state itself).
+result is written as 0 and flagged (the env detects and resets the non-finite state itself). The leg model is the
+robot's (crossloco.robot.LegGeometry, from its URDF), the one the retargeting uses: hip positions in the trunk
+frame, the thigh joint's offset along y from the hip, thigh and calf lengths.
 """
 
 import warp as wp
 
-from . import constants
 from .common import wrap_angle
-
-# the leg geometry crossloco.retarget uses too (from the URDF), one number per axis: the legs mirror each other
-HIP_X = wp.constant(constants.HIP_X)
-HIP_Y = wp.constant(constants.HIP_Y)
-THIGH_Y = wp.constant(constants.THIGH_Y)
-THIGH_LEN = wp.constant(constants.L_THIGH)
-CALF_LEN = wp.constant(constants.L_CALF)
 
 
 @wp.func
-def foot_in_trunk(leg: int, h: float, t: float, c: float) -> wp.vec3:
-    """Foot centre of leg 0..3 (FR, FL, RR, RL) in the trunk frame: crossloco.retarget.leg_fk."""
-    sx = float(1.0)
-    if leg >= 2:
-        sx = -1.0
-    sy = float(-1.0)
-    if leg == 1 or leg == 3:
-        sy = 1.0
-    x = -THIGH_LEN * wp.sin(t) - CALF_LEN * wp.sin(t + c)
-    z = -THIGH_LEN * wp.cos(t) - CALF_LEN * wp.cos(t + c)
-    y = sy * THIGH_Y
-    return wp.vec3(sx * HIP_X + x, sy * HIP_Y + wp.cos(h) * y - wp.sin(h) * z, wp.sin(h) * y + wp.cos(h) * z)
+def foot_in_trunk(hip: wp.vec3, thigh_offset: float, thigh_length: float, calf_length: float, h: float, t: float,
+                  c: float) -> wp.vec3:
+    """Foot centre of one leg in the trunk frame for its hip, thigh and calf angles: LegGeometry.foot."""
+    x = -thigh_length * wp.sin(t) - calf_length * wp.sin(t + c)
+    z = -thigh_length * wp.cos(t) - calf_length * wp.cos(t + c)
+    y = thigh_offset
+    return wp.vec3(hip[0] + x, hip[1] + wp.cos(h) * y - wp.sin(h) * z, hip[2] + wp.sin(h) * y + wp.cos(h) * z)
 
 
 @wp.kernel
@@ -50,12 +39,17 @@ def imitation_reward(
     ref: wp.array2d(dtype=float),
     weights: wp.array(dtype=float),
     scales: wp.array(dtype=float),
+    hip_pos: wp.array(dtype=wp.vec3),
+    thigh_offset: wp.array(dtype=float),
+    thigh_length: float,
+    calf_length: float,
     r_imit: wp.array(dtype=float),
     terms: wp.array2d(dtype=float),
     nonfinite: wp.array(dtype=wp.int32),
 ):
     """``weights`` (5) = pose, velocity, end-effector, root pose, root velocity; ``scales`` (6) = k_p, k_v, k_e,
-    k_root_position, k_root_rotation, k_root_velocity. Launch dim N."""
+    k_root_position, k_root_rotation, k_root_velocity; ``hip_pos`` (4), ``thigh_offset`` (4), ``thigh_length``,
+    ``calf_length``: the leg model, legs FR, FL, RR, RL. Launch dim N."""
     i = wp.tid()
     e_q = float(0.0)
     e_qd = float(0.0)
@@ -66,7 +60,8 @@ def imitation_reward(
         e_qd += dqd * dqd
     e_ee = float(0.0)
     for leg in range(4):
-        p = foot_in_trunk(leg, s_r[i, 5 + 3 * leg], s_r[i, 6 + 3 * leg], s_r[i, 7 + 3 * leg])
+        p = foot_in_trunk(hip_pos[leg], thigh_offset[leg], thigh_length, calf_length, s_r[i, 5 + 3 * leg],
+                          s_r[i, 6 + 3 * leg], s_r[i, 7 + 3 * leg])
         d = p - wp.vec3(ref[i, 24 + 3 * leg], ref[i, 25 + 3 * leg], ref[i, 26 + 3 * leg])
         e_ee += wp.dot(d, d)
     dx = root[i, 0] - root_ref[i, 0]

@@ -3,8 +3,8 @@
 Per env the free-joint root comes first in Newton's arrays: ``joint_q`` = [p (3), q (4, xyzw), joints (12)]
 (19 values), ``joint_qd`` = [v_com (3), omega (3), joint rates (12)] (18 values, both world frame;
 Newton's convention is the velocity of the body's centre of mass). Joint columns are gathered through
-``joint_coord`` / ``joint_dof`` so the outputs are in the URDF/SDK order FR, FL, RR, RL x hip, thigh, calf
-whatever order the importer chose.
+``joint_coord`` / ``joint_dof`` so the outputs are in the robot description's order FR, FL, RR, RL x hip, thigh,
+calf whatever order the importer chose.
 
 Outputs (CrossLoco, Sec. 4.3 "Model Representation"):
 
@@ -23,15 +23,11 @@ import warp as wp
 
 from .common import wrap_angle
 
-P_R_DIM = 17
-S_R_DIM = 47
 ROOT_DIM = 5
 ROOT_ERROR_DIM = 3
+# the joints every robot description drives (4 legs x hip, thigh, calf): the kernels' loops and s_r's offsets
+# (17 = 5 + 12, 23, 35, 47) are written for it; host code reads the layout from crossloco/layout.py
 NUM_JOINTS = 12
-
-# the parts of s_r (47), for the host code that reads them (one place for the layout the kernel writes)
-S_R_JOINT_POS = slice(5, 17)  # joint angles [rad], URDF order
-S_R_LIN_VEL = slice(17, 20)  # root linear velocity in the heading frame [m/s]
 
 
 @wp.func

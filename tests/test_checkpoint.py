@@ -82,14 +82,16 @@ def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
     from crossloco.runner import config_from_checkpoint
 
     classes = {c.__name__: c for c in (EnvConfig, PPOConfig, MapperConfig, MotionConfig)}
-    for (cls, name), value in VALUE_BEFORE_FIELD.items():  # every entry names a real field whose default moved
-        assert getattr(classes[cls](), name) != value, (cls, name)
+    for (cls, name), value in VALUE_BEFORE_FIELD.items():  # every entry names a real field whose default moved, or
+        # one whose old value must hold should the default move (env.robot: every config before it is the Aliengo's)
+        assert getattr(classes[cls](), name) != value or (cls, name) == ("EnvConfig", "robot"), (cls, name)
         assert name in {f.name for f in dataclasses.fields(classes[cls])}
     old = config_from_checkpoint({"config": {"env": {"num_envs": 8}, "ppo": {}}})
     assert (old.env.observe_root_error, old.env.max_root_distance, old.ppo.reward_scale) == (False, 0.0, 1.0)
     assert old.ppo.amp == old.mapper.amp == "none"
     assert old.motion.holdout_fraction == 0.0 and old.motion.train_clips == ()  # trained on every clip, not recorded
     assert old.env.num_envs == 8 and old.ppo.gamma == PPOConfig().gamma  # other missing fields: today's defaults
+    assert old.env.robot == "aliengo"
     new = config_from_checkpoint({"config": {"env": {"observe_root_error": True, "max_root_distance": 1.0}}})
     assert new.env.observe_root_error is True and new.env.max_root_distance == 1.0
     cfg, policy, _ = load_policy(SHIPPED)  # the shipped policy was saved with the fields: they win

@@ -26,7 +26,7 @@ def test_values_take_the_field_type():
     ({"env__observe_root_error": "False"}, "EnvConfig.observe_root_error must be bool, not 'False'"),
     ({"ppo__reward_scale": "abc"}, "PPOConfig.reward_scale must be float"),
     ({"env__num_envs": 3.5}, "EnvConfig.num_envs must be int"),
-    ({"env__default_pose": (0.0, 0.6)}, "EnvConfig.default_pose must be tuple[float, float, float]"),
+    ({"env__default_pose": ("hip", 0.6)}, "EnvConfig.default_pose must be tuple[float, ...] | None"),
     ({"env__stiffness": "stiff"}, "EnvConfig.stiffness must be float | None"),
     ({"env__nope": 1}, "EnvConfig has no field(s) ['nope']"),
 ])
@@ -58,3 +58,37 @@ def test_parse_sets_gives_override_keywords_with_json_values():
     assert (cfg.ppo.entropy_coef, cfg.network.actor_hidden, cfg.env.observe_root_error, cfg.seed) == (0.005, (64, 64), False, 3)
     with pytest.raises(ValueError, match="KEY=VALUE"):
         parse_sets(["ppo.entropy_coef"])
+
+
+def test_the_robot_is_one_field_and_its_numbers_come_from_its_description():
+    from crossloco.embodiment import env_robot
+    from crossloco.robot import RobotError, load_robot
+
+    go2 = env_robot(override(EnvConfig(), robot="go2"))
+    desc = load_robot("go2")
+    assert (go2.joint_names, go2.default_pose, go2.action_scale, go2.spawn_height) == \
+        (desc.joints, desc.default_joint_pos, desc.action_scale, desc.spawn_height)
+    assert (go2.kp, go2.kd, go2.trunk, go2.termination_bodies) == (20.0, 0.5, "base", desc.termination_bodies)
+    # a value in the config overrides the robot's; the per-leg triple of old checkpoints is repeated on every leg
+    mine = env_robot(override(EnvConfig(), robot="go2", stiffness=30, default_pose=(0.0, 0.7, -1.4), spawn_height=0.35))
+    assert (mine.kp, mine.default_pose, mine.spawn_height) == (30.0, (0.0, 0.7, -1.4) * 4, 0.35)
+    twelve = tuple(k / 10 for k in range(12))
+    assert env_robot(override(EnvConfig(), default_pose=twelve)).default_pose == twelve
+    with pytest.raises(RobotError, match=r"default_pose has 2 values; aliengo needs 12 \(one per joint\) or 3"):
+        env_robot(override(EnvConfig(), default_pose=(0.0, 0.6)))
+
+
+def test_a_config_saved_before_the_robot_field_is_the_aliengo():
+    from crossloco.config import config_from_dict, config_to_dict
+    from crossloco.embodiment import env_robot
+
+    saved = config_to_dict(TrainConfig())
+    del saved["env"]["robot"]
+    saved["env"].update(default_pose=[0.0, 0.6, -1.25], action_scale=0.25, spawn_height=0.42,
+                        termination_bodies=["trunk", "hip", "thigh"])
+    saved["motion"]["robot_base_height"] = 0.42
+    cfg = config_from_dict(TrainConfig, saved)
+    assert cfg.env.robot == "aliengo"
+    old, new = env_robot(cfg.env), env_robot(EnvConfig())
+    assert (old.default_pose, old.action_scale, old.spawn_height, old.kp) == \
+        (new.default_pose, new.action_scale, new.spawn_height, new.kp)

@@ -87,10 +87,10 @@ def _line(t, joints):
 def test_hostile_stream_is_survived_and_reported():
     from crossloco.checkpoint import load_policy
     from crossloco.config import override
-    from crossloco.env import AliengoEnv
+    from crossloco.env import QuadrupedEnv
 
     cfg, policy, _ = load_policy(SHIPPED)
-    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
     ctl = DriveController(policy, env, FeatureStream(OFFSETS, stale_s=0.2))
     clip = make_clip(rigid_motion(200, 50.0, lambda t: 0.0, lambda t: np.array([0.8 * t, 0.0, 0.0])))
     lines = []
@@ -121,10 +121,10 @@ def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():
     starts again from the robot's spawn point instead of staying metres ahead of it."""
     from crossloco.checkpoint import load_policy
     from crossloco.config import override
-    from crossloco.env import AliengoEnv
+    from crossloco.env import QuadrupedEnv
 
     cfg, policy, _ = load_policy(SHIPPED)
-    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
     stream = FeatureStream(OFFSETS)
     ctl = DriveController(policy, env, stream)
     clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([1.0 * t, 0.0, 0.0])))

@@ -1,4 +1,4 @@
-"""AliengoEnv on Warp's CPU backend: standing, random actions, resets, NaN handling, observations."""
+"""QuadrupedEnv on Warp's CPU backend: standing, random actions, resets, NaN handling, observations."""
 
 
 import numpy as np
@@ -7,7 +7,7 @@ import torch
 import warp as wp
 
 from crossloco.config import EnvConfig
-from crossloco.env import JOINT_NAMES, AliengoEnv
+from crossloco.env import QuadrupedEnv
 from crossloco.kernels import terminations as term_k
 
 N = 16
@@ -15,7 +15,7 @@ N = 16
 
 @pytest.fixture(scope="module")
 def env():
-    return AliengoEnv(N, "cpu")
+    return QuadrupedEnv(N, "cpu")
 
 
 def _random_actions(env, steps, seed=0, scale=1.0):
@@ -145,9 +145,9 @@ def test_observations_match_numpy_reference(env):
     local *= np.where(local[:, 3:4] < 0, -1, 1)
     com = env.model.body_com.numpy()[0]
     v_origin = qd[:, :3] - np.cross(qd[:, 3:6], _rotate(rot, np.tile(com, (N, 1))))
-    names = [l.rsplit("/", 1)[-1] for l in env.model.joint_label[: len(JOINT_NAMES) + 1]]
-    coords = [env.model.joint_q_start.numpy()[names.index(n)] for n in JOINT_NAMES]
-    dofs = [env.model.joint_qd_start.numpy()[names.index(n)] for n in JOINT_NAMES]
+    names = [l.rsplit("/", 1)[-1] for l in env.model.joint_label[: len(env.joint_names) + 1]]
+    coords = [env.model.joint_q_start.numpy()[names.index(n)] for n in env.joint_names]
+    dofs = [env.model.joint_qd_start.numpy()[names.index(n)] for n in env.joint_names]
 
     s_r = env.obs["s_r"].numpy()
     p_r = env.obs["p_r"].numpy()
@@ -185,7 +185,7 @@ def test_action_torque_term_penalises_the_clipped_action():
     the torques."""
     from crossloco.config import override
 
-    env = AliengoEnv(cfg=override(EnvConfig(num_envs=N), reward__torque_term="action", action_clip=5.0))
+    env = QuadrupedEnv(cfg=override(EnvConfig(num_envs=N), reward__torque_term="action", action_clip=5.0))
     g = torch.Generator().manual_seed(4)
     for _ in range(3):
         a = 8 * (2 * torch.rand(N, 12, generator=g) - 1)
@@ -194,7 +194,7 @@ def test_action_torque_term_penalises_the_clipped_action():
         np.testing.assert_allclose(env.rewards["r_tor"].numpy(), want, rtol=1e-5)
         assert not np.allclose(want, -np.linalg.norm(wp.to_torch(env.tau).numpy(), axis=1), rtol=1e-2)
     with pytest.raises(ValueError, match="torque_term"):
-        AliengoEnv(cfg=override(EnvConfig(num_envs=2), reward__torque_term="effort"))
+        QuadrupedEnv(cfg=override(EnvConfig(num_envs=2), reward__torque_term="effort"))
 
 
 def test_actions_move_joint_targets(env):
@@ -209,8 +209,8 @@ def test_actions_move_joint_targets(env):
 
 def test_bad_arguments():
     with pytest.raises(ValueError, match="num_envs"):
-        AliengoEnv(0, "cpu")
-    env = AliengoEnv(2, "cpu", EnvConfig(episode_length_s=0.1))
+        QuadrupedEnv(0, "cpu")
+    env = QuadrupedEnv(2, "cpu", EnvConfig(episode_length_s=0.1))
     with pytest.raises(ValueError, match="shape"):
         env.step(torch.zeros(3, 12))
     for _ in range(4):  # 0.1 s = 5 policy steps: the 5th times out
@@ -246,7 +246,7 @@ def test_root_distance_terminates_tracking_failures_not_falls():
     """With max_root_distance set, a standing robot whose s̄_root is 0.7 m away ends (and is reset and counted);
     one 0.3 m away goes on; neither is a fall. On by default at 1 m; 0 turns it off (the paper)."""
     assert EnvConfig().max_root_distance == 1.0  # CrossLoco's code ends episodes at 1.73 m
-    env = AliengoEnv(4, "cpu", EnvConfig(num_envs=4, max_root_distance=0.5))
+    env = QuadrupedEnv(4, "cpu", EnvConfig(num_envs=4, max_root_distance=0.5))
     env.reset()
     zeros = torch.zeros(4, 12)
     env.step(zeros)

@@ -95,8 +95,7 @@ def test_dynamic_batch(policy, run, batch):
 
 
 def test_metadata(exported):
-    from crossloco.config import EnvConfig
-    from crossloco.env import JOINT_NAMES
+    from crossloco.robot import load_robot
 
     for fmt, path in exported.items():
         meta = json.loads(Path(str(path) + ".json").read_text())
@@ -116,10 +115,10 @@ def test_metadata(exported):
         assert names["x_h[3].keypoint_vel"] == (47 + 3 * 47 + 29, 235)
         assert [p["offset_s"] for p in obs["parts"] if p["name"].endswith(".root_height") and "x_h" in p["name"]] \
             == pytest.approx([1 / 30, 2 / 30, 1 / 3, 1.0])
-        assert meta["joint_names"] == list(JOINT_NAMES)
-        cfg = EnvConfig()
-        assert meta["action"]["default_pose"] == pytest.approx(list(cfg.default_pose) * 4)
-        assert meta["action"]["scale"] == cfg.action_scale and meta["action"]["clip"] == cfg.action_clip
+        aliengo = load_robot("aliengo")  # the shipped policy's robot; its config predates EnvConfig.robot
+        assert meta["robot"]["name"] == "aliengo" and meta["joint_names"] == list(aliengo.joints)
+        assert meta["action"]["default_pose"] == list(aliengo.default_joint_pos)
+        assert meta["action"]["scale"] == aliengo.action_scale and meta["action"]["clip"] == 100.0
         assert (meta["pd"]["kp"], meta["pd"]["kd"]) == (40.0, 2.0)
         assert meta["policy_hz"] == pytest.approx(50.0)
         src = meta["source"]

@@ -195,9 +195,9 @@ def test_first_run_note_only_when_the_block_is_slow():
 
 README_SNIPPET = """
 import torch
-from crossloco.env import AliengoEnv
+from crossloco.env import QuadrupedEnv
 
-env = AliengoEnv(num_envs=16, device="cpu")
+env = QuadrupedEnv(num_envs=16, device="cpu")
 obs, rewards, dones, info = env.step(torch.zeros(16, 12))
 print(tuple(obs["s_r"].shape))
 from warp._src.logger import log_warning
@@ -207,7 +207,7 @@ log_warning("a real warning stays")  # what Warp says when something is wrong mu
 
 def test_readme_env_snippet_prints_no_warp_noise():
     text = (REPO / "README.md").read_text()
-    assert 'AliengoEnv(num_envs=16, device="cpu")' in text  # the snippet README shows
+    assert 'QuadrupedEnv(num_envs=16, device="cpu")' in text  # the snippet README shows
     env = {k: v for k, v in os.environ.items() if k != "CROSSLOCO_VERBOSE"}
     p = subprocess.run([sys.executable, "-c", README_SNIPPET], cwd=REPO, capture_output=True, text=True, timeout=600,
                        env=env)

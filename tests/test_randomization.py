@@ -7,7 +7,7 @@ import torch
 import warp as wp
 
 from crossloco.config import EnvConfig, RandomizationConfig, make_config, override
-from crossloco.env import AliengoEnv
+from crossloco.env import QuadrupedEnv
 from crossloco.randomization import NOMINAL, PERTURBATIONS, perturbation_overrides
 
 N = 6
@@ -46,12 +46,12 @@ def _bits_equal(a, b):
 @pytest.fixture(scope="module")
 def env():
     """Everything randomised at the default ranges."""
-    return AliengoEnv(N, "cpu", cfg=dr_cfg(), seed=SEED)
+    return QuadrupedEnv(N, "cpu", cfg=dr_cfg(), seed=SEED)
 
 
 @pytest.fixture(scope="module")
 def off_run():
-    env = AliengoEnv(N, "cpu")
+    env = QuadrupedEnv(N, "cpu")
     assert env.randomization is None and env.policy_s_r is env.obs["s_r"]
     return _rollout(env, _actions(40))
 
@@ -129,12 +129,12 @@ def test_torques_stay_inside_the_sampled_effort_limits(env):
 def test_off_and_nominal_are_bit_identical(off_run):
     """Randomisation on with every range at its nominal point runs the same physics, bit for bit, as off: the
     published friction (ground 0, robot 1), gains x 1, latency 0 and no pushes change nothing."""
-    nominal = AliengoEnv(N, "cpu", cfg=only(), seed=SEED)
+    nominal = QuadrupedEnv(N, "cpu", cfg=only(), seed=SEED)
     assert _bits_equal(_rollout(nominal, _actions(40)), off_run)
 
 
 def test_observation_noise_only_touches_the_policy_copy(off_run):
-    env = AliengoEnv(N, "cpu", cfg=only(noise_level=1.0), seed=SEED)
+    env = QuadrupedEnv(N, "cpu", cfg=only(noise_level=1.0), seed=SEED)
     run = _rollout(env, _actions(40))
     clean, policy = run[..., :47], run[..., 47:94]
     keep = torch.ones(run.shape[-1], dtype=torch.bool)
@@ -170,7 +170,7 @@ def _record_substeps(env, what):
 
 def test_latency_holds_the_previous_targets_for_k_substeps():
     n = 8
-    env = AliengoEnv(n, "cpu", cfg=only(latency_s=(0.0, 0.02)), seed=SEED)
+    env = QuadrupedEnv(n, "cpu", cfg=only(latency_s=(0.0, 0.02)), seed=SEED)
     k = env.randomization.samples()["latency"]
     assert set(k) <= set(range(5)) and len(set(k)) >= 3  # 0..20 ms in 5 ms substeps
     coords = env._joint_coord
@@ -190,7 +190,7 @@ def test_latency_holds_the_previous_targets_for_k_substeps():
 
 def test_pushes_kick_the_base_by_the_sampled_velocity():
     n = 6
-    env = AliengoEnv(n, "cpu", cfg=only(push_velocity=(0.5, 1.0), push_interval_s=(0.1, 0.1)), seed=SEED)
+    env = QuadrupedEnv(n, "cpu", cfg=only(push_velocity=(0.5, 1.0), push_interval_s=(0.1, 0.1)), seed=SEED)
     dr = env.randomization
     qd = lambda: env.state_0.joint_qd.numpy().reshape(n, -1)  # noqa: E731
     log = _record_substeps(env, qd)
@@ -210,7 +210,7 @@ def test_pushes_kick_the_base_by_the_sampled_velocity():
 
 
 def test_same_seed_same_samples_other_seed_others():
-    a, again, b = (AliengoEnv(N, "cpu", cfg=dr_cfg(), seed=s).randomization.samples() for s in (SEED, SEED, SEED + 1))
+    a, again, b = (QuadrupedEnv(N, "cpu", cfg=dr_cfg(), seed=s).randomization.samples() for s in (SEED, SEED, SEED + 1))
     for name in ("friction", "kp_scale", "effort_scale", "joint_damping", "latency", "mass_delta", "com_delta",
                  "armature"):
         np.testing.assert_array_equal(a[name], again[name], err_msg=name)
@@ -223,13 +223,13 @@ def test_a_checkpoint_resumes_bit_exactly():
     """The counters and samples are in state_dict: a fresh env loaded from it steps (resets, pushes, latency, noise
     included) exactly as the original goes on."""
     cfg = dr_cfg(push_interval_s=(0.1, 0.3))
-    first = AliengoEnv(N, "cpu", cfg=cfg, seed=SEED)
+    first = QuadrupedEnv(N, "cpu", cfg=cfg, seed=SEED)
     actions = _actions(50)
     _rollout(first, actions[:25])
     state = first.state_dict()
     assert {"dr_episode", "dr_gains", "dr_push_next", "dr_held_targets"} <= set(state)
     going_on = _rollout(first, actions[25:])
-    resumed = AliengoEnv(N, "cpu", cfg=cfg, seed=SEED)
+    resumed = QuadrupedEnv(N, "cpu", cfg=cfg, seed=SEED)
     resumed.load_state_dict(state)
     assert _bits_equal(_rollout(resumed, actions[25:]), going_on)
     assert (first.randomization.samples()["latency"] > 0).any() and first.counts()["resets"] > 0
@@ -237,11 +237,11 @@ def test_a_checkpoint_resumes_bit_exactly():
 
 def test_bad_ranges_are_refused():
     with pytest.raises(ValueError, match="randomization.friction"):
-        AliengoEnv(2, "cpu", cfg=dr_cfg(friction=(1.0, 0.5)))
+        QuadrupedEnv(2, "cpu", cfg=dr_cfg(friction=(1.0, 0.5)))
     with pytest.raises(ValueError, match="randomization.base_mass_kg"):
-        AliengoEnv(2, "cpu", cfg=dr_cfg(base_mass_kg=(-20.0, 0.0)))
+        QuadrupedEnv(2, "cpu", cfg=dr_cfg(base_mass_kg=(-20.0, 0.0)))
     with pytest.raises(ValueError, match="randomization.noise_level"):
-        AliengoEnv(2, "cpu", cfg=dr_cfg(noise_level=-1.0))
+        QuadrupedEnv(2, "cpu", cfg=dr_cfg(noise_level=-1.0))
 
 
 def test_preset_and_perturbations():
@@ -266,7 +266,7 @@ def test_the_captured_cuda_graph_randomises_inside_it():
     actions = [a.cuda() for a in _actions(60, n=n)]
     runs = {}
     for graph in (False, True):
-        env = AliengoEnv(n, "cuda:0", cfg=override(cfg, use_cuda_graph=graph), seed=SEED)
+        env = QuadrupedEnv(n, "cuda:0", cfg=override(cfg, use_cuda_graph=graph), seed=SEED)
         runs[graph] = _rollout(env, actions).cpu()
         assert (env._graph is not None) == graph
         dr = env.randomization

@@ -1,85 +1,104 @@
-"""The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait pattern, the tracking reward."""
+"""The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait pattern, the tracking reward, on
+every shipped robot's leg model (read from its URDF, as the preset reads it)."""
 
 import numpy as np
+import pytest
 import torch
 import warp as wp
 
 from crossloco.kernels import imitation as imit_k
-from crossloco.retarget import FOOT_RADIUS, HIP_POS, L_CALF, L_THIGH, THIGH_OFFSET, leg_fk, leg_ik, nominal_feet, retarget
+from crossloco.retarget import leg_ik, retarget
+from crossloco.robot import ROBOTS, SHARED_ASSETS, load_robot
 from crossloco.runner import Runner, make_config
-from crossloco.urdf import load_aliengo
 from tests.test_motion import CANONICAL, make_clip, rigid_motion
 
+pytestmark = pytest.mark.skipif(not SHARED_ASSETS.is_dir(), reason=f"the robots' URDFs are not here ({SHARED_ASSETS})")
 
-def test_leg_geometry_is_the_urdfs(urdf_path):
-    desc = load_aliengo(urdf_path)
-    joints = {j.name: j for j in desc.joints}
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def robot(request):
+    desc = load_robot(request.param)
+    return desc, desc.leg_geometry()
+
+
+def test_leg_geometry_is_the_urdfs(robot):
+    desc, legs = robot
+    joints = {j.name: j for j in desc.articulation().joints}
     for k, leg in enumerate(("FR", "FL", "RR", "RL")):
         hip, thigh, calf = (joints[f"{leg}_{kind}_joint"] for kind in ("hip", "thigh", "calf"))
-        np.testing.assert_allclose(hip.frame.p, HIP_POS[k], atol=1e-9)
-        np.testing.assert_allclose(thigh.frame.p, [0, THIGH_OFFSET[k], 0], atol=1e-9)
-        np.testing.assert_allclose(calf.frame.p, [0, 0, -L_THIGH], atol=1e-9)
+        np.testing.assert_allclose(hip.frame.p, legs.hip_pos[k], atol=1e-9)
+        np.testing.assert_allclose(thigh.frame.p, [0, legs.thigh_offset[k], 0], atol=1e-9)
+        np.testing.assert_allclose(calf.frame.p, [0, 0, -legs.thigh_length], atol=1e-9)
         np.testing.assert_allclose([hip.axis, thigh.axis, calf.axis], [[1, 0, 0], [0, 1, 0], [0, 1, 0]], atol=1e-12)
 
 
-def test_ik_inverts_fk_and_clamps_unreachable_targets():
+def test_ik_inverts_fk_and_clamps_unreachable_targets(robot):
+    desc, legs = robot
+    l1, l2 = legs.thigh_length, legs.calf_length
     rng = np.random.default_rng(0)
     for leg in range(4):
         q = np.stack([rng.uniform(-0.6, 0.6, 500), rng.uniform(-0.5, 1.8, 500), rng.uniform(-2.6, -0.4, 500)], 1)
-        p = leg_fk(q, leg)
-        np.testing.assert_allclose(leg_fk(leg_ik(p, leg), leg), p, atol=1e-9)  # every reachable foot is reached
-        below = L_THIGH * np.cos(q[:, 1]) + L_CALF * np.cos(q[:, 1] + q[:, 2]) > 0  # foot below the hip: one solution
+        p = legs.foot(q, leg)
+        np.testing.assert_allclose(legs.foot(leg_ik(legs, p, leg), leg), p, atol=1e-9)  # every reachable foot is reached
+        below = l1 * np.cos(q[:, 1]) + l2 * np.cos(q[:, 1] + q[:, 2]) > 0  # foot below the hip: one solution
         assert below.mean() > 0.8
-        np.testing.assert_allclose(leg_ik(p[below], leg), q[below], atol=1e-9)
-        far = HIP_POS[leg] + np.array([0.0, 0.0, -2.0])  # 2 m below the hip: out of reach
-        q_far = leg_ik(far, leg)
+        np.testing.assert_allclose(leg_ik(legs, p[below], leg), q[below], atol=1e-9)
+        far = legs.hip_pos[leg] + np.array([0.0, 0.0, -2.0])  # 2 m below the hip: out of reach
+        q_far = leg_ik(legs, far, leg)
         assert np.isfinite(q_far).all() and abs(q_far[2]) < 1e-2  # a straight leg pointing at it
-    # the default pose puts the feet 0.405 m below the hips, under them
-    feet = nominal_feet()
-    np.testing.assert_allclose(feet[:, 2], -(L_THIGH * np.cos(0.6) + L_CALF * np.cos(0.6 - 1.25)), atol=1e-12)
+    # with the hips at 0 the default pose's feet hang below the hips (0.405 m for the Aliengo's thigh 0.6, calf -1.25)
+    q0 = np.array(desc.default_joint_pos).reshape(4, 3)
+    q0[:, 0] = 0.0
+    feet = legs.feet(q0.ravel())
+    np.testing.assert_allclose(feet[:, 2], legs.hip_pos[:, 2] - (l1 * np.cos(q0[:, 1]) + l2 * np.cos(q0[:, 1] + q0[:, 2])),
+                               atol=1e-12)
 
 
-def test_fk_kernel_matches_numpy():
+def test_fk_kernel_matches_numpy(robot):
+    legs = robot[1]
     rng = np.random.default_rng(1)
     q = rng.uniform(-1, 1, (64, 12)).astype(np.float32)
     s_r = np.zeros((64, 47), np.float32)
     s_r[:, 5:17] = q
     ref = np.zeros((64, 37), np.float32)
     ref[:, :12] = q
-    feet = np.stack([leg_fk(q[:, 3 * k : 3 * k + 3].astype(np.float64), k) for k in range(4)], 1)
-    ref[:, 24:36] = feet.reshape(64, 12)
+    ref[:, 24:36] = legs.feet(q.astype(np.float64)).reshape(64, 12)
     ref[:, 36] = s_r[:, 0] = 0.4
     s_r[:, 4] = 1.0  # upright
-    out = _imitation(s_r, np.zeros((64, 5), np.float32), np.zeros((64, 5), np.float32), ref)
+    out = _imitation(legs, s_r, np.zeros((64, 5), np.float32), np.zeros((64, 5), np.float32), ref)
     np.testing.assert_allclose(out[1][:, 2], 1.0, atol=1e-5)  # feet from the kernel's FK = NumPy's FK
     np.testing.assert_allclose(out[0], 1.0, atol=1e-5)  # perfect tracking: the weights sum to 1
 
 
-def _imitation(s_r, root, root_ref, ref, cfg=None):
+def _imitation(legs, s_r, root, root_ref, ref, cfg=None):
     from crossloco.config import ImitationConfig
 
     c = cfg or ImitationConfig()
     n = len(s_r)
     w = wp.array([c.w_pose, c.w_velocity, c.w_end_effector, c.w_root_pose, c.w_root_velocity], dtype=float)
     k = wp.array([c.k_pose, c.k_velocity, c.k_end_effector, c.k_root_position, c.k_root_rotation, c.k_root_velocity], dtype=float)
+    geometry = [wp.array(legs.hip_pos, dtype=wp.vec3), wp.array(legs.thigh_offset, dtype=float), legs.thigh_length,
+                legs.calf_length]
     r, terms, bad = wp.zeros(n, dtype=float), wp.zeros((n, 5), dtype=float), wp.zeros(n, dtype=wp.int32)
-    wp.launch(imit_k.imitation_reward, dim=n, inputs=[wp.array(s_r), wp.array(root), wp.array(root_ref), wp.array(ref), w, k],
+    wp.launch(imit_k.imitation_reward, dim=n,
+              inputs=[wp.array(s_r), wp.array(root), wp.array(root_ref), wp.array(ref), w, k, *geometry],
               outputs=[r, terms, bad], device="cpu")
     return r.numpy(), terms.numpy(), bad.numpy()
 
 
-def test_tracking_reward_matches_the_formula():
+def test_tracking_reward_matches_the_formula(robot):
     from crossloco.config import ImitationConfig
 
+    legs = robot[1]
     c = ImitationConfig()
     rng = np.random.default_rng(2)
     n = 32
     s_r = rng.normal(0, 0.3, (n, 47)).astype(np.float32)
     root, root_ref = rng.normal(0, 0.3, (n, 5)).astype(np.float32), rng.normal(0, 0.3, (n, 5)).astype(np.float32)
     ref = rng.normal(0, 0.3, (n, 37)).astype(np.float32)
-    r, terms, bad = _imitation(s_r, root, root_ref, ref)
+    r, terms, bad = _imitation(legs, s_r, root, root_ref, ref)
     s, rt, rr, f = (a.astype(np.float64) for a in (s_r, root, root_ref, ref))
-    feet = np.stack([leg_fk(s[:, 5 + 3 * k : 8 + 3 * k], k) for k in range(4)], 1).reshape(n, 12)
+    feet = legs.feet(s[:, 5:17]).reshape(n, 12)
     dpsi = np.arctan2(np.sin(rt[:, 4] - rr[:, 4]), np.cos(rt[:, 4] - rr[:, 4]))
     expected = np.stack([
         np.exp(-c.k_pose * ((s[:, 5:17] - f[:, :12]) ** 2).sum(1)),
@@ -95,7 +114,8 @@ def test_tracking_reward_matches_the_formula():
     assert not bad.any()
 
 
-def test_retargeting_follows_the_diagonal_gait():
+def test_retargeting_follows_the_diagonal_gait(robot):
+    desc, legs = robot
     rate = 50.0
     T = 100
     c = rigid_motion(T, rate, lambda t: 0.0, lambda t: np.zeros(3))
@@ -104,8 +124,8 @@ def test_retargeting_follows_the_diagonal_gait():
     c[:, lf, 2] += lift
     c[:, lf, 0] += 0.5 * lift  # and forward while it is up
     clip = make_clip(c)
-    scale = 0.42 / clip.standing_hip_height
-    ref = retarget(clip, scale)
+    scale = desc.standing_height() / clip.standing_hip_height
+    ref = retarget(clip, scale, legs, desc.default_joint_pos)
     assert ref.shape == (T, 37) and np.isfinite(ref).all()
     feet = ref[:, 24:36].reshape(T, 4, 3)
     # FL and RR (driven by the left foot) rise by the scaled lift; FR and RL stay down
@@ -115,11 +135,11 @@ def test_retargeting_follows_the_diagonal_gait():
     for leg in (0, 3):
         np.testing.assert_allclose(feet[:, leg, 2], feet[0, leg, 2], atol=1e-6)
     # standing feet touch the ground: base height minus foot height = foot radius
-    np.testing.assert_allclose(ref[0, 36] + feet[0, 0, 2], FOOT_RADIUS, atol=1e-5)
+    np.testing.assert_allclose(ref[0, 36] + feet[0, 0, 2], legs.foot_radius, atol=1e-5)
     # the joint angles put the feet there (FK of the reference angles)
     q = ref[:, :12].astype(np.float64)
     for leg in range(4):
-        np.testing.assert_allclose(leg_fk(q[:, 3 * leg : 3 * leg + 3], leg), feet[:, leg], atol=1e-5)
+        np.testing.assert_allclose(legs.foot(q[:, 3 * leg : 3 * leg + 3], leg), feet[:, leg], atol=1e-5)
 
 
 def test_deepmimic_preset_runs(tmp_path):

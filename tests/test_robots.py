@@ -2,6 +2,7 @@
 (tests/urdf_reference.py): joints, limits, masses, merged inertias, leg geometry, and Newton's import."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,6 @@ import newton
 from crossloco.asset import build_robot_asset
 from crossloco.cli.main import cli
 from crossloco.config import EnvConfig
-from crossloco.export_policy import ASSET_DAMPING, ASSET_STIFFNESS
 from crossloco.robot import ROBOTS, ROBOTS_DIR, SHARED_ASSETS, RobotError, load_robot
 from crossloco.urdf import JOINT_KINDS, LEG_ORDER, URDFError, load_urdf
 
@@ -63,13 +63,15 @@ def test_shipped_robots():
 
 
 def test_aliengo_description_is_what_the_project_uses():
-    """Nothing changes for the Aliengo: the numbers equal config.py, export_policy.py and PARAMETERS.md."""
-    desc, cfg = load_robot("aliengo"), EnvConfig()
-    assert desc.default_joint_pos == tuple(cfg.default_pose) * 4
-    assert (desc.kp, desc.kd) == (ASSET_STIFFNESS, ASSET_DAMPING) == (40.0, 2.0)
-    assert desc.action_scale == cfg.action_scale and desc.spawn_height == cfg.spawn_height
+    """Nothing changes for the Aliengo: the numbers equal what config.py held before robots were descriptions (and
+    what checkpoints saved then hold) and PARAMETERS.md."""
+    desc = load_robot("aliengo")
+    assert desc.default_joint_pos == (0.0, 0.6, -1.25) * 4
+    assert (desc.kp, desc.kd) == (40.0, 2.0)
+    assert desc.action_scale == 0.25 and desc.spawn_height == 0.42 and desc.standing_height() == 0.42
     watched = [f"{leg}_{k}" for leg in LEG_ORDER for k in ("hip", "thigh", "calf")] + ["trunk"]
-    assert sorted(desc.termination_bodies) == sorted(b for b in watched if any(t in b for t in cfg.termination_bodies))
+    assert sorted(desc.termination_bodies) == sorted(b for b in watched if any(t in b for t in ("trunk", "hip", "thigh")))
+    assert EnvConfig().robot == "aliengo"
     (thigh,) = desc.limits
     assert thigh.joints == ORDER[1::3] and thigh.position == (-0.524, 3.927) and thigh.effort is None
     assert desc.drop_colliders == ("_rotor", "imu_link")
@@ -172,13 +174,22 @@ def test_leg_geometry_is_the_distances_between_joint_origins(robot):
         assert [g.foot_radius] == spheres[f"{name}_foot"]
 
 
-def test_aliengo_leg_geometry_is_what_retargeting_uses(shared):
-    from crossloco import retarget
-
+def test_aliengo_leg_geometry_is_the_one_retargeting_used(shared):
+    """The numbers the retargeting and the imitation kernel had as constants before they took any robot's."""
     g = load_robot("aliengo").leg_geometry()
-    np.testing.assert_allclose(g.hip_pos, retarget.HIP_POS, atol=1e-12)
-    np.testing.assert_allclose(g.thigh_offset, retarget.THIGH_OFFSET, atol=1e-12)
-    assert (g.thigh_length, g.calf_length, g.foot_radius) == (retarget.L_THIGH, retarget.L_CALF, retarget.FOOT_RADIUS)
+    hip = np.array([[0.2407, -0.051, 0.0], [0.2407, 0.051, 0.0], [-0.2407, -0.051, 0.0], [-0.2407, 0.051, 0.0]])
+    assert g.hip_pos.tolist() == hip.tolist() and g.thigh_offset.tolist() == [-0.0868, 0.0868, -0.0868, 0.0868]
+    assert (g.thigh_length, g.calf_length, g.foot_radius) == (0.25, 0.25, 0.0265)
+
+
+def test_shipped_base_heights_are_the_default_poses_kinematic_height(shared):
+    """The TOMLs give base_height so that no URDF is needed at run time; it is what it would be computed as (the
+    Aliengo keeps CrossLoco's 0.42)."""
+    for name in ("go2", "go1", "a1"):
+        desc = load_robot(name)
+        kinematic = desc.leg_geometry().standing_height(desc.default_joint_pos)
+        assert desc.base_height == pytest.approx(kinematic, abs=5e-3)
+        assert replace(desc, base_height=None).standing_height() == kinematic
 
 
 def test_committed_assets_are_what_the_converter_writes(robot, tmp_path):

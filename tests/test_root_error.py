@@ -86,7 +86,7 @@ def test_drive_controller_observes_the_streams_root_error(tmp_path):
     from crossloco.checkpoint import load_policy
     from crossloco.config import override
     from crossloco.drive import DriveController, FeatureStream
-    from crossloco.env import AliengoEnv
+    from crossloco.env import QuadrupedEnv
     from tests.test_motion import make_clip, rigid_motion
 
     cfg = make_config("crossloco", env__num_envs=2, env__observe_root_error=True, **SMALL)
@@ -95,7 +95,7 @@ def test_drive_controller_observes_the_streams_root_error(tmp_path):
     seen = []
     forward = policy.act_inference
     policy.act_inference = lambda obs, noise=None: (seen.append(obs.clone()), forward(obs, noise))[1]
-    env = AliengoEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
+    env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     stream = FeatureStream(cfg.motion.future_offsets_s)
     ctl = DriveController(policy, env, stream)
     clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.4, lambda t: np.array([np.cos(0.4), np.sin(0.4), 0.0]) * t))

@@ -12,7 +12,10 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.env import JOINT_NAMES
+from crossloco.robot import load_robot
+
+ALIENGO = load_robot("aliengo")
+JOINT_NAMES, TERMINATION = ALIENGO.joints, ALIENGO.termination_bodies
 from crossloco.rotations import quat_to_matrix
 
 mujoco = pytest.importorskip("mujoco")
@@ -144,7 +147,7 @@ def test_stands_at_zero_action(mjcf_file):
     termination on the way."""
     from crossloco.mujoco_robot import MujocoRobot
 
-    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, physics_dt=0.002)
+    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, physics_dt=0.002, termination_bodies=TERMINATION)
     target = robot.data.ctrl.copy()
     heights = []
     for _ in range(200):
@@ -182,9 +185,9 @@ def test_cli_plays_a_clip(tmp_path):
 @pytest.fixture(scope="module")
 def newton_env():
     """A one-env training environment (CPU) moved away from rest: 6 steps of random actions."""
-    from crossloco.env import AliengoEnv
+    from crossloco.env import QuadrupedEnv
 
-    env = AliengoEnv(1, "cpu")
+    env = QuadrupedEnv(1, "cpu")
     g = torch.Generator().manual_seed(3)
     for _ in range(6):
         step = env.step(0.8 * torch.randn(1, 12, generator=g))
@@ -208,7 +211,7 @@ def test_s_r_matches_newton(newton_env, mjcf_file):
     np.testing.assert_allclose(qpos[:7], mjw.qpos.numpy()[0, :7], atol=1e-5)
     np.testing.assert_allclose(qvel[:6], mjw.qvel.numpy()[0, :6], atol=1e-4)
 
-    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES)
+    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, termination_bodies=TERMINATION)
     robot.set_state(qpos, qvel)
     prev = env.prev_action.numpy()[0]
     s_r, root = robot.observe(prev)
