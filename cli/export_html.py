@@ -16,7 +16,7 @@ from pathlib import Path
 
 import click
 
-from .export_usd import _DEVICE, _MOTIONS, _POLICY, _ROBOT, _built, _check_clip, _check_writable, _clip_names, _describe
+from .export_usd import _DEVICE, _MOTIONS, _POLICY, _ROBOT, _built, _check_clip, _clip_names, _describe, _export_jobs
 from .options import positive_float, quiet_option, stochastic_option
 
 _SECONDS = click.option("--seconds", type=positive_float, default=None,
@@ -87,24 +87,11 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
     from crossloco.html_player import write_index
     from crossloco.progress import progress
 
-    names = _clip_names(motions)
-    if batch:
-        if clip is not None:
-            raise click.UsageError("--clip and --batch exclude each other")
-        if out.suffix.lower() in (".html", ".htm"):
-            raise click.UsageError(f"with --batch, --out is a folder (got {out})")
-        jobs = [(c, out / f"{c}.html") for c in names]
-        _check_writable(out, out)
-    else:
-        if clip is None:
-            raise click.UsageError("give --clip NAME (or --batch for every clip)")
-        _check_clip(clip, names)
-        if out.suffix.lower() not in (".html", ".htm"):
-            raise click.BadParameter(f"{out}: an HTML page must end in .html or .htm", param_hint="--out")
-        if out.is_dir():
-            raise click.ClickException(f"cannot write {out}: it is a folder")
-        jobs = [(clip, out)]
-        _check_writable(out.parent if str(out.parent) else Path("."), out)
+    def check_page(path: Path) -> None:
+        if path.suffix.lower() not in (".html", ".htm"):
+            raise click.BadParameter(f"{path}: an HTML page must end in .html or .htm", param_hint="--out")
+
+    jobs = _export_jobs(clip, batch, out, _clip_names(motions), (".html", ".htm"), ".html", check_page)
 
     t0 = time.time()
     trained = _built(policy_path, motions, device, quiet, robot)

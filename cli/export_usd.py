@@ -38,6 +38,29 @@ def _check_clip(clip: str, names: list[str]) -> None:
         raise click.ClickException(f"unknown clip {clip!r}; available: {', '.join(names)}")
 
 
+def _export_jobs(clip: str | None, batch: bool, out: Path, names: list[str], suffixes: tuple[str, ...], batch_suffix: str,
+                 check_file=None) -> list[tuple[str, Path]]:
+    """The (clip, output path) pairs of an export, checked before any work: with ``batch`` every clip into the folder
+    ``out`` (``<clip><batch_suffix>``); else ``clip`` into the file ``out`` (``check_file(out)`` raises on a bad
+    name). ``suffixes``: the file endings that make ``out`` a file, not a folder."""
+    if batch:
+        if clip is not None:
+            raise click.UsageError("--clip and --batch exclude each other")
+        if out.suffix.lower() in suffixes:
+            raise click.UsageError(f"with --batch, --out is a folder (got {out})")
+        _check_writable(out, out)
+        return [(c, out / f"{c}{batch_suffix}") for c in names]
+    if clip is None:
+        raise click.UsageError("give --clip NAME (or --batch for every clip)")
+    _check_clip(clip, names)
+    if check_file is not None:
+        check_file(out)
+    if out.is_dir():
+        raise click.ClickException(f"cannot write {out}: it is a folder")
+    _check_writable(out.parent if str(out.parent) else Path("."), out)
+    return [(clip, out)]
+
+
 def _check_writable(folder: Path, what: Path) -> None:
     """Fail now, before the rollout, when ``folder`` cannot take a new file (made if missing)."""
     for parent in (folder, *folder.parents):
@@ -124,27 +147,15 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     from crossloco.rollout import record
     from crossloco.usd_export import stage_format, write_usd
 
-    names = _clip_names(motions)
-    if batch:
-        if clip is not None:
-            raise click.UsageError("--clip and --batch exclude each other")
-        if out.suffix.lower() in (".usda", ".usdc", ".usd"):
-            raise click.UsageError(f"with --batch, --out is a folder (got {out})")
-        fmt = fmt or "usda"
-        jobs = [(c, out / f"{c}.{fmt}") for c in names]
-        _check_writable(out, out)
-    else:
-        if clip is None:
-            raise click.UsageError("give --clip NAME (or --batch for every clip)")
-        _check_clip(clip, names)
+    def checked_format(path: Path) -> str:
         try:
-            fmt = stage_format(out, fmt)
+            return stage_format(path, fmt)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--out/--format") from None
-        if out.is_dir():
-            raise click.ClickException(f"cannot write {out}: it is a folder")
-        jobs = [(clip, out)]
-        _check_writable(out.parent if str(out.parent) else Path("."), out)
+
+    batch_fmt = fmt or "usda"
+    jobs = _export_jobs(clip, batch, out, _clip_names(motions), (".usda", ".usdc", ".usd"), f".{batch_fmt}", checked_format)
+    fmt = batch_fmt if batch else checked_format(out)
 
     from crossloco.progress import progress
 
