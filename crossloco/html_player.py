@@ -117,19 +117,16 @@ def collider_shapes(body_names, asset_path: str | Path | None = None) -> list[di
 # ---------------------------------------------------------------------------------------------------- the episode
 def root_reference(task, rec: Recording) -> np.ndarray:
     """(T, 4) s̄_root ``[x, y, vx, vy]`` at each frame of ``rec`` (a rollout from the clip's first frame on
-    ``task``): what the env's ``root_reference`` held for that step, recomputed on the host like the motion
-    kernel's ``reference_frame`` (the clip's smoothed root trajectory, anchored at frame 0, turned so its first
-    heading is +x, times ``clip_scale``)."""
-    from .rotations import yaw_matrix
+    ``task``): what the env's ``root_reference`` held for that step, by :func:`crossloco.human.reference_root` (the
+    NumPy reference of the motion kernel's ``reference_frame``), anchored at the clip's first frame."""
+    from .human import reference_root
 
     motion = task.motion
     c = motion.names.index(rec.clip)
     traj = motion.clips[c].trajectory(motion.cfg.root_smoothing_s).astype(np.float64)
     frames = rec.clip_frames if rec.clip_frames is not None else np.arange(1, rec.num_frames + 1)
-    rows = traj[np.minimum(frames, len(traj) - 1)]
-    R = yaw_matrix(-traj[0, 4])[:2, :2]
-    s = float(motion.clip_scale_np[c])
-    return np.concatenate([s * (rows[:, :2] - traj[0, :2]) @ R.T, s * rows[:, 2:4] @ R.T], axis=1)
+    scale = float(motion.clip_scale_np[c])
+    return np.array([reference_root(traj, int(f), 0, scale)[:4] for f in np.minimum(frames, len(traj) - 1)]).reshape(-1, 4)
 
 
 def planned_steps(task, clip: str, seconds: float | None = None) -> int:
