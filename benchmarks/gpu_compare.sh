@@ -17,7 +17,8 @@
 # (<preset>/metrics.json, metrics.md, per_clip.csv) and poses.tar.part-K (every <preset>/poses.npz, for the correct
 # rate of `crossloco eval --compare` here: `cat poses.tar.part-* | tar x -C EVALS`; they hold human poses of the mocap:
 # keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
-# the 8 files allow). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
+# the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
+# into robust.tgz (without poses). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
 # .gpu-work/motions.tgz, when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
@@ -97,6 +98,18 @@ if [ "${EVAL:-0}" = 1 ]; then  # every policy on every clip (train and held-out)
   (cd "$evals" && tar czf "$out/evals.tgz" --exclude=poses.npz . && tar cf /tmp/poses.tar $(find . -name poses.npz))
   split -b 15M -d -a 1 /tmp/poses.tar "$out/poses.tar.part-" && rm -f /tmp/poses.tar
   for p in "${presets[@]}"; do echo "--- eval $p"; tail -2 "$evals/$p.log"; done
+fi
+if [ -n "${ROBUST:-}" ]; then  # `crossloco robustness` for the runs named in ROBUST (space-separated), in parallel
+  robust=/tmp/robust; mkdir -p "$robust"; rpids=()
+  for p in $ROBUST; do
+    [ -f "$out/$p.pt" ] || continue
+    "$python" -m crossloco.cli.main robustness "$out/$p.pt" --motions "$motions" --device "$device" --out "$robust/$p" --quiet \
+      > "$robust/$p.log" 2>&1 &
+    rpids+=($!)
+  done
+  for pid in "${rpids[@]}"; do wait "$pid" || status=1; done
+  (cd "$robust" && tar czf "$out/robust.tgz" --exclude=poses.npz .)
+  for p in $ROBUST; do echo "--- robustness $p"; tail -14 "$robust/$p.log"; done
 fi
 if [ "${EVAL:-0}" = 1 ] && [ "${KEEP_POLICIES:-0}" != 1 ]; then  # at most 8 files come back: the evaluations win
   mkdir -p /tmp/policies && mv "$out"/*.pt /tmp/policies/

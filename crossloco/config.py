@@ -144,7 +144,7 @@ class EnvConfig:
     spawn_height: float | None = None  # base height at reset [m]; None: the robot's
     env_spacing: float = 2.0  # distance between robots on the ground plane [m]
     episode_length_s: float = 20.0
-    min_base_height: float = 0.18  # terminate below this base height [m]
+    min_base_height: float | None = None  # terminate below this base height [m]; None: the robot's
     # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking, as
     # CrossLoco's code does at 1.73 m); 0: never (the paper's text). Evaluation, export and drive always run
     # without it (Runner.from_policy). With e_root and reward x dt it lifted eval RTR 0.75 -> 0.84 (docs/RESULTS.md).

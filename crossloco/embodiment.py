@@ -41,6 +41,7 @@ class EnvRobot:
     default_pose: tuple[float, ...]  # the PD target at action 0 [rad], one per joint, joint order
     action_scale: float  # target = default_pose + action_scale * action
     spawn_height: float  # base height at reset [m]
+    min_base_height: float  # an episode ends with the base below this [m]
     termination_bodies: tuple[str, ...]  # a body whose name contains one of these ends an episode on ground contact
     stiffness: float | None  # PD kp [N m/rad] replacing the asset's drive; None: the asset's (the description's kp)
     damping: float | None  # PD kd [N m s/rad]; None: the asset's
@@ -86,6 +87,7 @@ def env_robot(cfg: EnvConfig) -> EnvRobot:
         default_pose=desc.default_joint_pos if cfg.default_pose is None else _per_joint(cfg.default_pose, desc),
         action_scale=pick(cfg.action_scale, desc.action_scale),
         spawn_height=pick(cfg.spawn_height, desc.spawn_height),
+        min_base_height=desc.low_base_height() if cfg.min_base_height is None else cfg.min_base_height,
         termination_bodies=tuple(pick(cfg.termination_bodies, desc.termination_bodies)),
         stiffness=cfg.stiffness, damping=cfg.damping, asset_override=cfg.asset,
     )  # fmt: skip

@@ -265,7 +265,7 @@ class QuadrupedEnv:
             dim=n,
             inputs=[
                 self.state_0.joint_q, self.state_0.joint_qd, self.coords_per_env, self.dofs_per_env, self.overflow,
-                self._capacity_bits, self._iteration_bits, self.reward_nonfinite, self.episode_step, self.episode_limit, cfg.min_base_height,
+                self._capacity_bits, self._iteration_bits, self.reward_nonfinite, self.episode_step, self.episode_limit, self.robot.min_base_height,
             ],
             outputs=[self.term, self.counts_array],
         )

@@ -32,6 +32,9 @@ ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 ROBOTS = tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))  # the shipped descriptions
 SHARED_ASSETS = REPO_ROOT.parent / "shared" / "assets"
 SEARCH_PATH_ENV = "CROSSLOCO_ROBOT_PATH"
+# a description without min_base_height ends an episode below this share of its standing height: the Aliengo's
+# 0.18 m of 0.42 m
+LOW_BASE_RATIO = 0.43
 LEGS = ("FR", "FL", "RR", "RL")
 
 
@@ -117,6 +120,8 @@ class RobotDescription:
     # standing base height [m], the numerator of the root scale (robot base height / human hip height); None: the
     # kinematic height of the default pose (standing_height())
     base_height: float | None = None
+    # an episode ends with the base below this [m]; None: LOW_BASE_RATIO of the standing height
+    min_base_height: float | None = None
 
     def standing_height(self, urdf: str | Path | None = None) -> float:
         """The base height human motion is scaled to: ``base_height`` if the TOML gives one, else the kinematic
@@ -125,6 +130,13 @@ class RobotDescription:
         if self.base_height is not None:
             return self.base_height
         return self.leg_geometry(urdf).standing_height(self.default_joint_pos)
+
+    def low_base_height(self) -> float:
+        """The base height below which an episode ends: ``min_base_height`` if the TOML gives one, else
+        :data:`LOW_BASE_RATIO` of :meth:`standing_height` (which may read the URDF)."""
+        if self.min_base_height is not None:
+            return self.min_base_height
+        return LOW_BASE_RATIO * self.standing_height()
 
     def urdf_search_path(self) -> list[Path]:
         """Folders a relative ``urdf`` is looked up in, first match wins."""
@@ -230,7 +242,7 @@ class RobotDescription:
 # ---------------------------------------------------------------------------------------------- reading TOML
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # a USD prim name and a file stem
-_TOP = {"name", "title", "spawn_height", "base_height", "joints", "urdf", "bodies", "default_joint_pos", "control", "limits"}
+_TOP = {"name", "title", "spawn_height", "base_height", "min_base_height", "joints", "urdf", "bodies", "default_joint_pos", "control", "limits"}
 
 
 def load_robot(name_or_path: str | Path) -> RobotDescription:
@@ -361,4 +373,5 @@ def _parse(data: dict, path: Path) -> RobotDescription:
         spawn_height=top.positive("spawn_height"),
         limits=tuple(limits),
         base_height=top.positive("base_height", default=None),
+        min_base_height=top.positive("min_base_height", default=None),
     )

@@ -258,7 +258,7 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     max_steps = max(1, round((seconds if seconds else env.episode_length_s) / policy_dt))
     xml = _robot_xml(policy, physics_dt, mjcf)
     er = env_robot(env)
-    robot = MujocoRobot(xml, er.joint_names, physics_dt, solver, er.termination_bodies, env.min_base_height, iterations)
+    robot = MujocoRobot(xml, er.joint_names, physics_dt, solver, er.termination_bodies, er.min_base_height, iterations)
     runs = []
     for n, k in enumerate(chosen):
         runs.append(play_clip(robot, policy, library.clips[k], float(library.clip_scale_np[k]), library.offsets_frames,

@@ -66,7 +66,7 @@ def test_stands_for_4_seconds_at_zero_action(env):
     sag = (s_r[0, 5:17] - env.default_q).reshape(4, 3)
     print(f"\n{name}: settled {settled:.3f} m, sag (hip, thigh, calf per leg) {np.round(sag.astype(float), 3).tolist()}")
     assert max(abs(h - settled) for h in heights[-25:]) < 2e-3  # settled: still over the last half second
-    assert env.cfg.min_base_height < settled < load_robot(name).standing_height()
+    assert env.robot.min_base_height < settled < load_robot(name).standing_height()
     assert np.abs(sag).max() < 0.6  # the PD targets hold the pose: no leg folds
     height, table = STANDING[name]
     assert settled == pytest.approx(height, abs=5e-3)

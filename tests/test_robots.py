@@ -12,7 +12,8 @@ import newton
 from crossloco.asset import build_robot_asset
 from crossloco.cli.main import cli
 from crossloco.config import EnvConfig
-from crossloco.robot import ROBOTS, ROBOTS_DIR, SHARED_ASSETS, RobotError, load_robot
+from crossloco.embodiment import env_robot
+from crossloco.robot import LOW_BASE_RATIO, ROBOTS, ROBOTS_DIR, SHARED_ASSETS, RobotError, load_robot
 from crossloco.urdf import JOINT_KINDS, LEG_ORDER, URDFError, load_urdf
 
 from .conftest import REPO
@@ -301,3 +302,16 @@ def _assert_cli_fails(path, message, tmp_path):
     lines = [l for l in r.output.splitlines() if l.strip()]
     assert len(lines) == 1 and message in lines[0] and str(path) in lines[0], r.output
     assert not out.exists()
+
+
+def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height(shared):
+    """An explicit ``min_base_height`` is used as written; without one the env ends episodes below
+    LOW_BASE_RATIO of the standing height; EnvConfig.min_base_height overrides both."""
+    assert env_robot(EnvConfig()).min_base_height == 0.18  # the Aliengo's, as before descriptions had the field
+    for name in ROBOTS:
+        desc = load_robot(name)
+        assert desc.min_base_height == pytest.approx(LOW_BASE_RATIO * desc.standing_height(), abs=0.01)
+        derived = replace(desc, min_base_height=None).low_base_height()
+        assert derived == pytest.approx(LOW_BASE_RATIO * desc.base_height)
+    assert env_robot(EnvConfig(robot="go2")).min_base_height == 0.14
+    assert env_robot(EnvConfig(robot="go2", min_base_height=0.3)).min_base_height == 0.3
