@@ -30,7 +30,7 @@ python=${PYTHON:-python3}
 repo=$(pwd)
 if [[ $device == cuda* ]]; then
   bash benchmarks/gpu_setup.sh
-  export PYTHONPATH=/tmp/proj:/tmp/gpu-site
+  export PYTHONPATH=/tmp/proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (docs/gpu.md)
 fi
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
 motions=${MOTIONS:-/tmp/motions}
@@ -86,7 +86,7 @@ if [ "${EVAL:-0}" = 1 ]; then  # every policy on every clip (train and held-out)
   evals=/tmp/evals; mkdir -p "$evals"; epids=()
   # the checkout's current evaluation code (a resumed piece trains with the code the runs started with)
   rm -rf /tmp/proj-eval && (cd "$repo" && python3 -m pip install -q --no-deps --no-build-isolation --no-index --target /tmp/proj-eval . >/dev/null 2>&1)
-  export PYTHONPATH=/tmp/proj-eval:/tmp/gpu-site
+  export PYTHONPATH=/tmp/proj-eval:/tmp/gpu-site:$repo/.gpu-work/extra-site
   for p in "${presets[@]}"; do
     [ -f "$out/$p.pt" ] || continue  # the policy at the common iteration (above)
     "$python" -m crossloco.cli.main eval "$out/$p.pt" --motions "$motions" --device "$device" --out "$evals/$p" > "$evals/$p.log" 2>&1 &
