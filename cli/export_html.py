@@ -25,6 +25,14 @@ _HUMAN_OFFSET = click.option("--human-offset", type=float, nargs=3, default=(0.0
                              metavar="X Y Z", help="Where the human skeleton stands relative to the robot [m].")
 
 
+def _playback_options(command):
+    """The options ``export html`` and ``view`` share after their own: where the human stands, the device, the
+    robot check, sampled actions, progress."""
+    for option in reversed((_HUMAN_OFFSET, _DEVICE, _ROBOT, stochastic_option, quiet_option)):
+        command = option(command)
+    return command
+
+
 def _page(trained, policy_path: Path, clip: str, seconds, stochastic: bool, quiet: bool, out: Path,
           human_offset, index_href: str | None = None):
     """Roll out ``clip`` and write its page at ``out``; returns the Recording and the page's metrics
@@ -63,11 +71,7 @@ def _summary(rec, metrics) -> str:
 @click.option("--out", type=click.Path(path_type=Path), required=True,
               help="Output .html file; with --batch, the folder for one page per clip and index.html.")
 @click.option("--batch", is_flag=True, help="A page for every clip of the motion set, and an index.html, in --out.")
-@_HUMAN_OFFSET
-@_DEVICE
-@_ROBOT
-@stochastic_option
-@quiet_option
+@_playback_options
 def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, robot, stochastic, quiet):
     """Roll a policy out on a clip and write a self-contained HTML player.
 
@@ -133,11 +137,7 @@ def has_display() -> bool:
 @click.option("--clip", required=True, help="Clip to play (its file name without .bvh).")
 @_MOTIONS
 @_SECONDS
-@_HUMAN_OFFSET
-@_DEVICE
-@_ROBOT
-@stochastic_option
-@quiet_option
+@_playback_options
 def view(policy_path, clip, motions, seconds, human_offset, device, robot, stochastic, quiet):
     """Roll a policy out on a clip and open the HTML player in the default browser.
 

@@ -218,6 +218,11 @@ def _fill(template: str, parts: dict[str, str]) -> str:
     return _PLACEHOLDER.sub(lambda m: parts[m.group(1)], template)
 
 
+def _head(title: str, generator: str, style: str) -> str:
+    """The ``<!DOCTYPE>`` and ``<head>`` every page of the player shares (``player/head.html``)."""
+    return _fill(_asset_text("head.html"), {"title": html.escape(title), "generator": generator, "style": style})
+
+
 def _json_for_script(obj) -> str:
     """JSON that cannot end its ``<script>`` element early (``</`` and ``<!--`` escaped, still valid JSON)."""
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/").replace("<!--", "<\\u0021--")
@@ -229,7 +234,7 @@ def page_html(data: dict) -> str:
     if "</script" in script.lower() or "</style" in style.lower():
         raise ValueError("player.js / player.css must not contain a closing </script> or </style> tag")
     title = f"{data['clip']} · {Path(data['policy']).name or 'policy'} · CrossLoco player"
-    return _fill(_asset_text("player.html"), {"title": html.escape(title), "style": style, "script": script,
+    return _fill(_asset_text("player.html"), {"head": _head(title, "crossloco export html", style), "script": script,
                                               "data_id": DATA_ID, "data": _json_for_script(data)})
 
 
@@ -266,6 +271,6 @@ def write_index(entries: list[dict], out_path: str | Path, policy: str = "") -> 
                     f'<td>{m["frames"]}</td><td>{cell(m["duration_s"], ".2f")}</td><td class="end">{end}</td>'
                     f'<td>{cell(m["ACR"])}</td><td>{cell(m["RTR"])}</td><td>{cell(m["completion"], ".0%")}</td></tr>')
     title = f"CrossLoco player · {Path(policy).name or 'policy'}"
-    page = _fill(_asset_text("index.html"), {"title": html.escape(title), "policy": html.escape(str(policy)),
-                                             "style": _asset_text("player.css"), "rows": "\n".join(rows)})
+    head = _head(title, "crossloco export html --batch", _asset_text("player.css"))
+    page = _fill(_asset_text("index.html"), {"head": head, "policy": html.escape(str(policy)), "rows": "\n".join(rows)})
     return write_text_atomic(out_path, page)
