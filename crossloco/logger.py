@@ -21,7 +21,7 @@ METRICS = (
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
     "grad_norm_actor", "grad_norm_critic",
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
-    "nonfinite_r_cpd", "t_rollout_s", "t_ppo_s", "t_mapper_s",
+    "solver_iteration_limits", "nonfinite_r_cpd", "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
 
 

@@ -174,7 +174,8 @@ class Runner:
         s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
         e = (dist.mean_over_ranks(ep) * self.world).tolist()
         c = self.task.env.counts()
-        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance")}
+        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance",
+                                                      "solver_iteration_limit")}
         cfg = self.cfg
         row = {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
@@ -184,7 +185,8 @@ class Runner:
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
             "mapper_losses": self._mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
-            **{f"resets_{k}": v for k, v in delta.items()}, "nonfinite_r_cpd": int(nonfinite),
+            **{f"resets_{k}": v for k, v in delta.items() if k != "solver_iteration_limit"},
+            "solver_iteration_limits": delta["solver_iteration_limit"], "nonfinite_r_cpd": int(nonfinite),
             "t_rollout_s": t_rollout - t_start, "t_ppo_s": t_ppo - t_rollout, "t_mapper_s": t_end - t_ppo,
         }  # fmt: skip
         return row, obs

@@ -120,6 +120,9 @@ def build_scene(cfg: EnvConfig, robot: EnvRobot, num_envs: int) -> Scene:
     )  # fmt: skip
     bits = newton.solvers.SolverMuJoCo.OverflowBits
     mjw_bits = mujoco_warp.OverflowType
+    # MuJoCo Warp prints a line per world and step that hits its iteration limits (hundreds of thousands of lines per
+    # training run with randomisation); the env counts them instead (counts()["solver_iteration_limit"])
+    solver.mjw_model.opt.warn_overflow &= ~int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS)
     capacity_bits = int(mjw_bits.NEFC | mjw_bits.NJMAX_NNZ | mjw_bits.BROADPHASE | mjw_bits.NARROWPHASE | mjw_bits.NVMAX)
     kinds = {solver.ObservableKind.OVERFLOW, solver.ObservableKind.QFRC_ACTUATOR}
     return Scene(

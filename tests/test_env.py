@@ -6,7 +6,7 @@ import pytest
 import torch
 import warp as wp
 
-from crossloco.config import EnvConfig
+from crossloco.config import EnvConfig, override
 from crossloco.env import QuadrupedEnv
 from crossloco.kernels import terminations as term_k
 
@@ -263,3 +263,16 @@ def test_root_distance_terminates_tracking_failures_not_falls():
     assert not info["falls"].any() and not info["time_outs"].any()
     assert env.counts()["root_distance"] == 2
     assert torch.allclose(obs["root"][1:3, :2], torch.zeros(2, 2), atol=0.02)  # reset to the env origin
+
+
+def test_solver_iteration_limits_are_counted_not_printed(capfd):
+    """A world-step that exhausts MuJoCo Warp's iterations is counted (counts()["solver_iteration_limit"]) and not
+    printed: MuJoCo Warp's own warning would print one line per world and step."""
+    env = QuadrupedEnv(cfg=override(EnvConfig(num_envs=4), solver__iterations=1, solver__ls_iterations=1))
+    gen = torch.Generator().manual_seed(0)
+    capfd.readouterr()
+    for _ in range(10):
+        env.step(torch.empty(4, env.num_joints).uniform_(-2.0, 2.0, generator=gen))
+    out, err = capfd.readouterr()
+    assert env.counts()["solver_iteration_limit"] > 0
+    assert "iterations limit reached" not in out + err
