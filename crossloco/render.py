@@ -100,6 +100,18 @@ class Skeleton:
         return self.positions.shape[0]
 
 
+
+def fit_text(text, max_width_px: float):
+    """Shrink ``text`` (a matplotlib Text) so that it is at most ``max_width_px`` wide: a long clip or robot name
+    must not run off a small frame."""
+    renderer = text.figure.canvas.get_renderer()
+    for _ in range(5):  # glyph widths do not scale exactly with the size: shrink until it fits
+        width = text.get_window_extent(renderer).width
+        if width <= max_width_px:
+            break
+        text.set_fontsize(text.get_fontsize() * 0.98 * max_width_px / width)
+    return text
+
 def frame_indices(num_frames: int, fps: float, out_fps: float | None = 25.0,
                   max_seconds: float | None = None) -> np.ndarray:
     """Source frame shown at each output frame.
@@ -378,7 +390,8 @@ def render(skeletons: Sequence[Skeleton], out: str | Path, fps: float, *, layout
         cam = _smooth_xy(lead.positions[:, lead.root, :2], fps, camera_smoothing)
         panels.append(_Panel(fig, (k / n, 0.0, 1.0 / n, top), group, cam, fps, frames, elev, azim, True))
     if title:
-        fig.text(0.5, 1.0 - 0.5 * (1.0 - top), title, ha="center", va="center", fontsize=14, color=_TEXT_COLOR)
+        fit_text(fig.text(0.5, 1.0 - 0.5 * (1.0 - top), title, ha="center", va="center", fontsize=14, color=_TEXT_COLOR),
+                 0.96 * w_px)
 
     from .progress import progress
 

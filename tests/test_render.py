@@ -137,3 +137,16 @@ def test_interrupted_render_leaves_no_file(tmp_path, monkeypatch):
         render([chain()], out, FPS, out_fps=10, size_px=(120, 100))
     assert out.read_bytes() == b"old preview"
     assert list(tmp_path.iterdir()) == [out]
+
+
+@pytest.mark.parametrize("title", ["short", "dataset-1_walk-back_active_001: human reference | Unitree Aliengo policy"])
+def test_the_title_fits_the_frame(tmp_path, title):
+    """A title wider than the frame is shrunk to fit: its row of the first frame has ink, but none at either edge."""
+    out = tmp_path / "clip.gif"
+    render([chain(), chain(color="tab:red", label="robot")], out, FPS, out_fps=10, size_px=(220, 150), dpi=80,
+           title=title)
+    _, frames = frames_of(out)
+    row = frames[0][:20]  # the title band: the top 40 px of the frame are the title's, its text centred in them
+    ink = (np.abs(row - 255) > 60).any(axis=-1)
+    assert ink.sum() > 20
+    assert not ink[:, :3].any() and not ink[:, -3:].any()
