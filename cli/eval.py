@@ -37,8 +37,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
     completion, mean torque and joint-limit violations per second; over all clips and per split (the clips the
     policy trained on, and the held-out ones). Definitions: crossloco/evaluate.py.
 
-    SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_synthetic.pt ships with
-    the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
+    SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_aliengo.pt and
+    crossloco_go2.pt ship with the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
     sources under one --name are the seeds of one method.
     """
     from crossloco import compare as C

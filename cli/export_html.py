@@ -85,7 +85,7 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
 
     \b
     Examples:
-      crossloco export html data/checkpoints/crossloco_synthetic.pt --clip walk --out walk.html
+      crossloco export html data/checkpoints/crossloco_aliengo.pt --clip walk --out walk.html
       crossloco export html runs/walk --batch --out pages/
     """
     from crossloco.html_player import write_index
@@ -146,7 +146,7 @@ def view(policy_path, clip, motions, seconds, human_offset, device, robot, stoch
 
     \b
     Example:
-      crossloco view data/checkpoints/crossloco_synthetic.pt --clip walk --seconds 6
+      crossloco view data/checkpoints/crossloco_aliengo.pt --clip walk --seconds 6
     """
     names = _clip_names(motions)
     _check_clip(clip, names)

@@ -28,7 +28,7 @@ def policy(source, out, fmt, robot):
 
     \b
     crossloco export policy runs/crossloco-2026-12-12 --out policy.onnx
-    crossloco export policy data/checkpoints/crossloco_synthetic.pt --out policy.pt
+    crossloco export policy data/checkpoints/crossloco_aliengo.pt --out policy.pt
     ONNX needs the onnx package: pip install 'crossloco[export]'.
     """
     from crossloco.checkpoint import CheckpointError

@@ -141,7 +141,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     \b
     Examples:
       crossloco export usd runs/walk --clip walk --out walk.usda
-      crossloco export usd data/checkpoints/crossloco_synthetic.pt --batch --out usd/ --format usdc
+      crossloco export usd data/checkpoints/crossloco_aliengo.pt --batch --out usd/ --format usdc
     """
     from crossloco.networks import action_noise
     from crossloco.rollout import record
@@ -213,7 +213,7 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, r
 
     \b
     Example:
-      crossloco export video data/checkpoints/crossloco_synthetic.pt --clip walk --seconds 4 --out walk.gif
+      crossloco export video data/checkpoints/crossloco_aliengo.pt --clip walk --seconds 4 --out walk.gif
     """
     from crossloco.render import FORMATS, Skeleton, frame_indices, render
     from crossloco.networks import action_noise

@@ -70,7 +70,7 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
     (the settings) and model.xml (the MJCF). Conventions and measurements: docs/sim2sim.md.
 
     \b
-    crossloco sim2sim data/checkpoints/crossloco_synthetic.pt --seconds 8 --out sim2sim/
+    crossloco sim2sim data/checkpoints/crossloco_aliengo.pt --seconds 8 --out sim2sim/
     crossloco sim2sim policy.onnx --clip walk --physics-dt 0.001 --solver cg
     """
     from crossloco.checkpoint import CheckpointError
