@@ -30,9 +30,8 @@ class SolverConfig:
     solver: str = "newton"
     iterations: int = 10
     ls_iterations: int = 20  # 10 hits the limit in falling robots; 20 costs nothing measurable (RESULTS.md)
-    # Contact and constraint rows per world. MuJoCo Warp's default (48 contacts) overflows for this
-    # robot when it lies on the ground (17 primitives, boxes give up to 8 points): lost contacts let
-    # worlds sink through the floor. Overflow is detected per world, counted and reset (TERM_OVERFLOW).
+    # Contact and constraint rows per world. MuJoCo Warp's default (48 contacts) overflows for a robot lying on the
+    # ground (boxes give up to 8 points each); an overflow is detected per world, counted and reset (TERM_OVERFLOW).
     nconmax: int = 96
     njmax: int = 320
     cone: str = "pyramidal"
@@ -50,11 +49,9 @@ class RewardConfig:
     w_tor: float = 1e-4
     w_lim: float = 5.0
     w_imitation: float = 0.0  # the DeepMimic baseline's tracking reward (preset "deepmimic"; ImitationConfig)
-    # What r_tor penalises. "action": -||a_t||, the policy's (clipped) action, as the paper's text writes it (preset
-    # crossloco-paper). "torque": -||tau_t||, the applied joint torque [N m] after the PD law and effort clipping,
-    # the default: an action is a joint-target offset, so -||a|| penalises standing away from the default pose, not
-    # effort, and the term is named a torque penalty (legged_gym, where the paper takes it from, penalises torque).
-    # "torque_squared": legged_gym's -||tau||^2.
+    # What r_tor penalises: "torque", -||tau_t|| of the applied joint torque [N m] (the default: the term is a torque
+    # penalty in legged_gym, where the paper takes it from); "action", -||a_t|| as the paper's text writes it (preset
+    # crossloco-paper; an action is a target offset, so it penalises pose, not effort); "torque_squared", -||tau||^2.
     torque_term: str = "torque"
     soft_limits: bool = False  # False: the paper's -sum 1[q outside limits]; True: legged_gym's distance
     soft_limit_ratio: float = 0.9  # soft limits = midpoint +- ratio * half range (legged_gym)
@@ -71,11 +68,9 @@ TORQUE_TERMS = ("action", "torque", "torque_squared")  # RewardConfig.torque_ter
 class ImitationConfig:
     """DeepMimic-style tracking of the retargeted reference (crossloco/retarget.py): each term exp(-k * error).
 
-    Weights and scales are those of Peng et al., "Learning Agile Robotic Locomotion Skills by Imitating
-    Animals" (RSS 2020, Sec. V-A), DeepMimic adapted to a quadruped (Laikago): pose 0.5 exp(-5 sum dq^2),
-    joint velocity 0.05 exp(-0.1 sum dqd^2), end-effector 0.2 exp(-40 sum |dp_foot|^2), root pose
-    0.15 exp(-20 |dp_root|^2 - 10 |dtheta_root|^2), root velocity 0.1 exp(-2 |dv_root|^2).
-    """
+    Weights and scales from Peng et al., "Learning Agile Robotic Locomotion Skills by Imitating Animals" (RSS 2020,
+    Sec. V-A: DeepMimic on a quadruped): w_pose exp(-k_pose sum dq^2), and so on for joint velocity, feet, root
+    pose (position and rotation) and root velocity."""
 
     w_pose: float = 0.5
     w_velocity: float = 0.05
@@ -145,13 +140,11 @@ class EnvConfig:
     env_spacing: float = 2.0  # distance between robots on the ground plane [m]
     episode_length_s: float = 20.0
     min_base_height: float | None = None  # terminate below this base height [m]; None: the robot's
-    # terminate when the planar root is farther than this from s̄_root [m] (early termination on tracking, as
-    # CrossLoco's code does at 1.73 m); 0: never (the paper's text). Evaluation, export and drive always run
-    # without it (Runner.from_policy). With e_root and reward x dt it lifted eval RTR 0.75 -> 0.84 (docs/RESULTS.md).
+    # end an episode when the planar root is farther than this from s̄_root [m], as CrossLoco's code does (1.73 m);
+    # 0: never (the paper's text). Evaluation, export and drive run without it (docs/RESULTS.md: why).
     max_root_distance: float = 1.0
-    # append e_root (3): s̄_root from the robot in its heading frame and the heading error, to the policy and
-    # critic input (235 -> 238). Not in the paper, whose s_r and x_h do not say where the reference is: without
-    # it the policy mirrors the pose in place (eval RTR 0.38, locomotion distance 22%; docs/RESULTS.md).
+    # append e_root (3: s̄_root in the robot's heading frame, heading error) to the policy and critic input, 235 ->
+    # 238. Not in the paper, whose inputs do not say where the reference is (docs/RESULTS.md: without it, no walking)
     observe_root_error: bool = True
     # bodies whose ground contact ends an episode: a body counts when its name contains one of these; None: the robot's
     termination_bodies: tuple[str, ...] | None = None
@@ -296,8 +289,7 @@ class PPOConfig:
     clip_param: float = 0.2
     value_loss_coef: float = 1.0
     use_clipped_value_loss: bool = True
-    # rsl_rl uses 0.01; with 0.01 the action std grew 1 -> 3 in 1,000 iterations on LaFAN1 (the bonus outweighed
-    # the policy gradient once r_cpd saturated), with 0.003 it stayed at ~1 (benchmarks/RESULTS.md)
+    # rsl_rl's 0.01 let the action std grow once r_cpd saturated (benchmarks/RESULTS.md)
     entropy_coef: float = 0.003
     learning_rate: float = 1e-3
     schedule: str = "adaptive"  # "adaptive" (KL-driven, rsl_rl) or "fixed"
@@ -307,11 +299,10 @@ class PPOConfig:
     # by the policy dt (0.02 s), which keeps returns O(1), the range the value clip (clip_param) and
     # max_grad_norm are tuned for. 1.0 is the paper's text.
     reward_scale: float = 0.02
-    # "bf16": forward/backward of the update under bf16 autocast (CUDA only; the CPU always runs fp32); "none":
-    # fp32/TF32. bf16 learned the same curves as TF32 at 16384 envs and cut the updates by 22% (docs/RESULTS.md).
+    # "bf16": the update's forward/backward under bf16 autocast (CUDA only; the CPU runs fp32); "none": fp32/TF32.
+    # Same curves as TF32, faster updates (docs/RESULTS.md).
     amp: str = "bf16"
-    # replay each mini-batch step as a CUDA graph (one GPU only; the same arithmetic, without the per-kernel
-    # launches from Python: crossloco/cuda_graph.py)
+    # replay each mini-batch step as a CUDA graph (one GPU only; same arithmetic, no launches from Python)
     use_cuda_graph: bool = True
 
 

@@ -103,11 +103,13 @@ class MujocoRobot:
     """The robot of an MJCF in C MuJoCo: reset to the ``spawn`` keyframe, PD targets, policy steps, state.
 
     ``termination_bodies``: substrings of the body names whose colliders end an episode on ground contact (the
-    env's, :attr:`crossloco.embodiment.EnvRobot.termination_bodies`); ``solver``: one of :data:`SOLVERS`; ``iterations`` /
+    env's, :attr:`crossloco.embodiment.EnvRobot.termination_bodies`); ``min_base_height``: a base lower than this
+    ends one too (the env's, :attr:`~crossloco.embodiment.EnvRobot.min_base_height`; 0: never); ``solver``: one of
+    :data:`SOLVERS`; ``iterations`` /
     ``ls_iterations``: None keeps the MJCF's (MuJoCo's defaults unless it sets them)."""
 
     def __init__(self, xml: str, joint_names, physics_dt: float = 0.002, solver: str = "newton",
-                 termination_bodies=(), min_base_height: float = 0.18,
+                 termination_bodies=(), min_base_height: float = 0.0,
                  iterations: int | None = None, ls_iterations: int | None = None):
         import mujoco
 

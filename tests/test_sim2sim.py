@@ -147,7 +147,8 @@ def test_stands_at_zero_action(mjcf_file):
     termination on the way."""
     from crossloco.mujoco_robot import MujocoRobot
 
-    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, physics_dt=0.002, termination_bodies=TERMINATION)
+    robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, physics_dt=0.002, termination_bodies=TERMINATION,
+                        min_base_height=0.18)  # the Aliengo's (crossloco/robots/aliengo.toml)
     target = robot.data.ctrl.copy()
     heights = []
     for _ in range(200):
