@@ -315,3 +315,19 @@ def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height(s
         assert derived == pytest.approx(LOW_BASE_RATIO * desc.base_height)
     assert env_robot(EnvConfig(robot="go2")).min_base_height == 0.14
     assert env_robot(EnvConfig(robot="go2", min_base_height=0.3)).min_base_height == 0.3
+
+
+def test_the_readme_example_description_loads_and_builds(shared, tmp_path):
+    """The TOML README shows for a user's own robot is a valid description: it loads, derives what it leaves out
+    from the URDF, and builds an asset."""
+    readme = (ROBOTS_DIR.parent.parent / "README.md").read_text()
+    text = re.search(r"```toml\n(name = \"my_go1\".*?)```", readme, re.S).group(1)
+    path = tmp_path / "my_go1.toml"
+    path.write_text(text)
+    desc = load_robot(path)
+    go1 = load_robot("go1")
+    assert desc.name == "my_go1" and desc.joints == go1.joints and (desc.kp, desc.kd) == (30.0, 0.8)
+    assert desc.base_height is None and desc.standing_height() == pytest.approx(go1.base_height, abs=5e-3)
+    assert desc.low_base_height() == pytest.approx(LOW_BASE_RATIO * desc.standing_height())
+    build_robot_asset(desc, tmp_path / "my_go1.usda")
+    assert "FR_calf_joint" in (tmp_path / "my_go1.usda").read_text()
