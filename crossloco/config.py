@@ -273,7 +273,9 @@ class NetworkConfig:
     mapper_hidden: tuple[int, ...] = (512, 512, 512)
     activation: str = "elu"  # policy and critic
     mapper_activation: str = "relu"
-    init_noise_std: float = 1.0
+    # the policy's initial action std, σ0; rsl_rl's 1.0 left policies whose mean action fell where sampled actions
+    # did not (docs/RESULTS.md, "Why the mean action falls"); a deployed robot runs the mean
+    init_noise_std: float = 0.5
     normalize_observations: bool = True  # running mean / std of every network input
 
 

@@ -13,7 +13,7 @@ from crossloco.networks import ActorCritic, EmpiricalNormalization, action_noise
 from crossloco.ppo import PPO
 from crossloco.storage import RolloutStorage
 
-SMALL = NetworkConfig(actor_hidden=(64, 64), critic_hidden=(64, 64))
+SMALL = NetworkConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), init_noise_std=1.0)  # σ0 = 1: the cases' arithmetic
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
