@@ -21,13 +21,10 @@ Outputs (CrossLoco, Sec. 4.3 "Model Representation"):
 
 import warp as wp
 
-from .common import wrap_angle
+from .common import NUM_JOINTS, wrap_angle
 
 ROOT_DIM = 5
 ROOT_ERROR_DIM = 3
-# the joints every robot description drives (4 legs x hip, thigh, calf): the kernels' loops and s_r's offsets
-# (17 = 5 + 12, 23, 35, 47) are written for it; host code reads the layout from crossloco/layout.py
-NUM_JOINTS = 12
 
 
 @wp.func

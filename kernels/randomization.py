@@ -14,14 +14,12 @@ Ranges arrive as ``wp.vec2`` (low, high); a uniform sample is ``low + (high - lo
 
 import warp as wp
 
-from .common import TWO_PI
+from .common import NUM_JOINTS, TWO_PI
 
 STREAM_BODY = wp.constant(1)  # trunk mass, centre of mass, joint armature (once per env)
 STREAM_EPISODE = wp.constant(2)  # friction, motor strength, damping, latency, first push (every reset)
 STREAM_PUSH = wp.constant(3)  # each push's kick and the wait to the next
 STREAM_NOISE = wp.constant(4)  # observation noise (every observation)
-
-NUM_JOINTS = 12
 
 
 @wp.func
