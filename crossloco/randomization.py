@@ -135,6 +135,10 @@ class DomainRandomization:
         self.push_wait = wp.vec2(*(s / policy_dt for s in cfg.push_interval_s))
         self.pushes = cfg.push_velocity[1] > 0.0
         self.lags = self.latency_range[1] > 0
+        # the per-reset ranges as the sampling kernel takes them (a push never due when there are no pushes)
+        self._episode_ranges = [wp.vec2(*getattr(cfg, name)) for name in ("friction", *GAIN_COLUMNS)]
+        self._episode_ranges += [self.latency_range, self.push_wait if self.pushes else wp.vec2(2e9, 2e9)]
+        self._push_speed = wp.vec2(*cfg.push_velocity)
         lv = cfg.noise_level
         self.noise_scales = [lv * cfg.noise_orientation, lv * cfg.noise_dof_pos, lv * cfg.noise_lin_vel,
                              lv * cfg.noise_ang_vel, lv * cfg.noise_dof_vel]  # fmt: skip
@@ -162,16 +166,11 @@ class DomainRandomization:
     def on_reset(self) -> None:
         """Fresh episode samples for the envs in ``env.reset_mask``, published to the solver (every env's values:
         the others are unchanged)."""
-        env, cfg = self.env, self.cfg
-        r = lambda name: wp.vec2(*getattr(cfg, name))  # noqa: E731
+        env = self.env
         wp.launch(
             dr_k.sample_episode_params,
             dim=env.num_envs,
-            inputs=[
-                env.reset_mask, self.seed, r("friction"), r("kp_scale"), r("kd_scale"), r("effort_scale"),
-                r("joint_damping"), self.latency_range, self.push_wait if self.pushes else wp.vec2(2e9, 2e9),
-                env.default_q_wp,
-            ],
+            inputs=[env.reset_mask, self.seed, *self._episode_ranges, env.default_q_wp],
             outputs=[
                 self.episode_wp, self.friction_wp, self.gains_wp, self.latency_wp, self.push_next_wp,
                 self.held_targets_wp,
@@ -192,12 +191,12 @@ class DomainRandomization:
 
     def before_physics(self) -> None:
         """Pushes that are due, and the latency's hold of the previous targets (after ``joint_targets``)."""
-        env, cfg = self.env, self.cfg
+        env = self.env
         if self.pushes:
             wp.launch(
                 dr_k.push_bases,
                 dim=env.num_envs,
-                inputs=[self.seed, wp.vec2(*cfg.push_velocity), self.push_wait, env.dofs_per_env, self.episode_wp,
+                inputs=[self.seed, self._push_speed, self.push_wait, env.dofs_per_env, self.episode_wp,
                         env.episode_step],
                 outputs=[self.push_next_wp, env.state_0.joint_qd, self.kick_wp],
             )  # fmt: skip
