@@ -103,7 +103,7 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
-    from crossloco.progress import first_run_note, progress
+    from crossloco.progress import first_run_note, follow, progress
     from crossloco.task import load_trained
 
     with first_run_note(quiet=quiet):
@@ -114,11 +114,8 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     if stochastic and not name:
         name = f"{trained.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
     with progress(None, desc="eval", unit="step", quiet=quiet) as bar:
-        def advance(t, T):
-            bar.total, bar.n = T, t
-            bar.refresh()
-
-        ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=advance, stochastic=stochastic)
+        ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=follow(bar),
+                        stochastic=stochastic)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = R.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")

@@ -56,7 +56,7 @@ def robustness(policy, motions, episodes, seconds, conditions, push_interval, se
     from crossloco import report as R
     from crossloco.checkpoint import CheckpointError, load_policy
     from crossloco.motion_library import default_motions, find_clips
-    from crossloco.progress import first_run_note, progress
+    from crossloco.progress import first_run_note, follow, progress
     from crossloco.randomization import perturbation_overrides
     from crossloco.task import load_trained
 
@@ -79,11 +79,7 @@ def robustness(policy, motions, episodes, seconds, conditions, push_interval, se
         except (FileNotFoundError, CheckpointError, ValueError) as exc:
             raise click.ClickException(str(exc)) from None
         with progress(None, desc=name, unit="step", quiet=quiet) as bar:
-            def advance(t, T):
-                bar.total, bar.n = T, t
-                bar.refresh()
-
-            ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=advance)
+            ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=follow(bar))
         summary = R.write_report(ev, out / name)
         click.echo("  " + R.summary_line(summary).replace("\n", "\n  "))
         rows.append({"name": name, "description": DESCRIPTIONS[name].format(interval=push_interval),

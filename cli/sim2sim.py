@@ -75,7 +75,7 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
     """
     from crossloco.checkpoint import CheckpointError
     from crossloco.export_policy import ExportError
-    from crossloco.progress import progress
+    from crossloco.progress import follow, progress
     from crossloco.report import summary_line
     from crossloco.sim2sim import sim2sim as run, write_sim2sim_report
 
@@ -83,12 +83,8 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
     click.echo(f"sim2sim {policy}: MuJoCo at {physics_dt * 1000:g} ms, {solver} solver, policy through onnxruntime")
     try:
         with progress(None, desc="sim2sim", unit="clip", quiet=quiet) as bar:
-            def advance(k, n, name):
-                bar.total, bar.n = n, k
-                bar.set_postfix_str(name, refresh=True)
-
-            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations, advance,
-                           robot)
+            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations,
+                           follow(bar), robot)
     except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
         raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     summary = write_sim2sim_report(ev, info, out)

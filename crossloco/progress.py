@@ -26,7 +26,7 @@ from typing import IO, Iterable, Iterator
 
 from tqdm import tqdm
 
-__all__ = ["progress", "first_run_note", "COMPILING"]
+__all__ = ["progress", "follow", "first_run_note", "COMPILING"]
 
 COMPILING = "loading Warp kernels (compiling them takes a minute, on the first run only)"
 
@@ -41,6 +41,20 @@ def progress(total: int | float | Iterable | None = None, desc: str = "", quiet:
         iterable, total = total, None  # tqdm takes the length from the iterable
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=file if file is not None else sys.stderr,
                 disable=True if quiet else None, dynamic_ncols=True, **kwargs)
+
+
+def follow(bar: tqdm):
+    """A ``progress(done, total, label=None)`` callback that sets ``bar`` to ``done`` of ``total`` (and shows the
+    label), for library functions that report their own progress (``evaluate``, ``sim2sim``)."""
+
+    def advance(done: int, total: int, label: str | None = None) -> None:
+        bar.total, bar.n = total, done
+        if label is None:
+            bar.refresh()
+        else:
+            bar.set_postfix_str(label, refresh=True)
+
+    return advance
 
 
 @contextlib.contextmanager

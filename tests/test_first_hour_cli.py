@@ -217,3 +217,17 @@ def test_readme_env_snippet_prints_no_warp_noise():
     assert not re.search(r"^Module .* load", out, re.M), out[-3000:]
     assert "Warp 1." not in out and "CUDA driver" not in out, out[-3000:]
     assert "a real warning stays" in p.stderr
+
+
+def test_follow_sets_the_bar_from_a_progress_callback():
+    """``follow(bar)`` is the callback evaluate and sim2sim report through: done of total, and a label if given."""
+    import io
+
+    from crossloco.progress import follow, progress
+
+    with progress(None, file=io.StringIO()) as bar:
+        advance = follow(bar)
+        advance(3, 10)
+        assert (bar.n, bar.total) == (3, 10)
+        advance(4, 10, "walk")
+        assert (bar.n, bar.total, bar.postfix) == (4, 10, "walk")
