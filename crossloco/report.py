@@ -20,12 +20,15 @@ from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
 from .io import atomic_output, write_text_atomic
 from .stats import BOOTSTRAP_RESAMPLES
 
-__all__ = ["write_report", "load_evaluation", "summary_line", "format_interval"]
+__all__ = ["write_report", "load_evaluation", "summary_line", "format_interval", "number_cell"]
 
 
-def _f(x, spec: str = ".3f") -> str:
+def number_cell(x, spec: str = ".3f") -> str:
     """A number for a table; "–" where there is none."""
     return "–" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+_f = number_cell  # this module's tables are long lines of them
 
 
 def format_interval(iv, spec: str = ".3f") -> str:
