@@ -21,6 +21,7 @@ clip — goes into the checkpoint, so ``--resume`` reproduces the iterations an 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import random
@@ -111,7 +112,6 @@ class Runner:
             write_text_atomic(self.out / "config.json", json.dumps(config_to_dict(self.cfg), indent=2) + "\n")
         start_iter, t0 = self.iteration, time.time()
         pending: dict | None = None  # the last row, while its (overlapped) mapper update may still run
-        logger = RunLogger(self.out, self.log) if self.rank == 0 else None
 
         def report(row: dict) -> None:
             self._finish_row(row)
@@ -123,9 +123,7 @@ class Runner:
                     bar.update()
 
         obs = self.task.observations()
-        try:
-            if logger is not None:
-                logger.__enter__()
+        with RunLogger(self.out, self.log) if self.rank == 0 else contextlib.nullcontext() as logger:
             while self.iteration < num_iterations:
                 first = self.iteration == start_iter  # the first one compiles the step's kernels on a cold cache
                 with first_run_note(quiet=not first or bar is None or bool(bar.disable) or self.rank > 0):
@@ -145,9 +143,6 @@ class Runner:
                 if out_of_time:
                     log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
                     break
-        finally:
-            if logger is not None:
-                logger.close()
         return row
 
     def run_iteration(self, obs: torch.Tensor) -> tuple[dict, torch.Tensor]:
