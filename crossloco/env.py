@@ -311,7 +311,7 @@ class QuadrupedEnv:
         """The PD position targets (N, 12) [rad] that ``actions`` (N, 12) command, joint order: default_pose +
         action_scale clip(a, -action_clip, action_clip), what ``kernels/observations.joint_targets`` writes."""
         a = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
-        return torch.from_numpy(self.default_q).to(a.device) + self.robot.action_scale * a
+        return wp.to_torch(self.default_q_wp) + self.robot.action_scale * a  # the kernel's own default pose
 
     def root_error(self, root_ref: wp.array) -> torch.Tensor:
         """e_root (N, 3) of the base against ``root_ref`` (N, 5), s̄_root in the layout of ``root``
