@@ -115,6 +115,7 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str
     missing, unexpected = ac.load_state_dict(state["actor"], strict=False)
     if unexpected or any(not k.startswith(("critic.", "critic_obs_normalizer.")) for k in missing):
         raise CheckpointError(f"{path}: actor weights do not fit the network of its config ({missing + unexpected})")
-    mappers = Mappers(cfg.network, robot_dim=state["mappers"]["norm_r.mean"].shape[-1])  # p_r's size: the robot's
+    mappers = Mappers(cfg.network, robot_dim=state["mappers"]["norm_r.mean"].shape[-1],  # p_r's size: the robot's
+                      pose_distance=cfg.mapper.pose_distance)
     mappers.load_state_dict(state["mappers"])
     return cfg, ac.to(device).eval(), mappers.to(device).eval()

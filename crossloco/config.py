@@ -177,6 +177,8 @@ VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
     ("PPOConfig", "amp"): "none",
     ("MapperConfig", "amp"): "none",
     ("MotionConfig", "holdout_fraction"): 0.0,  # runs before the split trained on every clip
+    ("MapperConfig", "cycle_gradient"): "joint",  # the only path before the choice (an r2h-only run's H2R: untrained)
+    ("MapperConfig", "pose_distance"): "standardized",
 }
 
 
@@ -316,9 +318,15 @@ class MapperConfig:
     num_epochs: int = 5
     num_mini_batches: int = 4
     max_grad_norm: float = 1.0
-    # "crossloco": r_cpd = exp(-|p_h - r2h(p_r)|^2 - |p_r - h2r(r2h(p_r))|^2), mappers trained on L_r2r (both terms);
-    # "r2h-only" (the paper's ablation): the first term only, in the reward and in the mapper loss
+    # what r_cpd rewards: "crossloco", exp(-e_r2h - e_cycle) (Eq. 8); "r2h-only" (the paper's ablation), exp(-e_r2h),
+    # with H2R trained beside it as a measurement only (crossloco/mappers.py)
     cpd_mode: str = "crossloco"
+    # where the cycle loss's gradient goes: "stop", to H2R only (R2H learns L_r2h alone; the authors' code), or
+    # "joint", to both mappers (then R2H hides p_r in its outputs and the cycle term stays near 1: docs/architecture.md)
+    cycle_gradient: str = "stop"
+    # how e_r2h and e_cycle are measured: "standardized", the mean squared error over standardised dimensions (a
+    # temperature of 1/D); "raw", the sum in raw units as Eqs. 6-8 write it (crossloco/mappers.py)
+    pose_distance: str = "standardized"
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
     use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
     # one GPU: the mapper update of iteration k on a second CUDA stream, beside the rollout of k+1 (same result)
@@ -343,16 +351,18 @@ class TrainConfig:
 
 
 # the paper's text literally: no e_root in the input, rewards unscaled, no early termination on root distance
-# (each is a default of ours beyond the paper, see the fields above), r_tor = -||a_t||; the policy then mirrors the
-# pose in place
+# (each is a default of ours beyond the paper, see the fields above), r_tor = -||a_t||, Eqs. 6-8 in raw units summed
+# and minimised over both mappers jointly. What the text leaves open, and the value taken: docs/architecture.md
 PAPER_LITERAL = {"env__observe_root_error": False, "env__max_root_distance": 0.0, "ppo__reward_scale": 1.0,
-                 "env__reward__torque_term": "action"}
+                 "env__reward__torque_term": "action", "mapper__pose_distance": "raw", "mapper__cycle_gradient": "joint"}
 
 # preset -> config overrides (``override`` syntax)
 PRESETS: dict[str, dict] = {
     "crossloco": {},
+    # the cycle loss's gradient also reaching R2H (the ablation of MapperConfig.cycle_gradient)
+    "crossloco-joint": {"mapper__cycle_gradient": "joint"},
     "crossloco-paper": PAPER_LITERAL,
-    "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained so ACR can be measured
+    "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained (as measurement) so ACR can be measured
     "r2h-only": {"mapper__cpd_mode": "r2h-only"},
     # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
     # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR

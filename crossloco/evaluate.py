@@ -5,8 +5,8 @@ Every clip of the motion set is played from its start (``episodes`` > 1 adds sta
 clip) with the deterministic policy (mean action; ``stochastic=True``: actions sampled from pi as in training,
 from a seeded generator), one env per (clip, start), until the clip ends, the episode length passes or the
 robot falls. An episode's planned steps are the ones it would play without a fall (to the clip's end or the
-episode length); its played steps stop at a fall. Per step the env gives r_cpd (from the run's own mappers),
-r_root, the joint torques and the joint-limit count; per episode:
+episode length); its played steps stop at a fall. Per step the env gives r_cpd (from the run's own mappers,
+Eq. 8 in full for every method: ACR does not depend on what the run was rewarded with), r_root, the joint torques and the joint-limit count; per episode:
 
 * ACR: the sum of r_cpd over the played steps divided by the planned steps, so every step after a fall counts
   0; RTR likewise with r_root (paper Sec. 5.2, falls counted). These are the primary figures.
@@ -48,6 +48,7 @@ import warp as wp
 from .config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from .human import P_H_DIM
 from .layout import S_R_JOINT_POS, S_R_LIN_VEL
+from .mappers import ACR_MODE
 from .motion_library import SPLITS, TRAIN
 from .networks import action_noise
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
@@ -268,7 +269,8 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
                 t_end = t + 1
                 break
     with torch.no_grad():
-        r_cpd, _ = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], cfg.mapper.cpd_mode)
+        # ACR: Eq. 8 in full for every method, whatever its reward (R2H-only's H2R is trained as a measurement)
+        r_cpd, _ = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], ACR_MODE)
         sums[:, 0] = (alive_log[:t_end].float() * r_cpd).sum(0)
     steps_np, sums_np = steps.cpu().numpy(), sums.cpu().numpy()
     dt = cfg.env.policy_dt
@@ -291,7 +293,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     for name in ordered_splits(r.split for r in results):
         d = diversity(np.concatenate([f for f, r in zip(features, results) if r.split == name]), div_subset, div_repeats)
         div_by_split[name] = {"DIV": d[0], "DIV_std": d[1], "div_subset": d[2]}
-    # the two factors of r_cpd = exp(-e_r2h) exp(-e_cycle) (Eq. 6), averaged over the evaluated steps like ACR:
+    # the two factors of r_cpd = exp(-e_r2h) exp(-e_cycle) (Eq. 8), averaged over the evaluated steps like ACR:
     # how much of the correspondence the cycle term carries (r2h-only trains on the first factor alone)
     with torch.no_grad():
         live_dev = alive_log[:t_end]

@@ -1,27 +1,38 @@
-"""R2H and H2R mappers, the correspondence reward and the mapper loss (paper Sec. 4.2, Eqs. 5-7).
+"""R2H and H2R mappers, the correspondence reward and the mapper loss (paper Sec. 4.2, Eqs. 6-8).
 
     mu_r2h: p_r (N, 17) -> p_h (N, 23)    robot pose -> human pose (mean of q_r2h(p_h | p_r))
     mu_h2r: p_h (N, 23) -> p_r (N, 17)    human pose -> robot pose (mean of q_h2r(p_r | p_h))
 
-    L_r2r = E ||p_h - mu_r2h(p_r)||^2 + E ||p_r - mu_h2r(mu_r2h(p_r))||^2            (mapper loss, crossloco)
-    r_cpd = exp(-||p_h - mu_r2h(p_r)||^2 - ||p_r - mu_h2r(mu_r2h(p_r))||^2)          (crossloco)
+    e_r2h   = ||p_h - mu_r2h(p_r)||^2           L_r2h = E[e_r2h]               (Eq. 6, R2H's loss)
+    e_cycle = ||p_r - mu_h2r(mu_r2h(p_r))||^2   L_r2r = L_r2h + E[e_cycle]     (Eq. 7, the mapper loss)
+    r_cpd   = exp(-e_r2h - e_cycle)                                            (Eq. 8, the correspondence reward)
 
-    The R2H-only ablation (paper Sec. 5.1) removes the cycle from both:
-    L_r2h = E ||p_h - mu_r2h(p_r)||^2,  r_cpd = exp(-||p_h - mu_r2h(p_r)||^2); mu_h2r is not trained.
+Where the cycle loss's gradient goes (``MapperConfig.cycle_gradient``):
 
-Normalised pose space. Every norm above is taken after mapping each pose to
-z = standardise(p) / sqrt(D), D = 23 (human) or 17 (robot), with a running per-dimension
-:class:`~crossloco.networks.EmpiricalNormalization`. So ||z - z_hat||^2 is the *mean* squared
-standardised error over the D dimensions, and a mapper that only predicts the mean pose scores ~1 per
-term (r_cpd ~ exp(-2) in crossloco mode, exp(-1) in r2h-only; exactly mean_d var_d / (std_d + eps)^2,
-so a dimension whose std is not large against eps = 1e-2 counts for less). Why: in raw units the poses mix metres
-(root height) with quaternion components and joint angles, so a squared distance would weigh them
-arbitrarily; standardising alone would leave a sum over 23 + 17 = 40 unit-variance dims, whose exp()
-is ~exp(-40) = 0 for any mapper that is not yet good, giving the policy no gradient of reward to follow.
-The networks read and predict standardised poses; the 1/sqrt(D) is applied in the distance.
+* "stop", the authors' released code: R2H is trained on L_r2h alone and H2R on
+  ||p_r - mu_h2r(sg(mu_r2h(p_r)))||^2, sg the stop-gradient. The cycle then measures how much of p_r the human
+  pose that R2H predicts explains: robot motion that no human motion causes (many robot poses mapped onto one
+  human pose) cannot be reconstructed and lowers r_cpd, which is what the paper adds H2R for.
+* "joint", the paper's argmin over q_r2h and q_h2r together: the cycle's gradient reaches R2H as well, which
+  then learns to hide p_r in its 23 outputs so that H2R decodes it, and exp(-e_cycle) stays near 1 for any
+  robot motion (docs/architecture.md, "The cycle term").
 
-The normaliser statistics update only in :meth:`MapperTrainer.update` (from the iteration's pairs);
-the reward and the loss only read them.
+The R2H-only ablation (paper Sec. 5.1) removes the cycle from the reward, r_cpd = exp(-e_r2h), and from R2H's
+loss. Its H2R is still trained, on the stop-gradient cycle, as a measurement only: evaluation scores ACR with
+the full Eq. 8 for every method (:data:`ACR_MODE`).
+
+The distance (``MapperConfig.pose_distance``):
+
+* "standardized" (the default): every pose is standardised per dimension by a running
+  :class:`~crossloco.networks.EmpiricalNormalization` and the squared error is the *mean* over its D dimensions
+  (D = 23 human, 17 robot), i.e. ||z - z_hat||^2 with z = standardise(p) / sqrt(D). A mapper that only predicts the
+  mean pose scores ~1 per term (r_cpd ~ exp(-2) in crossloco mode, exp(-1) in r2h-only). The 1/D acts as a
+  temperature: in raw units the poses mix metres with quaternion components and joint angles, and a plain sum
+  of 23 + 17 unit-variance errors gives exp(-40) ~ 0 for any mapper not yet good (docs/architecture.md).
+* "raw": Eqs. 6-8 as written, the plain sum of squared errors in raw units (preset ``crossloco-paper``).
+
+The networks read and predict standardised poses in either case. The normaliser statistics update only in
+:meth:`MapperTrainer.update` (from the iteration's pairs); the reward and the loss only read them.
 """
 
 from __future__ import annotations
@@ -36,18 +47,24 @@ from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
 HUMAN_POSE_DIM = 23
 ROBOT_POSE_DIM = 17
-CPD_MODES = ("crossloco", "r2h-only")
+CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
+CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
+POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
+ACR_MODE = "crossloco"  # ACR scores every method with the full Eq. 8, whatever its reward
 
 
 class Mappers(nn.Module):
-    """``Mappers(cfg: NetworkConfig, human_dim=23, robot_dim=17)``: ``r2h`` and ``h2r`` MLPs
-    (``cfg.mapper_hidden``, ``cfg.mapper_activation``: 3 x 512 ReLU) on standardised poses, and the
-    pose normalisers ``norm_h`` / ``norm_r``."""
+    """``Mappers(cfg: NetworkConfig, human_dim=23, robot_dim=17, pose_distance="standardized")``: ``r2h`` and
+    ``h2r`` MLPs (``cfg.mapper_hidden``, ``cfg.mapper_activation``: 3 x 512 ReLU) on standardised poses, and the
+    pose normalisers ``norm_h`` / ``norm_r``. ``pose_distance``: how errors are measured (:data:`POSE_DISTANCES`)."""
 
-    def __init__(self, cfg: NetworkConfig | None = None, human_dim: int = HUMAN_POSE_DIM, robot_dim: int = ROBOT_POSE_DIM):
+    def __init__(self, cfg: NetworkConfig | None = None, human_dim: int = HUMAN_POSE_DIM, robot_dim: int = ROBOT_POSE_DIM,
+                 pose_distance: str = "standardized"):
         super().__init__()
         cfg = cfg or NetworkConfig()
-        self.human_dim, self.robot_dim = human_dim, robot_dim
+        if pose_distance not in POSE_DISTANCES:
+            raise ValueError(f"pose_distance must be one of {POSE_DISTANCES}, not {pose_distance!r}")
+        self.human_dim, self.robot_dim, self.pose_distance = human_dim, robot_dim, pose_distance
         self.r2h = mlp(robot_dim, tuple(cfg.mapper_hidden), human_dim, cfg.mapper_activation)
         self.h2r = mlp(human_dim, tuple(cfg.mapper_hidden), robot_dim, cfg.mapper_activation)
         self.norm_h = EmpiricalNormalization(human_dim)
@@ -58,17 +75,26 @@ class Mappers(nn.Module):
         self.norm_h.update(p_h)
         self.norm_r.update(p_r)
 
-    def errors(self, p_h: torch.Tensor, p_r: torch.Tensor, cycle: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Per-sample squared errors in the normalised space, each (N,):
-        e_r2h = ||z_h - mu_r2h(z_r)||^2 and e_cycle = ||z_r - mu_h2r(mu_r2h(z_r))||^2 (None if not ``cycle``)."""
+    def errors(self, p_h: torch.Tensor, p_r: torch.Tensor, cycle: bool = True,
+               stop_cycle_gradient: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Per-sample squared errors, each (N,), in the mappers' ``pose_distance``: e_r2h = ||p_h - mu_r2h(p_r)||^2
+        and e_cycle = ||p_r - mu_h2r(mu_r2h(p_r))||^2 (None if not ``cycle``). ``stop_cycle_gradient``: H2R reads
+        sg(mu_r2h(p_r)), so e_cycle's gradient reaches H2R only."""
         y_h = self.norm_h.normalize(p_h)  # standardised, unit variance per dim
         y_r = self.norm_r.normalize(p_r)
         y_h_hat = self.r2h(y_r)
-        e_r2h = (y_h - y_h_hat).square().mean(dim=-1)  # mean over D = ||(.) / sqrt(D)||^2
+        e_r2h = self._distance(y_h, y_h_hat, self.norm_h)
         if not cycle:
             return e_r2h, None
-        e_cycle = (y_r - self.h2r(y_h_hat)).square().mean(dim=-1)
-        return e_r2h, e_cycle
+        y_r_cycle = self.h2r(y_h_hat.detach() if stop_cycle_gradient else y_h_hat)
+        return e_r2h, self._distance(y_r, y_r_cycle, self.norm_r)
+
+    def _distance(self, y: torch.Tensor, y_hat: torch.Tensor, norm: EmpiricalNormalization) -> torch.Tensor:
+        """||p - p_hat||^2 of standardised poses y, y_hat (N, D): the mean over D of the standardised errors, or
+        ("raw") the sum over D in raw units, p - p_hat = (y - y_hat) (std + eps)."""
+        if self.pose_distance == "raw":
+            return ((y - y_hat) * (norm.std + norm.eps)).square().sum(dim=-1)
+        return (y - y_hat).square().mean(dim=-1)
 
     @torch.no_grad()
     def correspondence_reward(self, p_h: torch.Tensor, p_r: torch.Tensor, mode: str = "crossloco",
@@ -87,17 +113,20 @@ class Mappers(nn.Module):
             return r_cpd, {"err_r2h": e_r2h, "err_cycle": e_cycle}
         return r_cpd
 
-    def loss(self, p_h: torch.Tensor, p_r: torch.Tensor, mode: str = "crossloco") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The mapper loss for p_h (M, 23), p_r (M, 17). ``mode`` "crossloco": L_r2r = mean_batch(e_r2h + e_cycle);
-        the cycle term's gradient reaches both mappers (the paper minimises L_r2r over q_r2h and q_h2r jointly).
-        "r2h-only": mean_batch(e_r2h) alone; e_cycle is still measured (no gradient) for the logs.
-        Returns ``(loss, {"loss_r2h", "loss_cycle"})``, the parts detached."""
+    def loss(self, p_h: torch.Tensor, p_r: torch.Tensor, mode: str = "crossloco",
+             cycle_gradient: str = "stop") -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The mapper loss L_r2r = mean_batch(e_r2h) + mean_batch(e_cycle) (Eq. 7) for p_h (M, 23), p_r (M, 17).
+        ``cycle_gradient`` "stop": e_cycle's gradient reaches H2R only, so R2H minimises L_r2h alone (the authors'
+        code); "joint": it reaches both mappers. ``mode`` "r2h-only" always stops it: H2R is then a measurement
+        (for ACR) that never shapes R2H. Returns ``(loss, {"loss_r2h", "loss_cycle"})``, the parts detached."""
         if mode not in CPD_MODES:
             raise ValueError(f"mode must be one of {CPD_MODES}, not {mode!r}")
-        e_r2h, e_cycle = self.errors(p_h, p_r)
+        if cycle_gradient not in CYCLE_GRADIENTS:
+            raise ValueError(f"cycle_gradient must be one of {CYCLE_GRADIENTS}, not {cycle_gradient!r}")
+        stop = cycle_gradient == "stop" or mode == "r2h-only"
+        e_r2h, e_cycle = self.errors(p_h, p_r, stop_cycle_gradient=stop)
         loss_r2h, loss_cycle = e_r2h.mean(), e_cycle.mean()
-        loss = loss_r2h + loss_cycle if mode == "crossloco" else loss_r2h
-        return loss, {"loss_r2h": loss_r2h.detach(), "loss_cycle": loss_cycle.detach()}
+        return loss_r2h + loss_cycle, {"loss_r2h": loss_r2h.detach(), "loss_cycle": loss_cycle.detach()}
 
     @torch.no_grad()
     def map_r2h(self, p_r: torch.Tensor) -> torch.Tensor:
@@ -111,13 +140,16 @@ class Mappers(nn.Module):
 
 
 class MapperTrainer:
-    """Supervised training of the mappers on L_r2r (Algorithm 1: after each PPO update, on the iteration's pairs;
-    ``cfg.cpd_mode`` "r2h-only": on L_r2h, R2H alone). ``MapperTrainer(mappers, cfg: MapperConfig)``; Adam at
-    ``cfg.learning_rate``."""
+    """Supervised training of the mappers on L_r2r (Algorithm 1: after each PPO update, on the iteration's pairs),
+    the cycle's gradient routed by ``cfg.cycle_gradient`` (:meth:`Mappers.loss`). ``MapperTrainer(mappers, cfg:
+    MapperConfig)``; Adam at ``cfg.learning_rate``, gradients clipped per mapper."""
 
     def __init__(self, mappers: Mappers, cfg: MapperConfig | None = None):
         self.mappers = mappers
         self.cfg = cfg = cfg or MapperConfig()
+        if cfg.cpd_mode not in CPD_MODES or cfg.cycle_gradient not in CYCLE_GRADIENTS:
+            raise ValueError(f"mapper.cpd_mode must be one of {CPD_MODES} and mapper.cycle_gradient one of "
+                             f"{CYCLE_GRADIENTS}, not {cfg.cpd_mode!r} and {cfg.cycle_gradient!r}")
         self.optimizer = adam(mappers.parameters(), cfg.learning_rate)
         device = next(mappers.parameters()).device
         self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, device),
@@ -168,11 +200,12 @@ class MapperTrainer:
         cfg, mappers = self.cfg, self.mappers
         p_h, p_r = self._pairs
         with bf16_autocast(cfg.amp, p_h.device):
-            loss, parts = mappers.loss(p_h[idx], p_r[idx], cfg.cpd_mode)
+            loss, parts = mappers.loss(p_h[idx], p_r[idx], cfg.cpd_mode, cfg.cycle_gradient)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         average_gradients(mappers.parameters())  # data-parallel: the mean over ranks, before clipping
-        nn.utils.clip_grad_norm_(mappers.parameters(), cfg.max_grad_norm)
+        for net in (mappers.r2h, mappers.h2r):  # each its own norm: two losses, as two optimisers would see them
+            nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
         self.optimizer.step()
         return torch.stack([parts["loss_r2h"], parts["loss_cycle"]])
 

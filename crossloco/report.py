@@ -73,7 +73,7 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         *[f"| {label} | " + " | ".join(cell(p) for p in parts.values()) + " |" for label, cell in rows], "",
         f"Over the played steps of all clips: torque {summary['torque_Nm']:.1f} N m, "
         f"{summary['limit_violations_per_s']:.3f} joint-limit violations / s.", "",
-        *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 6): mean factors {summary['r2h_factor']:.3f} and "
+        *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 8): mean factors {summary['r2h_factor']:.3f} and "
            f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
         (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {len(ev.locomotion())} episodes): RTR "
          f"{summary['RTR_locomotion']:.3f}, and the base covers {summary['speed_ratio_locomotion']:.0%} of s̄_root's distance."

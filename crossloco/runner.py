@@ -6,7 +6,7 @@ One iteration::
         a ~ pi(a | s_r, x_h)                                  policy on [s_r (47) | x_h (188) | e_root (3)]
         obs, r, done, extras = task.step(a)                   env terms (r_root, r_tor, r_lim), resets
         store the transition and the step's pair (p_h, p_r)   p_r before any reset
-    r_cpd = exp(-e_r2h - e_cycle) of the T x N pairs           one batched call, the current mappers (Eq. 6)
+    r_cpd = exp(-e_r2h - e_cycle) of the T x N pairs           one batched call, the current mappers (Eq. 8)
     stored rewards += w_cpd r_cpd; GAE returns
     PPO update (clipped surrogate, adaptive KL)
     mapper update on the pairs, minimising L_r2r              on CUDA: its own stream, beside the next rollout
@@ -75,7 +75,7 @@ class Runner:
         self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
         self.policy = ActorCritic(num_obs, num_obs, self.task.num_actions, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_obs, self.task.num_actions, self.device)
-        self.mappers = Mappers(cfg.network, robot_dim=self.task.env.p_r_dim).to(self.device)
+        self.mappers = Mappers(cfg.network, robot_dim=self.task.env.p_r_dim, pose_distance=cfg.mapper.pose_distance).to(self.device)
         self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
         if self.world > 1:
             dist.broadcast_module(self.policy)

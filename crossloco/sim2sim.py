@@ -266,14 +266,15 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
         if progress:
             progress(n + 1, len(chosen), library.names[k])
     totals = {}
-    if policy.mappers is not None:  # r_cpd of every played step with the run's own mappers, as eval scores it
+    if policy.mappers is not None:  # ACR of every played step with the run's own mappers, as eval scores it
+        from .mappers import ACR_MODE
         from .task import score_pairs
 
         with torch.no_grad():
             for r in runs:
                 if r.episode.steps:
                     p_h, p_r = torch.from_numpy(r.p_h).float(), torch.from_numpy(r.p_r).float()
-                    r.episode.acr_played = float(score_pairs(policy.mappers, p_h, p_r, cfg.mapper.cpd_mode)[0].mean())
+                    r.episode.acr_played = float(score_pairs(policy.mappers, p_h, p_r, ACR_MODE)[0].mean())
             p_h = torch.from_numpy(np.concatenate([r.p_h for r in runs])).float()
             p_r = torch.from_numpy(np.concatenate([r.p_r for r in runs])).float()
             e_r2h, e_cycle = policy.mappers.errors(p_h, p_r)

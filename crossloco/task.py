@@ -184,7 +184,7 @@ class CrossLocoTask:
 
 
 def score_pairs(mappers: Mappers, p_h: torch.Tensor, p_r: torch.Tensor, mode: str) -> tuple[torch.Tensor, int]:
-    """r_cpd (Eq. 6) of pairs p_h (..., 23), p_r (..., 17) with ``mappers``, and how many were non-finite: those
+    """r_cpd (Eq. 8) of pairs p_h (..., 23), p_r (..., 17) with ``mappers``, and how many were non-finite: those
     score 0 (a NaN would poison the returns of every env it reaches through the value function)."""
     shape = p_h.shape[:-1]
     r_cpd = mappers.correspondence_reward(p_h.reshape(-1, p_h.shape[-1]), p_r.reshape(-1, p_r.shape[-1]), mode).view(shape)

@@ -190,33 +190,121 @@ def test_state_dict_round_trip_and_exact_resume():
         assert torch.equal(v, v2), k
 
 
-def test_r2h_only_loss_gives_the_h2r_mapper_no_gradient_and_r2h_only_its_own():
-    """The paper's R2H-only ablation drops the cycle from the mapper loss: the loss is mean(e_r2h) alone (its value and
-    its gradient), and mu_h2r, reached only through the cycle term, gets no gradient."""
+def grads(net: nn.Module) -> list[torch.Tensor]:
+    return [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in net.parameters()]
+
+
+def test_stop_gradient_cycle_gives_r2h_zero_gradient():
+    """The authors' version: the cycle loss reaches H2R only, so R2H's gradient is exactly L_r2h's; with the joint
+    gradient the cycle adds to R2H's gradient."""
     p_h, p_r = poses(np.random.default_rng(4), 256)
     m = make(2)
     m.update_normalizers(p_h, p_r)
-    loss, parts = m.loss(p_h, p_r, "r2h-only")
-    torch.testing.assert_close(loss, parts["loss_r2h"])
-    loss.backward()
-    assert all(p.grad is None for p in m.h2r.parameters())
-    got = [p.grad.clone() for p in m.r2h.parameters()]
+    e_r2h, e_cycle = m.errors(p_h, p_r, stop_cycle_gradient=True)
+    e_cycle.mean().backward()
+    assert all(g.abs().max() == 0 for g in grads(m.r2h))
+    assert all(g.abs().sum() > 0 for g in grads(m.h2r))
+
     m.zero_grad(set_to_none=True)
     e_r2h, _ = m.errors(p_h, p_r, cycle=False)
     e_r2h.mean().backward()
-    for g, want in zip(got, (p.grad for p in m.r2h.parameters())):
-        torch.testing.assert_close(g, want)
-    # crossloco's loss does reach mu_h2r, and the cycle adds to mu_r2h's gradient
-    m.zero_grad(set_to_none=True)
-    m.loss(p_h, p_r, "crossloco")[0].backward()
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in m.h2r.parameters())
-    assert any(not torch.allclose(g, p.grad) for g, p in zip(got, m.r2h.parameters()))
+    want_r2h = grads(m.r2h)
+    for cycle_gradient, same in (("stop", True), ("joint", False)):
+        m.zero_grad(set_to_none=True)
+        loss, parts = m.loss(p_h, p_r, "crossloco", cycle_gradient)
+        torch.testing.assert_close(loss, parts["loss_r2h"] + parts["loss_cycle"])
+        loss.backward()
+        match = all(torch.allclose(g, w, rtol=1e-5, atol=1e-8) for g, w in zip(grads(m.r2h), want_r2h))
+        assert match == same, cycle_gradient
+        assert all(g.abs().sum() > 0 for g in grads(m.h2r)), cycle_gradient
+    with pytest.raises(ValueError):
+        m.loss(p_h, p_r, "crossloco", "both")
 
 
-def test_r2h_only_trainer_leaves_h2r_untouched():
+def test_r2h_only_trains_h2r_as_a_measurement_that_never_shapes_r2h():
+    """R2H-only: R2H's gradient is L_r2h's alone whatever ``cycle_gradient`` says, and H2R is still trained (on the
+    stop-gradient cycle) so that ACR can be scored with Eq. 8 in full for every method."""
+    p_h, p_r = poses(np.random.default_rng(4), 256)
+    m = make(2)
+    m.update_normalizers(p_h, p_r)
+    e_r2h, _ = m.errors(p_h, p_r, cycle=False)
+    e_r2h.mean().backward()
+    want_r2h = grads(m.r2h)
+    for cycle_gradient in ("stop", "joint"):
+        m.zero_grad(set_to_none=True)
+        m.loss(p_h, p_r, "r2h-only", cycle_gradient)[0].backward()
+        for g, w in zip(grads(m.r2h), want_r2h):
+            torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-8)
+        assert all(g.abs().sum() > 0 for g in grads(m.h2r))
+
     p_h, p_r = poses(np.random.default_rng(5), 512)
     m = make(3)
     h2r_before = copy.deepcopy(m.h2r.state_dict())
     MapperTrainer(m, MapperConfig(cpd_mode="r2h-only", num_epochs=2)).update(p_h, p_r)
-    for k, v in m.h2r.state_dict().items():
-        torch.testing.assert_close(v, h2r_before[k], rtol=0, atol=0)
+    assert any(not torch.equal(v, h2r_before[k]) for k, v in m.h2r.state_dict().items())
+
+def test_raw_pose_distance_is_the_plain_sum_of_eqs_6_to_8():
+    """``pose_distance="raw"`` (preset crossloco-paper): ||p - p_hat||^2 summed in raw units, p_hat the networks'
+    standardised prediction mapped back (NumPy float64 reference)."""
+    rng = np.random.default_rng(6)
+    torch.manual_seed(0)
+    m = Mappers(CFG, pose_distance="raw")
+    p_h, p_r = poses(rng, 500)
+    m.update_normalizers(p_h, p_r)
+    p_h, p_r = poses(rng, 64)
+
+    def stats(norm):
+        return norm.mean.double().numpy()[0], norm.std.double().numpy()[0] + norm.eps
+
+    (m_h, s_h), (m_r, s_r) = stats(m.norm_h), stats(m.norm_r)
+    y_h_hat = numpy_mlp(m.r2h, (p_r.double().numpy() - m_r) / s_r)
+    p_h_hat = y_h_hat * s_h + m_h
+    p_r_cycle = numpy_mlp(m.h2r, y_h_hat) * s_r + m_r
+    e_r2h = ((p_h.double().numpy() - p_h_hat) ** 2).sum(-1)
+    e_cycle = ((p_r.double().numpy() - p_r_cycle) ** 2).sum(-1)
+    r_cpd, terms = m.correspondence_reward(p_h, p_r, return_terms=True)
+    np.testing.assert_allclose(terms["err_r2h"].numpy(), e_r2h, rtol=1e-4)
+    np.testing.assert_allclose(terms["err_cycle"].numpy(), e_cycle, rtol=1e-4)
+    np.testing.assert_allclose(r_cpd.numpy(), np.exp(-e_r2h - e_cycle), rtol=1e-4, atol=1e-30)
+    assert e_r2h.mean() > 23 * 0.05  # a sum in raw units, not a mean over the dimensions
+    with pytest.raises(ValueError):
+        Mappers(CFG, pose_distance="l1")
+
+
+def many_to_one_pairs(rng, n, moving):
+    """(p_h, p_r) of a synthetic policy: a 6-d human motion z drives p_h (23) and 10 robot pose dims; the other 7
+    robot dims are still (0) or ``moving`` with no human cause. Both policies give R2H the same signal."""
+    w_h, w_r = np.random.default_rng(1).normal(size=(6, 23)), np.random.default_rng(2).normal(size=(6, 10))
+    z = rng.normal(size=(n, 6))
+    p_r = np.zeros((n, 17))
+    p_r[:, :10] = np.tanh(z @ w_r / 2)
+    if moving:
+        p_r[:, 10:] = 0.3 * rng.normal(size=(n, 7))
+    return torch.tensor(np.tanh(z @ w_h / 2), dtype=torch.float32), torch.tensor(p_r, dtype=torch.float32)
+
+
+def test_cycle_term_lowers_the_reward_of_robot_motion_the_human_does_not_cause():
+    """The paper's reason for H2R: R2H alone cannot tell a policy whose 7 extra joints move at random from one whose
+    joints are still. With the stop-gradient cycle the moving policy scores r_cpd clearly lower; with the joint
+    gradient R2H hides the extra joints in its output and the cycle cannot tell them apart either.
+    Measured (128 x 3 mappers, 80 updates of 1024 pairs, 2026-12-16): stop cuts r_cpd by 31%, joint by 5%;
+    exp(-e_r2h) 0.97 for both policies."""
+    net = NetworkConfig(mapper_hidden=(128, 128, 128))
+    r_cpd, r2h_factor = {}, {}
+    for cycle_gradient in ("stop", "joint"):
+        for moving in (False, True):
+            rng = np.random.default_rng(3)
+            torch.manual_seed(0)
+            m = Mappers(net)
+            trainer = MapperTrainer(m, MapperConfig(cycle_gradient=cycle_gradient))
+            for _ in range(80):
+                trainer.update(*many_to_one_pairs(rng, 1024, moving))
+            p_h, p_r = many_to_one_pairs(rng, 4096, moving)
+            r_cpd[cycle_gradient, moving] = m.correspondence_reward(p_h, p_r).mean().item()
+            r2h_factor[cycle_gradient, moving] = m.correspondence_reward(p_h, p_r, mode="r2h-only").mean().item()
+    for cycle_gradient in ("stop", "joint"):  # R2H's signal is the same for both policies
+        assert r2h_factor[cycle_gradient, True] == pytest.approx(r2h_factor[cycle_gradient, False], abs=0.05)
+        assert r_cpd[cycle_gradient, False] > 0.9  # the still policy's pose is explained by the human's
+    cut = {g: 1 - r_cpd[g, True] / r_cpd[g, False] for g in ("stop", "joint")}
+    assert cut["stop"] > 0.2, cut
+    assert cut["joint"] < 0.12, cut

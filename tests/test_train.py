@@ -67,7 +67,8 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 
 
 def test_presets():
-    assert set(PRESETS) == {"crossloco", "crossloco-paper", "task-only", "r2h-only", "deepmimic", "crossloco-dr"}
+    assert set(PRESETS) == {"crossloco", "crossloco-joint", "crossloco-paper", "task-only", "r2h-only", "deepmimic",
+                            "crossloco-dr"}
     from crossloco.cli.train import train
 
     preset_option = next(o for o in train.params if o.name == "preset")
@@ -78,6 +79,11 @@ def test_presets():
     assert paper.env.reward.weights == ours.env.reward.weights and paper.network == ours.network
     assert make_config("task-only").env.reward.w_cpd == 0.0
     assert make_config("r2h-only").mapper.cpd_mode == "r2h-only"
+    # the cycle's gradient: the authors' stop-gradient by default, the joint one as a one-flag ablation and as the
+    # paper's text (with Eqs. 6-8 in raw units)
+    assert (ours.mapper.cycle_gradient, ours.mapper.pose_distance) == ("stop", "standardized")
+    assert make_config("crossloco-joint").mapper.cycle_gradient == "joint"
+    assert (paper.mapper.cycle_gradient, paper.mapper.pose_distance) == ("joint", "raw")
     assert make_config("crossloco").env.reward.weights == (1.0, 1.0, 1e-4, 5.0)
     with pytest.raises(ValueError, match="unknown preset"):
         make_config("deepmimic-typo")
