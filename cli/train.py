@@ -26,11 +26,13 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
               type=click.Choice(list(PRESETS)),
-              help="crossloco: the paper's method, with e_root observed, rewards x dt and a 1 m root-distance "
-                   "termination (docs/architecture.md); crossloco-paper: the paper's text literally (235 inputs, "
-                   "unscaled rewards, no such termination); task-only: no correspondence reward (w_cpd = 0); "
-                   "r2h-only: r_cpd without the cycle term; deepmimic: the baseline, tracking an engineered "
-                   "retargeting (crossloco/retarget.py).")
+              help="crossloco: the paper's method, with e_root observed, rewards x dt, a 1 m root-distance "
+                   "termination and the cycle's gradient stopped at R2H as in the authors' code (docs/architecture.md); "
+                   "crossloco-joint: the same with the cycle's gradient reaching both mappers; crossloco-paper: the "
+                   "paper's text literally (235 inputs, unscaled rewards, no such termination, Eq. 8 in raw units); "
+                   "task-only: no correspondence reward (w_cpd = 0); r2h-only: r_cpd without the cycle term; "
+                   "deepmimic: the baseline, tracking an engineered retargeting (crossloco/retarget.py); "
+                   "crossloco-dr: crossloco with domain randomisation.")
 @click.option("--motions", default=None, metavar="PATH",
               help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
 @click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")

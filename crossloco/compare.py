@@ -138,7 +138,8 @@ def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
 
 # the per-split figures of the comparison (mean over seeds, t interval) and the extras over all clips
 ROW_KEYS = ("ACR", "DIV", "RTR", "ACR_played", "RTR_played", "upright", "completion")
-EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "cycle_factor", "RTR_locomotion", "speed_ratio_locomotion")
+EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor", "RTR_locomotion",
+              "speed_ratio_locomotion")
 
 
 def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None = None,
@@ -221,7 +222,8 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                          + f" {_cell(c['ACR_played'])} | {_cell(c['RTR_played'])} | {_cell(c['upright'], pct=True)} | "
                          f"{_cell(c['completion'], pct=True)} | {c['episodes']} |")
     extras = [k for k in EXTRA_KEYS if all(row["extras"][k] is not None for row in rows)]
-    labels = {"torque_Nm": "torque [N m]", "limit_violations_per_s": "limit violations / s", "cycle_factor": "exp(-e_cycle)",
+    labels = {"torque_Nm": "torque [N m]", "limit_violations_per_s": "limit violations / s", "r2h_factor": "exp(-e_r2h)",
+              "cycle_factor": "exp(-e_cycle)",
               "RTR_locomotion": "RTR, locomotion†", "speed_ratio_locomotion": "locomotion distance†"}
     if extras:
         lines += ["", "All clips, mean over seeds:", "", "| method | " + " | ".join(labels[k] for k in extras) + " |",

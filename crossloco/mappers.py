@@ -26,9 +26,10 @@ The distance (``MapperConfig.pose_distance``):
 * "standardized" (the default): every pose is standardised per dimension by a running
   :class:`~crossloco.networks.EmpiricalNormalization` and the squared error is the *mean* over its D dimensions
   (D = 23 human, 17 robot), i.e. ||z - z_hat||^2 with z = standardise(p) / sqrt(D). A mapper that only predicts the
-  mean pose scores ~1 per term (r_cpd ~ exp(-2) in crossloco mode, exp(-1) in r2h-only). The 1/D acts as a
-  temperature: in raw units the poses mix metres with quaternion components and joint angles, and a plain sum
-  of 23 + 17 unit-variance errors gives exp(-40) ~ 0 for any mapper not yet good (docs/architecture.md).
+  mean pose scores ~1 per term (r_cpd ~ exp(-2) in crossloco mode, exp(-1) in r2h-only), a perfect one 0. The 1/D
+  acts as a temperature: a plain sum of the 23 + 17 standardised errors gives exp(-40) ~ 0 for any mapper not yet
+  good, and in raw units (metres, quaternion components, radians) the pose variances are small and uneven, so a
+  mean predictor already scores about exp(-0.75) and the joint angles outweigh the root (docs/architecture.md).
 * "raw": Eqs. 6-8 as written, the plain sum of squared errors in raw units (preset ``crossloco-paper``).
 
 The networks read and predict standardised poses in either case. The normaliser statistics update only in
