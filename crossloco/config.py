@@ -179,6 +179,7 @@ VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
     ("MotionConfig", "holdout_fraction"): 0.0,  # runs before the split trained on every clip
     ("MapperConfig", "cycle_gradient"): "joint",  # the only path before the choice (an r2h-only run's H2R: untrained)
     ("MapperConfig", "pose_distance"): "standardized",
+    ("MotionConfig", "retarget_gait"): "trot",
 }
 
 
@@ -256,6 +257,8 @@ class MotionConfig:
     # sways and yaws at every human step (HumanClip.trajectory)
     retarget: bool = False  # also build the DeepMimic baseline's robot reference per clip (crossloco/retarget.py)
     root_smoothing_s: float = 0.4  # attenuates a 1 Hz (stride) sway 25x: exp(-2 pi^2 f^2 sigma^2)
+    # the retargeted gait: "tripod" (the paper's; one leg swings at a time) or "trot" (diagonal pairs swing together)
+    retarget_gait: str = "tripod"
     cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
     # Held-out split (crossloco.motion_library.held_out): this share of the clips, chosen by a hash of each clip's
     # name (the same clips in every run), is never trained on; evaluation reports it beside the training clips.

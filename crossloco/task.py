@@ -84,7 +84,7 @@ class CrossLocoTask:
         reference = None
         if mcfg.retarget:
             reference = functools.partial(retarget, legs=self._legs, default_pose=self.env.robot.default_pose,
-                                          smoothing_s=mcfg.root_smoothing_s)
+                                          smoothing_s=mcfg.root_smoothing_s, gait=mcfg.retarget_gait)
         return MotionLibrary.from_path(mcfg.motions, device, mcfg, part=part, reference=reference)
 
     # ------------------------------------------------------------------ episodes

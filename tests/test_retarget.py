@@ -1,24 +1,52 @@
-"""The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait pattern, the tracking reward, on
-every shipped robot's leg model (read from its URDF, as the preset reads it)."""
+"""The DeepMimic baseline: leg kinematics against the URDF, the retargeting's gait patterns (the paper's tripod
+walk and the trot), the tracking reward, on every shipped robot's leg model (read from its URDF, as the preset
+reads it)."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import warp as wp
 
+from crossloco.config import VALUE_BEFORE_FIELD, MotionConfig
+from crossloco.human import gaussian_smooth, load_clip
 from crossloco.kernels import imitation as imit_k
-from crossloco.retarget import leg_ik, retarget
+from crossloco.retarget import leg_ik, leg_time_warps, retarget, swing_intervals, time_warp
 from crossloco.robot import ROBOTS, SHARED_ASSETS, load_robot
+from crossloco.rotations import yaw_matrix
 from crossloco.runner import Runner, make_config
 from tests.test_motion import CANONICAL, make_clip, rigid_motion
 
 pytestmark = pytest.mark.skipif(not SHARED_ASSETS.is_dir(), reason=f"the robots' URDFs are not here ({SHARED_ASSETS})")
+WALK = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"
+FR, FL, RR, RL = range(4)
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
 def robot(request):
     desc = load_robot(request.param)
     return desc, desc.leg_geometry()
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return load_clip(WALK)  # 8 s straight walk, 50 Hz after resampling
+
+
+def _lift(ref, legs):
+    """Height (T, 4) of each robot foot above its ground contact: base height + foot height - foot radius."""
+    return ref[:, 36, None] + ref[:, 24:36].reshape(-1, 4, 3)[:, :, 2] - legs.foot_radius
+
+
+def _one_foot_clip(lift, forward=0.5):
+    """The stick figure standing still while its left foot steps up by ``lift`` (T,) and forward by ``forward`` x it."""
+    T = len(lift)
+    c = rigid_motion(T, 50.0, lambda t: 0.0, lambda t: np.zeros(3))
+    lf = CANONICAL.index("left_foot")
+    c[:, lf, 2] += lift
+    c[:, lf, 0] += forward * lift
+    return make_clip(c)
 
 
 def test_leg_geometry_is_the_urdfs(robot):
@@ -118,14 +146,10 @@ def test_retargeting_follows_the_diagonal_gait(robot):
     desc, legs = robot
     rate = 50.0
     T = 100
-    c = rigid_motion(T, rate, lambda t: 0.0, lambda t: np.zeros(3))
-    lf = CANONICAL.index("left_foot")
     lift = 0.1 * np.clip(np.sin(2 * np.pi * np.arange(T) / rate), 0, None)  # the left foot steps up and down
-    c[:, lf, 2] += lift
-    c[:, lf, 0] += 0.5 * lift  # and forward while it is up
-    clip = make_clip(c)
+    clip = _one_foot_clip(lift)  # and forward while it is up
     scale = desc.standing_height() / clip.standing_hip_height
-    ref = retarget(clip, scale, legs, desc.default_joint_pos)
+    ref = retarget(clip, scale, legs, desc.default_joint_pos, gait="trot")
     assert ref.shape == (T, 37) and np.isfinite(ref).all()
     feet = ref[:, 24:36].reshape(T, 4, 3)
     # FL and RR (driven by the left foot) rise by the scaled lift; FR and RL stay down
@@ -140,6 +164,130 @@ def test_retargeting_follows_the_diagonal_gait(robot):
     q = ref[:, :12].astype(np.float64)
     for leg in range(4):
         np.testing.assert_allclose(legs.foot(q[:, 3 * leg : 3 * leg + 3], leg), feet[:, leg], atol=1e-5)
+
+
+def test_tripod_splits_each_swing_between_the_rear_and_the_front_leg(robot):
+    """One human swing: RL takes its first half at double speed, then FL the second; FR and RR stay down."""
+    desc, legs = robot
+    T = 100
+    lift = 0.1 * np.clip(np.sin(2 * np.pi * np.arange(T) / 50.0), 0, None)  # up during frames 1-24 and 51-74
+    clip = _one_foot_clip(lift)
+    scale = desc.standing_height() / clip.standing_hip_height
+    ref = retarget(clip, scale, legs, desc.default_joint_pos)  # the default gait
+    feet = ref[:, 24:36].reshape(T, 4, 3)
+    tau = leg_time_warps(clip)
+    for leg in (FL, RL):  # the left foot's signals at the leg's warped time
+        np.testing.assert_allclose(feet[:, leg, 2] - feet[0, leg, 2], scale * np.interp(tau[leg], np.arange(T), lift),
+                                   atol=2e-3)
+    for leg in (FR, RR):
+        np.testing.assert_allclose(feet[:, leg, 2], feet[0, leg, 2], atol=1e-6)
+    up = _lift(ref, legs) > 0.01
+    for a, b in swing_intervals(lift):
+        rear, front = np.flatnonzero(up[a : b + 1, RL]) + a, np.flatnonzero(up[a : b + 1, FL]) + a
+        assert len(rear) and len(front) and rear.max() < front.min() and rear.max() <= (a + b) / 2 <= front.min()
+        assert scale * lift.max() - 2e-3 < _lift(ref, legs)[a : b + 1, [RL, FL]].max(0).min()  # both reach the top
+    assert not (up.sum(1) > 1).any()
+
+
+def test_tripod_walk_lifts_one_foot_at_a_time(robot, walk):
+    """On the walk clip at most one robot foot is up (> 1 cm) in every frame (measured: all 399 frames on every
+    robot; the trot: 33-38 %), and each side's rear leg lifts before its front leg within each human swing."""
+    desc, legs = robot
+    scale = desc.standing_height() / walk.standing_hip_height
+    ref = retarget(walk, scale, legs, desc.default_joint_pos, gait="tripod")
+    assert ref.shape == (walk.num_frames, 37) and np.isfinite(ref).all()
+    up = _lift(ref, legs) > 0.01
+    assert (up.sum(1) <= 1).mean() >= 0.98
+    trot_up = _lift(retarget(walk, scale, legs, desc.default_joint_pos, gait="trot"), legs) > 0.01
+    assert (trot_up.sum(1) <= 1).mean() < 0.5
+    c = walk.canonical
+    for foot, rear_leg, front_leg in (("left_foot", RL, FL), ("right_foot", RR, FR)):
+        z = c[:, CANONICAL.index(foot), 2]
+        swings = swing_intervals(z - np.percentile(z, 5))
+        assert len(swings) >= 6  # 8 s of walking at about one stride a second
+        inside = np.zeros(len(z), bool)
+        for a, b in swings:
+            inside[a : b + 1] = True
+            rear, front = np.flatnonzero(up[a : b + 1, rear_leg]) + a, np.flatnonzero(up[a : b + 1, front_leg]) + a
+            assert len(rear) and len(front) and rear.max() < front.min(), (foot, a, b)
+        assert not up[~inside][:, [rear_leg, front_leg]].any()  # a leg swings only while its human foot does
+
+
+def _retarget_before_the_gait_choice(clip, scale, legs, default_pose, smoothing_s=0.4):
+    """crossloco.retarget.retarget as it was before the gait became a choice (the trot, verbatim)."""
+    c = clip.canonical
+    T = clip.num_frames
+    traj = clip.trajectory(smoothing_s)
+    yaw_inv = yaw_matrix(-traj[:, 4])
+    root = c[:, CANONICAL.index("root")]
+    base_z = scale * gaussian_smooth(root[:, 2], 0.05 * clip.rate_hz)
+    nominal = legs.feet(default_pose)
+    stand_z = nominal[:, 2].mean()
+    feet = np.empty((T, 4, 3))
+    for leg, driver in enumerate(("right_foot", "left_foot", "left_foot", "right_foot")):
+        f = c[:, CANONICAL.index(driver)]
+        rel = np.einsum("tab,tb->ta", yaw_inv, f - root)
+        fore = scale * (rel[:, 0] - np.median(rel[:, 0]))
+        lift = scale * np.maximum(f[:, 2] - np.percentile(f[:, 2], 5), 0.0)
+        feet[:, leg, 0] = nominal[leg, 0] + fore
+        feet[:, leg, 1] = nominal[leg, 1]
+        feet[:, leg, 2] = -base_z + legs.foot_radius + lift
+    feet[:, :, 2] = np.maximum(feet[:, :, 2], stand_z - 0.2)
+    q = np.stack([leg_ik(legs, feet[:, leg], leg) for leg in range(4)], 1).reshape(T, 12)
+    qd = np.gradient(np.unwrap(q, axis=0), 1.0 / clip.rate_hz, axis=0) if T > 1 else np.zeros_like(q)
+    return np.concatenate([q, qd, legs.feet(q).reshape(T, 12), base_z[:, None]], 1).astype(np.float32)
+
+
+def test_trot_is_unchanged_and_moves_the_diagonal_pairs_together(robot, walk):
+    desc, legs = robot
+    scale = desc.standing_height() / walk.standing_hip_height
+    ref = retarget(walk, scale, legs, desc.default_joint_pos, gait="trot")
+    before = _retarget_before_the_gait_choice(walk, scale, legs, desc.default_joint_pos)
+    assert np.array_equal(ref.view(np.uint32), before.view(np.uint32))  # bitwise
+    lift = _lift(ref, legs)
+    assert lift.max() > 0.03
+    np.testing.assert_allclose(lift[:, FL], lift[:, RR], atol=1e-6)
+    np.testing.assert_allclose(lift[:, FR], lift[:, RL], atol=1e-6)
+    np.testing.assert_array_equal(leg_time_warps(walk, "trot"), np.tile(np.arange(walk.num_frames), (4, 1)))
+
+
+def test_tripod_time_warps_are_monotone_and_keep_the_clip_ends(walk):
+    T = 100
+    clips = {
+        "walk": walk,
+        "one step": _one_foot_clip(0.1 * np.clip(np.sin(2 * np.pi * np.arange(T) / 50.0), 0, None)),
+        "up at both ends": _one_foot_clip(0.1 * np.clip(np.cos(2 * np.pi * np.arange(T) / 49.5), 0, None)),
+    }
+    for name, clip in clips.items():
+        tau = leg_time_warps(clip, "tripod")
+        assert tau.shape == (4, clip.num_frames), name
+        assert (np.diff(tau, axis=1) >= 0).all(), name
+        np.testing.assert_array_equal(tau[:, 0], 0.0, err_msg=name)
+        np.testing.assert_array_equal(tau[:, -1], clip.num_frames - 1, err_msg=name)
+        assert not np.array_equal(tau, np.tile(np.arange(clip.num_frames), (4, 1))), name
+    # a clip without swings (standing) is not warped
+    still = _one_foot_clip(np.zeros(T))
+    np.testing.assert_array_equal(leg_time_warps(still, "tripod"), np.tile(np.arange(T), (4, 1)))
+    # the knots: one swing [2, 8] (midpoint 5) in 12 frames
+    rear, front = time_warp([(2, 8)], 12, rear=True), time_warp([(2, 8)], 12, rear=False)
+    np.testing.assert_allclose(rear, [0, 1, 2, 4, 6, 8, 8.5, 9, 9.5, 10, 10.5, 11])
+    np.testing.assert_allclose(front, [0, 0.4, 0.8, 1.2, 1.6, 2, 4, 6, 8, 9, 10, 11])
+    # swing detection: short gaps merged, short blips dropped, each swing bracketed by the frames down around it
+    h = np.zeros(30)
+    h[3:8] = h[9:12] = 0.05  # one swing with a 1-frame gap
+    h[20:22] = 0.05  # a 2-frame blip
+    h[26:] = 0.05  # a swing running off the end
+    assert swing_intervals(h) == [(2, 12), (25, 29)]
+
+
+def test_gait_is_a_config_choice_and_unknown_gaits_raise(robot, walk):
+    desc, legs = robot
+    assert MotionConfig().retarget_gait == "tripod" and VALUE_BEFORE_FIELD["MotionConfig", "retarget_gait"] == "trot"
+    scale = desc.standing_height() / walk.standing_hip_height
+    with pytest.raises(ValueError, match="gait"):
+        retarget(walk, scale, legs, desc.default_joint_pos, gait="pace")
+    with pytest.raises(ValueError, match="gait"):
+        leg_time_warps(walk, "Tripod")
 
 
 def test_deepmimic_preset_runs(tmp_path):
