@@ -14,7 +14,7 @@
 # train.log, training.png per run) and the float16 policy files (<preset>.pt, for `crossloco eval --compare` here),
 # packed three to a policies-K.tgz when there are more than six runs (a call returns at most 8 files). With EVAL=1 every
 # policy is then evaluated on the GPU on all clips of MOTIONS (train and held-out), in parallel, into evals.tgz
-# (<preset>/metrics.json, metrics.md, per_clip.csv) and poses.tar.part-K (every <preset>/poses.npz, for the correct
+# (<preset>/metrics.json, metrics.md, per_clip.csv; EVAL_EPISODES episodes per clip, default 1) and poses.tar.part-K (every <preset>/poses.npz, for the correct
 # rate of `crossloco eval --compare` here: `cat poses.tar.part-* | tar x -C EVALS`; they hold human poses of the mocap:
 # keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
@@ -89,7 +89,8 @@ if [ "${EVAL:-0}" = 1 ]; then  # every policy on every clip (train and held-out)
   export PYTHONPATH=/tmp/proj-eval:/tmp/gpu-site:$repo/.gpu-work/extra-site
   for p in "${presets[@]}"; do
     [ -f "$out/$p.pt" ] || continue  # the policy at the common iteration (above)
-    "$python" -m crossloco.cli.main eval "$out/$p.pt" --motions "$motions" --device "$device" --out "$evals/$p" > "$evals/$p.log" 2>&1 &
+    "$python" -m crossloco.cli.main eval "$out/$p.pt" --motions "$motions" --device "$device" --out "$evals/$p" \
+      --episodes "${EVAL_EPISODES:-1}" > "$evals/$p.log" 2>&1 &
     epids+=($!)
   done
   for pid in "${epids[@]}"; do wait "$pid" || status=1; done
