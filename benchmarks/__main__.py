@@ -52,8 +52,11 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = parser().parse_args(argv)
-    import crossloco  # noqa: F401  (quiets Warp's banner and per-module lines unless CROSSLOCO_VERBOSE=1)
     import warp as wp
+
+    from crossloco.core.warp_setup import quiet_warp
+
+    quiet_warp()  # Warp's banner and per-module lines stay off the console unless CROSSLOCO_VERBOSE=1
 
     wp.init()
     kind = "cuda" if wp.get_device(a.device).is_cuda else "cpu"
@@ -73,7 +76,7 @@ def main(argv=None) -> int:
     prefix = "smoke_" if smoke else ""
     todo = ["rewards", "observations", "step", "iteration"] if a.what in ("all", "smoke") else [a.what]
 
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
 
     from .iteration import bench_iteration
     from .kernels import bench_observations, bench_rewards

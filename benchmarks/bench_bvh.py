@@ -1,4 +1,4 @@
-"""Time crossloco.bvh load + crossloco.kinematics forward kinematics on one CPU core.
+"""Time crossloco.motion.bvh load + crossloco.motion.kinematics forward kinematics on one CPU core.
 
     python benchmarks/bench_bvh.py [FILE] [--repeat N]
     python benchmarks/bench_bvh.py --smoke     # the shipped walk clip, once: checks that it runs (CI)
@@ -51,9 +51,9 @@ def main(argv=None) -> int:
     except (AttributeError, OSError):
         pass
 
-    from crossloco.bvh import load_bvh
-    from crossloco.kinematics import forward_kinematics
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
+    from crossloco.motion.bvh import load_bvh
+    from crossloco.motion.kinematics import forward_kinematics
 
     path = args.file
     if path is None:

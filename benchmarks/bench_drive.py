@@ -6,7 +6,7 @@
 1. Latency (one CPU thread): FeatureStream.features() (p_h and the constant-twist x_h from the two newest
    frames; with a policy that observes e_root also the stream's s̄_root) + the policy's mean action for one
    robot, median and 99th percentile over 2,000 steps. The policy input is laid out as the checkpoint's
-   config says (crossloco.export_policy.observation_layout: [s_r | x_h] or [s_r | x_h | e_root]); s_r and
+   config says (crossloco.export.policy.observation_layout: [s_r | x_h] or [s_r | x_h | e_root]); s_r and
    e_root come from the robot's own state, zeros here. The simulated robot's step is not counted.
 2. ACR / RTR on recorded clips with the true future x_h (the motion library) against x_h predicted from
    the past only (a FeatureStream per env fed the clip's frames up to now; the rest of the input as in
@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _stick(t):
     """A walking stick figure (15 canonical joints) at time t: enough for timing."""
-    from crossloco.skeleton import CANONICAL
+    from crossloco.motion.skeleton import CANONICAL
 
     base = np.array([[0, 0, 0.95], [0, 0, 1.25], [0, 0, 1.65], [0, 0.2, 1.45], [0.05, 0.25, 1.18], [0.12, 0.25, 0.95],
                      [0, -0.2, 1.45], [0.05, -0.25, 1.18], [0.12, -0.25, 0.95], [0, 0.1, 0.9], [0.02, 0.1, 0.48],
@@ -42,9 +42,8 @@ def _stick(t):
 
 def input_layout(cfg, policy) -> dict:
     """The policy input's layout from its config, checked against the actor's input size."""
-    from crossloco.export_policy import observation_layout
-
-    from crossloco.embodiment import env_robot
+    from crossloco.export.policy import observation_layout
+    from crossloco.robot.embodiment import env_robot
 
     layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error, env_robot(cfg.env).joint_names)
     if layout["size"] != policy.actor[0].in_features:
@@ -53,9 +52,9 @@ def input_layout(cfg, policy) -> dict:
 
 
 def measure_latency(policy, cfg, steps=2000, warmup=100, quiet=False):
-    from crossloco.drive import FeatureStream
-    from crossloco.embodiment import motion_base_height
-    from crossloco.progress import progress
+    from crossloco.apps.drive import FeatureStream
+    from crossloco.core.progress import progress
+    from crossloco.robot.embodiment import motion_base_height
 
     layout = input_layout(cfg, policy)
     (s0, s1), (x0, x1) = layout["groups"]["s_r"], layout["groups"]["x_h"]
@@ -85,13 +84,13 @@ def measure_latency(policy, cfg, steps=2000, warmup=100, quiet=False):
 
 
 def acr_true_vs_predicted(checkpoint, motions, seconds, quiet=False):
-    """``crossloco.evaluate.evaluate`` twice on the same clips: with the true future ``x_h``, then with ``x_h``
-    predicted by a FeatureStream per env that is fed each env's clip frames up to now."""
-    from crossloco.drive import FeatureStream
-    from crossloco.evaluate import evaluate
-    from crossloco.motion_library import default_motions, find_clips
-    from crossloco.progress import first_run_note, progress
-    from crossloco.task import load_trained
+    """``crossloco.evaluation.evaluate.evaluate`` twice on the same clips: with the true future ``x_h``, then with
+    ``x_h`` predicted by a FeatureStream per env that is fed each env's clip frames up to now."""
+    from crossloco.apps.drive import FeatureStream
+    from crossloco.core.progress import first_run_note, progress
+    from crossloco.evaluation.evaluate import evaluate
+    from crossloco.learn.trained import load_trained
+    from crossloco.motion.clips import default_motions, find_clips
 
     n = len(find_clips(motions or default_motions()))
     results = {}
@@ -120,7 +119,7 @@ def acr_true_vs_predicted(checkpoint, motions, seconds, quiet=False):
 
 
 def main(argv=None):
-    from crossloco.checkpoint import load_policy
+    from crossloco.learn.checkpoint import load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=str(REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"))

@@ -31,7 +31,7 @@ def _timed(fn, sync):
 
 def main(argv=None):
     from crossloco.config import override
-    from crossloco.runner import Runner, config_from_checkpoint, load_checkpoint, make_config
+    from crossloco.learn.runner import Runner, config_from_checkpoint, load_checkpoint, make_config
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cuda:0")
@@ -49,7 +49,7 @@ def main(argv=None):
         a.device, a.num_envs, a.repeats = "cpu", 2, 1
     if a.num_envs < 1 or a.repeats < 1:
         ap.error("--num-envs and --repeats must be positive")
-    from crossloco.progress import first_run_note, progress
+    from crossloco.core.progress import first_run_note, progress
     state = load_checkpoint(a.checkpoint) if a.checkpoint else None
     cfg = config_from_checkpoint(state) if state else make_config("crossloco")
     cfg = override(cfg, env__device=a.device, env__num_envs=a.num_envs, motion__motions=a.motions)

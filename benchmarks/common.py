@@ -71,7 +71,7 @@ def time_graph(fns, device: str, repeats: int, launches: int = 100) -> dict:
 
     Per-call timing from Python (:func:`time_call`) is bounded by the host's launch cost (~20-30 us per
     ``wp.launch``), which hides the kernel itself at every env count; the training loop replays its step as a
-    graph too (crossloco/env.py), so this is the cost a kernel adds there.
+    graph too (crossloco/sim/env.py), so this is the cost a kernel adds there.
     """
     import warp as wp
 

@@ -62,7 +62,7 @@ for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 # Equal budgets: every preset's policy file is taken at the same iteration, the last checkpoint all reached.
 import csv, sys
 from pathlib import Path
-from crossloco.checkpoint import load, save_policy
+from crossloco.learn.checkpoint import load, save_policy
 runs, out, presets = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
 saved = {p: {int(f.stem[5:]) for f in (runs / p / "checkpoints").glob("ckpt_*.pt")} for p in presets}
 # a time-limited stop saves off the SAVE_INTERVAL grid, so the common iteration is the last one all have saved

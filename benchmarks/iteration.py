@@ -34,7 +34,7 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
     import torch
     import warp as wp
 
-    from crossloco.runner import Runner, make_config
+    from crossloco.learn.runner import Runner, make_config
 
     info = machine_info(device)
     _, tsync = syncs(device)

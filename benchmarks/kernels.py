@@ -499,9 +499,10 @@ def bench_observations(device: str, sizes: list[int], repeats: int, min_time: fl
     import torch
     import warp as wp
 
-    from crossloco.human import human_feature, reference_root
     from crossloco.kernels import observations as ok
-    from crossloco.motion_library import MotionLibrary, default_motions
+    from crossloco.motion.clips import default_motions
+    from crossloco.motion.human import human_feature, reference_root
+    from crossloco.sim.motion_library import MotionLibrary
 
     wp.init()
     wp.load_module(ok, device=device)
@@ -580,7 +581,7 @@ def bench_observations(device: str, sizes: list[int], repeats: int, min_time: fl
         numpy_ref()
         d_f, ok_f = compare({"x_h": x_h}, {"x_h": res["x_h"]})
         d_r, ok_r = compare({"root_ref": rr, "p_h": ph}, {"root_ref": res["root_ref"], "p_h": res["p_h"]}, angles={"root_ref": [4]})
-        # the vectorised NumPy versions against the project's per-env references (crossloco.human)
+        # the vectorised NumPy versions against the project's per-env references (crossloco.motion.human)
         for i in np.linspace(0, n - 1, min(n, verify_sample)).astype(int):
             c = lib.clips[clip_np[i]]
             s0, ln = cs[clip_np[i]], cl[clip_np[i]]
@@ -606,7 +607,7 @@ def bench_observations(device: str, sizes: list[int], repeats: int, min_time: fl
              versions_line(info),
              copy_line(copy),
              f"time per call: median of {repeats} repeats; NumPy = vectorised versions written for this benchmark "
-             f"(checked against crossloco.human's per-env references on {verify_sample} envs)",
+             f"(checked against crossloco.motion.human's per-env references on {verify_sample} envs)",
              "bytes: the arrays each kernel reads and writes once; the clip table is small and cached, so motion GB/s is logical traffic",
              *notes]
     payload = {"benchmark": "observations", "meta": {**info, "copy": copy, "sizes": sizes, "rtol": RTOL, "atol": ATOL, "notes": notes},

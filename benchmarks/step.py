@@ -1,4 +1,5 @@
-"""Environment step benchmark: :func:`crossloco.bench.bench` (the one behind ``crossloco sim bench``), its table in the output."""
+"""Environment step benchmark: :func:`crossloco.sim.bench.bench` (the one behind ``crossloco sim bench``), its table in
+the output."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ def bench_step(device: str, sizes: list[int], steps: int, warmup: int, out_dir, 
     import warp as wp
 
     wp.config.quiet = True
-    from crossloco.bench import HEADER, bench, format_row
     from crossloco.config import EnvConfig
+    from crossloco.sim.bench import HEADER, bench, format_row
 
     cfg = EnvConfig()
     info = machine_info(device)
@@ -31,7 +32,7 @@ def bench_step(device: str, sizes: list[int], steps: int, warmup: int, out_dir, 
     intro = [f"device: {info['device_name']} ({device}); {info['cpu_count']} host cores",
              f"versions: python {info['python']}, numpy {info['numpy']}, torch {info['torch']}, warp {info['warp']}, "
              f"newton {info['newton']}, mujoco-warp {info['mujoco_warp']}; commit {info['git_commit']}",
-             f"crossloco.bench.bench (as `crossloco sim bench`): solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
+             f"crossloco.sim.bench.bench (as `crossloco sim bench`): solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
              f"nconmax {s.nconmax}, njmax {s.njmax}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps, {warmup} warm-up",
              "rates: policy env-steps/s (one = decimation physics steps of one robot)"]
     payload = {"benchmark": "step", "meta": {**info, "sizes": sizes, "steps": steps, "warmup": warmup}, "columns": STEP_COLUMNS, "rows": rows}

@@ -27,8 +27,8 @@ def build(robot: str, urdf_path: Path | None, out: Path | None, stiffness: float
     """Convert a robot's URDF into a USD articulation: 13 bodies (fixed links merged, masses and inertias
     combined), primitive colliders, 12 revolute joints in the description's order (FR, FL, RR, RL x hip,
     thigh, calf) with limits, effort/velocity limits and a PD drive. Numbers only: no meshes."""
-    from crossloco.asset import build_robot_asset
-    from crossloco.robot import load_robot
+    from crossloco.robot.asset import build_robot_asset
+    from crossloco.robot.description import load_robot
 
     try:
         desc = load_robot(robot)

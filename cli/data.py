@@ -21,10 +21,10 @@ def data():
               help="Only this clip (repeatable). Default: all of walk, run, turn_left, turn_right, side_step, "
                    "sway, crouch, walk_back.")
 def synth(out: Path, clips: tuple[str, ...]):
-    """Write the synthetic BVH clips made by the parametric gait model in crossloco/synth_gait.py
+    """Write the synthetic BVH clips made by the parametric gait model in crossloco/motion/synth_gait.py
     (not motion capture): Y-up, centimetres, 30 fps, deterministic byte for byte."""
-    from crossloco import synth as model
-    from crossloco.synth_gait import FPS
+    from crossloco.motion import synth as model
+    from crossloco.motion.synth_gait import FPS
 
     unknown = [c for c in clips if c not in model.CLIPS]
     if unknown:
@@ -54,7 +54,7 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     or .txt lists. Exits non-zero if any clip cannot be used."""
     import numpy as np
 
-    from crossloco.motion_library import find_clips
+    from crossloco.motion.clips import find_clips
 
     files = []
     for p in paths:
@@ -98,13 +98,13 @@ def _inspect_one(f: Path, skeleton_map):
     if f.suffix.lower() == ".npy":  # HumanML3D joint positions (text-to-motion output)
         import numpy as np
 
-        from crossloco.humanml3d import HUMANML3D_FPS, SKELETON_NAME, load_humanml3d
+        from crossloco.motion.humanml3d import HUMANML3D_FPS, SKELETON_NAME, load_humanml3d
 
         clip = load_humanml3d(f)
         return clip, int(np.load(f, allow_pickle=False).reshape(-1, 66).shape[0]), HUMANML3D_FPS, SKELETON_NAME, False
-    from crossloco.bvh import load_bvh
-    from crossloco.human import clip_from_motion
-    from crossloco.skeleton import resolve
+    from crossloco.motion.bvh import load_bvh
+    from crossloco.motion.human import clip_from_motion
+    from crossloco.motion.skeleton import resolve
 
     motion = load_bvh(f)
     smap = resolve(motion, skeleton_map)
@@ -124,9 +124,9 @@ def preview(clip: Path, out: Path | None, seconds: float, start: float, out_fps:
             quiet: bool):
     """Render a clip's human skeleton (headless) so you can see what the robot will be asked to do.
     CLIP is a BVH file or a HumanML3D .npy."""
-    from crossloco.motion_library import load_motion_file
-    from crossloco.render import Skeleton, render
-    from crossloco.skeleton import CANONICAL
+    from crossloco.export.render import Skeleton, render
+    from crossloco.motion.clips import load_motion_file
+    from crossloco.motion.skeleton import CANONICAL
 
     try:
         c = load_motion_file(clip, skeleton_map)

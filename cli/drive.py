@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.drive_io import SOURCES, SpecError
+from crossloco.apps.drive_io import SOURCES, SpecError
 
 from .options import positive_float, robot_option, stochastic_option
 
@@ -24,7 +24,7 @@ def _open(opener, spec, option, *args):
 @click.command(help=f"""Drive the robot from a stream of human poses with a trained policy.
 
 Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
-extrapolation, crossloco/drive.py) and the simulated robot's state, and one JSON line with the joint
+extrapolation, crossloco/apps/drive.py) and the simulated robot's state, and one JSON line with the joint
 targets goes to --out. Bad, late or out-of-order frames are dropped and counted; when no valid frame
 arrives for --stale seconds the last command is held. Sources:
 
@@ -44,13 +44,13 @@ arrives for --stale seconds the last command is held. Sources:
 @robot_option(policy=True)
 @stochastic_option
 def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, record, robot, stochastic):
-    from crossloco import drive as D
-    from crossloco.checkpoint import CheckpointError, load_policy
+    from crossloco.apps import drive as D
+    from crossloco.apps.drive_io import RecordedSource, open_sink, open_source
     from crossloco.config import override
-    from crossloco.drive_io import RecordedSource, open_sink, open_source
-    from crossloco.embodiment import motion_base_height
-    from crossloco.env import QuadrupedEnv
-    from crossloco.networks import action_noise
+    from crossloco.learn.checkpoint import CheckpointError, load_policy
+    from crossloco.learn.networks import action_noise
+    from crossloco.robot.embodiment import motion_base_height
+    from crossloco.sim.env import QuadrupedEnv
 
     try:
         cfg, policy, mappers = load_policy(checkpoint, robot=robot)
@@ -58,7 +58,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         raise click.ClickException(str(exc)) from None
     src = _open(open_source, source, "--source", skeleton_map)
     # no time-out, and no reset on distance from s̄_root: a live robot keeps going (as in evaluation)
-    from crossloco.progress import first_run_note
+    from crossloco.core.progress import first_run_note
 
     with first_run_note():  # on a terminal only (stderr), never on --out's stream
         env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
@@ -76,7 +76,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         except KeyboardInterrupt:
             stats = controller.stream.stats
     if record is not None:
-        from crossloco.usd_export import write_usd
+        from crossloco.export.usd import write_usd
 
         try:
             rec = D.recording(controller, Path(str(source)).stem or "drive")

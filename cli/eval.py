@@ -35,15 +35,14 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
     counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
     completion, mean torque and joint-limit violations per second; over all clips and per split (the clips the
-    policy trained on, and the held-out ones). Definitions: crossloco/evaluate.py.
+    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py.
 
     SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_aliengo.pt and
     crossloco_go2.pt ship with the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
     sources under one --name are the seeds of one method.
     """
-    from crossloco import compare as C
-    from crossloco import report as R
-    from crossloco.checkpoint import CheckpointError
+    from crossloco.evaluation import compare as C, report as R
+    from crossloco.learn.checkpoint import CheckpointError
 
     if len(sources) > 1 and not compare:
         raise click.UsageError("several sources need --compare")
@@ -95,16 +94,15 @@ def _slug(name: str) -> str:
 
 
 def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False, robot=None):
-    from crossloco import evaluate as E
-    from crossloco import report as R
-    from crossloco.checkpoint import load_policy
-    from crossloco.motion_library import default_motions, find_clips
+    from crossloco.evaluation import evaluate as E, report as R
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.motion.clips import default_motions, find_clips
 
     load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
-    from crossloco.progress import first_run_note, follow, progress
-    from crossloco.task import load_trained
+    from crossloco.core.progress import first_run_note, follow, progress
+    from crossloco.learn.trained import load_trained
 
     with first_run_note(quiet=quiet):
         trained = load_trained(path, num_envs=clips * episodes, device=device, motions=motions, **extra)

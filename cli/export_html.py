@@ -1,8 +1,8 @@
 """``crossloco export html`` (a self-contained player page per rollout) and ``crossloco view`` (the same page,
 opened in the default browser).
 
-Both roll the trained policy out like ``export usd`` (:func:`crossloco.rollout.record`, mean action;
-``--stochastic``: sampled) and write the page from that Recording (:mod:`crossloco.html_player`).
+Both roll the trained policy out like ``export usd`` (:func:`crossloco.export.rollout.record`, mean action;
+``--stochastic``: sampled) and write the page from that Recording (:mod:`crossloco.export.html_player`).
 """
 
 from __future__ import annotations
@@ -37,10 +37,10 @@ def _page(trained, policy_path: Path, clip: str, seconds, stochastic: bool, quie
           human_offset, index_href: str | None = None):
     """Roll out ``clip`` and write its page at ``out``; returns the Recording and the page's metrics
     (``(rec, None)`` when the robot terminated on the first step: no page)."""
-    from crossloco.html_player import collider_shapes, page_data, page_html, planned_steps, root_reference
-    from crossloco.io import write_text_atomic
-    from crossloco.networks import action_noise
-    from crossloco.rollout import record
+    from crossloco.core.io import write_text_atomic
+    from crossloco.export.html_player import collider_shapes, page_data, page_html, planned_steps, root_reference
+    from crossloco.export.rollout import record
+    from crossloco.learn.networks import action_noise
 
     task = trained.task
     noise = action_noise(stochastic, task.device)
@@ -88,8 +88,8 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
       crossloco export html data/checkpoints/crossloco_aliengo.pt --clip walk --out walk.html
       crossloco export html runs/walk --batch --out pages/
     """
-    from crossloco.html_player import write_index
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
+    from crossloco.export.html_player import write_index
 
     def check_page(path: Path) -> None:
         if path.suffix.lower() not in (".html", ".htm"):

@@ -31,8 +31,8 @@ def policy(source, out, fmt, robot):
     crossloco export policy data/checkpoints/crossloco_aliengo.pt --out policy.pt
     ONNX needs the onnx package: pip install 'crossloco[export]'.
     """
-    from crossloco.checkpoint import CheckpointError
-    from crossloco.export_policy import ExportError, export_policy
+    from crossloco.export.policy import ExportError, export_policy
+    from crossloco.learn.checkpoint import CheckpointError
 
     try:
         r = export_policy(source, out, fmt, robot=robot)

@@ -1,7 +1,7 @@
 """``crossloco export usd`` (animated USD stages) and ``crossloco export video`` (side-by-side previews).
 
 Both roll the trained policy out deterministically (mean action; ``--stochastic``: sampled as in training) in
-one CPU env on a clip from its first frame (:func:`crossloco.rollout.record`), until the clip ends,
+one CPU env on a clip from its first frame (:func:`crossloco.export.rollout.record`), until the clip ends,
 ``--seconds`` pass or the robot falls.
 """
 
@@ -25,7 +25,7 @@ _ROBOT = robot_option(policy=True)
 
 def _clip_names(motions: Path | None) -> list[str]:
     """Clip names of a motion set without building the env (a clip's name is its file's stem)."""
-    from crossloco.motion_library import default_motions, find_clips
+    from crossloco.motion.clips import default_motions, find_clips
 
     try:
         return [f.stem for f in find_clips(motions or default_motions())]
@@ -78,8 +78,8 @@ def _check_writable(folder: Path, what: Path) -> None:
 
 
 def _trained(policy_path: Path, motions: Path | None, device: str, robot: str | None = None):
-    from crossloco.checkpoint import CheckpointError
-    from crossloco.task import load_trained
+    from crossloco.learn.checkpoint import CheckpointError
+    from crossloco.learn.trained import load_trained
 
     if not policy_path.exists():
         raise click.ClickException(f"{policy_path}: no such run folder, checkpoint or policy file")
@@ -92,7 +92,7 @@ def _trained(policy_path: Path, motions: Path | None, device: str, robot: str | 
 
 def _built(policy_path: Path, motions: Path | None, device: str, quiet: bool, robot: str | None = None):
     """:func:`_trained`, with a note on the terminal while a first run compiles the env's Warp kernels."""
-    from crossloco.progress import first_run_note
+    from crossloco.core.progress import first_run_note
 
     with first_run_note(quiet=quiet):
         return _trained(policy_path, motions, device, robot)
@@ -136,16 +136,16 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
       /World/Robot   the robot's asset (referenced), each body's pose time-sampled,
                      joint angles, actions and reward terms as crossloco:* attributes
       /World/Human   the human skeleton (spheres + bone curves), offset by --human-offset
-    and a sidecar <out>.npz with every recorded array (crossloco.rollout.Recording.load_npz).
+    and a sidecar <out>.npz with every recorded array (crossloco.export.rollout.Recording.load_npz).
 
     \b
     Examples:
       crossloco export usd runs/walk --clip walk --out walk.usda
       crossloco export usd data/checkpoints/crossloco_aliengo.pt --batch --out usd/ --format usdc
     """
-    from crossloco.networks import action_noise
-    from crossloco.rollout import record
-    from crossloco.usd_export import stage_format, write_usd
+    from crossloco.export.rollout import record
+    from crossloco.export.usd import stage_format, write_usd
+    from crossloco.learn.networks import action_noise
 
     def checked_format(path: Path) -> str:
         try:
@@ -157,7 +157,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     jobs = _export_jobs(clip, batch, out, _clip_names(motions), (".usda", ".usdc", ".usd"), f".{batch_fmt}", checked_format)
     fmt = batch_fmt if batch else checked_format(out)
 
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
 
     t0 = time.time()
     trained = _built(policy_path, motions, device, quiet, robot)
@@ -215,10 +215,10 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, r
     Example:
       crossloco export video data/checkpoints/crossloco_aliengo.pt --clip walk --seconds 4 --out walk.gif
     """
-    from crossloco.render import FORMATS, Skeleton, frame_indices, render
-    from crossloco.networks import action_noise
-    from crossloco.rollout import record, robot_skeleton
-    from crossloco.usd_export import set_default_mode
+    from crossloco.export.render import FORMATS, Skeleton, frame_indices, render
+    from crossloco.export.rollout import record, robot_skeleton
+    from crossloco.export.usd import set_default_mode
+    from crossloco.learn.networks import action_noise
 
     if out.suffix.lower() not in FORMATS:
         raise click.BadParameter(f"{out}: use one of {', '.join(FORMATS)}", param_hint="--out")

@@ -76,11 +76,11 @@ def device_option(default: str = "cpu", help: str = "cpu, cuda or cuda:N (checke
 
 def _robot(ctx, param, value):
     """A ``--robot`` value checked as soon as it is parsed: the description must load (one line if not); shipped
-    names stay names, description files become absolute paths (:func:`crossloco.embodiment.robot_spec`)."""
+    names stay names, description files become absolute paths (:func:`crossloco.robot.embodiment.robot_spec`)."""
     if value is None:
         return None
-    from crossloco.embodiment import robot_spec
-    from crossloco.robot import RobotError
+    from crossloco.robot.description import RobotError
+    from crossloco.robot.embodiment import robot_spec
 
     try:
         return robot_spec(value)

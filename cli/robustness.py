@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.robustness import CONDITIONS, describe
+from crossloco.evaluation.robustness import CONDITIONS, describe
 
 from .options import device_option, positive_float, positive_int, quiet_option, robot_option
 
@@ -30,15 +30,15 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 def robustness(policy, motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
-    10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/randomization.py, PERTURBATIONS). Every
+    10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
     condition gets its own `crossloco eval` report in a sub-folder; robustness.md and robustness.json hold the
     table: upright rate, completion, RTR and ACR per split (the clips the policy trained on, and the held-out ones).
     """
-    from crossloco.checkpoint import CheckpointError, load_policy
-    from crossloco.motion_library import default_motions, find_clips
-    from crossloco.progress import first_run_note, follow, progress
-    from crossloco.report import summary_line
-    from crossloco.robustness import load_condition, run_condition, write_table
+    from crossloco.core.progress import first_run_note, follow, progress
+    from crossloco.evaluation.report import summary_line
+    from crossloco.evaluation.robustness import load_condition, run_condition, write_table
+    from crossloco.learn.checkpoint import CheckpointError, load_policy
+    from crossloco.motion.clips import default_motions, find_clips
 
     path = Path(policy)
     names = ["nominal", *dict.fromkeys(conditions or CONDITIONS)]

@@ -49,9 +49,9 @@ def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nco
     """Policy env-steps/s of the full env step (zero and random actions) beside the bare physics rate."""
     import warp as wp
 
-    from crossloco.bench import HEADER, bench as run_bench
     from crossloco.config import EnvConfig, override
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
+    from crossloco.sim.bench import HEADER, bench as run_bench
 
     changes = {f"solver__{k}": v for k, v in
                dict(iterations=iterations, ls_iterations=ls_iterations, nconmax=nconmax, njmax=njmax).items() if v is not None}
@@ -71,7 +71,7 @@ def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nco
 
         run_bench(num_envs, device, steps, warmup, cfg, log=log)
     if out:
-        from crossloco.io import write_text_atomic
+        from crossloco.core.io import write_text_atomic
 
         write_text_atomic(out, "\n".join([head, "", HEADER, *lines]) + "\n")
         click.echo(f"wrote {out}")

@@ -21,15 +21,15 @@ def mjcf(robot, out, urdf, physics_dt):
     """Write the robot as an MJCF model for MuJoCo: the merged bodies (masses, COM, full inertia tensors), primitive
     colliders, joint limits, free base, PD position actuators (kp, kv = kd, forcerange = the effort limits), a ground
     plane with the training friction and contact softness, and a `spawn` keyframe (default pose at the spawn
-    height). The same source as the USD asset (`crossloco asset build`); mapping: crossloco/mjcf.py.
+    height). The same source as the USD asset (`crossloco asset build`); mapping: crossloco/robot/mjcf.py.
 
     \b
     crossloco export mjcf --out aliengo.xml
     python -m mujoco.viewer --mjcf aliengo.xml
     """
-    from crossloco.mjcf import build_robot_mjcf
-    from crossloco.robot import RobotError, load_robot
-    from crossloco.urdf import URDFError
+    from crossloco.robot.description import RobotError, load_robot
+    from crossloco.robot.mjcf import build_robot_mjcf
+    from crossloco.robot.urdf import URDFError
 
     try:
         path, model = build_robot_mjcf(load_robot(robot), out, urdf=urdf, timestep=physics_dt)
@@ -73,11 +73,11 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
     crossloco sim2sim data/checkpoints/crossloco_aliengo.pt --seconds 8 --out sim2sim/
     crossloco sim2sim policy.onnx --clip walk --physics-dt 0.001 --solver cg
     """
-    from crossloco.checkpoint import CheckpointError
-    from crossloco.export_policy import ExportError
-    from crossloco.progress import follow, progress
-    from crossloco.report import summary_line
-    from crossloco.sim2sim import sim2sim as run, write_sim2sim_report
+    from crossloco.core.progress import follow, progress
+    from crossloco.evaluation.report import summary_line
+    from crossloco.export.policy import ExportError
+    from crossloco.export.sim2sim import sim2sim as run, write_sim2sim_report
+    from crossloco.learn.checkpoint import CheckpointError
 
     out = out or Path("sim2sim") / policy.stem
     click.echo(f"sim2sim {policy}: MuJoCo at {physics_dt * 1000:g} ms, {solver} solver, policy through onnxruntime")

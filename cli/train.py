@@ -31,7 +31,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "crossloco-joint: the same with the cycle's gradient reaching both mappers; crossloco-paper: the "
                    "paper's text literally (235 inputs, unscaled rewards, no such termination, Eq. 8 in raw units); "
                    "task-only: no correspondence reward (w_cpd = 0); r2h-only: r_cpd without the cycle term; "
-                   "deepmimic: the baseline, tracking an engineered retargeting (crossloco/retarget.py); "
+                   "deepmimic: the baseline, tracking an engineered retargeting (crossloco/robot/retarget.py); "
                    "crossloco-dr: crossloco with domain randomisation.")
 @click.option("--motions", default=None, metavar="PATH",
               help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
@@ -69,8 +69,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
     with --resume and repeats exactly what an uninterrupted run would have done.
     """
-    from crossloco import runner as R
-    from crossloco.cuda_graph import GraphCaptureError
+    from crossloco.learn import runner as R
+    from crossloco.learn.cuda_graph import GraphCaptureError
 
     defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
     if out is None:
@@ -78,7 +78,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.BadParameter("--resume needs the run folder", param_hint="--out")
         out = Path("runs") / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     if resume:
-        from crossloco.checkpoint import load_latest
+        from crossloco.learn.checkpoint import load_latest
 
         try:
             ckpt, state, problems = load_latest(out)
@@ -89,7 +89,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         if problems:
             click.echo(f"resuming from {ckpt}")
         cfg = R.config_from_checkpoint(state)
-        from crossloco.embodiment import RobotMismatch, check_robot
+        from crossloco.robot.embodiment import RobotMismatch, check_robot
 
         try:
             check_robot(out, cfg.env.robot, robot)
@@ -134,7 +134,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if resume:
         runner.resume(state)
         click.echo(f"resumed at iteration {runner.iteration}")
-    from crossloco.progress import progress
+    from crossloco.core.progress import progress
 
     bar = progress(cfg.num_iterations, desc="train", unit="it", quiet=quiet, initial=runner.iteration)
     try:
@@ -147,7 +147,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
     finally:
         bar.close()
-    from crossloco.plots import plot_training
+    from crossloco.learn.plots import plot_training
 
     png = plot_training(out)
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {png}")
@@ -166,7 +166,7 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
     """Plot training curves (reward, ACR, RTR, episode length, upright rate, mapper losses) from metrics.csv.
     Several runs share the panels, e.g. a method and its baselines: crossloco plot runs/a runs/b --out cmp.png
     """
-    from crossloco.plots import plot_training
+    from crossloco.learn.plots import plot_training
 
     if len(runs) > 1 and out is None:
         raise click.UsageError("several runs need --out")
@@ -193,6 +193,6 @@ def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
                                        max_minutes * 60 if max_minutes else None), nprocs=gpus, join=True)
     except mp.ProcessRaisedException as exc:
         raise click.ClickException(f"a training process failed: {str(exc).strip().splitlines()[-1]}") from None
-    from crossloco.plots import plot_training
+    from crossloco.learn.plots import plot_training
 
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {plot_training(out)}")

@@ -1,73 +1,26 @@
 """CrossLoco: human-motion-driven control of a quadruped, the Unitree Aliengo by default (Li, Jung, Gombolay,
 Ha; ICLR 2024).
 
-Data flows one way: motion library -> environment (:mod:`crossloco.env`, Newton physics + the Warp
-kernels of :mod:`crossloco.kernels`) -> rollout buffer -> PPO and mapper updates.
-"""
+Data flows one way, and the subpackages follow it (docs/architecture.md): human motion (:mod:`crossloco.motion`)
+-> the robot (:mod:`crossloco.robot`) -> the batched simulation (:mod:`crossloco.sim`, Newton physics + the Warp
+kernels of :mod:`crossloco.kernels`) -> training (:mod:`crossloco.learn`) -> evaluation
+(:mod:`crossloco.evaluation`) -> what a user takes away (:mod:`crossloco.export`) -> live control
+(:mod:`crossloco.apps`); :mod:`crossloco.core` and :mod:`crossloco.config` serve them all.
 
-import os
-import sys
+Importing the package loads neither Warp nor torch: Warp is quietened (:mod:`crossloco.core.warp_setup`) when the
+first module that runs it is imported.
+"""
 
 __version__ = "0.1.0"
 
-# printed by Warp's native library (fprintf, so no Python setting reaches it) whenever it starts on a machine
-# without the NVIDIA driver, i.e. on every CPU-only run; it says nothing a CPU user can act on
-_NO_DRIVER_NOTICE = "Could not find or load the NVIDIA CUDA driver"
+# what this module defined before the subpackages; read from their new home on first use
+_MOVED = {"_quiet_warp": "quiet_warp", "_cuda_driver_loadable": "_cuda_driver_loadable",
+          "_init_without_driver_notice": "_init_without_driver_notice", "_NO_DRIVER_NOTICE": "_NO_DRIVER_NOTICE"}
 
 
-def _quiet_warp() -> None:
-    """Warp prints a banner and one line per loaded module; keep the console for progress (CROSSLOCO_VERBOSE=1
-    shows them). Warnings stay on (log level WARNING)."""
-    if os.environ.get("CROSSLOCO_VERBOSE"):
-        return
-    import warp as wp
+def __getattr__(name: str):
+    if name in _MOVED:
+        from .core import warp_setup
 
-    wp.config.quiet = True  # Warp < 1.10's switch; newer versions read log_level
-    wp.config.log_level = wp.LOG_WARNING
-    if not _cuda_driver_loadable():
-        _init_without_driver_notice(wp)
-
-
-def _cuda_driver_loadable() -> bool:
-    """Whether Warp will find the CUDA driver library (the same names it tries); True where Warp has no CUDA."""
-    import ctypes
-
-    if sys.platform == "darwin":
-        return True
-    for name in ("nvcuda.dll",) if sys.platform == "win32" else ("libcuda.so", "libcuda.so.1"):
-        try:
-            ctypes.CDLL(name)
-            return True
-        except OSError:
-            pass
-    return False
-
-
-def _init_without_driver_notice(wp) -> None:
-    """``wp.init()`` now, with its native stderr captured and replayed minus the no-driver notice: anything
-    else Warp says while it starts still reaches stderr."""
-    import tempfile
-
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError, AttributeError):  # no usable fd 2 (embedded, closed): init as Warp would
-        wp.init()
-        return
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            wp.init()
-        finally:
-            sys.stderr.flush()
-            os.dup2(saved, 2)
-            os.close(saved)
-        tmp.seek(0)
-        text = tmp.read().decode(errors="replace")
-    kept = [line for line in text.splitlines(keepends=True) if _NO_DRIVER_NOTICE not in line]
-    if kept:
-        sys.stderr.write("".join(kept))
-        sys.stderr.flush()
-
-
-_quiet_warp()
+        return getattr(warp_setup, _MOVED[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,9 +3,9 @@
 Sources: CrossLoco (ICLR 2024) Sec. 4.3 for the reward weights; EasyPaperSniper/CrossLoco's Isaac Gym
 config (`aliengo_config.py`, summarised in shared/assets/aliengo/PARAMETERS.md sections 6-8) for the
 decimation. What belongs to a robot (its asset, joints, standing pose, PD gains, action scale, spawn height,
-termination bodies, standing base height) comes from its description (``EnvConfig.robot``, crossloco/robot.py,
-resolved by crossloco/embodiment.py): the fields here that name those are None unless set to override the
-robot's. Override any field with :func:`override`.
+termination bodies, standing base height) comes from its description (``EnvConfig.robot``,
+crossloco/robot/description.py, resolved by crossloco/robot/embodiment.py): the fields here that name those are None
+unless set to override the robot's. Override any field with :func:`override`.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ TORQUE_TERMS = ("action", "torque", "torque_squared")  # RewardConfig.torque_ter
 
 @dataclass
 class ImitationConfig:
-    """DeepMimic-style tracking of the retargeted reference (crossloco/retarget.py): each term exp(-k * error).
+    """DeepMimic-style tracking of the retargeted reference (crossloco/robot/retarget.py): each term exp(-k * error).
 
     Weights and scales from Peng et al., "Learning Agile Robotic Locomotion Skills by Imitating Animals" (RSS 2020,
     Sec. V-A: DeepMimic on a quadruped): w_pose exp(-k_pose sum dq^2), and so on for joint velocity, feet, root
@@ -87,10 +87,10 @@ class ImitationConfig:
 
 @dataclass
 class RandomizationConfig:
-    """Domain randomisation of the env, off by default (crossloco/randomization.py; docs/randomization.md).
+    """Domain randomisation of the env, off by default (crossloco/sim/randomization.py; docs/randomization.md).
 
     Ranges are (low, high), sampled uniformly per env; a range (x, x) fixes the quantity, as the robustness table's
-    perturbations do (:data:`crossloco.randomization.PERTURBATIONS`). Sources of the ranges: legged_gym
+    perturbations do (:data:`crossloco.sim.randomization.PERTURBATIONS`). Sources of the ranges: legged_gym
     (``LeggedRobotCfg.domain_rand`` and ``noise``), unitree_rl_gym (Go2/G1 configs), MuJoCo Playground (Go1
     ``randomize.py``), walk-these-ways (Kp/Kd factors) and IsaacLab's ``randomize_actuator_gains``.
     """
@@ -121,11 +121,12 @@ class RandomizationConfig:
 @dataclass
 class EnvConfig:
     """The batched quadruped environment. The robot's own numbers come from its description (``robot``); each field
-    below that is None by default takes the robot's value (crossloco.embodiment.env_robot), a value overrides it."""
+    below that is None by default takes the robot's value (crossloco.robot.embodiment.env_robot), a value overrides
+    it."""
 
     num_envs: int = 16
     device: str = "cpu"
-    robot: str = "aliengo"  # a shipped robot (crossloco/robots/<name>.toml) or a robot description .toml (docs/robots.md)
+    robot: str = "aliengo"  # a shipped robot (crossloco/robot/descriptions/<name>.toml) or a robot description .toml (docs/robots.md)
     asset: str | None = None  # None: the robot's assets/<name>.usda (a user's .toml: built into ~/.cache/crossloco/assets)
     sim_dt: float = 0.005  # physics step [s]
     decimation: int = 4  # physics steps per policy step: the policy runs at 1 / (0.005 * 4) = 50 Hz
@@ -255,12 +256,12 @@ class MotionConfig:
     min_remaining_s: float = 1.0  # episodes never start in a clip's last second
     # Gaussian low-pass of the root trajectory the robot tracks [s] (std); 0 tracks the raw pelvis, which
     # sways and yaws at every human step (HumanClip.trajectory)
-    retarget: bool = False  # also build the DeepMimic baseline's robot reference per clip (crossloco/retarget.py)
+    retarget: bool = False  # also build the DeepMimic baseline's robot reference per clip (crossloco/robot/retarget.py)
     root_smoothing_s: float = 0.4  # attenuates a 1 Hz (stride) sway 25x: exp(-2 pi^2 f^2 sigma^2)
     # the retargeted gait: "tripod" (the paper's; one leg swings at a time) or "trot" (diagonal pairs swing together)
     retarget_gait: str = "tripod"
     cache_dir: str | None = None  # parsed clips as .npz; None: ~/.cache/crossloco/motions
-    # Held-out split (crossloco.motion_library.held_out): this share of the clips, chosen by a hash of each clip's
+    # Held-out split (crossloco.motion.clips.held_out): this share of the clips, chosen by a hash of each clip's
     # name (the same clips in every run), is never trained on; evaluation reports it beside the training clips.
     holdout_fraction: float = 0.2
     holdout_clips: tuple[str, ...] = ()  # explicit held-out clip names; replaces the hash rule when given
@@ -322,13 +323,13 @@ class MapperConfig:
     num_mini_batches: int = 4
     max_grad_norm: float = 1.0
     # what r_cpd rewards: "crossloco", exp(-e_r2h - e_cycle) (Eq. 8); "r2h-only" (the paper's ablation), exp(-e_r2h),
-    # with H2R trained beside it as a measurement only (crossloco/mappers.py)
+    # with H2R trained beside it as a measurement only (crossloco/learn/mappers.py)
     cpd_mode: str = "crossloco"
     # where the cycle loss's gradient goes: "stop", to H2R only (R2H learns L_r2h alone; the authors' code), or
     # "joint", to both mappers (then R2H hides p_r in its outputs and the cycle term stays near 1: docs/architecture.md)
     cycle_gradient: str = "stop"
     # how e_r2h and e_cycle are measured: "standardized", the mean squared error over standardised dimensions (a
-    # temperature of 1/D); "raw", the sum in raw units as Eqs. 6-8 write it (crossloco/mappers.py)
+    # temperature of 1/D); "raw", the sum in raw units as Eqs. 6-8 write it (crossloco/learn/mappers.py)
     pose_distance: str = "standardized"
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
     use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
@@ -367,7 +368,7 @@ PRESETS: dict[str, dict] = {
     "crossloco-paper": PAPER_LITERAL,
     "task-only": {"env__reward__w_cpd": 0.0},  # mappers still co-trained (as measurement) so ACR can be measured
     "r2h-only": {"mapper__cpd_mode": "r2h-only"},
-    # the baseline: track an engineered retargeting (crossloco/retarget.py) with DeepMimic's reward plus the
+    # the baseline: track an engineered retargeting (crossloco/robot/retarget.py) with DeepMimic's reward plus the
     # same regularisers; its root terms replace r_root; mappers co-trained (like task-only) for ACR
     "deepmimic": {"env__reward__w_cpd": 0.0, "env__reward__w_root": 0.0, "env__reward__w_imitation": 1.0,
                   "motion__retarget": True},

@@ -8,7 +8,7 @@ import warp as wp
 TWO_PI = wp.constant(2.0 * math.pi)
 PI = wp.constant(math.pi)
 # the joints every robot description drives (4 legs x hip, thigh, calf): the kernels' loops and s_r's offsets
-# (17 = 5 + 12, 23, 35, 47) are written for it; host code reads the layout from crossloco/layout.py
+# (17 = 5 + 12, 23, 35, 47) are written for it; host code reads the layout from crossloco/sim/layout.py
 NUM_JOINTS = 12
 
 

@@ -1,7 +1,7 @@
 """The DeepMimic baseline's tracking reward as a Warp kernel (weights and scales: crossloco.config.ImitationConfig).
 
 Per env, against the retargeted reference row ``ref`` (37) = [q (12), qd (12), feet (4 x 3) relative to the
-base, base height (1)] of the step's end (crossloco/retarget.py):
+base, base height (1)] of the step's end (crossloco/robot/retarget.py):
 
     r_pose = exp(-k_p sum_j (q_j - q^_j)^2)                    q, qd from s_r[5:17], s_r[23:35]
     r_vel  = exp(-k_v sum_j (qd_j - qd^_j)^2)
@@ -12,8 +12,8 @@ base, base height (1)] of the step's end (crossloco/retarget.py):
 
 The planar root target is the env's s̄_root (``root_ref``), so both methods chase the same path. A non-finite
 result is written as 0 and flagged (the env detects and resets the non-finite state itself). The leg model is the
-robot's (crossloco.robot.LegGeometry, from its URDF), the one the retargeting uses: hip positions in the trunk
-frame, the thigh joint's offset along y from the hip, thigh and calf lengths.
+robot's (crossloco.robot.description.LegGeometry, from its URDF), the one the retargeting uses: hip positions in the
+trunk frame, the thigh joint's offset along y from the hip, thigh and calf lengths.
 """
 
 import warp as wp

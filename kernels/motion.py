@@ -5,7 +5,7 @@ The library stores all clips concatenated: ``table`` (total frames, 47) rows ``[
 ``traj`` (total frames, 5) ``[x, y, vx, vy, heading]`` of the human root (low-passed, see
 ``HumanClip.trajectory``). Env ``i`` plays clip ``env_clip[i]``
 (first row ``clip_start[c]``, ``clip_len[c]`` rows) at frame ``env_frame[i]`` of the 50 Hz timeline.
-The NumPy references are ``crossloco.human.human_feature`` and ``crossloco.human.reference_root``.
+The NumPy references are ``crossloco.motion.human.human_feature`` and ``crossloco.motion.human.reference_root``.
 """
 
 import warp as wp

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: BSD-3-Clause
-"""Warp kernels of the domain randomisation (crossloco/randomization.py drives them; ranges and sources there).
+"""Warp kernels of the domain randomisation (crossloco/sim/randomization.py drives them; ranges and sources there).
 
 Every sample comes from a counter-based generator: ``env_rng(seed, stream, env, episode, step)`` hashes the run's
 seed, what is being sampled (a ``STREAM_*`` tag), the env index and the env's episode and step counters into a
@@ -253,7 +253,7 @@ def observation_noise(
     dof_vel: float,
     s_r_policy: wp.array2d(dtype=float),
 ):
-    """The policy's copy of ``s_r`` (N, 47) with uniform noise (launch dim N; layout in crossloco/layout.py):
+    """The policy's copy of ``s_r`` (N, 47) with uniform noise (launch dim N; layout in crossloco/sim/layout.py):
     joint angles, base linear and angular velocity and joint velocities get ``scale * U(-1, 1)`` each; the
     heading-free orientation is turned by a rotation vector of components ``orientation * U(-1, 1)`` [rad] (the
     tilt error legged_gym's projected-gravity noise stands for), renormalised with w >= 0. Base height and the

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import newton
-from crossloco.asset import build_robot_asset, principal_axes
-from crossloco.robot import load_robot
-from crossloco.urdf import URDFError, load_aliengo
+from crossloco.robot.asset import build_robot_asset, principal_axes
+from crossloco.robot.description import load_robot
+from crossloco.robot.urdf import URDFError
 
 from .conftest import ASSET
 from .urdf_reference import quat_to_matrix, read, whole_body
@@ -122,6 +122,13 @@ def test_foot_sphere_at_calf_tip(builder):
         assert builder.shape_scale[s][0] == pytest.approx(0.0265, abs=1e-7)
         np.testing.assert_allclose(np.asarray(builder.shape_transform[s])[:3], [0.0, 0.0, -0.25], atol=1e-6)
         assert builder.body_label[builder.shape_body[s]].endswith("_calf")
+
+
+def load_aliengo(path):
+    """The Aliengo URDF at ``path`` read with the choices of ``crossloco/robot/descriptions/aliengo.toml`` (thigh
+    limits from the SDK, stale rotor/IMU colliders dropped, joints in FR, FL, RR, RL x hip, thigh, calf order). Only
+    this test needs it, so it lives here and not in crossloco/robot/urdf.py (which the description imports)."""
+    return load_robot("aliengo").articulation(path)
 
 
 @pytest.mark.parametrize(

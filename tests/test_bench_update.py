@@ -4,7 +4,7 @@
 import torch
 
 from benchmarks import bench_update
-from crossloco.runner import Runner, make_config
+from crossloco.learn.runner import Runner, make_config
 
 
 def test_runs_from_a_checkpoint_of_its_own_config_and_profiles(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Tests for crossloco.bvh and crossloco.kinematics: hand-written BVH strings with hand-computed FK, error
+"""Tests for crossloco.motion.bvh and crossloco.motion.kinematics: hand-written BVH strings with hand-computed FK, error
 handling, and (when /work/shared/data is present) real LaFAN1 / Bandai Namco / CMU clips checked against an
 independent per-frame reference. The real clips are only READ from the shared folder."""
 
@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crossloco.bvh import BVHError, Motion, load_bvh, parse_bvh
-from crossloco.kinematics import SCALE_CM, SCALE_CMU, forward_kinematics, to_z_up_metres
-from crossloco.rotations import euler_to_matrix
+from crossloco.core.rotations import euler_to_matrix
+from crossloco.motion.bvh import BVHError, Motion, load_bvh, parse_bvh
+from crossloco.motion.kinematics import SCALE_CM, SCALE_CMU, forward_kinematics, to_z_up_metres
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 LAFAN = DATA / "lafan1" / "walk4_subject1.bvh"
@@ -22,7 +22,7 @@ CMU_DAZ = DATA / "cmu" / "daz-friendly" / "05_20-daz.bvh"
 
 
 # ---------------------------------------------------------------------------------------------
-# independent references: explicit matrices, no code shared with crossloco.bvh / kinematics / rotations
+# independent references: explicit matrices, no code shared with crossloco.motion.bvh / kinematics / rotations
 
 
 def Rx(deg):

@@ -5,9 +5,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from crossloco.checkpoint import CheckpointError, load, load_policy, save_policy
-from crossloco.task import load_trained
-from crossloco.runner import Runner, make_config
+from crossloco.learn.checkpoint import CheckpointError, load, load_policy, save_policy
+from crossloco.learn.runner import Runner, make_config
+from crossloco.learn.trained import load_trained
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
 SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
@@ -79,12 +79,15 @@ def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
     import dataclasses
 
     from crossloco.config import VALUE_BEFORE_FIELD, EnvConfig, MapperConfig, MotionConfig, PPOConfig
-    from crossloco.runner import config_from_checkpoint
+    from crossloco.learn.runner import config_from_checkpoint
 
     classes = {c.__name__: c for c in (EnvConfig, PPOConfig, MapperConfig, MotionConfig)}
+    # entries whose old value is today's default, kept so that it holds should the default move (env.robot: every
+    # config before it is the Aliengo's; mapper.pose_distance: every config before it standardised the poses)
+    guards = {("EnvConfig", "robot"), ("MapperConfig", "pose_distance")}
     for (cls, name), value in VALUE_BEFORE_FIELD.items():  # every entry names a real field whose default moved, or
-        # one whose old value must hold should the default move (env.robot: every config before it is the Aliengo's)
-        assert getattr(classes[cls](), name) != value or (cls, name) == ("EnvConfig", "robot"), (cls, name)
+        # is one of the guards above
+        assert getattr(classes[cls](), name) != value or (cls, name) in guards, (cls, name)
         assert name in {f.name for f in dataclasses.fields(classes[cls])}
     old = config_from_checkpoint({"config": {"env": {"num_envs": 8}, "ppo": {}}})
     assert (old.env.observe_root_error, old.env.max_root_distance, old.ppo.reward_scale) == (False, 0.0, 1.0)

@@ -61,8 +61,8 @@ def test_parse_sets_gives_override_keywords_with_json_values():
 
 
 def test_the_robot_is_one_field_and_its_numbers_come_from_its_description():
-    from crossloco.embodiment import env_robot
-    from crossloco.robot import RobotError, load_robot
+    from crossloco.robot.description import RobotError, load_robot
+    from crossloco.robot.embodiment import env_robot
 
     go2 = env_robot(override(EnvConfig(), robot="go2"))
     desc = load_robot("go2")
@@ -80,7 +80,7 @@ def test_the_robot_is_one_field_and_its_numbers_come_from_its_description():
 
 def test_a_config_saved_before_the_robot_field_is_the_aliengo():
     from crossloco.config import config_from_dict, config_to_dict
-    from crossloco.embodiment import env_robot
+    from crossloco.robot.embodiment import env_robot
 
     saved = config_to_dict(TrainConfig())
     del saved["env"]["robot"]

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: BSD-3-Clause
-"""CUDA-graph replay of the PPO and mapper mini-batch steps (crossloco/cuda_graph.py).
+"""CUDA-graph replay of the PPO and mapper mini-batch steps (crossloco/learn/cuda_graph.py).
 
 The reference is the eager step: from the same weights, data and mini-batch order, the replayed updates must
 give the same statistics and the same weights. The CUDA cases run where a GPU is (the lent machine:
@@ -13,10 +13,10 @@ import pytest
 import torch
 
 from crossloco.config import MapperConfig, NetworkConfig, PPOConfig
-from crossloco.cuda_graph import GraphCaptureError, GraphedStep, adam, graphs_usable, load_adam_state
-from crossloco.mappers import Mappers, MapperTrainer
-from crossloco.networks import ActorCritic
-from crossloco.ppo import PPO
+from crossloco.learn.cuda_graph import GraphCaptureError, GraphedStep, adam, graphs_usable, load_adam_state
+from crossloco.learn.mappers import Mappers, MapperTrainer
+from crossloco.learn.networks import ActorCritic
+from crossloco.learn.ppo import PPO
 
 from .test_mappers import poses
 from .test_ppo import fill

@@ -6,12 +6,12 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from crossloco import distributed as D
 from crossloco.config import MapperConfig, NetworkConfig, PPOConfig
-from crossloco.cuda_graph import graphs_usable
-from crossloco.mappers import MapperTrainer, Mappers
-from crossloco.networks import ActorCritic
-from crossloco.ppo import PPO
+from crossloco.core import distributed as D
+from crossloco.learn.cuda_graph import graphs_usable
+from crossloco.learn.mappers import MapperTrainer, Mappers
+from crossloco.learn.networks import ActorCritic
+from crossloco.learn.ppo import PPO
 
 NET = NetworkConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), mapper_hidden=(32, 32))
 N, T, OBS, ACT = 8, 6, 5, 3
@@ -97,8 +97,8 @@ def test_single_process_helpers_are_identity():
 def test_cli_two_process_run_resumes_with_any_process_count(tmp_path):
     from click.testing import CliRunner
 
-    from crossloco.checkpoint import load
     from crossloco.cli.main import cli
+    from crossloco.learn.checkpoint import load
 
     out = tmp_path / "run"
     small = ["--set", "network.actor_hidden=[32,32]", "--set", "network.critic_hidden=[32,32]", "--set", "network.mapper_hidden=[32,32]"]

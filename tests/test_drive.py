@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from crossloco.apps.drive import DriveController, FeatureStream, parse_frame, replay
 from crossloco.cli.main import cli
-from crossloco.drive import DriveController, FeatureStream, parse_frame, replay
-from crossloco.human import human_feature
-from crossloco.rotations import wrap_angle, yaw_matrix
-from crossloco.skeleton import CANONICAL
+from crossloco.core.rotations import wrap_angle, yaw_matrix
+from crossloco.motion.human import human_feature
+from crossloco.motion.skeleton import CANONICAL
 from tests.test_motion import make_clip, rigid_motion
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -85,9 +85,9 @@ def _line(t, joints):
 
 
 def test_hostile_stream_is_survived_and_reported():
-    from crossloco.checkpoint import load_policy
     from crossloco.config import override
-    from crossloco.env import QuadrupedEnv
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.sim.env import QuadrupedEnv
 
     cfg, policy, _ = load_policy(SHIPPED)
     env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
@@ -119,9 +119,9 @@ def test_hostile_stream_is_survived_and_reported():
 def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():
     """The env's r_root scores the stream's s̄_root; after a reset (here a fall forced on the 50th step) s̄_root
     starts again from the robot's spawn point instead of staying metres ahead of it."""
-    from crossloco.checkpoint import load_policy
     from crossloco.config import override
-    from crossloco.env import QuadrupedEnv
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.sim.env import QuadrupedEnv
 
     cfg, policy, _ = load_policy(SHIPPED)
     env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
@@ -171,7 +171,7 @@ def test_cli_drive_scripted_and_bad_source(tmp_path):
 
 def test_cli_drive_from_a_humanml3d_file(tmp_path):
     """Text-to-motion output (HumanML3D joint positions) drives the robot: here a file made from a synthetic clip."""
-    from crossloco.humanml3d import humanml3d_from_bvh, write_humanml3d
+    from crossloco.motion.humanml3d import humanml3d_from_bvh, write_humanml3d
 
     npy = write_humanml3d(humanml3d_from_bvh(Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"),
                           tmp_path / "walk.npy")
@@ -243,7 +243,7 @@ def test_cli_drive_udp_in_and_out(tmp_path):
 def test_cli_export_usd_from_a_humanml3d_motion(tmp_path):
     from pxr import Usd
 
-    from crossloco.humanml3d import humanml3d_from_bvh, write_humanml3d
+    from crossloco.motion.humanml3d import humanml3d_from_bvh, write_humanml3d
 
     npy = write_humanml3d(humanml3d_from_bvh(Path(__file__).resolve().parents[1] / "data" / "synthetic" / "turn_left.bvh"),
                           tmp_path / "text2motion.npy")

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crossloco.drive_io import (SOURCES, LineSink, RecordedSource, SpecError, StdinSource, UdpSink, UdpSource,
-                                open_sink, open_source, parse_scripted, udp_address)
+from crossloco.apps.drive_io import (SOURCES, LineSink, RecordedSource, SpecError, StdinSource, UdpSink, UdpSource,
+                                     open_sink, open_source, parse_scripted, udp_address)
 
 SYNTHETIC = Path(__file__).resolve().parents[1] / "data" / "synthetic"
 

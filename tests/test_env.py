@@ -7,8 +7,8 @@ import torch
 import warp as wp
 
 from crossloco.config import EnvConfig, override
-from crossloco.env import QuadrupedEnv
 from crossloco.kernels import terminations as term_k
+from crossloco.sim.env import QuadrupedEnv
 
 N = 16
 

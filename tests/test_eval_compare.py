@@ -12,9 +12,9 @@ from click.testing import CliRunner
 
 from crossloco.cli.eval import _unique
 from crossloco.cli.main import cli
-from crossloco.evaluate import EpisodeResult, Evaluation
-from crossloco.report import write_report
-from crossloco.stats import bootstrap_interval
+from crossloco.evaluation.evaluate import EpisodeResult, Evaluation
+from crossloco.evaluation.report import write_report
+from crossloco.evaluation.stats import bootstrap_interval
 
 
 def _seed(method, seed):

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-import crossloco.compare as C
-from crossloco.compare import correct_rate
-from crossloco.evaluate import EpisodeResult, Evaluation
+import crossloco.evaluation.compare as C
+from crossloco.evaluation.compare import correct_rate
+from crossloco.evaluation.evaluate import EpisodeResult, Evaluation
 
 CLIPS, T = 16, 40
 

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from crossloco.evaluate import EpisodeResult, Evaluation
-from crossloco.report import load_evaluation, write_report
-from crossloco.stats import bootstrap_interval, seed_interval, t_quantile
+from crossloco.evaluation.evaluate import EpisodeResult, Evaluation
+from crossloco.evaluation.report import load_evaluation, write_report
+from crossloco.evaluation.stats import bootstrap_interval, seed_interval, t_quantile
 
 
 def _episode(clip, steps, planned, acr, rtr, split="train", upright=None):

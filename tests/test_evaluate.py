@@ -12,9 +12,9 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.evaluate import EpisodeResult, Evaluation, diversity, evaluate
-from crossloco.report import load_evaluation, write_report
-from crossloco.task import load_trained
+from crossloco.evaluation.evaluate import EpisodeResult, Evaluation, diversity, evaluate
+from crossloco.evaluation.report import load_evaluation, write_report
+from crossloco.learn.trained import load_trained
 
 from .test_mappers import numpy_reward
 

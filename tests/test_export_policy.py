@@ -23,7 +23,7 @@ def _export(out: Path, *extra: str):
 
 @pytest.fixture(scope="module")
 def policy():
-    from crossloco.checkpoint import load_policy
+    from crossloco.learn.checkpoint import load_policy
 
     return load_policy(CHECKPOINT)[1]
 
@@ -95,7 +95,7 @@ def test_dynamic_batch(policy, run, batch):
 
 
 def test_metadata(exported):
-    from crossloco.robot import load_robot
+    from crossloco.robot.description import load_robot
 
     for fmt, path in exported.items():
         meta = json.loads(Path(str(path) + ".json").read_text())
@@ -165,7 +165,7 @@ def test_help():
 
 def test_layout_without_e_root_is_the_papers_235():
     """Policies trained with the paper's input (``crossloco-paper``, or saved before e_root) export 235 inputs."""
-    from crossloco.export_policy import observation_layout
+    from crossloco.export.policy import observation_layout
 
     with_root, without = observation_layout(root_error=True), observation_layout(root_error=False)
     assert without["size"] == 235 and without["groups"] == {"s_r": [0, 47], "x_h": [47, 235]}

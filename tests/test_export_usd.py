@@ -10,9 +10,9 @@ pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom  # noqa: E402
 
 from crossloco.cli.main import cli  # noqa: E402
-from crossloco.rollout import REWARD_TERMS, Recording, record, robot_skeleton  # noqa: E402
-from crossloco.rotations import quat_to_matrix  # noqa: E402
-from crossloco.usd_export import write_usd  # noqa: E402
+from crossloco.core.rotations import quat_to_matrix  # noqa: E402
+from crossloco.export.rollout import REWARD_TERMS, Recording, record, robot_skeleton  # noqa: E402
+from crossloco.export.usd import write_usd  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 POLICY = REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -20,7 +20,7 @@ POLICY = REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"
 
 @pytest.fixture(scope="module")
 def runner():
-    from crossloco.task import load_trained
+    from crossloco.learn.trained import load_trained
 
     return load_trained(POLICY, num_envs=1)
 
@@ -121,7 +121,7 @@ def test_write_usdc_and_offset(tmp_path, walk):
 
 def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
     import crossloco.cli.export_usd as m
-    from crossloco.render import frame_indices
+    from crossloco.export.render import frame_indices
     from PIL import Image
 
     monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)  # reuse the module's env (build ~3-6 s)

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 from crossloco.cli.options import check_device
 from crossloco.config import EnvConfig, MotionConfig, SolverConfig
-from crossloco.progress import first_run_note, progress
+from crossloco.core.progress import first_run_note, progress
 
 from .conftest import REPO
 
@@ -33,10 +33,10 @@ def _help(*args) -> str:
 
 
 def test_sim_bench_help_quotes_the_solver_settings_it_runs_with(monkeypatch):
-    import crossloco.bench
+    import crossloco.sim.bench
 
     used = {}
-    monkeypatch.setattr(crossloco.bench, "bench", lambda sizes, device, steps, warmup, cfg, log: used.setdefault("cfg", cfg))
+    monkeypatch.setattr(crossloco.sim.bench, "bench", lambda sizes, device, steps, warmup, cfg, log: used.setdefault("cfg", cfg))
     r = CliRunner().invoke(cli, ["sim", "bench", "--num-envs", "1"])
     assert r.exit_code == 0, r.output
     solver = used["cfg"].solver
@@ -50,7 +50,7 @@ def test_sim_bench_help_quotes_the_solver_settings_it_runs_with(monkeypatch):
 
 
 def test_export_policy_help_describes_the_default_input_first():
-    from crossloco.export_policy import observation_layout
+    from crossloco.export.policy import observation_layout
 
     offsets = MotionConfig().future_offsets_s
     default = observation_layout(offsets, EnvConfig().observe_root_error)
@@ -66,7 +66,7 @@ def test_export_video_prints_the_frames_the_gif_has(tmp_path, monkeypatch):
     import crossloco.cli.export_usd as m
     from PIL import Image
 
-    from crossloco.task import load_trained
+    from crossloco.learn.trained import load_trained
 
     runner = load_trained(POLICY, num_envs=1)
     monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)
@@ -104,10 +104,10 @@ BAD = [
 
 @pytest.mark.parametrize("args,option", BAD, ids=[" ".join(a[:2] + a[-2:]) for a, _ in BAD])
 def test_nonsense_values_are_refused_before_any_work(args, option, tmp_path, monkeypatch):
-    import crossloco.bench
+    import crossloco.sim.bench
 
     monkeypatch.chdir(tmp_path)  # relative outputs land here: none may appear
-    monkeypatch.setattr(crossloco.bench, "bench", lambda *a, **k: pytest.fail("sim bench started"))
+    monkeypatch.setattr(crossloco.sim.bench, "bench", lambda *a, **k: pytest.fail("sim bench started"))
     r = CliRunner().invoke(cli, [str(REPO / a) if a.startswith("data/") else a for a in args])
     assert r.exit_code == 2, r.output
     error = [line for line in r.output.splitlines() if line.startswith("Error:")]
@@ -145,12 +145,12 @@ def test_check_device(monkeypatch):
 @pytest.mark.parametrize("args", [["sim", "bench"], ["export", "usd", str(POLICY), "--clip", "walk", "--out", "x.usda"],
                                   ["export", "video", str(POLICY), "--clip", "walk", "--out", "x.gif"]])
 def test_a_missing_gpu_is_named_before_any_work(args, monkeypatch, tmp_path):
-    import crossloco.bench
     import crossloco.cli.export_usd as m
+    import crossloco.sim.bench
 
     _gpus(monkeypatch, 0)
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(crossloco.bench, "bench", lambda *a, **k: pytest.fail("sim bench started"))
+    monkeypatch.setattr(crossloco.sim.bench, "bench", lambda *a, **k: pytest.fail("sim bench started"))
     monkeypatch.setattr(m, "_trained", lambda *a, **k: pytest.fail("the env was built"))
     r = CliRunner().invoke(cli, [*args, "--device", "cuda:0"])
     assert r.exit_code == 2 and "cuda:0: no CUDA GPU found" in r.output and "--device cpu" in r.output, r.output
@@ -195,7 +195,7 @@ def test_first_run_note_only_when_the_block_is_slow():
 
 README_SNIPPET = """
 import torch
-from crossloco.env import QuadrupedEnv
+from crossloco.sim.env import QuadrupedEnv
 
 env = QuadrupedEnv(num_envs=16, device="cpu")
 obs, rewards, dones, info = env.step(torch.zeros(16, 12))
@@ -223,7 +223,7 @@ def test_follow_sets_the_bar_from_a_progress_callback():
     """``follow(bar)`` is the callback evaluate and sim2sim report through: done of total, and a label if given."""
     import io
 
-    from crossloco.progress import follow, progress
+    from crossloco.core.progress import follow, progress
 
     with progress(None, file=io.StringIO()) as bar:
         advance = follow(bar)

@@ -11,8 +11,8 @@ import torch
 from torch.distributions import Normal, kl_divergence
 
 from crossloco.config import NetworkConfig, PPOConfig
-from crossloco.networks import ActorCritic
-from crossloco.ppo import MIN_LR, PPO
+from crossloco.learn.networks import ActorCritic
+from crossloco.learn.ppo import MIN_LR, PPO
 
 N, T, D, A = 32, 24, 238, 12
 

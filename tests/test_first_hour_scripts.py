@@ -49,7 +49,7 @@ def test_bench_drive_builds_the_input_its_policy_takes():
     sys.path.insert(0, str(REPO))
     from benchmarks.bench_drive import input_layout
 
-    from crossloco.checkpoint import load_policy
+    from crossloco.learn.checkpoint import load_policy
 
     cfg, policy, _ = load_policy(REPO / "data" / "checkpoints" / "crossloco_synthetic.pt")
     layout = input_layout(cfg, policy)

@@ -1,4 +1,4 @@
-"""The HTML player (crossloco.html_player, `crossloco export html`, `crossloco view`): the page carries the
+"""The HTML player (crossloco.export.html_player, `crossloco export html`, `crossloco view`): the page carries the
 Recording exactly, and in a real browser (headless Chromium through selenium) it plays it offline.
 
 Without Chromium, chromedriver or selenium the browser tests skip; with CI=true they fail instead.
@@ -22,11 +22,9 @@ from click.testing import CliRunner
 pytest.importorskip("pxr")
 
 from crossloco.cli.main import cli  # noqa: E402
-from crossloco.html_player import (  # noqa: E402
-    LEG_COLORS, collider_shapes, decode_array, episode_metrics, page_data, page_html, planned_steps, read_page_data,
-    root_reference, write_html,
-)
-from crossloco.rollout import record  # noqa: E402
+from crossloco.export.html_player import (LEG_COLORS, collider_shapes, decode_array, episode_metrics, page_data,
+                                          page_html, planned_steps, read_page_data, root_reference, write_html)
+from crossloco.export.rollout import record  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 POLICY = REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -35,7 +33,7 @@ SECONDS = 1.0
 
 @pytest.fixture(scope="module")
 def trained(one_torch_thread):
-    from crossloco.task import load_trained
+    from crossloco.learn.trained import load_trained
 
     return load_trained(POLICY, num_envs=1)
 
@@ -85,7 +83,7 @@ def test_colliders_are_the_simulated_shapes(trained, walk):
     """The page's boxes, spheres and cylinders are the shapes Newton simulates, in the same body frames."""
     import newton
 
-    from crossloco.rotations import quat_to_matrix
+    from crossloco.core.rotations import quat_to_matrix
 
     shapes = collider_shapes(walk.body_names)
     m = trained.task.env.model
@@ -366,7 +364,7 @@ def _screenshot(out: Path, clip: str = "walk", seconds: float = 6.0, frame: int 
 
     from PIL import Image
 
-    from crossloco.task import load_trained
+    from crossloco.learn.trained import load_trained
 
     trained = load_trained(POLICY, num_envs=1)
     rec = record(trained.task, trained.policy, trained.mappers, clip, seconds=seconds)

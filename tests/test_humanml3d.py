@@ -1,7 +1,7 @@
-"""HumanML3D joint-position files (crossloco.humanml3d) and their place in the motion library.
+"""HumanML3D joint-position files (crossloco.motion.humanml3d) and their place in the motion library.
 
 The HumanML3D file is made from the shipped synthetic ``walk.bvh`` (:func:`humanml3d_from_bvh`), so the
-loaded clip is the same motion as the BVH clip loaded by :func:`crossloco.human.load_clip`; the only
+loaded clip is the same motion as the BVH clip loaded by :func:`crossloco.motion.human.load_clip`; the only
 differences are the 30 -> 20 -> 50 fps linear resampling (the BVH goes 30 -> 50 directly) and a clip
 shorter by at most one 50 Hz frame. The joints the canonical skeleton uses are the same points on
 both (pelvis = Hips, spine3 = Chest, hips = UpLeg, ankles = Foot, wrists = Hand, ...), so the
@@ -19,18 +19,12 @@ import numpy as np
 import pytest
 
 from crossloco.config import MotionConfig
-from crossloco.human import load_clip
-from crossloco.humanml3d import (
-    CANONICAL_FROM_SMPL22,
-    CANONICAL_INDEX,
-    SMPL22,
-    SMPL22_PARENTS,
-    humanml3d_from_bvh,
-    load_humanml3d,
-    write_humanml3d,
-)
-from crossloco.motion_library import MotionLibrary, find_clips
-from crossloco.skeleton import CANONICAL
+from crossloco.motion.clips import find_clips
+from crossloco.motion.human import load_clip
+from crossloco.motion.humanml3d import (CANONICAL_FROM_SMPL22, CANONICAL_INDEX, SMPL22, SMPL22_PARENTS,
+                                        humanml3d_from_bvh, load_humanml3d, write_humanml3d)
+from crossloco.motion.skeleton import CANONICAL
+from crossloco.sim.motion_library import MotionLibrary
 
 from .conftest import REPO
 

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from crossloco.config import MapperConfig, NetworkConfig
-from crossloco.mappers import Mappers, MapperTrainer
+from crossloco.learn.mappers import Mappers, MapperTrainer
 
 CFG = NetworkConfig(mapper_hidden=(64, 64, 64))
 H, R = 23, 17

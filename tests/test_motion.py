@@ -1,7 +1,7 @@
 """Human motion: skeleton maps, resampling, the paper's p_h / x_h / s̄_root, and the device motion library.
 
 References are analytic (rigid motions of a stick figure with known heading, velocity and turn rate)
-or the NumPy implementations in crossloco.human, which the Warp kernels must reproduce.
+or the NumPy implementations in crossloco.motion.human, which the Warp kernels must reproduce.
 """
 
 import json
@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from crossloco.bvh import parse_bvh
 from crossloco.config import MotionConfig
-from crossloco.human import HumanClip, human_feature, load_clip, reference_root, resample
-from crossloco.motion_library import MotionLibrary, find_clips, load_clips
-from crossloco.rotations import matrix_to_quat, quat_slerp, quat_to_matrix, rotation_log, yaw_matrix
-from crossloco.skeleton import BUILTIN_MAPS, CANONICAL, SkeletonError, detect, load_map
+from crossloco.core.rotations import matrix_to_quat, quat_slerp, quat_to_matrix, rotation_log, yaw_matrix
+from crossloco.motion.bvh import parse_bvh
+from crossloco.motion.clips import find_clips, load_clips
+from crossloco.motion.human import HumanClip, human_feature, load_clip, reference_root, resample
+from crossloco.motion.skeleton import BUILTIN_MAPS, CANONICAL, SkeletonError, detect, load_map
+from crossloco.sim.motion_library import MotionLibrary
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

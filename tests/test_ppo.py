@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from crossloco.config import NetworkConfig, PPOConfig, override
-from crossloco.networks import ActorCritic, EmpiricalNormalization, action_noise, mlp
-from crossloco.ppo import PPO
-from crossloco.storage import RolloutStorage
+from crossloco.learn.networks import ActorCritic, EmpiricalNormalization, action_noise, mlp
+from crossloco.learn.ppo import PPO
+from crossloco.learn.storage import RolloutStorage
 
 SMALL = NetworkConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), init_noise_std=1.0)  # σ0 = 1: the cases' arithmetic
 

@@ -13,9 +13,9 @@ from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 from crossloco.config import EnvConfig
-from crossloco.embodiment import ASSET_CACHE_ENV, env_robot, robot_asset
-from crossloco.env import QuadrupedEnv
-from crossloco.robot import ROBOTS, ROBOTS_DIR, SHARED_ASSETS, load_robot
+from crossloco.robot.description import ROBOTS, ROBOTS_DIR, SHARED_ASSETS, load_robot
+from crossloco.robot.embodiment import ASSET_CACHE_ENV, env_robot, robot_asset
+from crossloco.sim.env import QuadrupedEnv
 
 from .conftest import REPO
 

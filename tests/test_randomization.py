@@ -7,8 +7,8 @@ import torch
 import warp as wp
 
 from crossloco.config import EnvConfig, RandomizationConfig, make_config, override
-from crossloco.env import QuadrupedEnv
-from crossloco.randomization import NOMINAL, PERTURBATIONS, perturbation_overrides
+from crossloco.sim.env import QuadrupedEnv
+from crossloco.sim.randomization import NOMINAL, PERTURBATIONS, perturbation_overrides
 
 N = 6
 SEED = 7

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from crossloco import render as render_mod
-from crossloco.render import Skeleton, frame_indices, render
+from crossloco.export import render as render_mod
+from crossloco.export.render import Skeleton, frame_indices, render
 
 FPS = 30.0
 FRAMES = 45  # 1.5 s

@@ -1,4 +1,4 @@
-"""Robot descriptions (crossloco/robots/*.toml) and their USD assets against the URDFs, read independently
+"""Robot descriptions (crossloco/robot/descriptions/*.toml) and their USD assets against the URDFs, read independently
 (tests/urdf_reference.py): joints, limits, masses, merged inertias, leg geometry, and Newton's import."""
 
 import re
@@ -9,12 +9,12 @@ import pytest
 from click.testing import CliRunner
 
 import newton
-from crossloco.asset import build_robot_asset
 from crossloco.cli.main import cli
 from crossloco.config import EnvConfig
-from crossloco.embodiment import env_robot
-from crossloco.robot import LOW_BASE_RATIO, ROBOTS, ROBOTS_DIR, SHARED_ASSETS, RobotError, load_robot
-from crossloco.urdf import JOINT_KINDS, LEG_ORDER, URDFError, load_urdf
+from crossloco.robot.asset import build_robot_asset
+from crossloco.robot.description import LOW_BASE_RATIO, ROBOTS, ROBOTS_DIR, SHARED_ASSETS, RobotError, load_robot
+from crossloco.robot.embodiment import env_robot
+from crossloco.robot.urdf import JOINT_KINDS, LEG_ORDER, URDFError, load_urdf
 
 from .conftest import REPO
 from .urdf_reference import fixed_group, quat_to_matrix, read, tree, whole_body
@@ -320,7 +320,7 @@ def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height(s
 def test_the_readme_example_description_loads_and_builds(shared, tmp_path):
     """The TOML README shows for a user's own robot is a valid description: it loads, derives what it leaves out
     from the URDF, and builds an asset."""
-    readme = (ROBOTS_DIR.parent.parent / "README.md").read_text()
+    readme = (REPO / "README.md").read_text()
     text = re.search(r"```toml\n(name = \"my_go1\".*?)```", readme, re.S).group(1)
     path = tmp_path / "my_go1.toml"
     path.write_text(text)

@@ -8,8 +8,8 @@ import numpy as np
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.robustness import DESCRIPTIONS
-from crossloco.randomization import PERTURBATIONS
+from crossloco.evaluation.robustness import DESCRIPTIONS
+from crossloco.sim.randomization import PERTURBATIONS
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
 

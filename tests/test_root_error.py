@@ -7,10 +7,10 @@ import warp as wp
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.export_policy import observation_layout
+from crossloco.export.policy import observation_layout
 from crossloco.kernels import observations as obs_k
-from crossloco.task import load_trained
-from crossloco.runner import Runner, make_config
+from crossloco.learn.runner import Runner, make_config
+from crossloco.learn.trained import load_trained
 from tests import reference_kernels as ref
 
 SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
@@ -83,10 +83,10 @@ def test_trains_exports_and_drives(tmp_path):
 
 def test_drive_controller_observes_the_streams_root_error(tmp_path):
     """The e_root a driven policy sees is NumPy's root_error of the simulated robot and the stream's s̄_root."""
-    from crossloco.checkpoint import load_policy
+    from crossloco.apps.drive import DriveController, FeatureStream
     from crossloco.config import override
-    from crossloco.drive import DriveController, FeatureStream
-    from crossloco.env import QuadrupedEnv
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.sim.env import QuadrupedEnv
     from tests.test_motion import make_clip, rigid_motion
 
     cfg = make_config("crossloco", env__num_envs=2, env__observe_root_error=True, **SMALL)

@@ -12,11 +12,11 @@ import torch
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.robot import load_robot
+from crossloco.robot.description import load_robot
 
 ALIENGO = load_robot("aliengo")
 JOINT_NAMES, TERMINATION = ALIENGO.joints, ALIENGO.termination_bodies
-from crossloco.rotations import quat_to_matrix
+from crossloco.core.rotations import quat_to_matrix
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -145,10 +145,10 @@ def test_mjcf_matches_usd(model):
 def test_stands_at_zero_action(mjcf_file):
     """Zero action (the default pose as PD targets) for 4 s at 2 ms: the base settles where Newton's does, with no
     termination on the way."""
-    from crossloco.mujoco_robot import MujocoRobot
+    from crossloco.sim.mujoco_robot import MujocoRobot
 
     robot = MujocoRobot(mjcf_file.read_text(), JOINT_NAMES, physics_dt=0.002, termination_bodies=TERMINATION,
-                        min_base_height=0.18)  # the Aliengo's (crossloco/robots/aliengo.toml)
+                        min_base_height=0.18)  # the Aliengo's (crossloco/robot/descriptions/aliengo.toml)
     target = robot.data.ctrl.copy()
     heights = []
     for _ in range(200):
@@ -186,7 +186,7 @@ def test_cli_plays_a_clip(tmp_path):
 @pytest.fixture(scope="module")
 def newton_env():
     """A one-env training environment (CPU) moved away from rest: 6 steps of random actions."""
-    from crossloco.env import QuadrupedEnv
+    from crossloco.sim.env import QuadrupedEnv
 
     env = QuadrupedEnv(1, "cpu")
     g = torch.Generator().manual_seed(3)
@@ -202,7 +202,7 @@ def test_s_r_matches_newton(newton_env, mjcf_file):
     free-joint conventions (origin velocity in the world, angular velocity in the body frame)."""
     import warp as wp
 
-    from crossloco.mujoco_robot import MujocoRobot, mujoco_state_from_newton, root_error
+    from crossloco.sim.mujoco_robot import MujocoRobot, mujoco_state_from_newton, root_error
 
     env = newton_env
     q, qd = env.state_0.joint_q.numpy(), env.state_0.joint_qd.numpy()

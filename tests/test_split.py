@@ -9,9 +9,10 @@ from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 from crossloco.config import MotionConfig, make_config
-from crossloco.motion_library import HELD_OUT, TRAIN, MotionLibrary, default_motions, held_out
-from crossloco.task import load_trained
-from crossloco.runner import Runner, load_checkpoint
+from crossloco.learn.runner import Runner, load_checkpoint
+from crossloco.learn.trained import load_trained
+from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, held_out
+from crossloco.sim.motion_library import MotionLibrary
 
 SYNTHETIC = ["crouch", "run", "side_step", "sway", "turn_left", "turn_right", "walk", "walk_back"]
 SMALL = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
@@ -71,7 +72,7 @@ def test_training_never_plays_a_held_out_clip_and_evaluation_labels_it(tmp_path)
 
 def test_a_policy_labels_clips_it_never_saw_as_held_out(tmp_path):
     """The shipped policy trained on all 8 synthetic clips (its file says so); clips of another set are held out."""
-    from crossloco.checkpoint import load_policy
+    from crossloco.learn.checkpoint import load_policy
 
     cfg, _, _ = load_policy("data/checkpoints/crossloco_synthetic.pt")
     assert list(cfg.motion.train_clips) == SYNTHETIC

@@ -1,4 +1,4 @@
-"""crossloco.synth (with synth_gait, synth_rig): the shipped synthetic clips parse, match the code byte for
+"""crossloco.motion.synth (with synth_gait, synth_rig): the shipped synthetic clips parse, match the code byte for
 byte, and are physically plausible, all checked from the FK positions of the BVH files (not the model's
 internals)."""
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crossloco import synth
-from crossloco.bvh import load_bvh
-from crossloco.kinematics import forward_kinematics, to_z_up_metres
-from crossloco.rotations import euler_to_matrix, euler_zyx_from_matrix
-from crossloco.synth_rig import JOINTS, rotation_from_directions
+from crossloco.core.rotations import euler_to_matrix, euler_zyx_from_matrix
+from crossloco.motion import synth
+from crossloco.motion.bvh import load_bvh
+from crossloco.motion.kinematics import forward_kinematics, to_z_up_metres
+from crossloco.motion.synth_rig import JOINTS, rotation_from_directions
 
 SHIPPED = Path(__file__).resolve().parent.parent / "data" / "synthetic"
 NAMES = list(synth.CLIPS)

@@ -1,4 +1,4 @@
-"""An independent reading of the URDF for tests: plain ElementTree and NumPy, none of crossloco.urdf."""
+"""An independent reading of the URDF for tests: plain ElementTree and NumPy, none of crossloco.robot.urdf."""
 
 import xml.etree.ElementTree as ET
 

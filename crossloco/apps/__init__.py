@@ -1,0 +1,3 @@
+"""Applications on a trained policy: streaming control (``crossloco drive``) and its frame sources and command
+sinks.
+"""

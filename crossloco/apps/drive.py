@@ -1,0 +1,348 @@
+"""Streaming control: human poses arrive one frame at a time, the robot gets joint targets every 50 Hz step.
+
+A trained policy needs ``x_h``, the human's *future* (1/30, 2/30, 1/3 and 1 s ahead). A live stream has
+no future, so :class:`FeatureStream` predicts it from the recent past with a constant-twist model: the
+human keeps the current pose relative to the root (``p_h``), the current root velocity and yaw rate in
+its heading frame, and every keypoint keeps its velocity relative to that frame. Then for an offset
+``d`` the future ``p_h`` is today's, the future velocities are today's rotated by ``yaw_rate * d`` (the
+heading turns under them), and the result is expressed in the current heading frame like the true
+``x_h`` (``crossloco.motion.human.human_feature``). Velocities are backward differences over ``velocity_window_s``
+of the stream's own timestamps, so any input rate works.
+
+The stream also gives s̄_root, where the robot should be (:meth:`FeatureStream.root_reference`): the
+human's planar path since the first frame, scaled and rotated as in training. The simulated robot's
+r_root scores it, and a policy trained with ``env.observe_root_error`` sees e_root from it.
+
+Input frames (JSON lines on stdin or as UDP datagrams, one frame each)::
+
+    {"t": 12.34, "joints": {"root": [x, y, z], "spine": [...], ..., "right_foot": [...]}}
+    {"t": 12.36, "positions": [[x, y, z], ... 15 rows in crossloco.motion.skeleton.CANONICAL order]}
+
+``t`` in seconds (any origin, increasing), positions in metres, Z up. Malformed lines, NaN/inf,
+missing joints and frames older than the newest one are dropped and counted, never fatal. When no
+valid frame has arrived for ``stale_s`` the controller holds its last command (or the default pose)
+and says so in its output (``"held": true``).
+
+Output, one JSON line per control step: ``{"t", "q_target" (12, rad, JOINT order), "action" (12),
+"held", "frames", "dropped"}``. The robot state ``s_r`` comes from the policy's robot, simulated; the controller
+steps it with its own targets (a hardware bridge would put the real robot's state here instead).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import warp as wp
+
+from crossloco.core.rotations import heading_of_matrix, yaw_matrix
+from crossloco.learn.mappers import score_pairs
+from crossloco.motion.human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
+from crossloco.motion.skeleton import CANONICAL
+from crossloco.sim.env import ENV_TERMS
+from crossloco.sim.layout import S_R_JOINT_POS, policy_input
+
+__all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
+
+MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dropped as malformed
+_KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
+
+
+@dataclass
+class StreamStats:
+    frames: int = 0  # accepted
+    malformed: int = 0  # not JSON, wrong shape, missing joints, collapsed legs
+    nonfinite: int = 0
+    out_of_order: int = 0
+    held_steps: int = 0  # control steps that held the last command
+
+    @property
+    def dropped(self) -> int:
+        return self.malformed + self.nonfinite + self.out_of_order
+
+
+def parse_frame(line: str | bytes | dict) -> tuple[float, np.ndarray]:
+    """``(t, joints (15, 3))`` from one JSON frame (see the module docstring); raises ValueError."""
+    msg = line if isinstance(line, dict) else json.loads(line)
+    if not isinstance(msg, dict) or "t" not in msg:
+        raise ValueError("a frame is a JSON object with a time 't'")
+    if "positions" in msg:
+        pos = np.asarray(msg["positions"], dtype=np.float64)
+    elif isinstance(msg.get("joints"), dict):
+        missing = [c for c in CANONICAL if c not in msg["joints"]]
+        if missing:
+            raise ValueError(f"frame lacks joints {missing}")
+        pos = np.asarray([msg["joints"][c] for c in CANONICAL], dtype=np.float64)
+    else:
+        raise ValueError("a frame needs 'positions' (15 x 3) or 'joints' {name: [x, y, z]}")
+    if pos.shape != (len(CANONICAL), 3):
+        raise ValueError(f"positions must be {len(CANONICAL)} x 3, got {pos.shape}")
+    return float(msg["t"]), pos
+
+
+def extrapolated_features(p_h: np.ndarray, v_h: np.ndarray, w: np.ndarray, kp_v_h: np.ndarray, offsets_s) -> np.ndarray:
+    """``x_h`` (47 K) under the constant-twist model: ``p_h`` (23), root velocity ``v_h`` (3) and keypoint
+    velocities ``kp_v_h`` (6, 3) in the current heading frame, world angular velocity ``w`` (3)."""
+    out = []
+    for d in offsets_s:
+        R = yaw_matrix(np.array(w[2] * d))
+        out.append(np.concatenate([p_h, R @ v_h, w, (kp_v_h @ R.T).reshape(18)]))
+    return np.concatenate(out)
+
+
+class FeatureStream:
+    """Human frames in, ``p_h`` (23) and predicted ``x_h`` (188) out."""
+
+    def __init__(self, offsets_s=(1 / 30, 2 / 30, 10 / 30, 1.0), velocity_window_s: float = 0.1, stale_s: float = 0.5,
+                 robot_base_height: float | None = None):
+        self.offsets_s = tuple(offsets_s)
+        if robot_base_height is None:  # the default robot's (crossloco.robot.embodiment.motion_base_height)
+            from crossloco.config import TrainConfig
+            from crossloco.robot.embodiment import motion_base_height
+
+            robot_base_height = motion_base_height(TrainConfig())
+        self.robot_base_height = robot_base_height  # numerator of s̄_root's scale (MotionConfig.robot_base_height)
+        self.window = velocity_window_s
+        self.stale_s = stale_s
+        self.frames: deque[tuple[float, np.ndarray]] = deque()
+        self.stats = StreamStats()
+        self._anchor = None  # ([x, y, vx, vy, heading], scale) of the frame s̄_root starts from
+        self._last = None  # _window() of the newest frame
+
+    def push(self, t: float, joints: np.ndarray) -> bool:
+        """Add a frame; returns False (and counts why) if it is dropped."""
+        if not (math.isfinite(t) and np.isfinite(joints).all()):
+            self.stats.nonfinite += 1
+            return False
+        if self.frames and t <= self.frames[-1][0]:
+            self.stats.out_of_order += 1
+            return False
+        if not standing_hip_height(np.asarray(joints, dtype=np.float64)[None]) > MIN_HIP_HEIGHT:
+            self.stats.malformed += 1  # collapsed legs: no scale for s̄_root (it divides by the hip height)
+            return False
+        self.frames.append((t, np.asarray(joints, dtype=np.float64)))
+        while len(self.frames) > 2 and self.frames[1][0] <= t - max(self.window, 1e-9) * 3:
+            self.frames.popleft()
+        self.stats.frames += 1
+        return True
+
+    def push_line(self, line) -> bool:
+        try:
+            t, joints = parse_frame(line)
+        except (ValueError, TypeError, KeyError):
+            self.stats.malformed += 1
+            return False
+        return self.push(t, joints)
+
+    @property
+    def latest_time(self) -> float | None:
+        return self.frames[-1][0] if self.frames else None
+
+    def is_stale(self, now: float) -> bool:
+        return not self.frames or now - self.frames[-1][0] > self.stale_s
+
+    def _window(self):
+        """``(t0, c0, t1, c1, R)``: the newest frame, the one ``velocity_window_s`` before it (itself if alone) and
+        their pelvis frames R (2, 3, 3). Computed once per newest frame: features() and root_reference() share it."""
+        t1, c1 = self.frames[-1]
+        if self._last is None or self._last[2] != t1:  # times strictly increase, so t1 names the newest frame
+            old = [f for f in self.frames if f[0] <= t1 - self.window] or [self.frames[0]]
+            t0, c0 = old[-1]
+            self._last = (t0, c0, t1, c1, pelvis_frame(np.stack([c0, c1])))
+        return self._last
+
+    def features(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x_h (188,), p_h (23,))`` float32 from the newest frame and the one ``velocity_window_s`` before."""
+        if not self.frames:
+            return None
+        t0, c0, t1, c1, R = self._window()
+        p_h = human_pose(c1[None], R[1:])[0]
+        dt = t1 - t0
+        if dt <= 0:  # one frame so far: standing still
+            v = np.zeros(3)
+            w = np.zeros(3)
+            kp_v = np.zeros((6, 3))
+        else:
+            v = (c1[0] - c0[0]) / dt
+            w = angular_velocity(R, dt)[1]
+            kp_v = (c1[_KP] - c0[_KP]) / dt
+        yaw_inv = yaw_matrix(-heading_of_matrix(R[1]))
+        x_h = extrapolated_features(p_h, yaw_inv @ v, w, kp_v @ yaw_inv.T, self.offsets_s)
+        return x_h.astype(np.float32), p_h.astype(np.float32)
+
+    def reanchor(self) -> None:
+        """Start s̄_root again at the newest frame (the robot was reset to its spawn pose)."""
+        self._anchor = None
+
+    def root_reference(self) -> np.ndarray | None:
+        """s̄_root (5,) float32 ``[x, y, vx, vy, heading]`` of the newest frame, the stream's version of
+        ``crossloco.kernels.motion.reference_frame`` (by :func:`crossloco.motion.human.reference_root`): the human
+        root's planar displacement since the anchor frame and its velocity, rotated into the anchor's heading
+        frame and scaled by robot base height / human standing hip height; the heading relative to the anchor's. The robot spawns at its origin facing +x,
+        so this is where it should be now. The anchor is the first frame (again after :meth:`reanchor`); the
+        hip height is measured on it (:func:`crossloco.motion.human.standing_hip_height`, from the leg lengths).
+        Unlike training, the trajectory is not low-passed (a live stream has no future to smooth with)."""
+        if not self.frames:
+            return None
+        t0, c0, t1, c1, R = self._window()
+        v = (c1[0, :2] - c0[0, :2]) / (t1 - t0) if t1 > t0 else np.zeros(2)
+        now = np.array([*c1[0, :2], *v, heading_of_matrix(R[1])])  # [x, y, vx, vy, heading]
+        if self._anchor is None:
+            self._anchor = (now, self.robot_base_height / standing_hip_height(c1[None]))
+        anchor, scale = self._anchor
+        return reference_root(np.stack([anchor, now]), 1, 0, scale).astype(np.float32)
+
+
+@dataclass
+class DriveController:
+    """Policy + simulated robot + feature stream; :meth:`step` is one 50 Hz control step."""
+
+    policy: torch.nn.Module  # ActorCritic (act_inference)
+    env: object  # QuadrupedEnv with one env (s_r source, and the live simulation)
+    stream: FeatureStream
+    last_action: torch.Tensor = field(default=None)
+    record: bool = False  # keep every step's robot and human pose for :meth:`recording` (USD export)
+    noise: torch.Generator | None = None  # sample the actions from pi with it (networks.action_noise); None: the mean
+    mappers: object = None  # Mappers: score r_cpd of the recorded steps (0 without)
+    cpd_mode: str = "crossloco"  # MapperConfig.cpd_mode of the policy's run
+
+    def __post_init__(self):
+        if self.last_action is None:
+            self.last_action = torch.zeros(1, self.env.num_joints)
+        self.env.reset()
+        self._frames: list[tuple] = []
+
+    def step(self, now: float) -> dict:
+        """One control step at stream time ``now``: a fresh command, or the last one held if the stream is stale."""
+        held = self.stream.is_stale(now)
+        feats = None if held else self.stream.features()
+        if feats is None:
+            held = True
+            self.stream.stats.held_steps += 1
+            action = self.last_action
+        else:
+            # s̄_root from the stream: the env's r_root scores it, and the policy may observe e_root (3)
+            self.env.root_reference[0] = torch.from_numpy(self.stream.root_reference())
+            e_root = self.env.root_error(self.env.root_ref) if self.env.cfg.observe_root_error else None
+            obs = policy_input(self.env.obs["s_r"], torch.from_numpy(feats[0])[None], e_root)
+            with torch.no_grad():
+                action = self.policy.act_inference(obs, self.noise)
+            if not bool(torch.isfinite(action).all()):
+                held, action = True, self.last_action
+                self.stream.stats.held_steps += 1
+            self.last_action = action.clone()
+        step = self.env.step(action)
+        rewards, dones = step.rewards, step.dones
+        if bool(dones[0]):  # the robot fell and respawned at its origin: s̄_root starts again from here
+            self.stream.reanchor()
+        if self.record and self.stream.frames:
+            nb = self.env.bodies_per_env
+            bq = wp.to_torch(self.env.state_0.body_q)[:nb].double().numpy().copy()
+            r_cpd = 0.0
+            if self.mappers is not None and feats is not None:  # the pair of the step: the stream's p_h, p_r before any reset
+                r_cpd = float(score_pairs(self.mappers, torch.from_numpy(feats[1])[None], step.final_obs["p_r"],
+                                          self.cpd_mode)[0][0])
+            r = [float(rewards["total"][0]) + self.env.cfg.reward.w_cpd * r_cpd, r_cpd,
+                 *(float(rewards[k][0]) for k in ENV_TERMS)]
+            self._frames.append((bq, self.env.obs["s_r"][0, S_R_JOINT_POS].double().numpy().copy(),
+                                 action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
+        q = self.env.pd_targets(action)[0]
+        s = self.stream.stats
+        return {"t": round(now, 4), "q_target": [round(v, 5) for v in q.tolist()], "action": [round(v, 5) for v in action[0].tolist()],
+                "held": held, "frames": s.frames, "dropped": s.dropped}
+
+
+CANONICAL_PARENTS = np.array([-1, 0, 1, 1, 3, 4, 1, 6, 7, 0, 9, 10, 0, 12, 13])  # the canonical joints as a stick figure
+
+
+def recording(controller: DriveController, name: str = "drive"):
+    """The controller's recorded steps as a :class:`crossloco.export.rollout.Recording` (for ``write_usd``): robot body
+    poses relative to the env origin, and the streamed human anchored at its first recorded frame."""
+    from crossloco.export.rollout import Recording, body_names, foot_offsets
+
+    if not controller._frames:
+        raise ValueError("nothing was recorded (DriveController(record=True) and at least one step with a frame)")
+    env = controller.env
+    names = body_names(env)
+    origin = env.env_origin.numpy()[0].astype(np.float64)
+    bq = np.stack([f[0] for f in controller._frames])
+    human = np.stack([f[4] for f in controller._frames])
+    R0 = pelvis_frame(human[:1].copy())[0]
+    yaw0 = yaw_matrix(-heading_of_matrix(R0))
+    human = (human - np.array([*human[0, 0, :2], 0.0])) @ yaw0.T
+    markers = [CANONICAL.index(k) for k in ("left_foot", "right_foot", "left_hand", "right_hand")]
+    return Recording(
+        clip=name, fps=50.0, body_names=names, body_pos=bq[:, :, :3] - origin,
+        body_quat=bq[:, :, 3:7] / np.linalg.norm(bq[:, :, 3:7], axis=2, keepdims=True),
+        joint_angles=np.stack([f[1] for f in controller._frames]), actions=np.stack([f[2] for f in controller._frames]),
+        rewards=np.array([f[3] for f in controller._frames]), human_pos=human, human_parents=CANONICAL_PARENTS,
+        human_names=list(CANONICAL), termination="stream_end", human_markers=markers,
+        foot_offsets=foot_offsets(names, env.robot.asset()),
+    )  # fmt: skip
+
+
+def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None,
+           realtime: bool = False) -> StreamStats:
+    """Drive from recorded or piped frames (raw JSON lines or ``(t, joints)`` tuples), on the frames' own clock.
+
+    Before a frame at time ``t`` is accepted, every control step due before ``t`` runs on what had arrived
+    until then, so a gap in the stream is seen as one (stale frames, held commands) and frames that come
+    late or out of order are dropped. ``realtime`` paces the steps to the wall clock.
+    """
+    stream, dt = controller.stream, 1.0 / rate_hz
+    next_step = t0 = None
+    wall0 = time.perf_counter()
+
+    def run_until(t_stop):
+        nonlocal next_step
+        while next_step < t_stop and (max_seconds is None or next_step - t0 < max_seconds):
+            if realtime:
+                delay = (next_step - t0) - (time.perf_counter() - wall0)
+                if delay > 0:
+                    time.sleep(delay)
+            emit(controller.step(next_step))
+            next_step += dt
+
+    for item in frames:
+        try:
+            t, joints = item if isinstance(item, tuple) else parse_frame(item)
+        except (ValueError, TypeError, KeyError):
+            stream.stats.malformed += 1
+            continue
+        if not math.isfinite(t):
+            stream.stats.nonfinite += 1
+            continue
+        if next_step is None:
+            next_step = t0 = t
+        run_until(t)
+        stream.push(t, joints)
+        if max_seconds is not None and next_step - t0 >= max_seconds:
+            break
+    if next_step is not None and stream.latest_time is not None:
+        run_until(stream.latest_time + 1e-9)
+    return stream.stats
+
+
+def live(controller: DriveController, poll, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None) -> StreamStats:
+    """Drive from a live source: ``poll()`` returns the raw frames that arrived since the last call (maybe none).
+    Steps run on the wall clock; stream time is aligned to it at the first accepted frame."""
+    stream, dt = controller.stream, 1.0 / rate_hz
+    wall0 = time.perf_counter()
+    offset = None  # stream time - wall time
+    k = 0
+    while max_seconds is None or k * dt < max_seconds:
+        for line in poll():
+            if stream.push_line(line) and offset is None:
+                offset = stream.latest_time - (time.perf_counter() - wall0)
+        now = (time.perf_counter() - wall0) + (offset if offset is not None else 0.0)
+        emit(controller.step(now))
+        k += 1
+        delay = k * dt - (time.perf_counter() - wall0)
+        if delay > 0:
+            time.sleep(delay)
+    return stream.stats

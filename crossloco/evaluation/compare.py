@@ -1,0 +1,290 @@
+"""Comparison of methods over seeds: the paper's Table 1 layout, intervals, and the correct-rate stand-in.
+
+Evaluations (:class:`crossloco.evaluation.evaluate.Evaluation`) with the same method name are seeds of one method
+(:func:`method_rows`): per method and split the mean over seeds with a 95% t interval, and for ACR and RTR a 95%
+percentile bootstrap interval over episodes (:mod:`crossloco.evaluation.stats`). :func:`compare_table` writes them as
+compare.md, compare.json and compare.png.
+
+Correct rate (:func:`correct_rate`): an automatic stand-in for the paper's user study, in its direction (one
+human clip, four robot motions of one method), judged by a mapper never trained on the method's own rollouts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from crossloco.config import LOCOMOTION_SPEED
+from crossloco.core.io import atomic_output, write_text_atomic
+
+from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
+from .report import format_interval
+from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_interval
+
+__all__ = ["correct_rate", "method_rows", "compare_table"]
+
+JUDGE_BATCH = 4096  # pairs per Adam step of the correct-rate judge
+
+
+
+class _Judge:
+    """An evaluator R2H mapper mu(p_r) -> p_h, in the pose statistics of the rollouts it was trained on."""
+
+    def __init__(self, net, mu_r, sd_r, mu_h, sd_h):
+        self.net, self.mu_r, self.sd_r, self.mu_h, self.sd_h = net, mu_r, sd_r, mu_h, sd_h
+
+    def human(self, p_h: np.ndarray) -> np.ndarray:
+        """Human poses, standardised (the space the judge compares in)."""
+        return (p_h - self.mu_h) / self.sd_h
+
+    def __call__(self, p_r: np.ndarray) -> np.ndarray:
+        """The predicted human poses of robot poses (T, 17), standardised like :meth:`human`."""
+        with torch.no_grad():
+            return self.net(torch.as_tensor((p_r - self.mu_r) / self.sd_r, dtype=torch.float32)).numpy()
+
+
+def _fit_judge(p_r: np.ndarray, p_h: np.ndarray, epochs: int, seed: int) -> _Judge:
+    """Train an evaluator R2H mapper (3 x 256 ReLU, the paper's mapper size) on pairs (p_r (M, 17), p_h (M, 23)),
+    both standardised by their own statistics: Adam 1e-3, mini-batches of :data:`JUDGE_BATCH`, ``epochs`` passes."""
+    from crossloco.learn.networks import mlp
+
+    mu_r, sd_r, mu_h, sd_h = p_r.mean(0), p_r.std(0) + 1e-6, p_h.mean(0), p_h.std(0) + 1e-6
+    x = torch.as_tensor((p_r - mu_r) / sd_r, dtype=torch.float32)
+    y = torch.as_tensor((p_h - mu_h) / sd_h, dtype=torch.float32)
+    gen = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    net = mlp(p_r.shape[1], (256, 256, 256), p_h.shape[1], "relu")
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    for _ in range(epochs):
+        for idx in torch.randperm(len(x), generator=gen).split(JUDGE_BATCH):
+            loss = (net(x[idx]) - y[idx]).square().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    return _Judge(net.eval(), mu_r, sd_r, mu_h, sd_h)
+
+
+def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int = 200, seed: int = 0,
+                 max_steps: int = 1000) -> list[dict]:
+    """An automatic stand-in for the paper's user study (Correct Rate, Sec. 5.2), in the paper's direction:
+    given one human clip, which of ``candidates`` robot motions of the same method (the one played from that
+    clip and ``candidates - 1`` from other clips, drawn at random from the same evaluation; chance =
+    1 / candidates) was made from it?
+
+    The judge is an evaluator R2H mapper (3 x 256 ReLU on standardised poses, :func:`_fit_judge`). The judge of
+    method M is trained on the pooled (p_r, p_h) pairs of every other method's rollouts (leave one method out;
+    evaluations with the same ``method`` are seeds of one method and are all left out), so it never saw M's
+    robot motion and cannot reward M for what M's own mappers learned to decode. Each candidate's robot poses are
+    mapped to human poses and compared with the given clip's over their common span (the first frames, as many
+    as the shortest of the clip and the four motions); the lowest mean squared error in the human pose space is
+    the judge's pick, a tie shared (1/k credit for a k-way tie that includes the true motion, so a method whose
+    robot motion is the same for every clip scores exactly chance). Each episode is one trial.
+
+    Why R2H rather than H2R: the comparison then happens in the human pose space, the same clips in the same
+    units for every method, so a method with small robot motions gets no smaller errors; and a user faced with
+    four robot motions asks of each whether it could come from the given human motion, which is the R2H question.
+
+    What it measures: whether a pose map learned from the other methods' robot motion can tell the method's robot
+    motions apart by their human source. What it does not: human judgement (the paper's 15 subjects), or the
+    quality of a transfer that differs from the other methods' correspondence (it depends on the pool of other
+    methods). With one method there are no other methods: NaN.
+
+    The judge trains for ``epochs`` passes over its pairs, at most ``max_steps`` Adam steps (a pool of 15 runs on 51
+    long clips holds ~400k pairs: 200 passes would take hours on a CPU, and 1000 steps of 4096 pairs already see
+    each pair ~10 times).
+
+    Returns, per evaluation, ``{"all": rate, <split>: rate, ...}`` (the trials whose human clip is in that split).
+    """
+    methods = list(dict.fromkeys(ev.method for ev in evaluations))
+    out = [{"all": float("nan")} for _ in evaluations]
+    if len(methods) < 2:
+        return out
+    rng = np.random.default_rng(seed)
+    for m, method in enumerate(methods):
+        pool = [ev for ev in evaluations if ev.method != method and ev.poses]
+        if not pool:
+            continue
+        p_r = np.concatenate([p for ev in pool for p, _ in ev.poses])
+        passes = min(epochs, max(1, max_steps // -(-len(p_r) // JUDGE_BATCH)))
+        judge = _fit_judge(p_r, np.concatenate([h for ev in pool for _, h in ev.poses]), passes, seed + m)
+        for k, ev in enumerate(evaluations):
+            if ev.method == method:
+                out[k] = _identify(ev, judge, candidates, rng)
+    return out
+
+
+def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
+    """The trials of :func:`correct_rate` on one evaluation: accuracy over all trials and per split."""
+    played = [i for i, (p, _) in enumerate(ev.poses) if len(p)]
+    preds = {i: judge(ev.poses[i][0]) for i in played}
+    credit: dict[str, list[float]] = {"all": []}
+    for i in played:
+        others = [j for j in played if ev.episodes[j].clip != ev.episodes[i].clip]
+        if len(others) < candidates - 1:
+            continue
+        shown = [i, *rng.choice(others, candidates - 1, replace=False)]
+        span = min(len(ev.poses[i][1]), *(len(preds[j]) for j in shown))
+        human = judge.human(ev.poses[i][1][:span])
+        err = np.array([((human - preds[j][:span]) ** 2).mean() for j in shown])
+        best = np.isclose(err, err.min(), rtol=1e-9, atol=0.0)
+        c = float(best[0]) / best.sum()
+        credit["all"].append(c)
+        credit.setdefault(ev.episodes[i].split, []).append(c)
+    return {k: float(np.mean(v)) if v else float("nan") for k, v in credit.items()}
+
+
+# the per-split figures of the comparison (mean over seeds, t interval) and the extras over all clips
+ROW_KEYS = ("ACR", "DIV", "RTR", "ACR_played", "RTR_played", "upright", "completion")
+EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor", "RTR_locomotion",
+              "speed_ratio_locomotion")
+
+
+def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None = None,
+                resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> list[dict]:
+    """One row per method (evaluations with the same ``method`` are its seeds, in the order they first come):
+    ``{"method", "seeds", "splits": {split: {"episodes", KEY: {"mean", "ci95", ...}}}, "extras": {...}}`` with
+    split "all" and each split present. Each KEY of :data:`ROW_KEYS` (and "correct_rate" when given) has the mean
+    over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
+    ``bootstrap95`` (:func:`bootstrap_interval` over the episodes of every seed); DIV also ``sd_repeats``, the mean
+    s.d. over its subset repetitions."""
+    groups: dict[str, list[int]] = {}
+    for k, ev in enumerate(evaluations):
+        groups.setdefault(ev.method, []).append(k)
+    rows = []
+    for method, ks in groups.items():
+        evs = [evaluations[k] for k in ks]
+        summaries = [ev.summary() for ev in evs]
+        names = ["all", *ordered_splits(s for ev in evs for s in ev.split_names())]
+        splits = {}
+        for name in names:
+            parts = [s if name == "all" else s["splits"].get(name) for s in summaries]
+            seeds = [p for p in parts if p]
+            cell = {"episodes": int(sum(p["episodes"] for p in seeds)), "seeds": len(seeds)}
+            keys = ROW_KEYS + (("correct_rate",) if correct_rates else ())
+            for key in keys:
+                vals = ([correct_rates[k].get(name, float("nan")) for k, p in zip(ks, parts) if p] if key == "correct_rate"
+                        else [nan_if_none(p[key]) for p in seeds])
+                mean, half = seed_interval(vals)
+                cell[key] = {"mean": finite_or_none(mean),
+                             "ci95": [mean - half, mean + half] if math.isfinite(half) else None}
+            for key, attr in (("ACR", "acr_played"), ("RTR", "rtr_played")):
+                eps = [[e for e in ev.episodes if name == "all" or e.split == name] for ev in evs]
+                cell[key]["bootstrap95"] = list(bootstrap_interval(eps, attr, resamples, seed))
+            cell["DIV"]["sd_repeats"] = finite_or_none(seed_interval([nan_if_none(p["DIV_std"]) for p in seeds])[0])
+            splits[name] = cell
+        extras = {key: finite_or_none(seed_interval([nan_if_none(s.get(key)) for s in summaries])[0]) for key in EXTRA_KEYS}
+        rows.append({"method": method, "seeds": len(evs), "splits": splits, "extras": extras})
+    return rows
+
+
+def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
+    """mean ± t half width (several seeds) [bootstrap interval] for one figure of :func:`method_rows`."""
+    scale, spec = (100.0, ".0f") if pct else (1.0, spec)
+    unit = "%" if pct else ""
+    if c["mean"] is None:
+        return "–"
+    s = f"{c['mean'] * scale:{spec}}{unit}"
+    if c.get("ci95"):
+        s += f" ± {(c['ci95'][1] - c['mean']) * scale:{spec}}{unit}"
+    elif c.get("sd_repeats") is not None:
+        s += f" (s.d. {c['sd_repeats']:{spec}})"
+    if c.get("bootstrap95") and all(math.isfinite(v) for v in c["bootstrap95"]):
+        s += " " + format_interval(c["bootstrap95"], spec)
+    return s
+
+
+def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_rates: list[dict] | None = None,
+                  resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[Path, Path]:
+    """The paper's layout (rows: methods, one per split; columns: ACR, DIV, RTR, then the extras) over seeds
+    (:func:`method_rows`) as ``compare.md``, the same numbers as ``compare.json``, and a bar chart with the 95%
+    intervals ``compare.png`` in ``out_dir``. Returns the paths of the table and the chart."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = method_rows(evaluations, correct_rates, resamples, seed)
+    cr = bool(correct_rates)
+    lines = ["| method | clips | seeds | ACR | DIV | RTR |" + (" correct rate* |" if cr else "")
+             + " ACR, played | RTR, played | upright | completion | episodes |",
+             "|---|---|---|---|---|---|" + ("---|" if cr else "") + "---|---|---|---|---|"]
+    for row in rows:
+        for name, c in row["splits"].items():
+            if name == "all":
+                continue  # every episode is in one split; compare.json keeps the figures over all clips
+            lines.append(f"| {row['method']} | {name} | {c['seeds']} | {_cell(c['ACR'])} | "
+                         f"{_cell(c['DIV'], '.2f')} | {_cell(c['RTR'])} |" + (f" {_cell(c['correct_rate'], pct=True)} |" if cr else "")
+                         + f" {_cell(c['ACR_played'])} | {_cell(c['RTR_played'])} | {_cell(c['upright'], pct=True)} | "
+                         f"{_cell(c['completion'], pct=True)} | {c['episodes']} |")
+    extras = [k for k in EXTRA_KEYS if all(row["extras"][k] is not None for row in rows)]
+    labels = {"torque_Nm": "torque [N m]", "limit_violations_per_s": "limit violations / s", "r2h_factor": "exp(-e_r2h)",
+              "cycle_factor": "exp(-e_cycle)",
+              "RTR_locomotion": "RTR, locomotion†", "speed_ratio_locomotion": "locomotion distance†"}
+    if extras:
+        lines += ["", "All clips, mean over seeds:", "", "| method | " + " | ".join(labels[k] for k in extras) + " |",
+                  "|---|" + "---|" * len(extras)]
+        fmt = {"torque_Nm": ".1f", "speed_ratio_locomotion": ".0%"}
+        lines += [f"| {row['method']} | " + " | ".join(format(row["extras"][k], fmt.get(k, ".3f")) for k in extras) + " |"
+                  for row in rows]
+    lines += ["", "ACR, RTR: means over the planned steps of each episode, the steps after a fall counting 0 (\"played\": "
+              "over the played steps only). DIV: mean paired distance of the raw features (root velocity [m/s], joint "
+              "angles [rad]) of two random subsets of steps (crossloco/evaluation/evaluate.py). Each cell: the mean over seeds; "
+              "± the half width of its 95% t interval over seeds (mean ± t_{0.975,n-1} s/√n, with several seeds); in "
+              f"brackets a 95% percentile bootstrap interval over episodes ({resamples} resamples); DIV with one seed: "
+              "(s.d.) over its subset repetitions. clips: train = the clips the policy trained on, held-out = never "
+              "trained on."]
+    if any(k in extras for k in ("RTR_locomotion", "speed_ratio_locomotion")):
+        lines += ["", f"† on the locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average): RTR over their "
+                  "planned steps, and the base's distance over s̄_root's (Evaluation.rtr_locomotion, Evaluation.speed_ratio)."]
+    if cr:
+        lines += ["", "\\* automatic stand-in for the paper's user study, in its direction: given one human clip, the share "
+                  "of trials in which an evaluator R2H mapper picks the robot motion played from it among 4 robot "
+                  "motions of the same method (the other 3 from other clips; chance 25%). The judge of each method is "
+                  "trained only on the other methods' rollouts (leave one method out). It measures whether a pose map "
+                  "learned from the other methods' robot motion tells this method's robot motions apart by their human "
+                  "source; it is not human judgement, and it depends on the pool of other methods (undefined, –, with "
+                  "one method). crossloco/evaluation/compare.py `correct_rate`."]
+    md = out / "compare.md"
+    write_text_atomic(md, "\n".join(lines) + "\n")
+    write_text_atomic(out / "compare.json", json.dumps({"methods": rows}, indent=2) + "\n")
+    png = out / "compare.png"
+    _compare_chart(rows, png, plt)
+    return md, png
+
+
+def _compare_chart(rows: list[dict], png: Path, plt) -> None:
+    """ACR, DIV, RTR per method, one bar per split; error bars: the 95% t interval over seeds (several seeds),
+    else the bootstrap interval over episodes (ACR, RTR) or the s.d. over subset repetitions (DIV)."""
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), constrained_layout=True)
+    splits = [s for s in dict.fromkeys(n for row in rows for n in row["splits"]) if s != "all"] or ["all"]
+    x = np.arange(len(rows))
+    width = 0.8 / len(splits)
+    for ax, key in zip(axes, ("ACR", "DIV", "RTR")):
+        for j, name in enumerate(splits):
+            means, lo, hi = [], [], []
+            for row in rows:
+                c = row["splits"].get(name, {}).get(key, {"mean": None})
+                m = c["mean"] if c["mean"] is not None else float("nan")
+                iv = c.get("ci95") or c.get("bootstrap95")
+                if iv is None and c.get("sd_repeats") is not None:
+                    iv = [m - c["sd_repeats"], m + c["sd_repeats"]]
+                iv = iv if iv is not None else [m, m]
+                means.append(m)
+                lo.append(max(m - iv[0], 0.0) if math.isfinite(m) else 0.0)
+                hi.append(max(iv[1] - m, 0.0) if math.isfinite(m) else 0.0)
+            ax.bar(x + (j - (len(splits) - 1) / 2) * width, means, width, yerr=[lo, hi], capsize=3,
+                   label=name, color=plt.cm.tab10(j % 10), hatch="//" if name == "held-out" else None)
+        ax.set_title(key)
+        ax.set_xticks(x, [f"{row['method']} (n={row['seeds']})" for row in rows], rotation=20)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("95% intervals: t over seeds (n ≥ 2), else bootstrap over episodes (DIV: s.d. over repetitions)", fontsize=9)
+    with atomic_output(png) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

@@ -1,0 +1,143 @@
+"""The reports of an evaluation (:mod:`crossloco.evaluation.evaluate`): writing a run's figures as ``metrics.json``,
+``metrics.md``, ``per_clip.csv`` and ``poses.npz``, reading them back, and the console summary line.
+
+``metrics.json`` holds :meth:`Evaluation.summary` and every :class:`EpisodeResult`; :func:`load_evaluation` also
+reads the files of earlier versions (played-step ACR/RTR without a split, DIV over standardised features).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+from crossloco.config import LOCOMOTION_SPEED
+from crossloco.core.io import atomic_output, write_text_atomic
+
+from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
+from .stats import BOOTSTRAP_RESAMPLES
+
+__all__ = ["write_report", "load_evaluation", "summary_line", "format_interval", "number_cell"]
+
+
+def number_cell(x, spec: str = ".3f") -> str:
+    """A number for a table; "–" where there is none."""
+    return "–" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+_f = number_cell  # this module's tables are long lines of them
+
+
+def format_interval(iv, spec: str = ".3f") -> str:
+    return "–" if iv is None or not all(v is not None and math.isfinite(v) for v in iv) else f"[{iv[0]:{spec}}, {iv[1]:{spec}}]"
+
+
+def summary_line(summary: dict) -> str:
+    """The console line of one evaluation: the primary ACR / RTR, the played-step ones, DIV, and the splits."""
+    s = summary
+    line = (f"{s['method']}: ACR {_f(s['ACR'])}  RTR {_f(s['RTR'])} (falls counted; played steps only: ACR "
+            f"{_f(s['ACR_played'])}, RTR {_f(s['RTR_played'])})  DIV {_f(s['DIV'], '.2f')} ± {_f(s['DIV_std'], '.2f')}  "
+            f"upright {s['upright']:.0%}  completion {s['completion']:.0%}"
+            + (f"  locomotion distance {loco:.0%}" if (loco := s.get("speed_ratio_locomotion")) is not None else ""))
+    parts = [f"{name} ({p['episodes']} episodes): ACR {_f(p['ACR'])}  RTR {_f(p['RTR'])}  DIV {_f(p['DIV'], '.2f')}  "
+             f"upright {p['upright']:.0%}  completion {p['completion']:.0%}" for name, p in s.get("splits", {}).items()]
+    return line + ("\n  " + "  |  ".join(parts) if parts else "")
+
+
+def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
+    """``metrics.json``, ``metrics.md`` and ``per_clip.csv`` in ``out_dir`` (each written atomically)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = ev.summary()
+    write_text_atomic(out / "metrics.json", json.dumps({"summary": summary, "episodes": [
+        asdict(e) | {"completion": e.completion, "acr": e.acr, "rtr": e.rtr} for e in ev.episodes]}, indent=2) + "\n")
+    parts = {"all clips": summary, **summary["splits"]}
+    rows = [("ACR", lambda p: f"{_f(p['ACR'])} {format_interval(p['ACR_bootstrap95'])}"),
+            ("DIV", lambda p: f"{_f(p['DIV'], '.2f')} ± {_f(p['DIV_std'], '.2f')}"),
+            ("RTR", lambda p: f"{_f(p['RTR'])} {format_interval(p['RTR_bootstrap95'])}"),
+            ("ACR, played steps", lambda p: _f(p["ACR_played"])), ("RTR, played steps", lambda p: _f(p["RTR_played"])),
+            ("upright", lambda p: f"{p['upright']:.0%}"), ("completion", lambda p: f"{p['completion']:.0%}"),
+            ("episodes", lambda p: str(p["episodes"])), ("steps played / planned", lambda p: f"{p['steps']} / {p['planned_steps']}")]
+    lines = [
+        f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {summary['episodes']} episodes, {summary['steps']} of "
+        f"{summary['planned_steps']} planned steps played "
+        f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}).", "",
+        "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
+        f"over episodes ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
+        f"features in raw units ({DIV_FEATURES}), subset S_d = {ev.div_subset} (over all clips), "
+        f"{ev.div_repeats} repetitions, mean ± s.d. Definitions: crossloco/evaluation/evaluate.py.", "",
+        "| | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts),
+        *[f"| {label} | " + " | ".join(cell(p) for p in parts.values()) + " |" for label, cell in rows], "",
+        f"Over the played steps of all clips: torque {summary['torque_Nm']:.1f} N m, "
+        f"{summary['limit_violations_per_s']:.3f} joint-limit violations / s.", "",
+        *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 8): mean factors {summary['r2h_factor']:.3f} and "
+           f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
+        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {len(ev.locomotion())} episodes): RTR "
+         f"{summary['RTR_locomotion']:.3f}, and the base covers {summary['speed_ratio_locomotion']:.0%} of s̄_root's distance."
+         if summary["speed_ratio_locomotion"] is not None else
+         f"No locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average)."), "",
+        "| clip | split | start [s] | steps / planned | ACR | RTR | ACR, played | RTR, played | upright | torque | limits / s | speed / s̄_root [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for e in ev.episodes:
+        lines.append(f"| {e.clip} | {e.split} | {e.start_s:.1f} | {e.steps} / {e.planned_steps} | {e.acr:.3f} | {e.rtr:.3f} | "
+                     f"{e.acr_played:.3f} | {e.rtr_played:.3f} | {'yes' if e.upright else 'no'} | {e.torque_nm:.1f} | "
+                     f"{e.limit_violations_per_s:.3f} | {e.speed_mps:.2f} / {e.ref_speed_mps:.2f} |")
+    write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
+    if ev.poses:
+        with atomic_output(out / "poses.npz") as tmp:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, p_r=np.concatenate([p for p, _ in ev.poses]), p_h=np.concatenate([h for _, h in ev.poses]),
+                                    lengths=np.array([len(p) for p, _ in ev.poses]), clips=np.array([e.clip for e in ev.episodes]))
+    with atomic_output(out / "per_clip.csv") as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["clip", "split", "start_s", "steps", "planned_steps", "completion", "acr", "rtr", "acr_played",
+                        "rtr_played", "upright", "torque_nm", "limit_violations_per_s", "speed_mps", "ref_speed_mps"])
+            for e in ev.episodes:
+                w.writerow([e.clip, e.split, e.start_s, e.steps, e.planned_steps, f"{e.completion:.4f}", f"{e.acr:.5f}",
+                            f"{e.rtr:.5f}", f"{e.acr_played:.5f}", f"{e.rtr_played:.5f}", int(e.upright),
+                            f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
+                            f"{e.ref_speed_mps:.4f}"])
+    return summary
+
+
+def _episode_from_json(e: dict) -> EpisodeResult:
+    """An episode of metrics.json; files written before the falls were counted have "acr"/"rtr" as the
+    played-step means, and none has a split (all clips were training clips then)."""
+    names = {f.name for f in fields(EpisodeResult)}
+    e = dict(e)
+    if "acr_played" not in e:
+        e["acr_played"], e["rtr_played"] = e.pop("acr"), e.pop("rtr")
+    return EpisodeResult(**{k: v for k, v in e.items() if k in names})
+
+
+def load_evaluation(out_dir: str | Path) -> Evaluation:
+    """An :class:`Evaluation` back from the folder :func:`write_report` wrote (episodes, DIV, poses). A
+    metrics.json from before DIV was measured in raw units gets DIV NaN and keeps its number as
+    ``DIV_standardised`` (a different quantity, see :mod:`crossloco.evaluation.evaluate`)."""
+    out = Path(out_dir)
+    data = json.loads((out / "metrics.json").read_text())
+    summ = data["summary"]
+    episodes = [_episode_from_json(e) for e in data["episodes"]]
+    poses = []
+    if (out / "poses.npz").is_file():
+        z = np.load(out / "poses.npz")
+        cuts = np.cumsum(z["lengths"])[:-1]
+        poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
+    totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
+    if "div_features" in summ:
+        div_mean, div_std = nan_if_none(summ["DIV"]), nan_if_none(summ["DIV_std"])
+        div_by_split = {name: {"DIV": nan_if_none(p["DIV"]), "DIV_std": nan_if_none(p["DIV_std"]),
+                               "div_subset": p["div_subset"]} for name, p in summ.get("splits", {}).items()}
+    else:
+        div_mean = div_std = float("nan")
+        div_by_split = {}
+        totals["DIV_standardised"] = summ["DIV"]
+    return Evaluation(summ["source"], summ["method"], episodes, div_mean, div_std, summ["div_subset"],
+                      summ["div_repeats"], totals=totals, poses=poses, actions=summ.get("actions", "mean"),
+                      div_by_split=div_by_split)

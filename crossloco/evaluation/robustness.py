@@ -1,0 +1,119 @@
+"""A trained policy under fixed perturbations: one evaluation per condition and the table ``crossloco robustness``
+writes (upright rate, completion, RTR and ACR per split, against the nominal run).
+
+    from crossloco.evaluation.robustness import load_condition, run_condition, write_table
+    rows = [run_condition(load_condition(policy, name, clips), name, out / name)[0] for name in ("nominal", "push-1.0")]
+    write_table({"policy": str(policy), ..., "conditions": rows}, out)
+
+The conditions are those of :data:`crossloco.sim.randomization.PERTURBATIONS` (this module names them without
+importing Newton, so that ``crossloco --help`` stays fast). Each one evaluates with
+:func:`crossloco.evaluation.evaluate.evaluate` and writes its full report
+(:func:`crossloco.evaluation.report.write_report`) in a sub-folder.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from crossloco.core.io import write_text_atomic
+
+from .report import number_cell
+
+__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "load_condition", "run_condition", "table", "write_table"]
+
+# what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
+# crossloco.sim.randomization.PERTURBATIONS
+DESCRIPTIONS = {
+    "nominal": "no perturbation",
+    "push-0.5": "base kicked by 0.5 m/s every {interval:g} s",
+    "push-1.0": "base kicked by 1.0 m/s every {interval:g} s",
+    "friction-0.4": "ground friction 0.4 (nominal 1.0)",
+    "friction-1.2": "ground friction 1.2",
+    "latency-10ms": "PD targets 10 ms late",
+    "latency-20ms": "PD targets 20 ms late (one policy step)",
+    "payload+3kg": "trunk 3 kg heavier",
+    "payload-3kg": "trunk 3 kg lighter",
+}
+CONDITIONS = tuple(name for name in DESCRIPTIONS if name != "nominal")  # the perturbations
+
+
+def describe(name: str, push_interval: float) -> str:
+    return DESCRIPTIONS[name].format(interval=push_interval)
+
+
+def load_condition(policy: str | Path, name: str, clips: int, motions=None, episodes: int = 1,
+                   seconds: float | None = None, push_interval: float = 2.0, seed: int = 0, device: str = "cpu"):
+    """``policy`` on its task under condition ``name`` ("nominal" or one of :data:`CONDITIONS`), with envs for its
+    ``clips`` clips x ``episodes`` (a :class:`crossloco.learn.trained.Trained`). ``seed`` draws the push directions."""
+    from crossloco.learn.trained import load_trained
+    from crossloco.sim.randomization import perturbation_overrides
+
+    extra = {"seed": seed, **({"env__episode_length_s": seconds} if seconds else {})}
+    return load_trained(policy, num_envs=clips * episodes, device=device, motions=motions,
+                        **perturbation_overrides(name, push_interval), **extra)
+
+
+def run_condition(trained, name: str, out: str | Path, episodes: int = 1, push_interval: float = 2.0,
+                  progress=None) -> tuple[dict, dict]:
+    """Evaluate ``trained`` (from :func:`load_condition`) as condition ``name``, write the evaluation report to
+    ``out`` and return ``(row, summary)``: the table's row and the report's summary. ``progress(t, T)`` as
+    :func:`crossloco.evaluation.evaluate.evaluate`."""
+    from crossloco.sim.randomization import perturbation_overrides
+
+    from .evaluate import evaluate
+    from .report import write_report
+
+    ev = evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=progress)
+    summary = write_report(ev, out)
+    row = {"name": name, "description": describe(name, push_interval),
+           "overrides": perturbation_overrides(name, push_interval), "folder": Path(out).name,
+           "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
+    return row, summary
+
+
+def _figures(p: dict) -> dict:
+    return {"episodes": p["episodes"], "upright": p["upright"], "completion": p["completion"], "RTR": p["RTR"],
+            "ACR": p["ACR"]}
+
+
+def table(report: dict) -> str:
+    """robustness.md: one row per condition (the first is the nominal run), upright / completion / RTR / ACR for
+    each split (all clips when the policy's clips have no split), and RTR's change from the nominal run."""
+    rows = report["conditions"]
+    splits = [s for s in ("train", "held-out") if any(s in r["splits"] for r in rows)] or ["all"]
+    get = lambda r, s: r["all"] if s == "all" else r["splits"].get(s)  # noqa: E731
+    head = ["condition", "what"]
+    for s in splits:
+        head += [f"{s}: upright", "completion", "RTR", "ΔRTR", "ACR"]
+    lines = [f"# Robustness: {report['policy']}", "",
+             f"Motions: {report['motions']}; {report['episodes']} episode(s) per clip"
+             f"{', ' + format(report['seconds'], 'g') + ' s each' if report['seconds'] else ''}; deterministic policy; "
+             f"push directions from seed {report['seed']}. RTR and ACR are over the planned steps, the steps after a fall "
+             "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. Each condition's full "
+             "report is in its sub-folder.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    nominal = rows[0]
+    for r in rows:
+        cells = [r["name"], r["description"]]
+        for s in splits:
+            p, p0 = get(r, s), get(nominal, s)
+            if p is None:
+                cells += ["–"] * 5
+                continue
+            delta = p["RTR"] - p0["RTR"] if p0 is not None and p["RTR"] is not None and p0["RTR"] is not None else None
+            cells += [f"{p['upright']:.0%}", f"{p['completion']:.0%}", number_cell(p["RTR"]),
+                      "" if r is nominal else number_cell(delta, "+.3f"), number_cell(p["ACR"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(report: dict, out: str | Path) -> str:
+    """``out``/robustness.json (``report``) and robustness.md (:func:`table`), each written atomically; returns
+    the table."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = table(report)
+    write_text_atomic(out / "robustness.json", json.dumps(report, indent=2) + "\n")
+    write_text_atomic(out / "robustness.md", text)
+    return text

@@ -1,0 +1,122 @@
+"""Checkpoint files: the runner's full training checkpoints and small policy files for evaluation and export.
+
+A training checkpoint (``RUN/checkpoints/*.pt``, written by :class:`crossloco.learn.runner.Runner`) holds all
+that resuming needs: networks, optimisers, normalisers, RNG states, env and motion-library state.
+A policy file (``crossloco-policy-1``) keeps what using a trained policy needs: the config, the actor with
+its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB. Either records the
+robot it was trained on in its config (``env.robot``); :func:`load_policy` refuses it for another robot.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from crossloco.core.io import atomic_output
+
+__all__ = ["load", "load_latest", "slim", "save_policy", "load_policy", "CheckpointError"]
+
+TRAINING_FORMAT = "crossloco-checkpoint-1"
+POLICY_FORMAT = "crossloco-policy-1"
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def load(path: str | Path) -> dict:
+    """A checkpoint or policy file (a run folder means its ``checkpoints/last.pt``), on the CPU."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / "last.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no checkpoint")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # a damaged or foreign file: name it
+        raise CheckpointError(f"{path}: cannot read checkpoint ({e})") from None
+    if not isinstance(state, dict) or state.get("format") not in (TRAINING_FORMAT, POLICY_FORMAT):
+        raise CheckpointError(f"{path}: not a crossloco checkpoint")
+    return state
+
+
+def load_latest(run_dir: str | Path) -> tuple[Path, dict, list[str]]:
+    """The newest intact training checkpoint of a run folder: ``checkpoints/last.pt``, else the ``ckpt_*.pt`` files,
+    newest first (a run killed while its disk filled, or a file damaged later, must not lose the run). Returns
+    ``(path, state, problems)``, one line in ``problems`` for each damaged file passed over; raises
+    ``FileNotFoundError`` if the run has no checkpoint and :class:`CheckpointError` if none is intact."""
+    folder = Path(run_dir) / "checkpoints"
+    candidates = [folder / "last.pt", *sorted(folder.glob("ckpt_*.pt"), reverse=True)]
+    candidates = [c for c in candidates if c.is_file()]
+    if not candidates:
+        raise FileNotFoundError(f"{folder}: no checkpoint to resume from")
+    problems = []
+    for path in candidates:
+        try:
+            state = load(path)
+        except CheckpointError as exc:
+            problems.append(str(exc))
+            continue
+        if state["format"] != TRAINING_FORMAT:
+            problems.append(f"{path}: a policy file, not a training checkpoint")
+            continue
+        return path, state, problems
+    raise CheckpointError(f"{folder}: no intact checkpoint ({'; '.join(problems)})")
+
+
+def slim(state: dict, note: str = "") -> dict:
+    """The policy file of a training checkpoint: config, actor (+ normaliser), mappers (+ statistics)."""
+    if state["format"] == POLICY_FORMAT:
+        return state
+    ac = state["ppo"]["actor_critic"]
+    actor = {k: v for k, v in ac.items() if not k.startswith(("critic.", "critic_obs_normalizer."))}
+    return {
+        "format": POLICY_FORMAT, "config": state["config"], "iteration": state["iteration"],
+        "env_steps": state["env_steps"], "actor": actor, "mappers": state["mappers"]["mappers"], "note": note,
+    }  # fmt: skip
+
+
+def save_policy(state: dict, path: str | Path, note: str = "", half_weights: bool = False) -> Path:
+    """Write the policy file of ``state``. ``half_weights`` stores the network weights as float16 (half the size;
+    :func:`load_policy` casts them back to float32) and keeps the normaliser statistics in float32."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    policy = slim(state, note)
+    if half_weights:
+        def halve(sd):
+            return {k: v.half() if v.is_floating_point() and "norm" not in k else v for k, v in sd.items()}
+
+        policy = {**policy, "actor": halve(policy["actor"]), "mappers": halve(policy["mappers"])}
+    with atomic_output(path) as tmp:
+        torch.save(policy, tmp)
+    return path
+
+
+def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str | None = None):
+    """``(cfg, actor_critic, mappers)`` from a run folder, training checkpoint or policy file; the
+    actor-critic's critic is left untrained when the file has none (it is not needed to act). ``robot`` (a name or
+    a description .toml): :class:`CheckpointError` "PATH was trained on aliengo, not go2" if the policy's robot
+    is another one."""
+    from crossloco.config import config_from_checkpoint
+    from crossloco.robot.embodiment import RobotMismatch, check_robot
+
+    from .mappers import Mappers
+    from .networks import ActorCritic
+
+    state = slim(load(path))
+    cfg = config_from_checkpoint(state)
+    try:
+        check_robot(path, cfg.env.robot, robot)
+    except RobotMismatch as exc:
+        raise CheckpointError(str(exc)) from None
+    num_obs = state["actor"]["actor.0.weight"].shape[1]
+    num_actions = state["actor"]["log_std"].shape[0]
+    ac = ActorCritic(num_obs, num_obs, num_actions, cfg.network)
+    missing, unexpected = ac.load_state_dict(state["actor"], strict=False)
+    if unexpected or any(not k.startswith(("critic.", "critic_obs_normalizer.")) for k in missing):
+        raise CheckpointError(f"{path}: actor weights do not fit the network of its config ({missing + unexpected})")
+    mappers = Mappers(cfg.network, robot_dim=state["mappers"]["norm_r.mean"].shape[-1],  # p_r's size: the robot's
+                      pose_distance=cfg.mapper.pose_distance)
+    mappers.load_state_dict(state["mappers"])
+    return cfg, ac.to(device).eval(), mappers.to(device).eval()

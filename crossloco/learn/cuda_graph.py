@@ -1,0 +1,113 @@
+"""One training step (forward, backward, gradient clip, optimiser step) replayed as a CUDA graph.
+
+Why: a PPO or mapper mini-batch step is a few hundred small kernels (two 3 x 512 MLPs forward and backward,
+the Gaussian's log-probabilities, the clip, Adam). Launched one by one from Python, the GPU waits on the
+host between them; replayed as one graph, it does not. At 16384 envs the bf16 PPO update went from 141 to
+98 ms on an H100, and training's updates from 1.24x to 0.91x the rollout on an H200 (benchmarks/RESULTS.md).
+
+``GraphedStep(fn, enabled)`` wraps ``fn(*inputs) -> tensor``:
+
+* disabled (the CPU, several ranks, or ``use_cuda_graph=False`` in the config): every call is ``fn(*inputs)``;
+* enabled: the first ``warmup`` calls run ``fn`` eagerly on a side stream (they are real steps; the warm-up
+  lets autograd and cuBLAS allocate their workspaces outside the capture), the next call captures ``fn``
+  on static copies of its inputs, and from then on every call copies its inputs into those and replays.
+
+What the caller must guarantee, because a replay reads and writes the addresses captured:
+``fn`` reads every other tensor (storage, parameters, optimiser state, the learning-rate tensor) in place,
+allocated before the capture and never reallocated; the inputs keep their shapes; the optimiser was built
+with ``capturable=True``; ``fn`` draws no random numbers (the mini-batch order is drawn outside); nothing keeps
+``fn``'s autograd graph alive after it returns (its gradient accumulators would carry the stream they were
+made on into the capture, which then fails: the PPO step drops its distribution for this). Whoever
+replaces tensors ``fn`` reads (``load_state_dict`` of an optimiser) calls :meth:`reset`. The tensor a
+replay returns is the graph's own output buffer: consume it before the next call.
+If the capture fails, the step raises :class:`GraphCaptureError`, naming the config field that turns graphs off:
+falling back to eager is not safe, because a failed capture leaves torch's CUDA random generator in capture
+mode (measured: the next ``randperm`` then fails).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from crossloco.core import distributed
+
+
+def graphs_usable(requested: bool, device: torch.device | str) -> bool:
+    """Whether to capture: asked for, on CUDA, and one process (the ranks' all-reduces stay eager)."""
+    return bool(requested) and torch.device(device).type == "cuda" and not distributed.active()
+
+
+class GraphCaptureError(RuntimeError):
+    """A training step could not be captured as a CUDA graph."""
+
+
+def adam(params, lr) -> torch.optim.Adam:
+    """The updates' Adam: fused (one kernel per step, CPU and CUDA alike) and capturable (a graph may replay it)."""
+    return torch.optim.Adam(params, lr=lr, fused=True, capturable=True)
+
+
+def load_adam_state(optimizer: torch.optim.Adam, state: dict) -> None:
+    """``optimizer.load_state_dict(state)``, then back to :func:`adam`'s settings: checkpoints from before them saved
+    a foreach, non-capturable Adam whose step counters live on the host."""
+    optimizer.load_state_dict(state)
+    for group in optimizer.param_groups:
+        group.update(fused=True, capturable=True, foreach=None)
+        for p in group["params"]:
+            st = optimizer.state.get(p, {})
+            if "step" in st:
+                st["step"] = st["step"].to(device=p.device, dtype=torch.float32)
+
+
+class GraphedStep:
+    """``GraphedStep(fn, enabled, warmup=3, name="step", config_key="")``; call it as ``fn``. ``name`` and
+    ``config_key`` (the setting that turns graphs off) go into the error a failed capture raises."""
+
+    def __init__(self, fn: Callable[..., torch.Tensor], enabled: bool, warmup: int = 3, name: str = "step",
+                 config_key: str = ""):
+        self.fn, self.enabled, self.warmup = fn, bool(enabled), int(warmup)
+        self.name, self.config_key = name, config_key  # for the error message
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the graph (the tensors it read were replaced): the next calls warm up and capture again."""
+        self.graph: torch.cuda.CUDAGraph | None = None
+        self._static_inputs: tuple[torch.Tensor, ...] = ()
+        self._static_out: torch.Tensor | None = None
+        self._calls = 0
+
+    @property
+    def captured(self) -> bool:
+        return self.graph is not None
+
+    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
+        if not self.enabled:
+            return self.fn(*inputs)
+        if self.graph is None and self._calls < self.warmup:
+            self._calls += 1
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                out = self.fn(*inputs)
+            torch.cuda.current_stream().wait_stream(side)
+            return out
+        if self.graph is None:
+            try:
+                self._capture(inputs)
+            except Exception as e:  # noqa: BLE001 - whatever broke the capture, say what to do
+                self.reset()
+                hint = f" (train with --set {self.config_key}=false)" if self.config_key else ""
+                raise GraphCaptureError(
+                    f"CUDA graph capture of the {self.name} failed{hint}: {type(e).__name__}: {e}") from e
+        for static, x in zip(self._static_inputs, inputs):
+            static.copy_(x)
+        self.graph.replay()
+        return self._static_out
+
+    def _capture(self, inputs: tuple[torch.Tensor, ...]) -> None:
+        static_inputs = tuple(x.clone() for x in inputs)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            out = self.fn(*static_inputs)
+        self.graph, self._static_inputs, self._static_out = graph, static_inputs, out

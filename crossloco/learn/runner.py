@@ -1,0 +1,348 @@
+"""The training runner: Algorithm 1 of CrossLoco as a loop over iterations.
+
+One iteration::
+
+    rollout: for t in 1..T (24 steps per env, no grad)
+        a ~ pi(a | s_r, x_h)                                  policy on [s_r (47) | x_h (188) | e_root (3)]
+        obs, r, done, extras = task.step(a)                   env terms (r_root, r_tor, r_lim), resets
+        store the transition and the step's pair (p_h, p_r)   p_r before any reset
+    r_cpd = exp(-e_r2h - e_cycle) of the T x N pairs           one batched call, the current mappers (Eq. 8)
+    stored rewards += w_cpd r_cpd; GAE returns
+    PPO update (clipped surrogate, adaptive KL)
+    mapper update on the pairs, minimising L_r2r              on CUDA: its own stream, beside the next rollout
+
+The rollout of iteration k+1 is scored with the mappers fitted at k, as in Algorithm 1; on one GPU the mapper
+update of k runs on a second CUDA stream while the rollout of k+1 runs, and r_cpd of k+1 waits for it.
+
+Presets (see :data:`PRESETS`) change the config only. Everything needed to continue a run exactly —
+networks, optimisers, normalisers, RNG states, the env's physical state and each env's place in its
+clip — goes into the checkpoint, so ``--resume`` reproduces the iterations an uninterrupted run would.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from crossloco.config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
+from crossloco.core import distributed as dist
+from crossloco.core.io import atomic_output, write_text_atomic
+from crossloco.motion.clips import TRAIN
+from crossloco.motion.human import P_H_DIM
+from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
+
+from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
+from .logger import METRICS, RunLogger, progress_line
+from .mappers import MapperTrainer, Mappers, score_pairs
+from .networks import ActorCritic
+from .ppo import PPO
+
+__all__ = ["PRESETS", "METRICS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
+           "config_from_checkpoint", "seed_all"]
+
+
+class TrainingError(RuntimeError):
+    pass
+
+
+def seed_all(seed: int) -> None:
+    """Python's, NumPy's and torch's global generators."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class Runner:
+    """``Runner(cfg, out_dir)`` builds the task, policy, PPO and mappers; :meth:`learn` trains."""
+
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, task: CrossLocoTask | None = None):
+        self.rank, self.world = dist.rank(), dist.world_size()
+        self.log = log if self.rank == 0 else (lambda s: None)
+        self.out = Path(out_dir)
+        self.ckpt_dir = self.out / "checkpoints"
+        seed_all(cfg.seed)
+        if cfg.tf32 and torch.cuda.is_available():
+            torch.backends.cuda.matmul.allow_tf32 = True
+            torch.backends.cudnn.allow_tf32 = True
+        self.task = task or CrossLocoTask(cfg, part=TRAIN)
+        self.cfg = cfg = self.task.cfg  # with the split it trains on
+        self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
+        self.policy = ActorCritic(num_obs, num_obs, self.task.num_actions, cfg.network).to(self.device)
+        self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_obs, self.task.num_actions, self.device)
+        self.mappers = Mappers(cfg.network, robot_dim=self.task.env.p_r_dim, pose_distance=cfg.mapper.pose_distance).to(self.device)
+        self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
+        if self.world > 1:
+            dist.broadcast_module(self.policy)
+            dist.broadcast_module(self.mappers)
+            torch.manual_seed(cfg.seed + 1000 * self.rank)  # each rank explores with its own action noise
+        T = cfg.ppo.num_steps_per_env
+        self.pairs_h = torch.zeros(T, n, P_H_DIM, device=self.device)  # (p_h, p_r) of the iteration: r_cpd and L_r2r
+        self.pairs_r = torch.zeros(T, n, self.task.env.p_r_dim, device=self.device)
+        # the mapper update on a stream of its own (one process: NCCL collectives must not race across streams)
+        overlap = cfg.mapper.overlap_rollout and self.device.type == "cuda" and self.world == 1
+        self._mapper_stream = torch.cuda.Stream(self.device) if overlap else None
+        self._mapper_losses: torch.Tensor | None = None  # (2,) of the update in flight
+        rc = cfg.env.reward
+        self.reward_weights = dict(zip(LOGGED_TERMS, (*rc.weights, rc.w_imitation)))
+        self.iteration = 0
+        self.env_steps = 0
+        self.wall_s = 0.0
+        self.ep_len = torch.zeros(n, device=self.device)  # steps of each env's running episode
+
+    # ------------------------------------------------------------------ training
+    def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
+              bar=None) -> dict:
+        """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
+        first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end.
+        ``bar``: a :func:`crossloco.core.progress.progress` bar advanced once per iteration (the log lines go through
+        it). Returns the last metrics row."""
+        from crossloco.core.progress import first_run_note
+
+        log = bar.write if bar is not None else self.log
+        save_interval = save_interval or self.cfg.save_interval
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.ckpt_dir.mkdir(exist_ok=True)
+        if self.rank == 0:  # one process logs and writes
+            write_text_atomic(self.out / "config.json", json.dumps(config_to_dict(self.cfg), indent=2) + "\n")
+        start_iter, t0 = self.iteration, time.time()
+        pending: dict | None = None  # the last row, while its (overlapped) mapper update may still run
+
+        def report(row: dict) -> None:
+            self._finish_row(row)
+            eta = (time.time() - t0) / (row["iteration"] - start_iter) * (num_iterations - row["iteration"])
+            if logger is not None:
+                logger.write(row)
+                log(progress_line(row, num_iterations, eta, self.reward_weights))
+                if bar is not None:
+                    bar.update()
+
+        obs = self.task.observations()
+        with RunLogger(self.out, self.log) if self.rank == 0 else contextlib.nullcontext() as logger:
+            while self.iteration < num_iterations:
+                first = self.iteration == start_iter  # the first one compiles the step's kernels on a cold cache
+                with first_run_note(quiet=not first or bar is None or bool(bar.disable) or self.rank > 0):
+                    row, obs = self.run_iteration(obs)
+                self.iteration += 1
+                row["iteration"] = self.iteration
+                if pending is not None:  # its mapper update finished before this iteration's r_cpd
+                    report(pending)
+                pending = row
+                out_of_time = max_seconds is not None and time.time() - t0 > max_seconds
+                if self._mapper_stream is None or out_of_time or self.iteration % save_interval == 0 \
+                        or self.iteration == num_iterations:
+                    report(pending)
+                    pending = None
+                if self.iteration % save_interval == 0 or self.iteration == num_iterations or out_of_time:
+                    self.save()
+                if out_of_time:
+                    log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
+                    break
+        return row
+
+    def run_iteration(self, obs: torch.Tensor) -> tuple[dict, torch.Tensor]:
+        """One iteration from observations ``obs``: rollout, r_cpd, returns, mapper and PPO updates. Returns its
+        metrics row (the mapper losses may still be in flight: :meth:`_finish_row`) and the next observations."""
+        n, T = self.task.num_envs, self.cfg.ppo.num_steps_per_env
+        t_start = time.time()
+        counts_before = self.task.env.counts()
+        obs, sums, ep = self.rollout(obs)
+        if self.device.type == "cuda":  # the host runs ahead of the GPU: wait, or the rollout's tail counts as PPO time
+            torch.cuda.synchronize(self.device)
+        t_rollout = time.time()
+        nonfinite = self.score_rollout(sums)
+        self.ppo.compute_returns(obs)
+        losses = self.ppo.update()
+        if not all(math.isfinite(v) for v in losses.values()) or not self._finite(self.policy):
+            raise TrainingError(self._nonfinite_message("PPO loss or policy parameters", self.iteration + 1))
+        t_ppo = time.time()
+        self._start_mapper_update()  # the random mini-batch orders drawn after PPO's, as in Algorithm 1
+        t_end = time.time()
+
+        self.env_steps += n * T * self.world
+        self.wall_s += t_end - t_start
+        s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
+        e = (dist.mean_over_ranks(ep) * self.world).tolist()
+        c = self.task.env.counts()
+        delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance",
+                                                      "solver_iteration_limit")}
+        cfg = self.cfg
+        row = {
+            "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
+            "steps_per_s": n * T * self.world / (t_end - t_start),
+            "reward": s[0], **dict(zip(LOGGED_TERMS, s[1:])),
+            "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
+            "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
+            "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
+            "mapper_losses": self._mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
+            **{f"resets_{k}": v for k, v in delta.items() if k != "solver_iteration_limit"},
+            "solver_iteration_limits": delta["solver_iteration_limit"], "nonfinite_r_cpd": int(nonfinite),
+            "t_rollout_s": t_rollout - t_start, "t_ppo_s": t_ppo - t_rollout, "t_mapper_s": t_end - t_ppo,
+        }  # fmt: skip
+        return row, obs
+
+    def rollout(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """T policy steps per env from ``obs`` into PPO's storage (rewards without r_cpd) and the pair buffers.
+        Returns the next observations, the reward sums [total, *LOGGED_TERMS] (r_cpd's slot still 0) and the
+        episode sums [ended, their steps, falls, base and s̄_root distance over the locomotion steps]."""
+        task, n = self.task, self.task.num_envs
+        sums = torch.zeros(1 + len(LOGGED_TERMS), device=self.device)
+        ep = torch.zeros(5, device=self.device)
+        zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
+        with torch.no_grad():
+            for t in range(self.cfg.ppo.num_steps_per_env):
+                actions = self.ppo.act(obs, obs)
+                obs, rewards, dones, extras = task.step(actions)
+                self.ppo.process_env_step(rewards, dones, extras["time_outs"])
+                self.pairs_h[t].copy_(extras["p_h"])
+                self.pairs_r[t].copy_(extras["p_r"])
+                terms = extras["terms"]
+                sums += torch.stack([rewards, *(terms.get(k, zero) for k in LOGGED_TERMS)]).sum(1)
+                self.ep_len += 1
+                d = dones.float()
+                fell = (extras["falls"] & ~extras["time_outs"]).float()  # a time-out in the same step is not a fall
+                # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
+                v_base, v_ref = task.planar_speeds()
+                m = ((v_ref >= LOCOMOTION_SPEED) & ~dones).float()
+                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum(), (m * v_base).sum(), (m * v_ref).sum()])
+                self.ep_len *= 1 - d
+        return obs, sums, ep
+
+    @torch.no_grad()
+    def score_rollout(self, sums: torch.Tensor) -> torch.Tensor:
+        """r_cpd of the rollout's T x N pairs with the current mappers (waiting for their update in flight), added
+        to the stored rewards as w_cpd r_cpd and to ``sums``. Returns how many were non-finite (scored 0)."""
+        self._join_mapper_update()
+        r_cpd, nonfinite = score_pairs(self.mappers, self.pairs_h, self.pairs_r, self.cfg.mapper.cpd_mode)
+        w_cpd = self.reward_weights["r_cpd"]
+        self.ppo.add_rewards(w_cpd * r_cpd)
+        total = r_cpd.sum()
+        sums[0] += w_cpd * total
+        sums[1 + LOGGED_TERMS.index("r_cpd")] += total
+        return nonfinite
+
+    def _start_mapper_update(self) -> None:
+        """Fit the mappers on this iteration's pairs (Algorithm 1), on the mapper stream if there is one."""
+        self.mapper_trainer.stage(self.pairs_h, self.pairs_r)  # after this, the next rollout may overwrite the pairs
+        if self._mapper_stream is None:
+            self._mapper_losses = self.mapper_trainer.fit()
+            return
+        self._mapper_stream.wait_stream(torch.cuda.current_stream(self.device))
+        with torch.cuda.stream(self._mapper_stream):
+            self._mapper_losses = self.mapper_trainer.fit()
+
+    def _join_mapper_update(self) -> None:
+        if self._mapper_stream is not None:
+            torch.cuda.current_stream(self.device).wait_stream(self._mapper_stream)
+
+    def _finish_row(self, row: dict) -> None:
+        """Read the row's mapper losses (a host sync) and check the mappers stayed finite."""
+        self._join_mapper_update()
+        losses = row.pop("mapper_losses")
+        row["loss_r2h"], row["loss_cycle"] = (float("nan"),) * 2 if losses is None else losses.tolist()
+        if not (math.isfinite(row["loss_r2h"]) and math.isfinite(row["loss_cycle"])) or not self._finite(self.mappers):
+            raise TrainingError(self._nonfinite_message("mapper loss or parameters", row["iteration"]))
+
+    @staticmethod
+    def _finite(module: torch.nn.Module) -> bool:
+        return bool(torch.stack([torch.isfinite(p).all() for p in module.parameters()]).all())  # one host sync
+
+    def _nonfinite_message(self, what: str, iteration: int) -> str:
+        last = self.ckpt_dir / "last.pt"
+        where = f"last good checkpoint: {last}" if last.exists() else "no checkpoint saved yet"
+        return f"iteration {iteration}: non-finite {what}; training stopped ({where})"
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        self._join_mapper_update()
+        rng = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+        if self.device.type == "cuda":
+            rng["cuda"] = torch.cuda.get_rng_state(self.device)
+        return {
+            "format": "crossloco-checkpoint-1",
+            "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+            "config": config_to_dict(self.cfg),
+            "ppo": self.ppo.state_dict(), "mappers": self.mapper_trainer.state_dict(),
+            **self.task.state_dict(), "ep_len": self.ep_len.cpu(), "rng": rng,
+        }  # fmt: skip
+
+    def save(self) -> Path:
+        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically. With several
+        processes, rank 0 writes those and every other rank its envs' state to ``env_rank<r>.pt``."""
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        state = self.state_dict()
+        state["world_size"] = self.world
+        if self.rank > 0:
+            with atomic_output(self.ckpt_dir / f"env_rank{self.rank}.pt") as tmp:
+                torch.save({"format": state["format"], **{k: state[k] for k in ("env", "motion", "ep_len", "rng", "iteration")}}, tmp)
+            return self.ckpt_dir / f"env_rank{self.rank}.pt"
+        path = self.ckpt_dir / f"ckpt_{self.iteration:06d}.pt"
+        for p in (path, self.ckpt_dir / "last.pt"):
+            with atomic_output(p) as tmp:
+                torch.save(state, tmp)
+        return path
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        self.ppo.load_state_dict(state["ppo"])
+        self.mapper_trainer.load_state_dict(state["mappers"])
+        if state.get("world_size", 1) != self.world:
+            # another process count: networks, optimisers and statistics carry over, episodes start afresh
+            self.log(f"checkpoint written by {state.get('world_size', 1)} process(es), resuming with {self.world}: "
+                     "networks continue, every env starts a new episode")
+            self.task.reset()
+            return
+        if self.rank > 0:
+            own = load_checkpoint(self.ckpt_dir / f"env_rank{self.rank}.pt") if (self.ckpt_dir / f"env_rank{self.rank}.pt").is_file() else None
+            if own is None or own["iteration"] != state["iteration"]:
+                self.task.reset()
+                return
+            state = {**state, **own}
+        self.task.load_state_dict(state)
+        self.ep_len.copy_(state["ep_len"])
+        rng = state["rng"]
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        if "cuda" in rng and self.device.type == "cuda":
+            torch.cuda.set_rng_state(rng["cuda"], self.device)
+
+    def resume(self, state: dict | None = None) -> bool:
+        """Continue from ``state`` or else the run's newest intact checkpoint (``checkpoints/last.pt``, or the newest
+        ``ckpt_*.pt`` if that is damaged: :func:`crossloco.learn.checkpoint.load_latest`); False if the run has none.
+        metrics.csv and the TensorBoard events are cut back to its iteration, so replayed steps appear once."""
+        if state is None:
+            try:
+                path, state, problems = load_latest(self.out)  # on the CPU: RNG states must be CPU tensors
+            except FileNotFoundError:
+                return False
+            for problem in problems:
+                self.log(f"skipped a damaged checkpoint: {problem}")
+            if problems:
+                self.log(f"resuming from {path}")
+        self.load_state_dict(state)
+        if self.rank == 0:
+            RunLogger(self.out, self.log).truncate(self.iteration)
+        return True
+
+
+def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
+                 save_interval: int | None, max_seconds: float | None, log=print) -> None:
+    """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU."""
+    backend = "nccl" if cfg.env.device.startswith("cuda") else "gloo"
+    if backend == "nccl":
+        torch.cuda.set_device(rank)
+    dist.setup(rank, world, backend, port)
+    try:
+        runner = Runner(cfg, out_dir, log=log)
+        if resume:
+            runner.resume()
+        runner.learn(cfg.num_iterations, save_interval, max_seconds)
+    finally:
+        dist.teardown()

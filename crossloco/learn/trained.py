@@ -1,0 +1,49 @@
+"""A trained policy ready to play: a checkpoint's networks on the task they were trained on.
+
+Evaluation, export and live control start here (:func:`load_trained`): the policy file (or run folder, or
+training checkpoint) gives the config, the actor-critic and the mappers
+(:func:`crossloco.learn.checkpoint.load_policy`), and the config builds the task
+(:class:`crossloco.sim.task.CrossLocoTask`) with every clip of the motion set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from crossloco.config import TrainConfig, override
+from crossloco.sim.task import CrossLocoTask
+
+from .checkpoint import load_policy
+from .mappers import Mappers
+from .networks import ActorCritic
+
+__all__ = ["Trained", "load_trained"]
+
+
+@dataclass
+class Trained:
+    """A trained policy ready to play: the task it was trained on (with the given envs and clips), its
+    actor-critic and its mappers, both in eval mode on the task's device."""
+
+    task: CrossLocoTask
+    policy: ActorCritic
+    mappers: Mappers
+
+    @property
+    def cfg(self) -> TrainConfig:
+        return self.task.cfg
+
+
+def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: str | None = None,
+                 **overrides) -> Trained:
+    """The policy of a run folder, checkpoint or policy file on its task with ``num_envs``, ``device`` and
+    ``motions`` (None: the shipped clips), every clip of the set (held-out ones labelled). The training-only
+    early termination on root distance is off (an episode is judged whole), unless ``env__max_root_distance``
+    is passed, and so is any domain randomisation the policy trained with (the nominal robot), unless
+    ``env__randomization__...`` overrides are passed (``crossloco robustness``). ``robot``: refuse a policy trained
+    on another robot (:func:`crossloco.learn.checkpoint.load_policy`)."""
+    cfg, ac, mappers = load_policy(path, robot=robot)
+    cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
+                           "env__max_root_distance": 0.0, "env__randomization__enabled": False, **overrides})
+    task = CrossLocoTask(cfg, part="all")
+    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())

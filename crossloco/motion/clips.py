@@ -1,0 +1,165 @@
+"""A motion set on disk: its clip files, each loaded as a :class:`~crossloco.motion.human.HumanClip` (cached), and
+its held-out split.
+
+A motion set is one BVH or HumanML3D ``.npy`` file, a folder of them or a ``.txt`` list (:func:`find_clips`);
+:func:`load_clips` prepares each clip at the policy rate, reusing ``.npz`` caches outside the repo. The device
+side, every clip on the env's device and each env's place in its clip, is :mod:`crossloco.sim.motion_library`.
+
+Held-out split (:func:`held_out`): a share of every motion set is never trained on, chosen by each clip's name
+alone, so the same clip is held out in every run, seed and preset; evaluation reports both parts.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from crossloco.config import REPO_ROOT
+
+from .bvh import load_bvh
+from .human import HumanClip, clip_from_motion
+from .skeleton import resolve
+
+__all__ = ["find_clips", "load_clips", "load_motion_file", "default_motions", "held_out", "TRAIN", "HELD_OUT", "SPLITS"]
+
+CACHE_VERSION = 2  # bump when HumanClip's preparation changes
+TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
+SPLITS = (TRAIN, HELD_OUT)
+
+
+def default_motions() -> Path:
+    """The shipped synthetic clips: ``data/synthetic`` of the checkout."""
+    return REPO_ROOT / "data" / "synthetic"
+
+
+def find_clips(path: str | Path) -> list[Path]:
+    """Motion files of a motion set: BVH files and HumanML3D joint arrays (``.npy``, see
+    :mod:`crossloco.motion.humanml3d`). One file, a folder (``*.bvh`` and ``*.npy`` searched recursively, sorted),
+    or a ``.txt`` list (one path per line, relative to the list, naming either kind; ``#`` comments)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such motion file or folder")
+    if path.is_dir():
+        files = sorted(f for f in path.rglob("*") if f.suffix in (".bvh", ".npy") and f.is_file())
+        if not files:
+            raise FileNotFoundError(f"{path}: folder contains no .bvh files (nor HumanML3D .npy files)")
+        return files
+    if path.suffix.lower() == ".txt":
+        files = []
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            line = line.split("#", 1)[0].strip()
+            if line:
+                f = (path.parent / line).resolve()
+                if not f.is_file():
+                    raise FileNotFoundError(f"{path}:{n}: listed clip {line} does not exist")
+                files.append(f)
+        if not files:
+            raise FileNotFoundError(f"{path}: the list names no clips")
+        return files
+    return [path]
+
+
+def _name_key(name: str) -> float:
+    """A clip name's fixed place in [0, 1): the first 8 bytes of its SHA-256."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big") / 2**64
+
+
+def held_out(names: list[str], fraction: float = 0.2, explicit: tuple[str, ...] = ()) -> list[bool]:
+    """Which clips of a motion set are held out of training (one flag per name).
+
+    ``explicit`` names the held-out clips (each must be in ``names``). Otherwise a clip is held out when its name's
+    hash (:func:`_name_key`) falls below ``fraction``: a property of the name, not of the set, so a clip held out
+    in one run is held out in every run. With ``fraction > 0`` and two or more clips, at least one clip is held
+    out (the lowest hash) and at least one trains (the highest).
+    """
+    if explicit:
+        unknown = sorted(set(explicit) - set(names))
+        if unknown:
+            raise ValueError(f"held-out clip(s) {', '.join(unknown)} not in the motion set ({len(names)} clips)")
+        flags = [n in explicit for n in names]
+        if all(flags):
+            raise ValueError("every clip of the motion set is held out: nothing to train on")
+        return flags
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"holdout fraction must be in [0, 1), not {fraction}")
+    keys = [_name_key(n) for n in names]
+    flags = [k < fraction for k in keys]
+    if fraction > 0 and len(set(names)) >= 2:
+        if not any(flags):
+            flags = [k == min(keys) for k in keys]
+        if all(flags):
+            flags = [k != max(keys) for k in keys]
+    return flags
+
+
+def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
+    h = hashlib.sha256(file.read_bytes())
+    h.update(json.dumps([CACHE_VERSION, str(skeleton_map), rate_hz]).encode())
+    return h.hexdigest()[:24]
+
+
+def load_motion_file(file: str | Path, skeleton_map=None, rate_hz: float = 50.0) -> HumanClip:
+    """One motion file as a clip: ``.npy`` as HumanML3D joints, anything else as BVH (no cache)."""
+    file = Path(file)
+    if file.suffix.lower() == ".npy":
+        from .humanml3d import load_humanml3d
+
+        return load_humanml3d(file, rate_hz)
+    motion = load_bvh(file)
+    return clip_from_motion(motion, resolve(motion, skeleton_map), rate_hz)
+
+
+def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str | Path | None = None,
+               progress=None) -> list[HumanClip]:
+    """Prepare each BVH file (:func:`crossloco.motion.human.clip_from_motion`), reusing ``.npz`` caches, and each
+    ``.npy`` file as HumanML3D joints (:func:`crossloco.motion.humanml3d.load_humanml3d`; ``skeleton_map`` does
+    not apply to them, and they are not cached: loading one is a ``np.load`` and a resample).
+
+    Caches live outside the repo (``~/.cache/crossloco/motions`` by default): converted licensed mocap
+    must never be committed.
+    """
+    cache = Path(cache_dir).expanduser() if cache_dir else Path("~/.cache/crossloco/motions").expanduser()
+    clips = []
+    for k, file in enumerate(files):
+        file = Path(file)
+        if file.suffix.lower() == ".npy":
+            clip = load_motion_file(file, rate_hz=rate_hz)
+        else:
+            npz = cache / f"{file.stem}-{_cache_key(file, skeleton_map, rate_hz)}.npz"
+            clip = _read_cache(npz, file, rate_hz)
+            if clip is None:
+                clip = load_motion_file(file, skeleton_map, rate_hz)
+                _write_cache(npz, clip)
+        clips.append(clip)
+        if progress:
+            progress(k + 1, len(files), clip)
+    return clips
+
+
+def _read_cache(npz: Path, file: Path, rate_hz: float) -> HumanClip | None:
+    if not npz.is_file():
+        return None
+    try:
+        z = np.load(npz, allow_pickle=False)
+        meta = json.loads(str(z["meta"]))
+        return HumanClip(meta["name"], str(file), meta["skeleton"], rate_hz, meta["source_fps"], meta["names"],
+                         z["parents"], z["positions"], z["rotations"], z["canonical"], z["canonical_index"])
+    except Exception:  # a stale or damaged cache is rebuilt, never trusted
+        return None
+
+
+def _write_cache(npz: Path, clip: HumanClip) -> None:
+    from crossloco.core.io import atomic_output
+
+    meta = dict(name=clip.name, skeleton=clip.skeleton, source_fps=clip.source_fps, names=clip.names)
+    try:
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(npz) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, meta=json.dumps(meta), parents=clip.parents, positions=clip.positions,
+                         rotations=clip.rotations, canonical=clip.canonical, canonical_index=clip.canonical_index)
+    except OSError:
+        pass  # a read-only cache folder only costs time
