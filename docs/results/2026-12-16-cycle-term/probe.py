@@ -2,7 +2,7 @@
 # Why exp(-e_cycle) ~ 1: the cycle p_r -> r2h -> h2r passes a 17-d robot pose through a 23-d human pose.
 import torch
 from crossloco.config import MapperConfig, NetworkConfig
-from crossloco.mappers import Mappers, MapperTrainer
+from crossloco.learn.mappers import Mappers, MapperTrainer
 torch.manual_seed(0); torch.set_num_threads(1)
 n = 8192
 p_r = torch.randn(n, 17)
