@@ -44,7 +44,7 @@ from crossloco.core.rotations import heading_of_matrix, yaw_matrix
 from crossloco.learn.mappers import score_pairs
 from crossloco.motion.human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
 from crossloco.motion.skeleton import CANONICAL
-from crossloco.sim.env import ENV_TERMS
+from crossloco.sim import reward_terms
 from crossloco.sim.layout import S_R_JOINT_POS, policy_input
 
 __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
@@ -247,8 +247,9 @@ class DriveController:
             if self.mappers is not None and feats is not None:  # the pair of the step: the stream's p_h, p_r before any reset
                 r_cpd = float(score_pairs(self.mappers, torch.from_numpy(feats[1])[None], step.final_obs["p_r"],
                                           self.cpd_mode)[0][0])
-            r = [float(rewards["total"][0]) + self.env.cfg.reward.w_cpd * r_cpd, r_cpd,
-                 *(float(rewards[k][0]) for k in ENV_TERMS)]
+            terms = {"r_cpd": r_cpd, **{k: float(rewards[k][0]) for k in reward_terms.ENV_TERMS}}
+            total = reward_terms.total({"r_cpd": r_cpd}, reward_terms.weights(self.env.cfg.reward), float(rewards["total"][0]))
+            r = [total, *(terms[k] for k in reward_terms.PAPER_TERMS)]  # the recording's columns (export.rollout)
             self._frames.append((bq, self.env.obs["s_r"][0, S_R_JOINT_POS].double().numpy().copy(),
                                  action[0].double().numpy().copy(), r, self.stream.frames[-1][1].copy()))
         q = self.env.pd_targets(action)[0]

@@ -31,11 +31,12 @@ import torch
 from crossloco.core.io import atomic_output
 from crossloco.learn.mappers import score_pairs
 from crossloco.sim.layout import S_R_JOINT_POS
-from crossloco.sim.task import REWARD_TERMS as TASK_REWARD_TERMS
+from crossloco.sim import reward_terms
+from crossloco.sim.reward_terms import PAPER_TERMS
 
 __all__ = ["Recording", "record", "REWARD_TERMS", "robot_skeleton", "foot_offsets", "TERMINATIONS"]
 
-REWARD_TERMS = ("total", *TASK_REWARD_TERMS)  # the recording's reward columns
+REWARD_TERMS = ("total", *PAPER_TERMS)  # the recording's reward columns
 # termination reasons, in the order they are reported when several bits are set
 TERMINATIONS = ("fall", "nonfinite", "overflow", "root_distance", "clip_end", "seconds")
 DEFAULT_FOOT = (0.0, 0.0, -0.25)  # the calf's length: where the URDF's fixed foot joint sits in the calf frame
@@ -161,7 +162,7 @@ def record(task, policy, mappers, clip: str | int, seconds: float | None = None,
     c = clip_index(task, clip)
     env, motion = task.env, task.motion
     fps = float(motion.cfg.rate_hz)
-    w_cpd, cpd_mode = task.cfg.env.reward.w_cpd, task.cfg.mapper.cpd_mode
+    weights, cpd_mode = task.reward_weights, task.cfg.mapper.cpd_mode
     max_frames = None if seconds is None else max(1, int(round(seconds * fps)))
     nb = env.bodies_per_env
     names = body_names(env)
@@ -181,10 +182,10 @@ def record(task, policy, mappers, clip: str | int, seconds: float | None = None,
             obs, rewards, dones, info = task.step(actions)
             r_cpd, _ = score_pairs(mappers, info["p_h"][:1], info["p_r"][:1], cpd_mode)
             terms = {"r_cpd": r_cpd, **info["terms"]}
-            total = rewards[:1] + w_cpd * r_cpd
+            total = reward_terms.total({"r_cpd": r_cpd}, weights, rewards[:1])
             bq = wp.to_torch(env.state_0.body_q)[:nb]
             log.append(torch.cat([bq.reshape(-1), env.obs["s_r"][0, S_R_JOINT_POS], actions[0], total,
-                                  torch.stack([terms[k][0] for k in TASK_REWARD_TERMS]),
+                                  torch.stack([terms[k][0] for k in PAPER_TERMS]),
                                   dones[:1].to(obs.dtype), info["term_bits"][:1].to(obs.dtype)]))
             bar.update()
             if len(log) % 25 == 0 and bool(torch.stack(log[-25:])[:, -2].any()):

@@ -36,6 +36,7 @@ from crossloco.core import distributed as dist
 from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.motion.clips import TRAIN
 from crossloco.motion.human import P_H_DIM
+from crossloco.sim import reward_terms
 from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
 
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
@@ -89,8 +90,7 @@ class Runner:
         overlap = cfg.mapper.overlap_rollout and self.device.type == "cuda" and self.world == 1
         self._mapper_stream = torch.cuda.Stream(self.device) if overlap else None
         self._mapper_losses: torch.Tensor | None = None  # (2,) of the update in flight
-        rc = cfg.env.reward
-        self.reward_weights = dict(zip(LOGGED_TERMS, (*rc.weights, rc.w_imitation)))
+        self.reward_weights = reward_terms.weights(cfg.env.reward)  # term -> weight
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
@@ -220,11 +220,10 @@ class Runner:
         to the stored rewards as w_cpd r_cpd and to ``sums``. Returns how many were non-finite (scored 0)."""
         self._join_mapper_update()
         r_cpd, nonfinite = score_pairs(self.mappers, self.pairs_h, self.pairs_r, self.cfg.mapper.cpd_mode)
-        w_cpd = self.reward_weights["r_cpd"]
-        self.ppo.add_rewards(w_cpd * r_cpd)
-        total = r_cpd.sum()
-        sums[0] += w_cpd * total
-        sums[1 + LOGGED_TERMS.index("r_cpd")] += total
+        self.ppo.add_rewards(reward_terms.total({"r_cpd": r_cpd}, self.reward_weights))
+        summed = r_cpd.sum()
+        sums[0] += reward_terms.total({"r_cpd": summed}, self.reward_weights)
+        sums[1 + LOGGED_TERMS.index("r_cpd")] += summed
         return nonfinite
 
     def _start_mapper_update(self) -> None:

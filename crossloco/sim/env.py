@@ -10,9 +10,9 @@ The robot is ``EnvConfig.robot`` (:attr:`QuadrupedEnv.robot`, crossloco/robot/em
 
 The learned term r_cpd is not the env's: it needs the mappers, which learn from the robot's poses, so the
 runner scores it after the rollout from the recorded final states (``final_obs``); ``total`` here is
-w_root r_root + w_tor r_tor + w_lim r_lim. On CUDA the step is captured once as a CUDA graph and launched on
-torch's current stream: one graph launch and no host sync per step. Arrays are shared with torch zero-copy
-(``wp.to_torch``): the tensors returned by :meth:`step` are views of the env's buffers and are overwritten by
+w_root r_root + w_tor r_tor + w_lim r_lim, the terms of ``ENV_TERMS`` (crossloco/sim/reward_terms.py, the
+table of every term). On CUDA the step is captured once as a CUDA graph and launched on torch's current stream:
+one graph launch and no host sync per step. Arrays are shared with torch zero-copy (``wp.to_torch``): the tensors returned by :meth:`step` are views of the env's buffers and are overwritten by
 the next step (clone what you keep).
 
 PD control runs inside MuJoCo as position actuators (implicit in velocity, so kd is stable at
@@ -39,9 +39,10 @@ from crossloco.robot.embodiment import env_robot
 
 from . import layout
 from .randomization import DomainRandomization, policy_view
+from .reward_terms import ENV_TERMS, TERMS
 from .scene import build_scene
+
 COUNT_NAMES = ("resets", "contact", "low_base", "nonfinite", "overflow", "timeout", "solver_iteration_limit")
-ENV_TERMS = ("r_root", "r_tor", "r_lim")  # the unweighted terms of ``rewards`` (RewardConfig.weights after w_cpd)
 
 
 @dataclass
@@ -49,7 +50,7 @@ class StepResult:
     """What :meth:`QuadrupedEnv.step` returns, as torch views on the env's device."""
 
     obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5); after resets
-    rewards: dict[str, torch.Tensor]  # "total", "r_root", "r_tor", "r_lim" (N,)
+    rewards: dict[str, torch.Tensor]  # "total" and each of reward_terms.ENV_TERMS ("r_root", "r_tor", "r_lim") (N,)
     dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset
     info: dict[str, torch.Tensor]  # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set) (N,) bool
     final_obs: dict[str, torch.Tensor]  # "s_r", "p_r", "root" at the step's end, before any reset
@@ -135,8 +136,12 @@ class QuadrupedEnv:
         self.tau = z(n, nj)
         # what r_tor's norm is taken of: the clipped action (the paper's -||a_t||) or the applied torque
         self._r_tor_of = self.prev_action if self.cfg.reward.torque_term == "action" else self.tau
-        self.r_cpd = z(n)  # stays 0: r_cpd is scored after the rollout, so the env's total leaves it out
-        self.r_root, self.r_tor, self.r_lim, self.total = z(n), z(n), z(n), z(n)
+        # fused_reward's r_cpd input: r_cpd is scored after the step (reward_terms: "mappers"), so it stays 0, with
+        # weight 0 in the env's total
+        self._no_r_cpd = z(n)
+        for name in ENV_TERMS:  # the kernel's outputs, one array per term of the table (self.r_root, ...)
+            setattr(self, name, z(n))
+        self.total = z(n)
         self.reward_nonfinite = z(n, dtype=wp.int32)
         self.bad_action = z(n, dtype=wp.int32)
         self.overflow = z(n, dtype=wp.int32)
@@ -165,12 +170,7 @@ class QuadrupedEnv:
         self.obs = {"s_r": s_r, "p_r": s_r[:, : self.p_r_dim], "root": self._torch["root"]}
         s_r_final = t(self.s_r_final)
         self.final_obs = {"s_r": s_r_final, "p_r": s_r_final[:, : self.p_r_dim], "root": t(self.root_final)}
-        self.rewards = {
-            "total": t(self.total),
-            "r_root": t(self.r_root),
-            "r_tor": t(self.r_tor),
-            "r_lim": t(self.r_lim),
-        }
+        self.rewards = {"total": t(self.total), **{name: t(getattr(self, name)) for name in ENV_TERMS}}
         self.root_reference = self._torch["root_ref"]
         self.episode_limit_t = t(self.episode_limit)  # (N,) int32, writable from torch
         self.episode_step_t = t(self.episode_step)  # (N,) int32, steps since each env's last reset
@@ -247,9 +247,9 @@ class QuadrupedEnv:
             inputs=[
                 self.root, self.root_ref, self._r_tor_of, self.p_r_joints,
                 self.lower_wp, self.upper_wp, rc.soft_limit_ratio, int(rc.soft_limits),
-                int(rc.torque_term == "torque_squared"), self.r_cpd, wp.vec4(*rc.weights),
+                int(rc.torque_term == "torque_squared"), self._no_r_cpd, self._kernel_weights(),
             ],
-            outputs=[self.r_root, self.r_tor, self.r_lim, self.total, self.reward_nonfinite],
+            outputs=[*(getattr(self, name) for name in ENV_TERMS), self.total, self.reward_nonfinite],
         )
         if cfg.max_root_distance > 0.0:  # before check_state, which counts every env with a bit set as a reset
             wp.launch(
@@ -270,6 +270,11 @@ class QuadrupedEnv:
         wp.launch(term_k.count_flags, dim=n, inputs=[self.bad_action], outputs=[self.bad_action_count])
         wp.launch(term_k.mask_from_term, dim=n, inputs=[self.term], outputs=[self.reset_mask])
         self._reset_masked()
+
+    def _kernel_weights(self) -> wp.vec4:
+        """fused_reward's weights (w_cpd, w_root, w_tor, w_lim): the env's terms' from the config, 0 for the others."""
+        rc = self.cfg.reward
+        return wp.vec4(*(getattr(rc, t.weight) if t.source == "env" else 0.0 for t in TERMS if t.paper))
 
     def _reset_masked(self) -> None:
         wp.launch(

@@ -11,7 +11,8 @@
 the mappers, which learn from the robot's own poses, so the runner scores it after the rollout from the pairs
 the task hands out in ``extras`` ("p_h", and "p_r" before any reset) and adds w_cpd r_cpd to the stored rewards
 (:meth:`crossloco.learn.runner.Runner.rollout`). Evaluation and export do the same per step
-(:func:`crossloco.learn.mappers.score_pairs`).
+(:func:`crossloco.learn.mappers.score_pairs`). The terms, their weights and who computes each are one table,
+crossloco/sim/reward_terms.py; every weighted sum outside the env's kernel is its :func:`~.reward_terms.total`.
 
 The policy input is ``[s_r (47) | x_h (188)]`` (paper Sec. 4.2), then e_root (3) with ``env.observe_root_error``
 (:func:`crossloco.sim.layout.policy_input`); s_r's size, and the actions', follow the robot's joint count (12: 47).
@@ -34,14 +35,15 @@ from crossloco.motion.human import P_H_DIM
 from crossloco.robot.embodiment import motion_base_height
 from crossloco.robot.retarget import retarget
 
-from .env import ENV_TERMS, QuadrupedEnv
+from . import reward_terms
+from .env import QuadrupedEnv
 from .layout import policy_input, policy_input_dim
 from .motion_library import MotionLibrary
 
 __all__ = ["CrossLocoTask", "REWARD_TERMS", "LOGGED_TERMS"]
 
-REWARD_TERMS = ("r_cpd", *ENV_TERMS)  # the paper's four terms, RewardConfig.weights order
-LOGGED_TERMS = (*REWARD_TERMS, "r_imit")  # unweighted; r = w . terms (r_imit: the deepmimic preset's)
+REWARD_TERMS = reward_terms.PAPER_TERMS  # the paper's four terms, RewardConfig.weights order
+LOGGED_TERMS = reward_terms.NAMES  # every term of the table, unweighted; r = w . terms (r_imit: the deepmimic preset's)
 
 
 class CrossLocoTask:
@@ -60,7 +62,8 @@ class CrossLocoTask:
         self.env = QuadrupedEnv(cfg=env_cfg, seed=cfg.seed + 1000 * rank)  # the domain randomisation's seed
         self.device = self.env.torch_device
         self.num_envs = n = self.env.num_envs
-        self.imitation = cfg.env.reward.w_imitation != 0.0
+        self.reward_weights = reward_terms.weights(cfg.env.reward)  # term -> weight
+        self.imitation = self.reward_weights["r_imit"] != 0.0
         # the deepmimic preset's leg model: the robot's, from its URDF (as sim2sim and `export mjcf` read it)
         self._legs = self.env.robot.description.leg_geometry() if self.imitation or cfg.motion.retarget else None
         self.motion = motions or self._motion_library(cfg, env_cfg.device, part)
@@ -136,10 +139,10 @@ class CrossLocoTask:
         self.p_h.copy_(p_h)  # the library's buffer: observations() below overwrites it with the next frame's
         self.env.root_reference.copy_(root_ref)
         result = self.env.step(actions)
-        rewards, terms = result.rewards["total"], {k: result.rewards[k] for k in ENV_TERMS}
+        rewards, terms = result.rewards["total"], {k: result.rewards[k] for k in reward_terms.ENV_TERMS}
         if self.imitation:  # the baseline's tracking reward, of the state before any reset
             self._imitation_reward()
-            rewards = rewards + self.cfg.env.reward.w_imitation * self.r_imit
+            rewards = reward_terms.total({"r_imit": self.r_imit}, self.reward_weights, rewards)
             terms["r_imit"] = self.r_imit
         self.motion.advance(result.dones)
         self._sync_episode_limits(result.dones)
