@@ -48,13 +48,19 @@ import warp as wp
 from crossloco.config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
 from crossloco.learn.mappers import ACR_MODE, score_pairs
 from crossloco.learn.networks import action_noise
+from crossloco.learn.tally import Tally
 from crossloco.motion.clips import SPLITS, TRAIN
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim.layout import S_R_JOINT_POS, S_R_LIN_VEL
 
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
 
-__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity"]
+__all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS"]
+
+# evaluate's per-episode sums over the played steps: r_cpd (scored after the rollout), r_root, ||tau||, joints outside
+# their limits; over the played steps that did not end the episode, the planar speed of the base and of s̄_root, and
+# how many such steps
+EPISODE_SUMS = ("r_cpd", "r_root", "torque", "limit_count", "base_speed", "reference_speed", "moving_steps")
 
 # what Psi(s_r) is, written into every summary (a metrics.json without it has the old, standardised DIV)
 DIV_FEATURES = "raw: root linear velocity, heading frame [m/s] (3) + joint angles [rad] (12)"
@@ -232,7 +238,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
 
     alive = torch.ones(n, dtype=torch.bool, device=dev)
     steps = torch.zeros(n, device=dev)
-    sums = torch.zeros(n, 7, device=dev)  # r_cpd (after the loop), r_root, |tau|, limit count; base and s̄_root speed, steps
+    sums = Tally(EPISODE_SUMS, (n,), device=dev)
     upright = torch.zeros(n, dtype=torch.bool, device=dev)
     tau = wp.to_torch(env.tau)
     # per step, on the device (no host sync in the loop): Psi(s_r) before the step, the step's (p_r, p_h) pair
@@ -255,11 +261,16 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             a = alive.float()
             terms = info["terms"]
             limit_count = -terms["r_lim"] if not cfg.env.reward.soft_limits else (terms["r_lim"] < 0).float()
-            sums[:, 1:4] += a[:, None] * torch.stack([terms["r_root"], tau.norm(dim=1), limit_count], 1)
+            sums["r_root"] += a * terms["r_root"]
+            sums["torque"] += a * tau.norm(dim=1)
+            sums["limit_count"] += a * limit_count
             # planar speeds of the base and of the step's s̄_root, over the steps that did not end the episode
             # (there the observed base is already the reset one)
-            m = (a * (~dones).float())[:, None]
-            sums[:, 4:] += m * torch.stack([*env.planar_speeds(), torch.ones_like(a)], 1)
+            m = a * (~dones).float()
+            v_base, v_ref = env.planar_speeds()
+            sums["base_speed"] += m * v_base
+            sums["reference_speed"] += m * v_ref
+            sums["moving_steps"] += m * torch.ones_like(a)
             steps += a
             upright |= alive & dones & info["time_outs"]
             alive &= ~dones
@@ -271,18 +282,19 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     with torch.no_grad():
         # ACR: Eq. 8 in full for every method, whatever its reward (R2H-only's H2R is trained as a measurement)
         r_cpd, _ = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], ACR_MODE)
-        sums[:, 0] = (alive_log[:t_end].float() * r_cpd).sum(0)
-    steps_np, sums_np = steps.cpu().numpy(), sums.cpu().numpy()
+        sums["r_cpd"].copy_((alive_log[:t_end].float() * r_cpd).sum(0))
+    steps_np, sums_np = steps.cpu().numpy(), sums.numpy()
     dt = cfg.env.policy_dt
     results = []
     for i in range(n):
         s = max(steps_np[i], 1.0)
         results.append(EpisodeResult(
             clip=motion.names[int(clip[i])], start_s=float(start[i]) / motion.cfg.rate_hz, steps=int(steps_np[i]),
-            planned_steps=int(planned[i]), acr_played=float(sums_np[i, 0] / s), rtr_played=float(sums_np[i, 1] / s),
-            upright=bool(upright[i]), torque_nm=float(sums_np[i, 2] / s),
-            limit_violations_per_s=float(sums_np[i, 3] / (s * dt)),
-            speed_mps=float(sums_np[i, 4] / max(sums_np[i, 6], 1.0)), ref_speed_mps=float(sums_np[i, 5] / max(sums_np[i, 6], 1.0)),
+            planned_steps=int(planned[i]), acr_played=float(sums_np["r_cpd"][i] / s),
+            rtr_played=float(sums_np["r_root"][i] / s), upright=bool(upright[i]), torque_nm=float(sums_np["torque"][i] / s),
+            limit_violations_per_s=float(sums_np["limit_count"][i] / (s * dt)),
+            speed_mps=float(sums_np["base_speed"][i] / max(sums_np["moving_steps"][i], 1.0)),
+            ref_speed_mps=float(sums_np["reference_speed"][i] / max(sums_np["moving_steps"][i], 1.0)),
             split=splits[int(clip[i])],
         ))  # fmt: skip
     live = alive_log[:t_end].cpu()

@@ -14,7 +14,7 @@ from pathlib import Path
 from crossloco.core.io import atomic_output
 from crossloco.sim.reward_terms import NAMES as REWARD_TERMS
 
-__all__ = ["METRICS", "RunLogger", "progress_line"]
+__all__ = ["METRICS", "EPISODE_STATS", "RunLogger", "episode_metrics", "progress_line"]
 
 METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", *REWARD_TERMS,  # the terms, unweighted, table order
@@ -24,6 +24,22 @@ METRICS = (
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
     "solver_iteration_limits", "nonfinite_r_cpd", "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
+
+
+# a rollout's episode sums (crossloco.learn.tally.Tally): episodes ended, their steps, falls among them, and the
+# planar distance of the base and of s̄_root over the locomotion steps (s̄_root moving >= LOCOMOTION_SPEED)
+EPISODE_STATS = ("episodes", "episode_steps", "falls", "base_distance", "reference_distance")
+
+
+def episode_metrics(e: dict[str, float], policy_dt: float) -> dict:
+    """metrics.csv's episode columns from a rollout's episode sums ``e`` (:data:`EPISODE_STATS`, over every rank);
+    NaN where no episode ended (no locomotion step: locomotion_distance)."""
+    ended = e["episodes"]
+    return {
+        "locomotion_distance": e["base_distance"] / e["reference_distance"] if e["reference_distance"] > 0 else float("nan"),
+        "episode_length_s": (e["episode_steps"] / ended * policy_dt) if ended else float("nan"),
+        "episodes": int(ended), "upright_rate": (1.0 - e["falls"] / ended) if ended else float("nan"),
+    }
 
 
 class RunLogger:

@@ -40,10 +40,11 @@ from crossloco.sim import reward_terms
 from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
 
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
-from .logger import METRICS, RunLogger, progress_line
+from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress_line
 from .mappers import MapperTrainer, Mappers, score_pairs
 from .networks import ActorCritic
 from .ppo import PPO
+from .tally import Tally
 
 __all__ = ["PRESETS", "METRICS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
            "config_from_checkpoint", "seed_all"]
@@ -167,8 +168,8 @@ class Runner:
 
         self.env_steps += n * T * self.world
         self.wall_s += t_end - t_start
-        s = (dist.mean_over_ranks(sums) / (n * T)).tolist()  # every rank's envs (equal shares)
-        e = (dist.mean_over_ranks(ep) * self.world).tolist()
+        s = sums.floats(dist.mean_over_ranks(sums.buffer) / (n * T))  # per step, every rank's envs (equal shares)
+        e = ep.floats(dist.mean_over_ranks(ep.buffer) * self.world)
         c = self.task.env.counts()
         delta = {k: c[k] - counts_before[k] for k in ("nonfinite", "contact", "low_base", "overflow", "root_distance",
                                                       "solver_iteration_limit")}
@@ -176,10 +177,8 @@ class Runner:
         row = {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
-            "reward": s[0], **dict(zip(LOGGED_TERMS, s[1:])),
-            "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
-            "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
-            "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
+            "reward": s["reward"], **{k: s[k] for k in LOGGED_TERMS},
+            "acr": s["r_cpd"], "rtr": s["r_root"], **episode_metrics(e, cfg.env.policy_dt),
             "mapper_losses": self._mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
             **{f"resets_{k}": v for k, v in delta.items() if k != "solver_iteration_limit"},
             "solver_iteration_limits": delta["solver_iteration_limit"], "nonfinite_r_cpd": int(nonfinite),
@@ -187,13 +186,14 @@ class Runner:
         }  # fmt: skip
         return row, obs
 
-    def rollout(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def rollout(self, obs: torch.Tensor) -> tuple[torch.Tensor, Tally, Tally]:
         """T policy steps per env from ``obs`` into PPO's storage (rewards without r_cpd) and the pair buffers.
-        Returns the next observations, the reward sums [total, *LOGGED_TERMS] (r_cpd's slot still 0) and the
-        episode sums [ended, their steps, falls, base and s̄_root distance over the locomotion steps]."""
+        Returns the next observations, the reward sums over the steps and envs ("reward", the total, and every
+        term of LOGGED_TERMS; r_cpd's still 0) and the episode sums (:data:`crossloco.learn.logger.EPISODE_STATS`),
+        each a :class:`~crossloco.learn.tally.Tally`."""
         task, n = self.task, self.task.num_envs
-        sums = torch.zeros(1 + len(LOGGED_TERMS), device=self.device)
-        ep = torch.zeros(5, device=self.device)
+        sums = Tally(("reward", *LOGGED_TERMS), device=self.device)
+        ep = Tally(EPISODE_STATS, device=self.device)
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
         with torch.no_grad():
             for t in range(self.cfg.ppo.num_steps_per_env):
@@ -203,27 +203,28 @@ class Runner:
                 self.pairs_h[t].copy_(extras["p_h"])
                 self.pairs_r[t].copy_(extras["p_r"])
                 terms = extras["terms"]
-                sums += torch.stack([rewards, *(terms.get(k, zero) for k in LOGGED_TERMS)]).sum(1)
+                sums.add_sums({"reward": rewards, **{k: terms.get(k, zero) for k in LOGGED_TERMS}})
                 self.ep_len += 1
                 d = dones.float()
                 fell = (extras["falls"] & ~extras["time_outs"]).float()  # a time-out in the same step is not a fall
                 # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
                 v_base, v_ref = task.planar_speeds()
                 m = ((v_ref >= LOCOMOTION_SPEED) & ~dones).float()
-                ep += torch.stack([d.sum(), (self.ep_len * d).sum(), fell.sum(), (m * v_base).sum(), (m * v_ref).sum()])
+                ep.add({"episodes": d.sum(), "episode_steps": (self.ep_len * d).sum(), "falls": fell.sum(),
+                        "base_distance": (m * v_base).sum(), "reference_distance": (m * v_ref).sum()})
                 self.ep_len *= 1 - d
         return obs, sums, ep
 
     @torch.no_grad()
-    def score_rollout(self, sums: torch.Tensor) -> torch.Tensor:
+    def score_rollout(self, sums: Tally) -> torch.Tensor:
         """r_cpd of the rollout's T x N pairs with the current mappers (waiting for their update in flight), added
         to the stored rewards as w_cpd r_cpd and to ``sums``. Returns how many were non-finite (scored 0)."""
         self._join_mapper_update()
         r_cpd, nonfinite = score_pairs(self.mappers, self.pairs_h, self.pairs_r, self.cfg.mapper.cpd_mode)
         self.ppo.add_rewards(reward_terms.total({"r_cpd": r_cpd}, self.reward_weights))
         summed = r_cpd.sum()
-        sums[0] += reward_terms.total({"r_cpd": summed}, self.reward_weights)
-        sums[1 + LOGGED_TERMS.index("r_cpd")] += summed
+        sums["reward"] += reward_terms.total({"r_cpd": summed}, self.reward_weights)
+        sums["r_cpd"] += summed
         return nonfinite
 
     def _start_mapper_update(self) -> None:
