@@ -59,7 +59,7 @@ def measure_latency(policy, cfg, steps=2000, warmup=100, quiet=False):
     layout = input_layout(cfg, policy)
     (s0, s1), (x0, x1) = layout["groups"]["s_r"], layout["groups"]["x_h"]
     torch.set_num_threads(1)
-    stream = FeatureStream(cfg.motion.future_offsets_s, robot_base_height=motion_base_height(cfg))
+    stream = FeatureStream(cfg.motion.future_offsets_s, robot_base_height=motion_base_height(cfg.motion, cfg.env.robot))
     obs = torch.zeros(1, layout["size"])  # s_r and e_root: the robot's state, not the stream's work
     root_error = "e_root" in layout["groups"]
     t_feat, t_pol = [], []

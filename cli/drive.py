@@ -64,7 +64,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
         env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6, max_root_distance=0.0))
     if record is not None and record.suffix.lower() not in (".usda", ".usdc", ".usd"):
         raise click.BadParameter(f"{record}: give a .usda, .usdc or .usd path", param_hint="--record")
-    stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=motion_base_height(cfg))
+    stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=motion_base_height(cfg.motion, cfg.env.robot))
     controller = D.DriveController(policy, env, stream, record=record is not None, noise=action_noise(stochastic, "cpu"),
                                    mappers=mappers, cpd_mode=cfg.mapper.cpd_mode)
     with src, _open(open_sink, out, "--out") as sink:

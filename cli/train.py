@@ -96,7 +96,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         except RobotMismatch as exc:
             raise click.ClickException(str(exc)) from None
         if iterations is not None:
-            cfg.num_iterations = iterations
+            cfg = override(cfg, num_iterations=iterations)
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
             try:
                 cfg = override(cfg, **_parse_set(sets))
@@ -104,7 +104,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
                 raise click.ClickException(f"bad configuration: {exc}") from None
             click.echo(f"resuming with {', '.join(sets)} changed from the checkpoint's config")
         if device != cfg.env.device:
-            cfg.env.device = device  # a run may move between machines; the state is device independent
+            cfg = override(cfg, env__device=device)  # a run may move between machines; the state is device independent
     else:
         try:
             overrides = {"seed": seed, "env__device": device,
@@ -120,6 +120,10 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.ClickException(f"bad configuration: {exc}") from None
         if (out / "checkpoints" / "last.pt").exists():
             raise click.ClickException(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    try:  # one config, resolved before anything is built (the clip split included); the run only reads it
+        cfg = R.resolve_config(cfg)
+    except (FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
     click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
                f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
     if gpus > 1:

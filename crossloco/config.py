@@ -265,8 +265,9 @@ class MotionConfig:
     # name (the same clips in every run), is never trained on; evaluation reports it beside the training clips.
     holdout_fraction: float = 0.2
     holdout_clips: tuple[str, ...] = ()  # explicit held-out clip names; replaces the hash rule when given
-    # written by the runner when training starts: the clips the run trains on, its record of the split (evaluation
-    # labels a clip "train" only if it is listed here; () for runs saved before the split, see VALUE_BEFORE_FIELD)
+    # set when a run's config is resolved (crossloco.learn.runner.resolve_config), before anything is built: the clips
+    # the run trains on, its record of the split (evaluation labels a clip "train" only if it is listed here; () for
+    # runs saved before the split, see VALUE_BEFORE_FIELD)
     train_clips: tuple[str, ...] = ()
 
 

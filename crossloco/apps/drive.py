@@ -102,10 +102,10 @@ class FeatureStream:
                  robot_base_height: float | None = None):
         self.offsets_s = tuple(offsets_s)
         if robot_base_height is None:  # the default robot's (crossloco.robot.embodiment.motion_base_height)
-            from crossloco.config import TrainConfig
+            from crossloco.config import EnvConfig, MotionConfig
             from crossloco.robot.embodiment import motion_base_height
 
-            robot_base_height = motion_base_height(TrainConfig())
+            robot_base_height = motion_base_height(MotionConfig(), EnvConfig.robot)
         self.robot_base_height = robot_base_height  # numerator of s̄_root's scale (MotionConfig.robot_base_height)
         self.window = velocity_window_s
         self.stale_s = stale_s

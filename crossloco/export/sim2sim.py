@@ -230,7 +230,7 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     import onnxruntime
     import torch
 
-    from crossloco.config import MotionConfig, TrainConfig, override
+    from crossloco.config import MotionConfig, override
     from crossloco.evaluation.evaluate import Evaluation, diversity, ordered_splits
     from crossloco.robot.embodiment import env_robot, motion_base_height
     from crossloco.sim.motion_library import MotionLibrary
@@ -248,7 +248,7 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     # the motion set as eval reads it: the run's own split, its recorded path replaced by this machine's, scaled to the
     # robot (no deepmimic reference: only the task's reward reads it)
     mcfg = override(mcfg, motions=str(motions) if motions else None, retarget=False,
-                    robot_base_height=motion_base_height(TrainConfig(env=env, motion=mcfg)))
+                    robot_base_height=motion_base_height(mcfg, env.robot))
     library = MotionLibrary.from_path(mcfg.motions, "cpu", mcfg)
     chosen = list(range(library.num_clips))
     if clips:

@@ -22,6 +22,7 @@ clip — goes into the checkpoint, so ``--resume`` reproduces the iterations an 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import random
@@ -34,7 +35,7 @@ import torch
 from crossloco.config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
 from crossloco.core import distributed as dist
 from crossloco.core.io import atomic_output, write_text_atomic
-from crossloco.motion.clips import TRAIN
+from crossloco.motion.clips import TRAIN, resolve_split
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
 from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
@@ -46,12 +47,20 @@ from .networks import ActorCritic
 from .ppo import PPO
 from .tally import Tally
 
-__all__ = ["PRESETS", "METRICS", "make_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
+__all__ = ["PRESETS", "METRICS", "make_config", "resolve_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
            "config_from_checkpoint", "seed_all"]
 
 
 class TrainingError(RuntimeError):
     pass
+
+
+def resolve_config(cfg: TrainConfig) -> TrainConfig:
+    """The run's whole config before anything is built: ``cfg`` (preset, overrides and robot applied,
+    :func:`crossloco.config.make_config`) with the clip split it trains on (``motion.train_clips``,
+    :func:`crossloco.motion.clips.resolve_split`), which config.json and every checkpoint record. A new config;
+    ``cfg`` is not changed."""
+    return dataclasses.replace(cfg, motion=resolve_split(cfg.motion))
 
 
 def seed_all(seed: int) -> None:
@@ -62,7 +71,9 @@ def seed_all(seed: int) -> None:
 
 
 class Runner:
-    """``Runner(cfg, out_dir)`` builds the task, policy, PPO and mappers; :meth:`learn` trains."""
+    """``Runner(cfg, out_dir)`` builds the task, policy, PPO and mappers from ``cfg`` resolved
+    (:func:`resolve_config`; ``self.cfg``, which every part reads and none writes); :meth:`learn` trains. A ``task``
+    given must be built from that config."""
 
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, log=print, task: CrossLocoTask | None = None):
         self.rank, self.world = dist.rank(), dist.world_size()
@@ -73,8 +84,8 @@ class Runner:
         if cfg.tf32 and torch.cuda.is_available():
             torch.backends.cuda.matmul.allow_tf32 = True
             torch.backends.cudnn.allow_tf32 = True
+        self.cfg = cfg = resolve_config(cfg)  # with the split it trains on
         self.task = task or CrossLocoTask(cfg, part=TRAIN)
-        self.cfg = cfg = self.task.cfg  # with the split it trains on
         self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
         self.policy = ActorCritic(num_obs, num_obs, self.task.num_actions, cfg.network).to(self.device)
         self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_obs, self.task.num_actions, self.device)

@@ -11,6 +11,7 @@ alone, so the same clip is held out in every run, seed and preset; evaluation re
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -93,6 +94,29 @@ def held_out(names: list[str], fraction: float = 0.2, explicit: tuple[str, ...] 
         if all(flags):
             flags = [k != max(keys) for k in keys]
     return flags
+
+
+def split_flags(names: list[str], cfg, where) -> list[bool]:
+    """Which of the clips ``names`` are held out under ``cfg`` (a :class:`crossloco.config.MotionConfig`): those not in
+    a run's record ``cfg.train_clips`` if it has one, else :func:`held_out` with ``cfg.holdout_fraction`` /
+    ``cfg.holdout_clips``. A ``ValueError`` names ``where`` (the motion set)."""
+    try:
+        return ([n not in cfg.train_clips for n in names] if cfg.train_clips
+                else held_out(names, cfg.holdout_fraction, tuple(cfg.holdout_clips)))
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def resolve_split(cfg):
+    """``cfg`` (a :class:`crossloco.config.MotionConfig`) with ``train_clips`` set: the clips a run trains on, named
+    by their files (a clip's name is its file's stem), in the motion set's order; ``cfg`` itself if it has them (a
+    resumed run's record)."""
+    if cfg.train_clips:
+        return cfg
+    path = cfg.motions or default_motions()
+    names = [Path(f).stem for f in find_clips(path)]
+    flags = split_flags(names, cfg, path)
+    return dataclasses.replace(cfg, train_clips=tuple(n for n, f in zip(names, flags) if not f))
 
 
 def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:

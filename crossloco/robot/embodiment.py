@@ -19,7 +19,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from crossloco.config import REPO_ROOT, EnvConfig, TrainConfig
+from crossloco.config import REPO_ROOT, EnvConfig, MotionConfig
 
 from .description import ROBOTS, ROBOTS_DIR, RobotDescription, RobotError, load_robot
 
@@ -162,9 +162,10 @@ def check_robot(what, trained_on: str, robot: str | None) -> None:
         raise RobotMismatch(f"{what} was trained on {trained}, not {asked}")
 
 
-def motion_base_height(cfg: TrainConfig) -> float:
-    """The numerator of the human-to-robot root scale [m]: ``motion.robot_base_height`` if set, else the robot's
-    standing base height (its description's ``base_height``, or its default pose's kinematic height)."""
-    if cfg.motion.robot_base_height is not None:
-        return cfg.motion.robot_base_height
-    return load_robot(cfg.env.robot).standing_height()
+def motion_base_height(motion: MotionConfig, robot: str) -> float:
+    """The numerator of the human-to-robot root scale [m]: ``motion.robot_base_height`` if set, else ``robot``'s
+    (``EnvConfig.robot``) standing base height (its description's ``base_height``, or its default pose's kinematic
+    height)."""
+    if motion.robot_base_height is not None:
+        return motion.robot_base_height
+    return load_robot(robot).standing_height()

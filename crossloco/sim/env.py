@@ -26,6 +26,7 @@ exactly the kernels it runs without that module. The model and solver are built 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,11 +74,9 @@ class QuadrupedEnv:
 
     def __init__(self, num_envs: int | None = None, device: str | None = None, cfg: EnvConfig | None = None,
                  seed: int = 0):
-        cfg = cfg or EnvConfig()
-        if num_envs is not None:
-            cfg.num_envs = num_envs
-        if device is not None:
-            cfg.device = device
+        cfg = cfg or EnvConfig()  # read, never written: the arguments give a copy
+        given = {"num_envs": num_envs, "device": device}
+        cfg = dataclasses.replace(cfg, **{k: v for k, v in given.items() if v is not None})
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {cfg.num_envs}")
         if cfg.reward.torque_term not in TORQUE_TERMS:

@@ -21,10 +21,10 @@ import numpy as np
 import torch
 import warp as wp
 
-from crossloco.config import MotionConfig, TrainConfig, override
+from crossloco.config import EnvConfig, MotionConfig, override
 from crossloco.core.interop import launch_on_torch_stream, torch_device_of
 from crossloco.kernels import motion as motion_k
-from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, find_clips, held_out, load_clips
+from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, find_clips, load_clips, split_flags
 from crossloco.motion.human import FRAME_DIM, P_H_DIM, HumanClip
 
 __all__ = ["MotionLibrary", "X_H_DIM"]
@@ -43,7 +43,7 @@ class MotionLibrary:
         if cfg.robot_base_height is None:  # a library without a task: scaled to the default robot (EnvConfig.robot)
             from crossloco.robot.embodiment import motion_base_height
 
-            self.cfg = override(cfg, robot_base_height=motion_base_height(TrainConfig(motion=cfg)))
+            self.cfg = override(cfg, robot_base_height=motion_base_height(cfg, EnvConfig.robot))
         if self.cfg.retarget and reference is None:
             raise ValueError("MotionConfig.retarget needs the robot's reference function (crossloco.retarget.retarget)")
         self.clips = clips
@@ -94,12 +94,7 @@ class MotionLibrary:
             raise ValueError(f"part must be 'all' or 'train', not {part!r}")
         files = find_clips(path or cfg.motions or default_motions())
         clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress)
-        names = [c.name for c in clips]
-        try:
-            flags = ([n not in cfg.train_clips for n in names] if cfg.train_clips
-                     else held_out(names, cfg.holdout_fraction, tuple(cfg.holdout_clips)))
-        except ValueError as exc:
-            raise ValueError(f"{path or cfg.motions or default_motions()}: {exc}") from None
+        flags = split_flags([c.name for c in clips], cfg, path or cfg.motions or default_motions())
         splits = [HELD_OUT if f else TRAIN for f in flags]
         held = [c.name for c, f in zip(clips, flags) if f]
         if part == TRAIN:

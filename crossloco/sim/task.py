@@ -50,7 +50,9 @@ class CrossLocoTask:
     """``CrossLocoTask(cfg, motions=None, part="train")``: env, motion library, episodes, observations and the
     imitation reward of ``cfg``. ``part``: the clips of the motion set to play, "train" (its training split) or
     "all" (evaluation and export: held-out clips too, labelled in ``motion.splits``). ``num_envs`` is this
-    process's share of ``cfg.env.num_envs`` (data-parallel runs split the envs evenly)."""
+    process's share of ``cfg.env.num_envs`` (data-parallel runs split the envs evenly). ``cfg`` is read, never
+    written (``self.cfg`` is it): a training run's split is resolved before (``motion.train_clips``,
+    :func:`crossloco.learn.runner.resolve_config`); without it, part "train" plays the hash rule's clips."""
 
     def __init__(self, cfg: TrainConfig, motions: MotionLibrary | None = None, part: str = TRAIN):
         rank, world = dist.rank(), dist.world_size()
@@ -67,8 +69,6 @@ class CrossLocoTask:
         # the deepmimic preset's leg model: the robot's, from its URDF (as sim2sim and `export mjcf` read it)
         self._legs = self.env.robot.description.leg_geometry() if self.imitation or cfg.motion.retarget else None
         self.motion = motions or self._motion_library(cfg, env_cfg.device, part)
-        if part == TRAIN:  # the run's record of its split, in config.json and every checkpoint
-            cfg = override(cfg, motion__train_clips=tuple(self.motion.names))
         self.cfg = cfg
         self.motion.bind(n, seed=cfg.seed + 1000 * rank)
         self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints)
@@ -82,7 +82,7 @@ class CrossLocoTask:
     def _motion_library(self, cfg: TrainConfig, device: str, part: str) -> MotionLibrary:
         """The motion set of ``cfg``, scaled to the robot's base height, with the robot's reference per clip for
         the deepmimic preset (``motion.retarget``)."""
-        mcfg = override(cfg.motion, robot_base_height=motion_base_height(cfg))
+        mcfg = override(cfg.motion, robot_base_height=motion_base_height(cfg.motion, cfg.env.robot))
         reference = None
         if mcfg.retarget:
             reference = functools.partial(retarget, legs=self._legs, default_pose=self.env.robot.default_pose,
