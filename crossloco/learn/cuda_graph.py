@@ -2,8 +2,8 @@
 
 Why: a PPO or mapper mini-batch step is a few hundred small kernels (two 3 x 512 MLPs forward and backward,
 the Gaussian's log-probabilities, the clip, Adam). Launched one by one from Python, the GPU waits on the
-host between them; replayed as one graph, it does not. At 16384 envs the bf16 PPO update went from 141 to
-98 ms on an H100, and training's updates from 1.24x to 0.91x the rollout on an H200 (benchmarks/RESULTS.md).
+host between them; replayed as one graph, it does not (what it saves: benchmarks/RESULTS.md, "CUDA-graph replay of
+the update steps").
 
 ``GraphedStep(fn, enabled)`` wraps ``fn(*inputs) -> tensor``:
 
