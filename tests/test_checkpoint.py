@@ -100,3 +100,90 @@ def test_a_config_saved_before_a_field_gets_the_value_it_ran_with():
     cfg, policy, _ = load_policy(SHIPPED)  # the shipped policy was saved with the fields: they win
     assert cfg.env.observe_root_error is True and policy.actor[0].in_features == 238
     assert (cfg.env.max_root_distance, cfg.ppo.reward_scale) == (1.0, 0.02)
+
+
+class _Payload:
+    """Unpickled with ``torch.load(weights_only=False)``, this calls ``open(marker, "w")``: the marker file appears."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def _evil_file(tmp_path, name="evil.pt"):
+    marker = tmp_path / "MARKER"
+    path = tmp_path / name
+    torch.save({"format": "crossloco-policy-1", "config": {}, "actor": {}, "mappers": {}, "x": _Payload(marker)}, path)
+    return path, marker
+
+
+def test_a_file_holding_code_is_refused_and_its_code_never_runs(tmp_path):
+    path, marker = _evil_file(tmp_path)
+    with pytest.raises(CheckpointError) as err:
+        load(path)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith(f"{path}: refused") and "io.open" in message, message
+    with pytest.raises(CheckpointError, match="refused"):
+        load_policy(path)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["export", "policy", "{f}", "--out", "{d}/p.onnx"], ["eval", "{f}", "--out", "{d}/eval"],
+    ["drive", "{f}", "--source", "scripted:1,1.0,0"], ["view", "{f}", "--clip", "walk"],
+    ["export", "html", "{f}", "--clip", "walk", "--out", "{d}/h.html"], ["export", "video", "{f}", "--clip", "walk", "--out", "{d}/v.gif"],
+    ["export", "usd", "{f}", "--clip", "walk", "--out", "{d}/u.usda"], ["robustness", "{f}", "--out", "{d}/rob"],
+], ids=lambda c: " ".join(c[:2]).replace(" {f}", ""))
+def test_every_command_refuses_it_with_one_line(tmp_path, command):
+    from click.testing import CliRunner
+
+    from crossloco.cli.main import cli
+
+    path, marker = _evil_file(tmp_path)
+    r = CliRunner().invoke(cli, [a.format(f=path, d=tmp_path) for a in command])
+    assert r.exit_code not in (0, None) and r.exception is None or isinstance(r.exception, SystemExit), r.output
+    errors = [line for line in r.output.splitlines() if line.startswith("Error:")]
+    assert errors == [line for line in r.output.splitlines() if "refused" in line] and len(errors) == 1, r.output
+    assert f"{path}: refused: it holds io.open" in errors[0] and "Traceback" not in r.output
+    assert not marker.exists()
+
+
+def test_resume_passes_over_a_refused_last_pt(tmp_path):
+    """A run whose last.pt was replaced by a file holding code resumes from its newest intact ckpt_*.pt; the code never
+    runs."""
+    from crossloco.learn.checkpoint import load_latest
+
+    runner = Runner(make_config("crossloco", env__num_envs=2, **SMALL), tmp_path / "run", log=lambda s: None)
+    runner.learn(1)
+    last = tmp_path / "run" / "checkpoints" / "last.pt"
+    evil, marker = _evil_file(tmp_path)
+    evil.replace(last)
+    path, state, problems = load_latest(tmp_path / "run")
+    assert path.name == "ckpt_000001.pt" and state["iteration"] == 1 and np_state_ok(state)
+    assert len(problems) == 1 and "refused" in problems[0] and not marker.exists()
+
+
+def np_state_ok(state) -> bool:
+    import numpy as np
+
+    key = state["rng"]["numpy"][1]
+    return isinstance(key, np.ndarray) and key.dtype == np.uint32 and key.shape == (624,)
+
+
+def test_shipped_files_and_a_fresh_training_checkpoint_load_safely(tmp_path):
+    """Every shipped checkpoint and a training checkpoint (NumPy and Python RNG state) load with the safe loader;
+    the allow-list does not outlive the load."""
+    for shipped in sorted(SHIPPED.parent.glob("*.pt")):
+        assert load(shipped)["format"] == "crossloco-policy-1", shipped
+    runner = Runner(make_config("crossloco", env__num_envs=2, **SMALL), tmp_path / "run", log=lambda s: None)
+    runner.learn(1)
+    state = load(tmp_path / "run")
+    assert state["format"] == "crossloco-checkpoint-1" and np_state_ok(state)
+    assert isinstance(state["rng"]["python"], tuple) and len(state["rng"]["python"][1]) == 625
+    import numpy as np
+
+    assert np.ndarray not in torch.serialization.get_safe_globals()
+    policy = save_policy(state, tmp_path / "policy.pt", half_weights=True)
+    assert load(policy)["format"] == "crossloco-policy-1"

@@ -8,8 +8,6 @@ import sys
 import tarfile
 from pathlib import Path
 
-import torch
-
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
 
@@ -25,7 +23,9 @@ def _run(tmp_path, minutes, iterations, *presets):
 
 
 def _iteration(path):
-    return torch.load(path, map_location="cpu", weights_only=False)["iteration"]
+    from crossloco.learn.checkpoint import load
+
+    return load(path)["iteration"]
 
 
 def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):

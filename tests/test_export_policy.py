@@ -122,7 +122,9 @@ def test_metadata(exported):
         assert (meta["pd"]["kp"], meta["pd"]["kd"]) == (40.0, 2.0)
         assert meta["policy_hz"] == pytest.approx(50.0)
         src = meta["source"]
-        saved = torch.load(CHECKPOINT, map_location="cpu", weights_only=False)
+        from crossloco.learn.checkpoint import load
+
+        saved = load(CHECKPOINT)
         assert (src["iteration"], src["env_steps"]) == (saved["iteration"], saved["env_steps"])
         assert Path(src["file"]) == CHECKPOINT.resolve()
 

@@ -5,12 +5,21 @@ that resuming needs: networks, optimisers, normalisers, RNG states, env and moti
 A policy file (``crossloco-policy-1``) keeps what using a trained policy needs: the config, the actor with
 its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB. Either records the
 robot it was trained on in its config (``env.robot``); :func:`load_policy` refuses it for another robot.
+
+Opening a file never runs code from it: :func:`load` unpickles with ``torch.load(weights_only=True)``, which
+builds tensors, containers and plain Python values only, and allows beside them exactly what a training
+checkpoint holds besides (NumPy's RNG state: a ``uint32`` array in ``np.random.get_state()``'s tuple), for that
+load only. Any other object in a file (a class, a function such as ``os.system``) refuses the file with one line
+naming it; nothing of it runs.
 """
 
 from __future__ import annotations
 
+import pickle
+import re
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from crossloco.core.io import atomic_output
@@ -25,17 +34,42 @@ class CheckpointError(RuntimeError):
     pass
 
 
+def _numpy_rng_globals() -> list:
+    """What ``np.random.get_state()`` pickles besides plain values: its key array (``ndarray`` rebuilt by
+    ``_reconstruct``, under either NumPy 1's or 2's module name) and the array's ``uint32`` dtype."""
+    try:
+        from numpy._core.multiarray import _reconstruct
+    except ImportError:  # NumPy 1
+        from numpy.core.multiarray import _reconstruct
+    return [(_reconstruct, "numpy.core.multiarray._reconstruct"), (_reconstruct, "numpy._core.multiarray._reconstruct"),
+            np.ndarray, np.dtype, type(np.dtype(np.uint32))]
+
+
+def _why(exc: Exception) -> str:
+    """One line for a file the loader could not read: the object a safe load refused, or the first line of the error."""
+    text = str(exc)
+    found = re.search(r"Unsupported global: GLOBAL (\S+)", text) or re.search(r"but got (<class '[^']+'>)", text)
+    if isinstance(exc, pickle.UnpicklingError) and found:
+        return (f"refused: it holds {found.group(1)}; crossloco opens only tensors, plain values and NumPy RNG state "
+                "(any other pickled object can run code when loaded)")
+    first = next((line.strip() for line in text.splitlines() if line.strip()), type(exc).__name__)
+    return f"cannot read checkpoint ({first})"
+
+
 def load(path: str | Path) -> dict:
-    """A checkpoint or policy file (a run folder means its ``checkpoints/last.pt``), on the CPU."""
+    """A checkpoint or policy file (a run folder means its ``checkpoints/last.pt``), on the CPU. The load is safe
+    (``weights_only=True``; module docstring): a file holding anything else raises :class:`CheckpointError` with
+    one line naming the file and what it holds, and none of its code runs."""
     path = Path(path)
     if path.is_dir():
         path = path / "checkpoints" / "last.pt"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # a damaged or foreign file: name it
-        raise CheckpointError(f"{path}: cannot read checkpoint ({e})") from None
+        with torch.serialization.safe_globals(_numpy_rng_globals()):
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # a damaged, foreign or unsafe file: name it, in one line
+        raise CheckpointError(f"{path}: {_why(e)}") from None
     if not isinstance(state, dict) or state.get("format") not in (TRAINING_FORMAT, POLICY_FORMAT):
         raise CheckpointError(f"{path}: not a crossloco checkpoint")
     return state
