@@ -116,6 +116,41 @@ def test_hostile_stream_is_survived_and_reported():
     assert len(out) == pytest.approx(199, abs=1)  # one command per 20 ms over 3.98 s
 
 
+HOSTILE = [b"[" * 60000, b"{" * 60 + b"}" * 60, b"[" * 900 + b"]" * 900, b"\xff\xfe\x00garbage", b"",
+           b'{"t": 1, "positions": [[' + b"9" * 400 + b", 0, 0]" + b", [0, 0, 1]" * 14 + b"]}",  # too large for a float
+           b'{"t": ' + b"9" * 400 + b', "positions": []}', b'{"t": [1], "positions": []}',
+           b'{"t": 1, "joints": {"root": {}}}', b'{"t": 1, "positions": ' + b"1" * 5000 + b"}",
+           b'{"t": "x", "positions": [[0, 0, 0]]}', b'[{"t": 1}]', b"null", b"1e999"]
+
+
+def test_any_bytes_are_a_frame_or_a_counted_drop_over_udp():
+    """Hostile datagrams sent over loopback to a drive source: each one is a counted drop (never an exception), and
+    the valid frame sent after them is accepted."""
+    import socket
+    import time
+
+    from crossloco.apps.drive_io import open_source
+
+    clip = make_clip(rigid_motion(5, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, robot_base_height=0.42)
+    with open_source("udp::0") as src, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        assert src.address[0] == "127.0.0.1"
+        for d in [_line(0.0, clip.canonical[0]).encode(), *HOSTILE, _line(0.02, clip.canonical[1]).encode()]:
+            s.sendto(d, src.address)
+        got, end = [], time.monotonic() + 2.0
+        while len(got) < len(HOSTILE) + 2 and time.monotonic() < end:
+            got += src.poll()
+            time.sleep(0.005)
+    assert len(got) == len(HOSTILE) + 2
+    accepted = [stream.push_line(d) for d in got]
+    assert accepted == [True] + [False] * len(HOSTILE) + [True]
+    assert stream.stats.frames == 2 and stream.stats.dropped == len(HOSTILE) == stream.stats.malformed + stream.stats.nonfinite
+    assert stream.latest_time == 0.02 and np.isfinite(stream.features()[0]).all()
+    for d in HOSTILE:  # and parse_frame itself raises ValueError only
+        with pytest.raises(ValueError):
+            parse_frame(d)
+
+
 def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():
     """The env's r_root scores the stream's s̄_root; after a reset (here a fall forced on the 50th step) s̄_root
     starts again from the robot's spawn point instead of staying metres ahead of it."""
@@ -217,6 +252,9 @@ def test_cli_drive_udp_in_and_out(tmp_path):
         for k in range(50):
             s.sendto(_line(k / 50.0, clip.canonical[k]).encode(), ("127.0.0.1", in_port))
             s.sendto(b"{bad json", ("127.0.0.1", in_port))
+            if k == 10:  # each of these killed the process once
+                for d in HOSTILE:
+                    s.sendto(d, ("127.0.0.1", in_port))
             time.sleep(0.02)
 
     def receiver():
@@ -237,7 +275,7 @@ def test_cli_drive_udp_in_and_out(tmp_path):
     assert r.exit_code == 0, r.output
     assert len(got) > 80 and all(len(c["q_target"]) == 12 for c in got)  # the CPU sim step (~25 ms) may lag 50 Hz
     assert any(not c["held"] for c in got) and got[0]["held"]  # held until frames arrive, then live commands
-    assert max(c["dropped"] for c in got) >= 40  # the bad datagrams were counted
+    assert max(c["dropped"] for c in got) >= 40 + len(HOSTILE)  # the bad datagrams were counted
 
 
 def test_cli_export_usd_from_a_humanml3d_motion(tmp_path):

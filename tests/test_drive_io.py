@@ -63,6 +63,34 @@ def test_udp_source_returns_datagrams_in_order():
         assert _receive(src.poll, len(sent)) == sent
 
 
+def test_udp_source_listens_on_loopback_unless_a_host_is_named():
+    with open_source("udp::0") as src:  # no host: this machine only, never every interface
+        assert src.address[0] == "127.0.0.1"
+    with open_source("udp:127.0.0.1:0") as src:
+        assert src.address[0] == "127.0.0.1"
+    assert udp_address("udp:0.0.0.0:9000", "127.0.0.1") == ("0.0.0.0", 9000)  # every interface only when asked
+    assert "udp::PORT listens on" in SOURCES and "127.0.0.1 only" in SOURCES and "udp:0.0.0.0:PORT" in SOURCES
+
+
+def test_stdin_cuts_an_endless_line_and_goes_on():
+    """A line longer than a frame may be is returned cut (so it is dropped as too long, not buffered without
+    bound); the rest of it is skipped up to its newline, and the next line comes whole."""
+    from crossloco.apps.drive_io import MAX_FRAME_BYTES
+
+    r, w = os.pipe()
+    with os.fdopen(r) as rf, StdinSource(rf) as src:
+        os.write(w, b"[" * 40000)
+        first = src.poll()
+        assert len(first) == 1 and len(first[0]) == MAX_FRAME_BYTES + 1
+        for _ in range(5):  # more of the same line: nothing new, nothing kept
+            os.write(w, b"[" * 40000)
+            assert src.poll() == [] and src._partial == b""
+        os.write(w, b'[[[\n{"t": 0.5}\n')
+        assert src.poll() == ['{"t": 0.5}']
+        os.close(w)
+        assert src.poll() == []
+
+
 def test_udp_source_on_a_taken_port_cannot_listen():
     with UdpSource("127.0.0.1", 0) as taken:
         port = taken.address[1]

@@ -19,9 +19,12 @@ Input frames (JSON lines on stdin or as UDP datagrams, one frame each)::
     {"t": 12.36, "positions": [[x, y, z], ... 15 rows in crossloco.motion.skeleton.CANONICAL order]}
 
 ``t`` in seconds (any origin, increasing), positions in metres, Z up. Malformed lines, NaN/inf,
-missing joints and frames older than the newest one are dropped and counted, never fatal. When no
-valid frame has arrived for ``stale_s`` the controller holds its last command (or the default pose)
-and says so in its output (``"held": true``).
+missing joints and frames older than the newest one are dropped and counted, never fatal: whatever bytes
+arrive are a frame or a counted drop. A frame is at most 16 kB long (``drive_io.MAX_FRAME_BYTES``) and
+holds at most :data:`MAX_BRACKETS` brackets, which bounds its nesting before it is parsed; a number that
+does not fit a float (a 400-digit integer) makes it malformed. When no valid frame has arrived for
+``stale_s`` the controller holds its last command (or the default pose) and says so in its output
+(``"held": true``).
 
 Output, one JSON line per control step: ``{"t", "q_target" (12, rad, JOINT order), "action" (12),
 "held", "frames", "dropped"}``. The robot state ``s_r`` comes from the policy's robot, simulated; the controller
@@ -47,9 +50,12 @@ from crossloco.motion.skeleton import CANONICAL
 from crossloco.sim.env import ENV_TERMS
 from crossloco.sim.layout import S_R_JOINT_POS, policy_input
 
+from .drive_io import MAX_FRAME_BYTES
+
 __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
 MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dropped as malformed
+MAX_BRACKETS = 64  # '[' and '{' in a frame (17 in either format): bounds its nesting before json parses it
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
 
@@ -67,8 +73,23 @@ class StreamStats:
 
 
 def parse_frame(line: str | bytes | dict) -> tuple[float, np.ndarray]:
-    """``(t, joints (15, 3))`` from one JSON frame (see the module docstring); raises ValueError."""
-    msg = line if isinstance(line, dict) else json.loads(line)
+    """``(t, joints (15, 3))`` from one JSON frame (see the module docstring); raises ValueError, and nothing else,
+    for anything that is not one (too long, nested too deep, numbers too large for a float, wrong types)."""
+    if not isinstance(line, (dict, str, bytes, bytearray)):
+        raise ValueError(f"a frame is a JSON line, not {type(line).__name__}")
+    if not isinstance(line, dict):
+        raw = line.encode("utf-8", "replace") if isinstance(line, str) else bytes(line)
+        if len(raw) > MAX_FRAME_BYTES:
+            raise ValueError(f"a frame is at most {MAX_FRAME_BYTES} bytes, got {len(raw)}")
+        if raw.count(b"[") + raw.count(b"{") > MAX_BRACKETS:
+            raise ValueError(f"a frame holds at most {MAX_BRACKETS} brackets")
+    try:
+        return _frame_fields(line if isinstance(line, dict) else json.loads(raw))
+    except (TypeError, KeyError, OverflowError, RecursionError) as exc:  # whatever the bytes were: a drop
+        raise ValueError(f"not a frame ({type(exc).__name__}: {exc})") from None
+
+
+def _frame_fields(msg) -> tuple[float, np.ndarray]:
     if not isinstance(msg, dict) or "t" not in msg:
         raise ValueError("a frame is a JSON object with a time 't'")
     if "positions" in msg:
@@ -134,7 +155,7 @@ class FeatureStream:
     def push_line(self, line) -> bool:
         try:
             t, joints = parse_frame(line)
-        except (ValueError, TypeError, KeyError):
+        except ValueError:  # parse_frame raises nothing else
             self.stats.malformed += 1
             return False
         return self.push(t, joints)

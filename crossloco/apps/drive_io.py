@@ -24,8 +24,12 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["SOURCES", "SpecError", "RecordedSource", "StdinSource", "UdpSource", "LineSink", "UdpSink",
+__all__ = ["MAX_FRAME_BYTES", "SOURCES", "SpecError", "RecordedSource", "StdinSource", "UdpSource", "LineSink", "UdpSink",
            "open_source", "open_sink", "parse_scripted", "udp_address"]
+
+MAX_FRAME_BYTES = 16384
+"""The longest frame (line or datagram) a source passes on whole and :func:`crossloco.apps.drive.parse_frame` reads;
+a full-precision frame is about 1.2 kB."""
 
 # (form, description lines): the source kinds, as help text and in the unknown-source message
 _SOURCE_FORMS = (
@@ -34,7 +38,8 @@ _SOURCE_FORMS = (
     ("scripted:SPEC", ["a scripted character controller, SPEC = SECONDS,SPEED,TURN[;...] (m/s, deg/s),",
                        "e.g. scripted:3,1.0,0;4,1.0,30  (walk 3 s straight, then turn left at 30 deg/s)"]),
     ("stdin", ["JSON lines, one frame each (format: crossloco/apps/drive.py)"]),
-    ("udp:HOST:PORT", ["JSON datagrams, one frame each"]),
+    ("udp:HOST:PORT", ["JSON datagrams, one frame each, received on HOST:PORT; udp::PORT listens on",
+                       "127.0.0.1 only (this machine), udp:0.0.0.0:PORT on every interface"]),
 )
 SOURCES = "\n".join(f"  {form if k == 0 else '':<22} {line}" for form, lines in _SOURCE_FORMS for k, line in enumerate(lines))
 """The source forms, one per row, as a help table."""
@@ -81,7 +86,11 @@ class RecordedSource(_Closing):
 
 
 class StdinSource(_Closing):
-    """JSON lines from a readable file (default ``sys.stdin``); :meth:`poll` never blocks."""
+    """JSON lines from a readable file (default ``sys.stdin``); :meth:`poll` never blocks. A line longer than
+    ``max_line`` bytes is cut there (and the rest of it skipped): the parser drops it as too long, and memory
+    stays bounded whatever is written."""
+
+    max_line = MAX_FRAME_BYTES + 1  # a cut line is never a frame
 
     def __init__(self, file=None):
         file = sys.stdin if file is None else file
@@ -90,6 +99,7 @@ class StdinSource(_Closing):
         except (AttributeError, OSError, ValueError) as exc:  # io.UnsupportedOperation is both of the last two
             raise SpecError(f"stdin: cannot read ({exc})") from None
         self._partial = b""
+        self._skipping = False  # inside a line already cut at max_line: drop bytes until its newline
         self._eof = False
 
     def poll(self) -> list[str]:
@@ -102,7 +112,19 @@ class StdinSource(_Closing):
             if not chunk:
                 self._eof = True
             data += chunk
-        *lines, self._partial = (self._partial + data).split(b"\n")
+        *complete, partial = (self._partial + data).split(b"\n")
+        lines = []
+        for line in complete:
+            if self._skipping:  # the end of a line already returned cut
+                self._skipping = False
+            else:
+                lines.append(line[:self.max_line])
+        if self._skipping:
+            partial = b""
+        elif len(partial) > self.max_line:
+            lines.append(partial[:self.max_line])
+            partial, self._skipping = b"", True
+        self._partial = partial
         if self._eof and self._partial:
             lines.append(self._partial)
             self._partial = b""
@@ -111,7 +133,9 @@ class StdinSource(_Closing):
 
 class UdpSource(_Closing):
     """JSON datagrams received on ``(host, port)`` (port 0: any free one, see :attr:`address`); :meth:`poll`
-    never blocks. Datagrams arriving before the first poll wait in the socket's buffer."""
+    never blocks. Datagrams arriving before the first poll wait in the socket's buffer. :func:`open_source`
+    listens on 127.0.0.1 unless the spec names a host (``udp:0.0.0.0:PORT``: every interface): anyone who can
+    reach the port steers the robot."""
 
     def __init__(self, host: str, port: int):
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -180,7 +204,7 @@ def open_source(spec: str, skeleton_map=None) -> RecordedSource | StdinSource | 
     if spec == "stdin":
         return StdinSource()
     if kind == "udp":
-        return UdpSource(*udp_address(spec, "0.0.0.0"))
+        return UdpSource(*udp_address(spec, "127.0.0.1"))  # another interface only when named
     raise SpecError(f"unknown source {spec!r}; one of {', '.join(form for form, _ in _SOURCE_FORMS)}")
 
 
