@@ -25,8 +25,9 @@ def _open(opener, spec, option, *args):
 
 Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
 extrapolation, crossloco/apps/drive.py) and the simulated robot's state, and one JSON line with the joint
-targets goes to --out. Bad, late or out-of-order frames are dropped and counted; when no valid frame
-arrives for --stale seconds the last command is held. Sources:
+targets goes to --out. Bad, late or out-of-order frames, and frames timed more than 5 s ahead of the
+stream's clock, are dropped and counted; when no frame has been accepted for --stale seconds (of this
+machine's clock) the last command is held. Sources:
 
 \b
 {SOURCES}""")
@@ -83,5 +84,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
             click.echo(f"wrote {write_usd(rec, record, asset_path=env.robot.asset())}", err=True)
         except (ValueError, OSError) as exc:
             raise click.ClickException(f"{record}: {exc}") from None
+    restarts = f", {stats.restarts} restarts" if stats.restarts else ""
     click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
-               f"{stats.out_of_order} out of order; {stats.held_steps} steps held", err=True)
+               f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {stats.held_steps} steps held{restarts}",
+               err=True)

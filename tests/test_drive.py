@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from crossloco.apps.drive import DriveController, FeatureStream, parse_frame, replay
+from crossloco.apps.drive import DriveController, FeatureStream, live, parse_frame, replay
 from crossloco.cli.main import cli
 from crossloco.core.rotations import wrap_angle, yaw_matrix
 from crossloco.motion.human import human_feature
@@ -149,6 +149,88 @@ def test_any_bytes_are_a_frame_or_a_counted_drop_over_udp():
     for d in HOSTILE:  # and parse_frame itself raises ValueError only
         with pytest.raises(ValueError):
             parse_frame(d)
+
+
+def test_times_far_off_the_streams_clock_are_refused_and_the_stream_goes_on():
+    """t = 1e300 (or inf, or beyond 1e10 s) is refused, so the valid frames after it are not out of order; a frame
+    more than max_ahead_s (5 s) ahead of the newest accepted one or of the receiver's clock is refused too."""
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, robot_base_height=0.42)
+    for k in range(10):
+        assert stream.push(k / 50.0, clip.canonical[k])
+    for t in (1e300, math.inf, -1e300, 2e10):
+        assert not stream.push(t, clip.canonical[10])
+    assert stream.stats.nonfinite == 4 and stream.stats.out_of_order == 0
+    assert not stream.push(0.18 + 5.1, clip.canonical[10]) and stream.stats.far_ahead == 1
+    assert not stream.push(6.0, clip.canonical[10], now=0.25) and stream.stats.far_ahead == 2  # of the receiver's clock
+    assert stream.push(4.0, clip.canonical[10], now=0.25)  # 4 s ahead of the receiver's clock: an offset, taken
+    stream2 = FeatureStream(OFFSETS, robot_base_height=0.42)
+    for k in range(40):  # every valid frame after the bad ones is taken
+        assert stream2.push(k / 50.0, clip.canonical[k]) == (k < 40)
+        if k == 20:
+            assert not stream2.push(1e300, clip.canonical[k]) and not stream2.push(k / 50 + 60.0, clip.canonical[k])
+    assert stream2.stats.frames == 40 and stream2.stats.out_of_order == 0 and stream2.stats.dropped == 2
+    out = []  # a replay does not step its clock to t = 1e300 (it would never end)
+    ctl = type("Ctl", (), {"stream": FeatureStream(OFFSETS, robot_base_height=0.42), "step": lambda self, now: {"t": now}})()
+    lines = [_line(k / 50, clip.canonical[k]) for k in range(20)]
+    replay(ctl, [*lines[:10], _line(1e300, clip.canonical[10]), _line(9.0, clip.canonical[10]), *lines[10:]], emit=out.append)
+    assert len(out) == 20 and ctl.stream.stats.frames == 20 and ctl.stream.stats.dropped == 2
+
+
+def test_stale_is_measured_on_the_receivers_clock_and_a_stale_live_stream_restarts():
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, stale_s=0.5, robot_base_height=0.42)
+    assert stream.push(100.0, clip.canonical[0], now=97.0)  # the sender's clock runs 3 s ahead of the receiver's
+    assert not stream.is_stale(97.4) and stream.is_stale(97.6)  # stale 0.5 s after it arrived, not at t + 0.5
+    # the sender restarts its clock: behind the newest frame, refused while the stream is fresh, then a new start
+    assert not stream.push(0.0, clip.canonical[1], now=97.3) and stream.stats.out_of_order == 1
+    assert stream.push(0.5, clip.canonical[2], now=97.7) and stream.stats.restarts == 1 and stream.latest_time == 0.5
+    assert [f[0] for f in stream.frames] == [0.5] and np.isfinite(stream.features()[0]).all()
+
+
+def _live_controller(stale_s=0.3):
+    from crossloco.config import override
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.sim.env import QuadrupedEnv
+
+    cfg, policy, _ = load_policy(SHIPPED)
+    env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    return DriveController(policy, env, FeatureStream(OFFSETS, stale_s=stale_s))
+
+
+def test_a_live_stream_survives_t_1e300_and_a_frozen_input_is_held():
+    """A live sender (its clock 1000 s ahead of ours) sends a frame at t = 1e300 after 0.4 s: it is refused, every
+    valid frame after it is taken and commands stay live. At 1.2 s the sender freezes (resends its last frame):
+    within stale_s of the receiver's clock every command is held."""
+    import time
+
+    ctl = _live_controller(stale_s=0.3)
+    ctl.step(0.0)  # the first step compiles and warms up (seconds on a cold cache): not part of the stream
+    ctl.stream.stats.held_steps = 0
+    clip = make_clip(rigid_motion(200, 50.0, lambda t: 0.0, lambda t: np.array([0.5 * t, 0.0, 0.0])))
+    start, sent, state = time.perf_counter(), [], {"k": 0, "bad": False}
+
+    def poll():
+        elapsed, out = time.perf_counter() - start, []
+        while state["k"] / 50 <= min(elapsed, 1.2):  # a 50 Hz sender, frozen at 1.2 s
+            out.append(_line(1000 + state["k"] / 50, clip.canonical[state["k"]]))
+            sent.append(elapsed)
+            state["k"] += 1
+        if elapsed > 0.4 and not state["bad"]:
+            out.append(_line(1e300, clip.canonical[0]))
+            state["bad"] = True
+        if elapsed > 1.2:
+            out.append(_line(1000 + (state["k"] - 1) / 50, clip.canonical[state["k"] - 1]))  # the same frame again
+        return out
+
+    out = []
+    stats = live(ctl, poll, emit=lambda c: out.append((time.perf_counter() - start, c)), max_seconds=2.2)
+    assert stats.nonfinite == 1 and stats.frames == len(sent) == state["k"]  # no valid frame lost after t = 1e300
+    assert stats.out_of_order >= 1 and stats.far_ahead == 0 and stats.restarts == 0
+    live_cmds = [c["held"] for w, c in out if 0.2 < w < 1.1]
+    assert live_cmds and not any(live_cmds)  # live commands before the freeze, through the bad frame
+    frozen = [c["held"] for w, c in out if w > 1.2 + 0.3 + 0.3]
+    assert frozen and all(frozen)  # the frozen input is held: its timestamps are 1000 s ahead of us, and repeat
 
 
 def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():

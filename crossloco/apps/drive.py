@@ -18,13 +18,14 @@ Input frames (JSON lines on stdin or as UDP datagrams, one frame each)::
     {"t": 12.34, "joints": {"root": [x, y, z], "spine": [...], ..., "right_foot": [...]}}
     {"t": 12.36, "positions": [[x, y, z], ... 15 rows in crossloco.motion.skeleton.CANONICAL order]}
 
-``t`` in seconds (any origin, increasing), positions in metres, Z up. Malformed lines, NaN/inf,
-missing joints and frames older than the newest one are dropped and counted, never fatal: whatever bytes
-arrive are a frame or a counted drop. A frame is at most 16 kB long (``drive_io.MAX_FRAME_BYTES``) and
-holds at most :data:`MAX_BRACKETS` brackets, which bounds its nesting before it is parsed; a number that
-does not fit a float (a 400-digit integer) makes it malformed. When no valid frame has arrived for
-``stale_s`` the controller holds its last command (or the default pose) and says so in its output
-(``"held": true``).
+``t`` in seconds (any origin, increasing), positions in metres, Z up. Malformed lines, NaN/inf, missing
+joints, positions beyond 10 km, times beyond 1e10 s, frames older than the newest one and frames more than
+5 s ahead of the stream's clock (:class:`FeatureStream`) are dropped and counted, never fatal: whatever
+bytes arrive are a frame or a counted drop. A frame is at most 16 kB long (``drive_io.MAX_FRAME_BYTES``)
+and holds at most :data:`MAX_BRACKETS` brackets, which bounds its nesting before it is parsed; a number
+that does not fit a float (a 400-digit integer) makes it malformed. When no frame has been accepted for
+``stale_s`` of the receiver's clock the controller holds its last command (or the default pose) and says
+so in its output (``"held": true``).
 
 Output, one JSON line per control step: ``{"t", "q_target" (12, rad, JOINT order), "action" (12),
 "held", "frames", "dropped"}``. The robot state ``s_r`` comes from the policy's robot, simulated; the controller
@@ -56,20 +57,24 @@ __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "ex
 
 MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dropped as malformed
 MAX_BRACKETS = 64  # '[' and '{' in a frame (17 in either format): bounds its nesting before json parses it
+MAX_COORD = 1e4  # [m] a frame with a position farther than this from the origin is dropped as malformed
+MAX_TIME = 1e10  # [s] |t| beyond this is refused like NaN (Unix time is 1.8e9 s; float keeps 2 us up to here)
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
 
 @dataclass
 class StreamStats:
     frames: int = 0  # accepted
-    malformed: int = 0  # not JSON, wrong shape, missing joints, collapsed legs
-    nonfinite: int = 0
-    out_of_order: int = 0
+    malformed: int = 0  # not JSON, wrong shape, missing joints, collapsed legs, positions beyond MAX_COORD
+    nonfinite: int = 0  # NaN or inf in the time or a position, or |t| > MAX_TIME
+    out_of_order: int = 0  # not after the newest accepted frame
+    far_ahead: int = 0  # more than FeatureStream.max_ahead_s ahead of the stream's clock
     held_steps: int = 0  # control steps that held the last command
+    restarts: int = 0  # a stale stream started again at a frame out of its order (FeatureStream.push)
 
     @property
     def dropped(self) -> int:
-        return self.malformed + self.nonfinite + self.out_of_order
+        return self.malformed + self.nonfinite + self.out_of_order + self.far_ahead
 
 
 def parse_frame(line: str | bytes | dict) -> tuple[float, np.ndarray]:
@@ -117,10 +122,23 @@ def extrapolated_features(p_h: np.ndarray, v_h: np.ndarray, w: np.ndarray, kp_v_
 
 
 class FeatureStream:
-    """Human frames in, ``p_h`` (23) and predicted ``x_h`` (188) out."""
+    """Human frames in, ``p_h`` (23) and predicted ``x_h`` (188) out.
+
+    Times: a frame's ``t`` is the sender's clock. The *stream's clock* is the receiver's: a live source passes
+    ``now`` (the receiver's clock at arrival, in stream time: :func:`live` aligns the wall clock to the first
+    frame) to :meth:`push`; a replayed one has no other clock than its frames' times. A time that is not
+    finite or beyond ±:data:`MAX_TIME` (1e10 s) is refused (``nonfinite``), and so is a frame whose ``t`` is
+    more than ``max_ahead_s`` (5 s) ahead of the stream's clock (``far_ahead``; the clock is the newest
+    accepted frame's ``t``, or ``now`` if later): one frame at t = 1e300 must not put every later frame out
+    of order. Staleness is measured on the receiver's clock too: the stream is stale when no frame has been
+    *accepted* for ``stale_s`` of it, whatever the frames' own times say, so a stream that stops (or whose
+    frames are all refused, or repeat the last one) is always held. A live stream that is stale starts again at
+    its next valid frame more than ``max_ahead_s`` behind or ahead of the newest accepted one (the sender
+    restarted its clock, or the last accepted frame was wrong): the velocity window restarts there, ``stats.restarts`` counts
+    it. A late or repeated frame never restarts it."""
 
     def __init__(self, offsets_s=(1 / 30, 2 / 30, 10 / 30, 1.0), velocity_window_s: float = 0.1, stale_s: float = 0.5,
-                 robot_base_height: float | None = None):
+                 robot_base_height: float | None = None, max_ahead_s: float = 5.0):
         self.offsets_s = tuple(offsets_s)
         if robot_base_height is None:  # the default robot's (crossloco.robot.embodiment.motion_base_height)
             from crossloco.config import TrainConfig
@@ -130,42 +148,70 @@ class FeatureStream:
         self.robot_base_height = robot_base_height  # numerator of s̄_root's scale (MotionConfig.robot_base_height)
         self.window = velocity_window_s
         self.stale_s = stale_s
+        self.max_ahead_s = max_ahead_s
         self.frames: deque[tuple[float, np.ndarray]] = deque()
+        self._received = None  # the stream's clock when the newest frame was accepted
         self.stats = StreamStats()
         self._anchor = None  # ([x, y, vx, vy, heading], scale) of the frame s̄_root starts from
         self._last = None  # _window() of the newest frame
 
-    def push(self, t: float, joints: np.ndarray) -> bool:
-        """Add a frame; returns False (and counts why) if it is dropped."""
-        if not (math.isfinite(t) and np.isfinite(joints).all()):
+    def clock(self, now: float | None = None) -> float | None:
+        """The stream's clock: the newest accepted frame's time, or ``now`` (the receiver's) if later."""
+        if not self.frames:
+            return now
+        return self.frames[-1][0] if now is None else max(self.frames[-1][0], now)
+
+    def is_far_ahead(self, t: float, now: float | None = None) -> bool:
+        """Whether a frame at ``t`` is more than ``max_ahead_s`` ahead of the stream's clock (never before the first
+        frame, when there is no clock yet)."""
+        clock = self.clock(now)
+        return clock is not None and t > clock + self.max_ahead_s
+
+    def push(self, t: float, joints: np.ndarray, now: float | None = None) -> bool:
+        """Add a frame received at the stream's clock ``now`` (None: at its own time ``t``, as in a replay);
+        returns False (and counts why) if it is dropped (class docstring)."""
+        joints = np.asarray(joints, dtype=np.float64)
+        if not (math.isfinite(t) and abs(t) <= MAX_TIME and np.isfinite(joints).all()):
             self.stats.nonfinite += 1
             return False
-        if self.frames and t <= self.frames[-1][0]:
-            self.stats.out_of_order += 1
-            return False
-        if not standing_hip_height(np.asarray(joints, dtype=np.float64)[None]) > MIN_HIP_HEIGHT:
+        if np.abs(joints).max() > MAX_COORD or not standing_hip_height(joints[None]) > MIN_HIP_HEIGHT:
             self.stats.malformed += 1  # collapsed legs: no scale for s̄_root (it divides by the hip height)
             return False
-        self.frames.append((t, np.asarray(joints, dtype=np.float64)))
+        restart = False
+        if self.frames and (t <= self.frames[-1][0] or self.is_far_ahead(t, now)):
+            far = abs(t - self.frames[-1][0]) > self.max_ahead_s  # a new clock, not a late or repeated frame
+            if now is None or not far or not self.is_stale(now):
+                if t <= self.frames[-1][0]:
+                    self.stats.out_of_order += 1
+                else:
+                    self.stats.far_ahead += 1
+                return False
+            self.frames.clear()  # a stale live stream starts again here, on the sender's clock (live() realigns)
+            self._last = None
+            self.stats.restarts += 1
+            restart = True
+        self.frames.append((t, joints))
+        self._received = t if now is None or restart else now
         while len(self.frames) > 2 and self.frames[1][0] <= t - max(self.window, 1e-9) * 3:
             self.frames.popleft()
         self.stats.frames += 1
         return True
 
-    def push_line(self, line) -> bool:
+    def push_line(self, line, now: float | None = None) -> bool:
         try:
             t, joints = parse_frame(line)
         except ValueError:  # parse_frame raises nothing else
             self.stats.malformed += 1
             return False
-        return self.push(t, joints)
+        return self.push(t, joints, now)
 
     @property
     def latest_time(self) -> float | None:
         return self.frames[-1][0] if self.frames else None
 
     def is_stale(self, now: float) -> bool:
-        return not self.frames or now - self.frames[-1][0] > self.stale_s
+        """No frame accepted for more than ``stale_s`` of the stream's clock ``now`` (class docstring)."""
+        return not self.frames or now - self._received > self.stale_s
 
     def _window(self):
         """``(t0, c0, t1, c1, R)``: the newest frame, the one ``velocity_window_s`` before it (itself if alone) and
@@ -313,7 +359,9 @@ def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=prin
 
     Before a frame at time ``t`` is accepted, every control step due before ``t`` runs on what had arrived
     until then, so a gap in the stream is seen as one (stale frames, held commands) and frames that come
-    late or out of order are dropped. ``realtime`` paces the steps to the wall clock.
+    late or out of order are dropped, and so are frames more than ``max_ahead_s`` after the newest accepted
+    one (:class:`FeatureStream`; the shipped recorded sources are evenly timed). ``realtime`` paces the steps
+    to the wall clock.
     """
     stream, dt = controller.stream, 1.0 / rate_hz
     next_step = t0 = None
@@ -335,8 +383,11 @@ def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=prin
         except (ValueError, TypeError, KeyError):
             stream.stats.malformed += 1
             continue
-        if not math.isfinite(t):
+        if not (math.isfinite(t) and abs(t) <= MAX_TIME):
             stream.stats.nonfinite += 1
+            continue
+        if stream.is_far_ahead(t):  # the frames' times are the only clock: a jump to t = 1e300 would never end
+            stream.stats.far_ahead += 1
             continue
         if next_step is None:
             next_step = t0 = t
@@ -351,15 +402,19 @@ def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=prin
 
 def live(controller: DriveController, poll, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None) -> StreamStats:
     """Drive from a live source: ``poll()`` returns the raw frames that arrived since the last call (maybe none).
-    Steps run on the wall clock; stream time is aligned to it at the first accepted frame."""
+    Steps run on the wall clock; stream time is aligned to it at the first accepted frame (again when a stale
+    stream restarts), and each frame is pushed with its arrival on that clock, which the stream's far-ahead and
+    stale checks use (:class:`FeatureStream`)."""
     stream, dt = controller.stream, 1.0 / rate_hz
     wall0 = time.perf_counter()
     offset = None  # stream time - wall time
     k = 0
     while max_seconds is None or k * dt < max_seconds:
         for line in poll():
-            if stream.push_line(line) and offset is None:
-                offset = stream.latest_time - (time.perf_counter() - wall0)
+            arrival, restarts = time.perf_counter() - wall0, stream.stats.restarts
+            accepted = stream.push_line(line, None if offset is None else arrival + offset)
+            if accepted and (offset is None or stream.stats.restarts != restarts):
+                offset = stream.latest_time - arrival
         now = (time.perf_counter() - wall0) + (offset if offset is not None else 0.0)
         emit(controller.step(now))
         k += 1
