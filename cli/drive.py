@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 from pathlib import Path
 
 import click
@@ -21,13 +24,40 @@ def _open(opener, spec, option, *args):
         raise click.ClickException(str(exc)) from None
 
 
+@contextlib.contextmanager
+def _stop_on_signals():
+    """Inside: SIGTERM and SIGINT ask the control loop to stop (the returned dict's ``"signal"`` names the first),
+    so that the recording and the summary are still written; the handlers then go back to what they were, and a
+    second signal acts as it would have (SIGINT: KeyboardInterrupt, SIGTERM: the process ends). Outside the main
+    thread no handler can be set, and nothing is."""
+    stop = {"signal": None}
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+    def handler(signum, frame):
+        stop["signal"] = signal.Signals(signum).name
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+    for sig in previous:
+        signal.signal(sig, handler)
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 @click.command(help=f"""Drive the robot from a stream of human poses with a trained policy.
 
 Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
 extrapolation, crossloco/apps/drive.py) and the simulated robot's state, and one JSON line with the joint
 targets goes to --out. Bad, late or out-of-order frames, and frames timed more than 5 s ahead of the
 stream's clock, are dropped and counted; when no frame has been accepted for --stale seconds (of this
-machine's clock) the last command is held. Sources:
+machine's clock) the last command is held. SIGTERM or Ctrl-C stops the loop cleanly: the --record stage
+and the summary are still written (a second signal ends the process at once). Sources:
 
 \b
 {SOURCES}""")
@@ -68,23 +98,28 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     stream = D.FeatureStream(cfg.motion.future_offsets_s, stale_s=stale, robot_base_height=motion_base_height(cfg))
     controller = D.DriveController(policy, env, stream, record=record is not None, noise=action_noise(stochastic, "cpu"),
                                    mappers=mappers, cpd_mode=cfg.mapper.cpd_mode)
-    with src, _open(open_sink, out, "--out") as sink:
-        try:
-            if isinstance(src, RecordedSource):
-                stats = D.replay(controller, src.frames, emit=sink.emit, max_seconds=seconds, realtime=realtime)
-            else:
-                stats = D.live(controller, src.poll, emit=sink.emit, max_seconds=seconds)
-        except KeyboardInterrupt:
-            stats = controller.stream.stats
-    if record is not None:
-        from crossloco.export.usd import write_usd
+    with _stop_on_signals() as stop:
+        with src, _open(open_sink, out, "--out") as sink:
+            stopped = lambda: stop["signal"] is not None  # noqa: E731
+            try:
+                if isinstance(src, RecordedSource):
+                    stats = D.replay(controller, src.frames, emit=sink.emit, max_seconds=seconds, realtime=realtime,
+                                     should_stop=stopped)
+                else:
+                    stats = D.live(controller, src.poll, emit=sink.emit, max_seconds=seconds, should_stop=stopped)
+            except KeyboardInterrupt:  # a second Ctrl-C
+                stats = controller.stream.stats
+        if stop["signal"]:
+            click.echo(f"drive: stopped by {stop['signal']}", err=True)
+        if record is not None:
+            from crossloco.export.usd import write_usd
 
-        try:
-            rec = D.recording(controller, Path(str(source)).stem or "drive")
-            click.echo(f"wrote {write_usd(rec, record, asset_path=env.robot.asset())}", err=True)
-        except (ValueError, OSError) as exc:
-            raise click.ClickException(f"{record}: {exc}") from None
-    restarts = f", {stats.restarts} restarts" if stats.restarts else ""
-    click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
-               f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {stats.held_steps} steps held{restarts}",
-               err=True)
+            try:
+                rec = D.recording(controller, Path(str(source)).stem or "drive")
+                click.echo(f"wrote {write_usd(rec, record, asset_path=env.robot.asset())}", err=True)
+            except (ValueError, OSError) as exc:
+                raise click.ClickException(f"{record}: {exc}") from None
+        restarts = f", {stats.restarts} restarts" if stats.restarts else ""
+        click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
+                   f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {stats.held_steps} steps held"
+                   f"{restarts}", err=True)

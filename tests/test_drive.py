@@ -311,6 +311,64 @@ def test_cli_drive_records_a_usd_stage(tmp_path):
     assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetPrimAtPath("/World/Human").IsValid()
 
 
+def test_sigint_and_sigterm_ask_the_loop_to_stop_and_the_handlers_go_back():
+    import os
+    import signal
+
+    from crossloco.cli.drive import _stop_on_signals
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with _stop_on_signals() as stop:
+        assert stop["signal"] is None
+        os.kill(os.getpid(), signal.SIGINT)  # handled: no KeyboardInterrupt
+        for _ in range(100):
+            if stop["signal"]:
+                break
+        assert stop["signal"] == "SIGINT"
+        assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before  # a second one acts
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM"])
+def test_a_signal_stops_drive_cleanly_and_the_recording_and_summary_are_written(tmp_path, sig):
+    """``drive --record`` in a process of its own, a 60 s scripted source paced to the wall clock: SIGTERM once
+    commands flow ends it at once with the commands, the USD stage (+ .npz) and the summary written, exit 0
+    (SIGINT takes the same handler: the test above)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pxr import Usd
+
+    cmds, usda = tmp_path / "c.jsonl", tmp_path / "drive.usda"
+    with open(tmp_path / "stderr.txt", "w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "crossloco.cli.main", "drive", str(SHIPPED), "--source",
+                              "scripted:60,1.0,0", "--realtime", "--out", str(cmds), "--record", str(usda)],
+                             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            end = time.monotonic() + 120
+            while time.monotonic() < end and p.poll() is None:
+                if cmds.exists() and len(cmds.read_text().splitlines()) >= 25:  # half a second of commands
+                    break
+                time.sleep(0.1)
+            assert p.poll() is None, (tmp_path / "stderr.txt").read_text()
+            p.send_signal(getattr(signal, sig))
+            assert p.wait(timeout=120) == 0, (tmp_path / "stderr.txt").read_text()
+        finally:
+            if p.poll() is None:
+                p.kill()
+    stderr = (tmp_path / "stderr.txt").read_text()
+    assert f"drive: stopped by {sig}" in stderr and f"wrote {usda}" in stderr, stderr
+    summary = [line for line in stderr.splitlines() if line.startswith("drive: ") and " frames, dropped " in line]
+    assert len(summary) == 1, stderr
+    lines = cmds.read_text().splitlines()
+    assert 25 <= len(lines) < 50 * 30 and all(len(json.loads(line)["q_target"]) == 12 for line in lines)
+    stage = Usd.Stage.Open(str(usda))
+    assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetEndTimeCode() >= 20
+    assert usda.with_suffix(".npz").is_file()
+
+
 def test_cli_drive_udp_in_and_out(tmp_path):
     """Frames in over UDP (live source, wall clock), commands out over UDP."""
     import socket

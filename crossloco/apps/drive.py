@@ -354,22 +354,23 @@ def recording(controller: DriveController, name: str = "drive"):
 
 
 def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None,
-           realtime: bool = False) -> StreamStats:
+           realtime: bool = False, should_stop=None) -> StreamStats:
     """Drive from recorded or piped frames (raw JSON lines or ``(t, joints)`` tuples), on the frames' own clock.
 
     Before a frame at time ``t`` is accepted, every control step due before ``t`` runs on what had arrived
     until then, so a gap in the stream is seen as one (stale frames, held commands) and frames that come
     late or out of order are dropped, and so are frames more than ``max_ahead_s`` after the newest accepted
     one (:class:`FeatureStream`; the shipped recorded sources are evenly timed). ``realtime`` paces the steps
-    to the wall clock.
+    to the wall clock. ``should_stop()`` (if given) is asked before every step; True ends the replay there.
     """
     stream, dt = controller.stream, 1.0 / rate_hz
     next_step = t0 = None
     wall0 = time.perf_counter()
+    stop = should_stop or (lambda: False)
 
     def run_until(t_stop):
         nonlocal next_step
-        while next_step < t_stop and (max_seconds is None or next_step - t0 < max_seconds):
+        while next_step < t_stop and (max_seconds is None or next_step - t0 < max_seconds) and not stop():
             if realtime:
                 delay = (next_step - t0) - (time.perf_counter() - wall0)
                 if delay > 0:
@@ -392,24 +393,29 @@ def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=prin
         if next_step is None:
             next_step = t0 = t
         run_until(t)
+        if stop():
+            break
         stream.push(t, joints)
         if max_seconds is not None and next_step - t0 >= max_seconds:
             break
-    if next_step is not None and stream.latest_time is not None:
+    if next_step is not None and stream.latest_time is not None and not stop():
         run_until(stream.latest_time + 1e-9)
     return stream.stats
 
 
-def live(controller: DriveController, poll, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None) -> StreamStats:
+def live(controller: DriveController, poll, rate_hz: float = 50.0, emit=print, max_seconds: float | None = None,
+         should_stop=None) -> StreamStats:
     """Drive from a live source: ``poll()`` returns the raw frames that arrived since the last call (maybe none).
     Steps run on the wall clock; stream time is aligned to it at the first accepted frame (again when a stale
     stream restarts), and each frame is pushed with its arrival on that clock, which the stream's far-ahead and
-    stale checks use (:class:`FeatureStream`)."""
+    stale checks use (:class:`FeatureStream`). ``should_stop()`` (if given) is asked before every step; True
+    ends the loop there."""
     stream, dt = controller.stream, 1.0 / rate_hz
     wall0 = time.perf_counter()
     offset = None  # stream time - wall time
     k = 0
-    while max_seconds is None or k * dt < max_seconds:
+    stop = should_stop or (lambda: False)
+    while (max_seconds is None or k * dt < max_seconds) and not stop():
         for line in poll():
             arrival, restarts = time.perf_counter() - wall0, stream.stats.restarts
             accepted = stream.push_line(line, None if offset is None else arrival + offset)
