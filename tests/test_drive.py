@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from crossloco.apps.drive import DriveController, FeatureStream, parse_frame, replay
+from crossloco.apps.drive import DriveController, FeatureStream, live, parse_frame, replay
 from crossloco.cli.main import cli
 from crossloco.core.rotations import wrap_angle, yaw_matrix
 from crossloco.motion.human import human_feature
@@ -116,6 +116,123 @@ def test_hostile_stream_is_survived_and_reported():
     assert len(out) == pytest.approx(199, abs=1)  # one command per 20 ms over 3.98 s
 
 
+HOSTILE = [b"[" * 60000, b"{" * 60 + b"}" * 60, b"[" * 900 + b"]" * 900, b"\xff\xfe\x00garbage", b"",
+           b'{"t": 1, "positions": [[' + b"9" * 400 + b", 0, 0]" + b", [0, 0, 1]" * 14 + b"]}",  # too large for a float
+           b'{"t": ' + b"9" * 400 + b', "positions": []}', b'{"t": [1], "positions": []}',
+           b'{"t": 1, "joints": {"root": {}}}', b'{"t": 1, "positions": ' + b"1" * 5000 + b"}",
+           b'{"t": "x", "positions": [[0, 0, 0]]}', b'[{"t": 1}]', b"null", b"1e999"]
+
+
+def test_any_bytes_are_a_frame_or_a_counted_drop_over_udp():
+    """Hostile datagrams sent over loopback to a drive source: each one is a counted drop (never an exception), and
+    the valid frame sent after them is accepted."""
+    import socket
+    import time
+
+    from crossloco.apps.drive_io import open_source
+
+    clip = make_clip(rigid_motion(5, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, robot_base_height=0.42)
+    with open_source("udp::0") as src, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        assert src.address[0] == "127.0.0.1"
+        for d in [_line(0.0, clip.canonical[0]).encode(), *HOSTILE, _line(0.02, clip.canonical[1]).encode()]:
+            s.sendto(d, src.address)
+        got, end = [], time.monotonic() + 2.0
+        while len(got) < len(HOSTILE) + 2 and time.monotonic() < end:
+            got += src.poll()
+            time.sleep(0.005)
+    assert len(got) == len(HOSTILE) + 2
+    accepted = [stream.push_line(d) for d in got]
+    assert accepted == [True] + [False] * len(HOSTILE) + [True]
+    assert stream.stats.frames == 2 and stream.stats.dropped == len(HOSTILE) == stream.stats.malformed + stream.stats.nonfinite
+    assert stream.latest_time == 0.02 and np.isfinite(stream.features()[0]).all()
+    for d in HOSTILE:  # and parse_frame itself raises ValueError only
+        with pytest.raises(ValueError):
+            parse_frame(d)
+
+
+def test_times_far_off_the_streams_clock_are_refused_and_the_stream_goes_on():
+    """t = 1e300 (or inf, or beyond 1e10 s) is refused, so the valid frames after it are not out of order; a frame
+    more than max_ahead_s (5 s) ahead of the newest accepted one or of the receiver's clock is refused too."""
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, robot_base_height=0.42)
+    for k in range(10):
+        assert stream.push(k / 50.0, clip.canonical[k])
+    for t in (1e300, math.inf, -1e300, 2e10):
+        assert not stream.push(t, clip.canonical[10])
+    assert stream.stats.nonfinite == 4 and stream.stats.out_of_order == 0
+    assert not stream.push(0.18 + 5.1, clip.canonical[10]) and stream.stats.far_ahead == 1
+    assert not stream.push(6.0, clip.canonical[10], now=0.25) and stream.stats.far_ahead == 2  # of the receiver's clock
+    assert stream.push(4.0, clip.canonical[10], now=0.25)  # 4 s ahead of the receiver's clock: an offset, taken
+    stream2 = FeatureStream(OFFSETS, robot_base_height=0.42)
+    for k in range(40):  # every valid frame after the bad ones is taken
+        assert stream2.push(k / 50.0, clip.canonical[k]) == (k < 40)
+        if k == 20:
+            assert not stream2.push(1e300, clip.canonical[k]) and not stream2.push(k / 50 + 60.0, clip.canonical[k])
+    assert stream2.stats.frames == 40 and stream2.stats.out_of_order == 0 and stream2.stats.dropped == 2
+    out = []  # a replay does not step its clock to t = 1e300 (it would never end)
+    ctl = type("Ctl", (), {"stream": FeatureStream(OFFSETS, robot_base_height=0.42), "step": lambda self, now: {"t": now}})()
+    lines = [_line(k / 50, clip.canonical[k]) for k in range(20)]
+    replay(ctl, [*lines[:10], _line(1e300, clip.canonical[10]), _line(9.0, clip.canonical[10]), *lines[10:]], emit=out.append)
+    assert len(out) == 20 and ctl.stream.stats.frames == 20 and ctl.stream.stats.dropped == 2
+
+
+def test_stale_is_measured_on_the_receivers_clock_and_a_stale_live_stream_restarts():
+    clip = make_clip(rigid_motion(60, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    stream = FeatureStream(OFFSETS, stale_s=0.5, robot_base_height=0.42)
+    assert stream.push(100.0, clip.canonical[0], now=97.0)  # the sender's clock runs 3 s ahead of the receiver's
+    assert not stream.is_stale(97.4) and stream.is_stale(97.6)  # stale 0.5 s after it arrived, not at t + 0.5
+    # the sender restarts its clock: behind the newest frame, refused while the stream is fresh, then a new start
+    assert not stream.push(0.0, clip.canonical[1], now=97.3) and stream.stats.out_of_order == 1
+    assert stream.push(0.5, clip.canonical[2], now=97.7) and stream.stats.restarts == 1 and stream.latest_time == 0.5
+    assert [f[0] for f in stream.frames] == [0.5] and np.isfinite(stream.features()[0]).all()
+
+
+def _live_controller(stale_s=0.3):
+    from crossloco.config import override
+    from crossloco.learn.checkpoint import load_policy
+    from crossloco.sim.env import QuadrupedEnv
+
+    cfg, policy, _ = load_policy(SHIPPED)
+    env = QuadrupedEnv(cfg=override(cfg.env, num_envs=1, device="cpu", episode_length_s=1e6))
+    return DriveController(policy, env, FeatureStream(OFFSETS, stale_s=stale_s))
+
+
+def test_a_live_stream_survives_t_1e300_and_a_frozen_input_is_held():
+    """A live sender (its clock 1000 s ahead of ours) sends a frame at t = 1e300 after 0.4 s: it is refused, every
+    valid frame after it is taken and commands stay live. At 1.2 s the sender freezes (resends its last frame):
+    within stale_s of the receiver's clock every command is held."""
+    import time
+
+    ctl = _live_controller(stale_s=0.3)
+    ctl.step(0.0)  # the first step compiles and warms up (seconds on a cold cache): not part of the stream
+    ctl.stream.stats.held_steps = 0
+    clip = make_clip(rigid_motion(200, 50.0, lambda t: 0.0, lambda t: np.array([0.5 * t, 0.0, 0.0])))
+    start, sent, state = time.perf_counter(), [], {"k": 0, "bad": False}
+
+    def poll():
+        elapsed, out = time.perf_counter() - start, []
+        while state["k"] / 50 <= min(elapsed, 1.2):  # a 50 Hz sender, frozen at 1.2 s
+            out.append(_line(1000 + state["k"] / 50, clip.canonical[state["k"]]))
+            sent.append(elapsed)
+            state["k"] += 1
+        if elapsed > 0.4 and not state["bad"]:
+            out.append(_line(1e300, clip.canonical[0]))
+            state["bad"] = True
+        if elapsed > 1.2:
+            out.append(_line(1000 + (state["k"] - 1) / 50, clip.canonical[state["k"] - 1]))  # the same frame again
+        return out
+
+    out = []
+    stats = live(ctl, poll, emit=lambda c: out.append((time.perf_counter() - start, c)), max_seconds=2.2)
+    assert stats.nonfinite == 1 and stats.frames == len(sent) == state["k"]  # no valid frame lost after t = 1e300
+    assert stats.out_of_order >= 1 and stats.far_ahead == 0 and stats.restarts == 0
+    live_cmds = [c["held"] for w, c in out if 0.2 < w < 1.1]
+    assert live_cmds and not any(live_cmds)  # live commands before the freeze, through the bad frame
+    frozen = [c["held"] for w, c in out if w > 1.2 + 0.3 + 0.3]
+    assert frozen and all(frozen)  # the frozen input is held: its timestamps are 1000 s ahead of us, and repeat
+
+
 def test_the_streams_reference_is_scored_and_restarts_when_the_robot_is_reset():
     """The env's r_root scores the stream's s̄_root; after a reset (here a fall forced on the 50th step) s̄_root
     starts again from the robot's spawn point instead of staying metres ahead of it."""
@@ -194,6 +311,64 @@ def test_cli_drive_records_a_usd_stage(tmp_path):
     assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetPrimAtPath("/World/Human").IsValid()
 
 
+def test_sigint_and_sigterm_ask_the_loop_to_stop_and_the_handlers_go_back():
+    import os
+    import signal
+
+    from crossloco.cli.drive import _stop_on_signals
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with _stop_on_signals() as stop:
+        assert stop["signal"] is None
+        os.kill(os.getpid(), signal.SIGINT)  # handled: no KeyboardInterrupt
+        for _ in range(100):
+            if stop["signal"]:
+                break
+        assert stop["signal"] == "SIGINT"
+        assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before  # a second one acts
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM"])
+def test_a_signal_stops_drive_cleanly_and_the_recording_and_summary_are_written(tmp_path, sig):
+    """``drive --record`` in a process of its own, a 60 s scripted source paced to the wall clock: SIGTERM once
+    commands flow ends it at once with the commands, the USD stage (+ .npz) and the summary written, exit 0
+    (SIGINT takes the same handler: the test above)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pxr import Usd
+
+    cmds, usda = tmp_path / "c.jsonl", tmp_path / "drive.usda"
+    with open(tmp_path / "stderr.txt", "w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "crossloco.cli.main", "drive", str(SHIPPED), "--source",
+                              "scripted:60,1.0,0", "--realtime", "--out", str(cmds), "--record", str(usda)],
+                             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            end = time.monotonic() + 120
+            while time.monotonic() < end and p.poll() is None:
+                if cmds.exists() and len(cmds.read_text().splitlines()) >= 25:  # half a second of commands
+                    break
+                time.sleep(0.1)
+            assert p.poll() is None, (tmp_path / "stderr.txt").read_text()
+            p.send_signal(getattr(signal, sig))
+            assert p.wait(timeout=120) == 0, (tmp_path / "stderr.txt").read_text()
+        finally:
+            if p.poll() is None:
+                p.kill()
+    stderr = (tmp_path / "stderr.txt").read_text()
+    assert f"drive: stopped by {sig}" in stderr and f"wrote {usda}" in stderr, stderr
+    summary = [line for line in stderr.splitlines() if line.startswith("drive: ") and " frames, dropped " in line]
+    assert len(summary) == 1, stderr
+    lines = cmds.read_text().splitlines()
+    assert 25 <= len(lines) < 50 * 30 and all(len(json.loads(line)["q_target"]) == 12 for line in lines)
+    stage = Usd.Stage.Open(str(usda))
+    assert stage.GetPrimAtPath("/World/Robot").IsValid() and stage.GetEndTimeCode() >= 20
+    assert usda.with_suffix(".npz").is_file()
+
+
 def test_cli_drive_udp_in_and_out(tmp_path):
     """Frames in over UDP (live source, wall clock), commands out over UDP."""
     import socket
@@ -217,6 +392,9 @@ def test_cli_drive_udp_in_and_out(tmp_path):
         for k in range(50):
             s.sendto(_line(k / 50.0, clip.canonical[k]).encode(), ("127.0.0.1", in_port))
             s.sendto(b"{bad json", ("127.0.0.1", in_port))
+            if k == 10:  # each of these killed the process once
+                for d in HOSTILE:
+                    s.sendto(d, ("127.0.0.1", in_port))
             time.sleep(0.02)
 
     def receiver():
@@ -237,7 +415,7 @@ def test_cli_drive_udp_in_and_out(tmp_path):
     assert r.exit_code == 0, r.output
     assert len(got) > 80 and all(len(c["q_target"]) == 12 for c in got)  # the CPU sim step (~25 ms) may lag 50 Hz
     assert any(not c["held"] for c in got) and got[0]["held"]  # held until frames arrive, then live commands
-    assert max(c["dropped"] for c in got) >= 40  # the bad datagrams were counted
+    assert max(c["dropped"] for c in got) >= 40 + len(HOSTILE)  # the bad datagrams were counted
 
 
 def test_cli_export_usd_from_a_humanml3d_motion(tmp_path):
