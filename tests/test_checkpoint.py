@@ -32,6 +32,11 @@ def test_damaged_and_foreign_files(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="bad.pt: cannot read"):
         load(bad)
+    cut = tmp_path / "cut.pt"  # a policy file cut short (a full disk): damaged, one line, not "refused"
+    cut.write_bytes(SHIPPED.read_bytes()[:100_000])
+    with pytest.raises(CheckpointError) as err:
+        load(cut)
+    assert str(err.value).startswith(f"{cut}: cannot read checkpoint (") and "\n" not in str(err.value)
     torch.save({"weights": 1}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="other.pt: not a crossloco checkpoint"):
         load(tmp_path / "other.pt")
@@ -112,19 +117,32 @@ class _Payload:
         return (open, (self.marker, "w"))
 
 
-def _evil_file(tmp_path, name="evil.pt"):
+class _Shell:
+    """Unpickled with ``torch.load(weights_only=False)``, this runs ``touch MARKER`` through ``os.system``."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch '{self.marker}'",))
+
+
+def _evil_file(tmp_path, name="evil.pt", payload=_Payload):
     marker = tmp_path / "MARKER"
     path = tmp_path / name
-    torch.save({"format": "crossloco-policy-1", "config": {}, "actor": {}, "mappers": {}, "x": _Payload(marker)}, path)
+    torch.save({"format": "crossloco-policy-1", "config": {}, "actor": {}, "mappers": {}, "x": payload(marker)}, path)
     return path, marker
 
 
-def test_a_file_holding_code_is_refused_and_its_code_never_runs(tmp_path):
-    path, marker = _evil_file(tmp_path)
+@pytest.mark.parametrize("payload, name", [(_Payload, "io.open"), (_Shell, "posix.system")])
+def test_a_file_holding_code_is_refused_and_its_code_never_runs(tmp_path, payload, name):
+    path, marker = _evil_file(tmp_path, payload=payload)
     with pytest.raises(CheckpointError) as err:
         load(path)
     message = str(err.value)
-    assert "\n" not in message and message.startswith(f"{path}: refused") and "io.open" in message, message
+    assert "\n" not in message and message.startswith(f"{path}: refused: it holds {name};"), message
     with pytest.raises(CheckpointError, match="refused"):
         load_policy(path)
     assert not marker.exists()
@@ -148,6 +166,19 @@ def test_every_command_refuses_it_with_one_line(tmp_path, command):
     assert errors == [line for line in r.output.splitlines() if "refused" in line] and len(errors) == 1, r.output
     assert f"{path}: refused: it holds io.open" in errors[0] and "Traceback" not in r.output
     assert not marker.exists()
+
+
+def test_export_policy_refuses_a_shell_payload(tmp_path):
+    from click.testing import CliRunner
+
+    from crossloco.cli.main import cli
+
+    path, marker = _evil_file(tmp_path, payload=_Shell)
+    r = CliRunner().invoke(cli, ["export", "policy", str(path), "--out", str(tmp_path / "p.onnx")])
+    assert r.exit_code == 1 and r.output.strip().splitlines() == [
+        f"Error: {path}: refused: it holds posix.system; crossloco opens only tensors, plain values and NumPy RNG "
+        "state (any other pickled object can run code when loaded)"], r.output
+    assert not marker.exists() and not (tmp_path / "p.onnx").exists()
 
 
 def test_resume_passes_over_a_refused_last_pt(tmp_path):

@@ -46,14 +46,16 @@ def _numpy_rng_globals() -> list:
 
 
 def _why(exc: Exception) -> str:
-    """One line for a file the loader could not read: the object a safe load refused, or the first line of the error."""
+    """One line for a file the loader could not read: the object a safe load refused, or the error's first line
+    that says something (torch's weights-only errors open with a paragraph on its defaults)."""
     text = str(exc)
-    found = re.search(r"Unsupported global: GLOBAL (\S+)", text) or re.search(r"but got (<class '[^']+'>)", text)
+    found = re.search(r"GLOBAL ([\w.]+)", text) or re.search(r"but got <class '([^']+)'>", text)
     if isinstance(exc, pickle.UnpicklingError) and found:
         return (f"refused: it holds {found.group(1)}; crossloco opens only tensors, plain values and NumPy RNG state "
                 "(any other pickled object can run code when loaded)")
-    first = next((line.strip() for line in text.splitlines() if line.strip()), type(exc).__name__)
-    return f"cannot read checkpoint ({first})"
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    said = [line for line in lines if not line.startswith(("Weights only load failed", "Check the documentation"))]
+    return f"cannot read checkpoint ({(said or lines or [type(exc).__name__])[0]})"
 
 
 def load(path: str | Path) -> dict:
