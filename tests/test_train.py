@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from crossloco.cli.main import cli
 from crossloco.learn.logger import progress_line
 from crossloco.learn.runner import PRESETS, Runner, TrainingError, config_from_checkpoint, load_checkpoint, make_config
-from crossloco.sim.task import LOGGED_TERMS
+from crossloco.sim.reward_terms import NAMES as LOGGED_TERMS
 
 SMALL = dict(network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
 

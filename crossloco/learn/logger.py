@@ -12,12 +12,12 @@ import time
 from pathlib import Path
 
 from crossloco.core.io import atomic_output
-from crossloco.sim.reward_terms import NAMES as REWARD_TERMS
+from crossloco.sim.reward_terms import NAMES as TERM_NAMES
 
 __all__ = ["METRICS", "RunLogger", "progress_line"]
 
 METRICS = (
-    "iteration", "env_steps", "wall_s", "steps_per_s", "reward", *REWARD_TERMS,  # the terms, unweighted, table order
+    "iteration", "env_steps", "wall_s", "steps_per_s", "reward", *TERM_NAMES,  # the terms, unweighted, table order
     "acr", "rtr", "locomotion_distance", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
     "grad_norm_actor", "grad_norm_critic",

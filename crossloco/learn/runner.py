@@ -37,7 +37,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.motion.clips import TRAIN
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
-from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
+from crossloco.sim.task import CrossLocoTask
 
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
 from .logger import METRICS, RunLogger, progress_line
@@ -176,7 +176,7 @@ class Runner:
         row = {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
-            "reward": s[0], **dict(zip(LOGGED_TERMS, s[1:])),
+            "reward": s[0], **dict(zip(reward_terms.NAMES, s[1:])),
             "acr": s[1], "rtr": s[2], "locomotion_distance": e[3] / e[4] if e[4] > 0 else float("nan"),
             "episode_length_s": (e[1] / e[0] * cfg.env.policy_dt) if e[0] else float("nan"),
             "episodes": int(e[0]), "upright_rate": (1.0 - e[2] / e[0]) if e[0] else float("nan"),
@@ -189,10 +189,10 @@ class Runner:
 
     def rollout(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """T policy steps per env from ``obs`` into PPO's storage (rewards without r_cpd) and the pair buffers.
-        Returns the next observations, the reward sums [total, *LOGGED_TERMS] (r_cpd's slot still 0) and the
+        Returns the next observations, the reward sums [total, *reward_terms.NAMES] (r_cpd's slot still 0) and the
         episode sums [ended, their steps, falls, base and s̄_root distance over the locomotion steps]."""
         task, n = self.task, self.task.num_envs
-        sums = torch.zeros(1 + len(LOGGED_TERMS), device=self.device)
+        sums = torch.zeros(1 + len(reward_terms.NAMES), device=self.device)
         ep = torch.zeros(5, device=self.device)
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
         with torch.no_grad():
@@ -203,7 +203,7 @@ class Runner:
                 self.pairs_h[t].copy_(extras["p_h"])
                 self.pairs_r[t].copy_(extras["p_r"])
                 terms = extras["terms"]
-                sums += torch.stack([rewards, *(terms.get(k, zero) for k in LOGGED_TERMS)]).sum(1)
+                sums += torch.stack([rewards, *(terms.get(k, zero) for k in reward_terms.NAMES)]).sum(1)
                 self.ep_len += 1
                 d = dones.float()
                 fell = (extras["falls"] & ~extras["time_outs"]).float()  # a time-out in the same step is not a fall
@@ -223,7 +223,7 @@ class Runner:
         self.ppo.add_rewards(reward_terms.total({"r_cpd": r_cpd}, self.reward_weights))
         summed = r_cpd.sum()
         sums[0] += reward_terms.total({"r_cpd": summed}, self.reward_weights)
-        sums[1 + LOGGED_TERMS.index("r_cpd")] += summed
+        sums[1 + reward_terms.NAMES.index("r_cpd")] += summed
         return nonfinite
 
     def _start_mapper_update(self) -> None:

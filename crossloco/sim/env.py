@@ -141,6 +141,11 @@ class QuadrupedEnv:
         self._no_r_cpd = z(n)
         for name in ENV_TERMS:  # the kernel's outputs, one array per term of the table (self.r_root, ...)
             setattr(self, name, z(n))
+        self._term_arrays = [getattr(self, name) for name in ENV_TERMS]
+        # fused_reward's weights (w_cpd, w_root, w_tor, w_lim): the env's terms' from the config, 0 for the others;
+        # built once, as the config is never rewritten
+        self._fused_weights = wp.vec4(*(getattr(self.cfg.reward, t.weight) if t.source == "env" else 0.0
+                                        for t in TERMS if t.paper))
         self.total = z(n)
         self.reward_nonfinite = z(n, dtype=wp.int32)
         self.bad_action = z(n, dtype=wp.int32)
@@ -247,9 +252,9 @@ class QuadrupedEnv:
             inputs=[
                 self.root, self.root_ref, self._r_tor_of, self.p_r_joints,
                 self.lower_wp, self.upper_wp, rc.soft_limit_ratio, int(rc.soft_limits),
-                int(rc.torque_term == "torque_squared"), self._no_r_cpd, self._kernel_weights(),
+                int(rc.torque_term == "torque_squared"), self._no_r_cpd, self._fused_weights,
             ],
-            outputs=[*(getattr(self, name) for name in ENV_TERMS), self.total, self.reward_nonfinite],
+            outputs=[*self._term_arrays, self.total, self.reward_nonfinite],
         )
         if cfg.max_root_distance > 0.0:  # before check_state, which counts every env with a bit set as a reset
             wp.launch(
@@ -270,11 +275,6 @@ class QuadrupedEnv:
         wp.launch(term_k.count_flags, dim=n, inputs=[self.bad_action], outputs=[self.bad_action_count])
         wp.launch(term_k.mask_from_term, dim=n, inputs=[self.term], outputs=[self.reset_mask])
         self._reset_masked()
-
-    def _kernel_weights(self) -> wp.vec4:
-        """fused_reward's weights (w_cpd, w_root, w_tor, w_lim): the env's terms' from the config, 0 for the others."""
-        rc = self.cfg.reward
-        return wp.vec4(*(getattr(rc, t.weight) if t.source == "env" else 0.0 for t in TERMS if t.paper))
 
     def _reset_masked(self) -> None:
         wp.launch(

@@ -42,6 +42,7 @@ ENV_TERMS = tuple(t.name for t in TERMS if t.source == "env")  # fused_reward's 
 TASK_TERMS = tuple(t.name for t in TERMS if t.source == "task")
 MAPPER_TERMS = tuple(t.name for t in TERMS if t.source == "mappers")
 PAPER_TERMS = tuple(t.name for t in TERMS if t.paper)
+_NAME_SET = frozenset(NAMES)
 
 
 def weights(reward_cfg) -> dict[str, float]:
@@ -53,7 +54,7 @@ def total(terms: dict, weights: dict[str, float], partial=None):
     """``partial`` + sum of ``weights[k] * terms[k]`` over the terms given, added one at a time in :data:`TERMS`
     order (tensors or floats). ``partial`` is the sum of the terms already added: the env's total (its terms,
     summed by the fused kernel), the task's rewards (the env's and the task's terms); None: start from the first."""
-    unknown = set(terms) - set(NAMES)
+    unknown = terms.keys() - _NAME_SET
     if unknown:
         raise KeyError(f"no reward term(s) {sorted(unknown)}; the terms are {', '.join(NAMES)}")
     out = partial

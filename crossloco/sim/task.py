@@ -40,10 +40,7 @@ from .env import QuadrupedEnv
 from .layout import policy_input, policy_input_dim
 from .motion_library import MotionLibrary
 
-__all__ = ["CrossLocoTask", "REWARD_TERMS", "LOGGED_TERMS"]
-
-REWARD_TERMS = reward_terms.PAPER_TERMS  # the paper's four terms, RewardConfig.weights order
-LOGGED_TERMS = reward_terms.NAMES  # every term of the table, unweighted; r = w . terms (r_imit: the deepmimic preset's)
+__all__ = ["CrossLocoTask"]
 
 
 class CrossLocoTask:
@@ -132,7 +129,7 @@ class CrossLocoTask:
 
     def step(self, actions: torch.Tensor):
         """One policy step with ``actions`` (N, 12). Returns ``(obs, rewards (N,), dones (N,), extras)``; extras:
-        "terms" (the unweighted terms of :data:`LOGGED_TERMS` but r_cpd, each (N,)), "p_h" (N, 23) and "p_r"
+        "terms" (the unweighted terms of :data:`~.reward_terms.NAMES` but r_cpd, each (N,)), "p_h" (N, 23) and "p_r"
         (N, 17), the step's pair for r_cpd and L_r2r (p_r before any reset), "time_outs", "falls", "term_bits"
         (N,). All are views the next step overwrites."""
         root_ref, p_h = self.motion.reference(1)
