@@ -46,7 +46,7 @@ import torch
 import warp as wp
 
 from crossloco.config import LOCOMOTION_SPEED  # an episode whose s̄_root moves this fast on average is locomotion
-from crossloco.learn.mappers import ACR_MODE, score_pairs
+from crossloco.learn.mappers import ACR_MODE, cpd_factors, score_pairs
 from crossloco.learn.networks import action_noise
 from crossloco.motion.clips import SPLITS, TRAIN
 from crossloco.motion.human import P_H_DIM
@@ -270,7 +270,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
                 break
     with torch.no_grad():
         # ACR: Eq. 8 in full for every method, whatever its reward (R2H-only's H2R is trained as a measurement)
-        r_cpd, _ = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], ACR_MODE)
+        r_cpd, _, cpd_terms = score_pairs(mappers, p_h_log[:t_end], p_r_log[:t_end], ACR_MODE, return_terms=True)
         sums[:, 0] = (alive_log[:t_end].float() * r_cpd).sum(0)
     steps_np, sums_np = steps.cpu().numpy(), sums.cpu().numpy()
     dt = cfg.env.policy_dt
@@ -295,10 +295,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
         div_by_split[name] = {"DIV": d[0], "DIV_std": d[1], "div_subset": d[2]}
     # the two factors of r_cpd = exp(-e_r2h) exp(-e_cycle) (Eq. 8), averaged over the evaluated steps like ACR:
     # how much of the correspondence the cycle term carries (r2h-only trains on the first factor alone)
-    with torch.no_grad():
-        live_dev = alive_log[:t_end]
-        e_r2h, e_cycle = mappers.errors(p_h_log[:t_end][live_dev], p_r_log[:t_end][live_dev])
-        totals = {"r2h_factor": float(torch.exp(-e_r2h).mean()), "cycle_factor": float(torch.exp(-e_cycle).mean())}
+    totals = cpd_factors(cpd_terms, alive_log[:t_end])
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,

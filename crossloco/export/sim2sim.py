@@ -268,18 +268,16 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
             progress(n + 1, len(chosen), library.names[k])
     totals = {}
     if policy.mappers is not None:  # ACR of every played step with the run's own mappers, as eval scores it
-        from crossloco.learn.mappers import ACR_MODE, score_pairs
-        from crossloco.learn.mappers import score_pairs
+        from crossloco.learn.mappers import ACR_MODE, cpd_factors, score_pairs
 
-        with torch.no_grad():
-            for r in runs:
-                if r.episode.steps:
-                    p_h, p_r = torch.from_numpy(r.p_h).float(), torch.from_numpy(r.p_r).float()
-                    r.episode.acr_played = float(score_pairs(policy.mappers, p_h, p_r, ACR_MODE)[0].mean())
+        with torch.no_grad():  # every run's pairs in one pass
             p_h = torch.from_numpy(np.concatenate([r.p_h for r in runs])).float()
             p_r = torch.from_numpy(np.concatenate([r.p_r for r in runs])).float()
-            e_r2h, e_cycle = policy.mappers.errors(p_h, p_r)
-            totals = {"r2h_factor": float(torch.exp(-e_r2h).mean()), "cycle_factor": float(torch.exp(-e_cycle).mean())}
+            r_cpd, _, terms = score_pairs(policy.mappers, p_h, p_r, ACR_MODE, return_terms=True)
+            for r, run_r_cpd in zip(runs, torch.split(r_cpd, [len(r.p_h) for r in runs])):
+                if r.episode.steps:
+                    r.episode.acr_played = float(run_r_cpd.mean())
+            totals = cpd_factors(terms)
     episodes = [r.episode for r in runs]
     features = [r.features for r in runs]
     div = diversity(np.concatenate(features))

@@ -221,10 +221,23 @@ class MapperTrainer:
         self._step.reset()
 
 
-def score_pairs(mappers: Mappers, p_h: torch.Tensor, p_r: torch.Tensor, mode: str) -> tuple[torch.Tensor, int]:
+def score_pairs(mappers: Mappers, p_h: torch.Tensor, p_r: torch.Tensor, mode: str, return_terms: bool = False):
     """r_cpd (Eq. 8) of pairs p_h (..., 23), p_r (..., 17) with ``mappers``, and how many were non-finite: those
-    score 0 (a NaN would poison the returns of every env it reaches through the value function)."""
+    score 0 (a NaN would poison the returns of every env it reaches through the value function). With
+    ``return_terms``, also ``{"err_r2h", "err_cycle"}`` (...) from the same pass (:func:`cpd_factors`)."""
     shape = p_h.shape[:-1]
-    r_cpd = mappers.correspondence_reward(p_h.reshape(-1, p_h.shape[-1]), p_r.reshape(-1, p_r.shape[-1]), mode).view(shape)
+    out = mappers.correspondence_reward(p_h.reshape(-1, p_h.shape[-1]), p_r.reshape(-1, p_r.shape[-1]), mode,
+                                        return_terms=return_terms)
+    r_cpd, terms = out if return_terms else (out, None)
+    r_cpd = r_cpd.view(shape)
     finite = torch.isfinite(r_cpd)
-    return torch.where(finite, r_cpd, torch.zeros_like(r_cpd)), finite.logical_not().sum()
+    scored = torch.where(finite, r_cpd, torch.zeros_like(r_cpd)), finite.logical_not().sum()
+    return (*scored, {k: v.view(shape) for k, v in terms.items()}) if return_terms else scored
+
+
+def cpd_factors(terms: dict[str, torch.Tensor], mask: torch.Tensor | None = None) -> dict[str, float]:
+    """The two factors of r_cpd = exp(-e_r2h) exp(-e_cycle), each averaged over the pairs (those of ``mask``) of
+    ``terms`` (:func:`score_pairs` with ``return_terms``): how much of the correspondence the cycle term carries."""
+    pick = (lambda e: e[mask]) if mask is not None else (lambda e: e)
+    return {"r2h_factor": float(torch.exp(-pick(terms["err_r2h"])).mean()),
+            "cycle_factor": float(torch.exp(-pick(terms["err_cycle"])).mean())}
