@@ -59,6 +59,11 @@ MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dro
 MAX_BRACKETS = 64  # '[' and '{' in a frame (17 in either format): bounds its nesting before json parses it
 MAX_COORD = 1e4  # [m] a frame with a position farther than this from the origin is dropped as malformed
 MAX_TIME = 1e10  # [s] |t| beyond this is refused like NaN (Unix time is 1.8e9 s; float keeps 2 us up to here)
+def usable_time(t: float) -> bool:
+    """A frame time the stream can order: finite and within ±:data:`MAX_TIME`."""
+    return math.isfinite(t) and abs(t) <= MAX_TIME
+
+
 _KP = [CANONICAL.index(k) for k in ("left_hand", "right_hand", "left_elbow", "right_elbow", "left_foot", "right_foot")]
 
 
@@ -171,7 +176,7 @@ class FeatureStream:
         """Add a frame received at the stream's clock ``now`` (None: at its own time ``t``, as in a replay);
         returns False (and counts why) if it is dropped (class docstring)."""
         joints = np.asarray(joints, dtype=np.float64)
-        if not (math.isfinite(t) and abs(t) <= MAX_TIME and np.isfinite(joints).all()):
+        if not (usable_time(t) and np.isfinite(joints).all()):
             self.stats.nonfinite += 1
             return False
         if np.abs(joints).max() > MAX_COORD or not standing_hip_height(joints[None]) > MIN_HIP_HEIGHT:
@@ -382,10 +387,10 @@ def replay(controller: DriveController, frames, rate_hz: float = 50.0, emit=prin
     for item in frames:
         try:
             t, joints = item if isinstance(item, tuple) else parse_frame(item)
-        except (ValueError, TypeError, KeyError):
+        except ValueError:  # parse_frame raises nothing else
             stream.stats.malformed += 1
             continue
-        if not (math.isfinite(t) and abs(t) <= MAX_TIME):
+        if not usable_time(t):  # checked before the steps up to t run (push checks it again, with the joints)
             stream.stats.nonfinite += 1
             continue
         if stream.is_far_ahead(t):  # the frames' times are the only clock: a jump to t = 1e300 would never end
