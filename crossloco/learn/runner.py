@@ -38,7 +38,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.motion.clips import TRAIN, resolve_split
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
-from crossloco.sim.task import LOGGED_TERMS, CrossLocoTask
+from crossloco.sim.task import CrossLocoTask
 
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
 from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress_line
@@ -188,7 +188,7 @@ class Runner:
         row = {
             "env_steps": self.env_steps, "wall_s": round(self.wall_s, 3),
             "steps_per_s": n * T * self.world / (t_end - t_start),
-            "reward": s["reward"], **{k: s[k] for k in LOGGED_TERMS},
+            "reward": s["reward"], **{k: s[k] for k in reward_terms.NAMES},
             "acr": s["r_cpd"], "rtr": s["r_root"], **episode_metrics(e, cfg.env.policy_dt),
             "mapper_losses": self._mapper_losses, **losses, "action_std": float(self.policy.std.detach().mean()),
             **{f"resets_{k}": v for k, v in delta.items() if k != "solver_iteration_limit"},
@@ -200,10 +200,10 @@ class Runner:
     def rollout(self, obs: torch.Tensor) -> tuple[torch.Tensor, Tally, Tally]:
         """T policy steps per env from ``obs`` into PPO's storage (rewards without r_cpd) and the pair buffers.
         Returns the next observations, the reward sums over the steps and envs ("reward", the total, and every
-        term of LOGGED_TERMS; r_cpd's still 0) and the episode sums (:data:`crossloco.learn.logger.EPISODE_STATS`),
+        term of reward_terms.NAMES; r_cpd's still 0) and the episode sums (:data:`crossloco.learn.logger.EPISODE_STATS`),
         each a :class:`~crossloco.learn.tally.Tally`."""
         task, n = self.task, self.task.num_envs
-        sums = Tally(("reward", *LOGGED_TERMS), device=self.device)
+        sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
         ep = Tally(EPISODE_STATS, device=self.device)
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
         with torch.no_grad():
@@ -214,7 +214,7 @@ class Runner:
                 self.pairs_h[t].copy_(extras["p_h"])
                 self.pairs_r[t].copy_(extras["p_r"])
                 terms = extras["terms"]
-                sums.add_sums({"reward": rewards, **{k: terms.get(k, zero) for k in LOGGED_TERMS}})
+                sums.add_sums({"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES}})
                 self.ep_len += 1
                 d = dones.float()
                 fell = (extras["falls"] & ~extras["time_outs"]).float()  # a time-out in the same step is not a fall
