@@ -346,7 +346,6 @@ class TrainConfig:
     num_iterations: int = 1500
     seed: int = 1
     save_interval: int = 50
-    log_interval: int = 1
     tf32: bool = True  # TF32 matmuls on CUDA
     env: EnvConfig = field(default_factory=EnvConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)

@@ -91,7 +91,7 @@ def test_single_process_helpers_are_identity():
     x = torch.randn(100)
     m, s = D.global_mean_std(x)
     assert torch.allclose(m, x.mean()) and torch.allclose(s, x.std())
-    assert D.world_size() == 1 and D.rank() == 0 and D.is_main() and not D.active()
+    assert D.world_size() == 1 and D.rank() == 0 and not D.active()
 
 
 def test_cli_two_process_run_resumes_with_any_process_count(tmp_path):

@@ -191,6 +191,16 @@ def test_importing_the_package_loads_neither_warp_nor_torch():
     assert out.stdout.strip() == "[]"
 
 
+def test_the_kernels_compile_in_the_sizes_the_python_layers_define():
+    """kernels/ depends on Warp alone, so it keeps its own copy of the pose sizes; they must agree."""
+    from crossloco.kernels import motion as motion_k
+    from crossloco.motion import human
+    from crossloco.sim.motion_library import X_H_DIM
+
+    assert (motion_k.P_H_DIM, motion_k.FRAME_DIM) == (human.P_H_DIM, human.FRAME_DIM) == (23, 47)
+    assert X_H_DIM == 4 * human.FRAME_DIM == 188
+
+
 @pytest.mark.parametrize("name", ["_quiet_warp", "_cuda_driver_loadable", "_init_without_driver_notice",
                                   "_NO_DRIVER_NOTICE", "__version__"])
 def test_the_root_package_keeps_its_names(name):

@@ -196,13 +196,33 @@ def newton_env():
     return env
 
 
+def mujoco_state_from_newton(joint_q: np.ndarray, joint_qd: np.ndarray, root_com: np.ndarray,
+                             joint_coord=None, joint_dof=None) -> tuple[np.ndarray, np.ndarray]:
+    """One Newton env's ``joint_q`` / ``joint_qd`` (free root first: [p, q xyzw, joints], [v_com, omega, rates],
+    world frame) as MuJoCo's ``qpos`` (19) / ``qvel`` (18) of the MJCF (joints in the robot's order).
+
+    ``root_com``: the trunk's centre of mass in its body frame; ``joint_coord`` / ``joint_dof``: where each
+    joint (the robot's order) sits in ``joint_q`` / ``joint_qd`` (``QuadrupedEnv._joint_coord`` / ``_joint_dof``;
+    None: right after the root, in order)."""
+    q, qd = np.asarray(joint_q, dtype=np.float64), np.asarray(joint_qd, dtype=np.float64)
+    coord = np.arange(7, 19) if joint_coord is None else np.asarray(joint_coord)
+    dof = np.arange(6, 18) if joint_dof is None else np.asarray(joint_dof)
+    quat = q[3:7] / np.linalg.norm(q[3:7])
+    R = quat_to_matrix(quat)
+    omega = qd[3:6]
+    v_origin = qd[0:3] - np.cross(omega, R @ np.asarray(root_com, dtype=np.float64))
+    qpos = np.concatenate([q[0:3], [quat[3], quat[0], quat[1], quat[2]], q[coord]])
+    qvel = np.concatenate([v_origin, R.T @ omega, qd[dof]])
+    return qpos, qvel
+
+
 def test_s_r_matches_newton(newton_env, mjcf_file):
     """The same state in MuJoCo (converted from Newton's joint_q / joint_qd) gives the env's s_r, root and e_root:
     the observation the policy sees in sim2sim is the one it trained on. Newton's own MuJoCo data confirms the
     free-joint conventions (origin velocity in the world, angular velocity in the body frame)."""
     import warp as wp
 
-    from crossloco.sim.mujoco_robot import MujocoRobot, mujoco_state_from_newton, root_error
+    from crossloco.sim.mujoco_robot import MujocoRobot, root_error
 
     env = newton_env
     q, qd = env.state_0.joint_q.numpy(), env.state_0.joint_qd.numpy()

@@ -21,7 +21,7 @@ import os
 import torch
 import torch.distributed as dist
 
-__all__ = ["active", "rank", "world_size", "is_main", "setup", "teardown", "average_gradients", "mean_over_ranks",
+__all__ = ["active", "rank", "world_size", "setup", "teardown", "average_gradients", "mean_over_ranks",
            "global_mean_std", "global_moments", "broadcast_module"]
 
 
@@ -35,10 +35,6 @@ def rank() -> int:
 
 def world_size() -> int:
     return dist.get_world_size() if active() else 1
-
-
-def is_main() -> bool:
-    return rank() == 0
 
 
 def setup(rank_: int, world: int, backend: str, port: int) -> None:

@@ -15,8 +15,8 @@ the way training computes it, in NumPy:
   ``qvel[3:6]`` the angular velocity in the *body* frame; Newton's ``joint_qd`` holds the velocity of the
   body's *centre of mass* and the angular velocity, both in the world frame (quaternions x, y, z, w). The
   observed linear velocity is the trunk origin's in both (the kernel subtracts omega x R c from Newton's),
-  so here it is ``qvel[0:3]`` as it is, and omega_world = R ``qvel[3:6]``. :func:`mujoco_state_from_newton`
-  converts a Newton state, which is how the tests check the two agree.
+  so here it is ``qvel[0:3]`` as it is, and omega_world = R ``qvel[3:6]``. The tests convert one Newton state
+  to MuJoCo's conventions and check the two agree.
 * ``x_h`` and s̄_root from the clip at the policy rate by :func:`crossloco.motion.human.human_feature` and
   :func:`crossloco.motion.human.reference_root` (the NumPy references of the motion library's kernels), ``e_root``
   by :func:`root_error` (``kernels/observations.root_error``).

@@ -43,12 +43,12 @@ from torch import nn
 
 from crossloco.config import MapperConfig, NetworkConfig
 from crossloco.core.distributed import average_gradients
+from crossloco.motion.human import P_H_DIM
+from crossloco.sim.layout import P_R_DIM
 
 from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
 from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
-HUMAN_POSE_DIM = 23
-ROBOT_POSE_DIM = 17
 CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
 CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
 POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
@@ -60,7 +60,7 @@ class Mappers(nn.Module):
     ``h2r`` MLPs (``cfg.mapper_hidden``, ``cfg.mapper_activation``: 3 x 512 ReLU) on standardised poses, and the
     pose normalisers ``norm_h`` / ``norm_r``. ``pose_distance``: how errors are measured (:data:`POSE_DISTANCES`)."""
 
-    def __init__(self, cfg: NetworkConfig | None = None, human_dim: int = HUMAN_POSE_DIM, robot_dim: int = ROBOT_POSE_DIM,
+    def __init__(self, cfg: NetworkConfig | None = None, human_dim: int = P_H_DIM, robot_dim: int = P_R_DIM,
                  pose_distance: str = "standardized"):
         super().__init__()
         cfg = cfg or NetworkConfig()

@@ -5,8 +5,8 @@ Conventions: MuJoCo's free joint ``qpos[3:7]`` is the base quaternion (w, x, y, 
 the body *origin* in the world frame and ``qvel[3:6]`` the angular velocity in the *body* frame; Newton's
 ``joint_qd`` holds the velocity of the body's *centre of mass* and the angular velocity, both in the world frame
 (quaternions x, y, z, w). :func:`robot_state` is the NumPy twin of ``kernels/observations.robot_observations``,
-:func:`root_error` of ``kernels/observations.root_error``; :func:`mujoco_state_from_newton` converts a Newton state,
-which is how the tests check the two agree.
+:func:`root_error` of ``kernels/observations.root_error``; the tests check the two agree on one state converted from
+Newton's to MuJoCo's conventions.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 from crossloco.core.rotations import heading_of_matrix, matrix_to_quat, quat_to_matrix, wrap_angle, yaw_matrix
 
-__all__ = ["SOLVERS", "robot_state", "mujoco_state_from_newton", "root_error", "root_reward", "lowest_point_z",
+__all__ = ["SOLVERS", "robot_state", "root_error", "root_reward", "lowest_point_z",
            "MujocoRobot", "FALL_CONTACT", "FALL_LOW_BASE", "FALL_NONFINITE"]
 
 SOLVERS = ("newton", "cg")
@@ -44,26 +44,6 @@ def robot_state(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarray) -> 
                           np.asarray(prev_action, dtype=np.float64)])
     root = np.array([qpos[0], qpos[1], v_origin[0], v_origin[1], psi])
     return s_r, root
-
-
-def mujoco_state_from_newton(joint_q: np.ndarray, joint_qd: np.ndarray, root_com: np.ndarray,
-                             joint_coord=None, joint_dof=None) -> tuple[np.ndarray, np.ndarray]:
-    """One Newton env's ``joint_q`` / ``joint_qd`` (free root first: [p, q xyzw, joints], [v_com, omega, rates],
-    world frame) as MuJoCo's ``qpos`` (19) / ``qvel`` (18) of the MJCF (joints in the robot's order).
-
-    ``root_com``: the trunk's centre of mass in its body frame; ``joint_coord`` / ``joint_dof``: where each
-    joint (the robot's order) sits in ``joint_q`` / ``joint_qd`` (``QuadrupedEnv._joint_coord`` / ``_joint_dof``;
-    None: right after the root, in order)."""
-    q, qd = np.asarray(joint_q, dtype=np.float64), np.asarray(joint_qd, dtype=np.float64)
-    coord = np.arange(7, 19) if joint_coord is None else np.asarray(joint_coord)
-    dof = np.arange(6, 18) if joint_dof is None else np.asarray(joint_dof)
-    quat = q[3:7] / np.linalg.norm(q[3:7])
-    R = quat_to_matrix(quat)
-    omega = qd[3:6]
-    v_origin = qd[0:3] - np.cross(omega, R @ np.asarray(root_com, dtype=np.float64))
-    qpos = np.concatenate([q[0:3], [quat[3], quat[0], quat[1], quat[2]], q[coord]])
-    qvel = np.concatenate([v_origin, R.T @ omega, qd[dof]])
-    return qpos, qvel
 
 
 def root_error(root: np.ndarray, ref: np.ndarray) -> np.ndarray:
