@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from crossloco.config import MapperConfig, NetworkConfig, PPOConfig
-from crossloco.learn.cuda_graph import GraphCaptureError, GraphedStep, adam, graphs_usable, load_adam_state
+from crossloco.learn.cuda_graph import GraphCaptureError, GraphedStep, graphs_usable
+from crossloco.learn.optimizer import adam, load_adam_state
 from crossloco.learn.mappers import Mappers, MapperTrainer
 from crossloco.learn.networks import ActorCritic
 from crossloco.learn.ppo import PPO

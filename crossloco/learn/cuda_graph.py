@@ -43,23 +43,6 @@ class GraphCaptureError(RuntimeError):
     """A training step could not be captured as a CUDA graph."""
 
 
-def adam(params, lr) -> torch.optim.Adam:
-    """The updates' Adam: fused (one kernel per step, CPU and CUDA alike) and capturable (a graph may replay it)."""
-    return torch.optim.Adam(params, lr=lr, fused=True, capturable=True)
-
-
-def load_adam_state(optimizer: torch.optim.Adam, state: dict) -> None:
-    """``optimizer.load_state_dict(state)``, then back to :func:`adam`'s settings: checkpoints from before them saved
-    a foreach, non-capturable Adam whose step counters live on the host."""
-    optimizer.load_state_dict(state)
-    for group in optimizer.param_groups:
-        group.update(fused=True, capturable=True, foreach=None)
-        for p in group["params"]:
-            st = optimizer.state.get(p, {})
-            if "step" in st:
-                st["step"] = st["step"].to(device=p.device, dtype=torch.float32)
-
-
 class GraphedStep:
     """``GraphedStep(fn, enabled, warmup=3, name="step", config_key="")``; call it as ``fn``. ``name`` and
     ``config_key`` (the setting that turns graphs off) go into the error a failed capture raises."""

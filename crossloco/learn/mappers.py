@@ -46,7 +46,8 @@ from crossloco.core.distributed import average_gradients
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim.layout import P_R_DIM
 
-from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
+from .cuda_graph import GraphedStep, graphs_usable
+from .optimizer import adam, load_adam_state
 from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
 CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards

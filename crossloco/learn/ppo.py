@@ -32,7 +32,8 @@ from torch import nn
 from crossloco.config import PPOConfig
 from crossloco.core.distributed import average_gradients, global_mean_std, mean_over_ranks
 
-from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
+from .cuda_graph import GraphedStep, graphs_usable
+from .optimizer import adam, load_adam_state
 from .networks import ActorCritic, bf16_autocast
 from .storage import RolloutStorage
 

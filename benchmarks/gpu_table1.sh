@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# One GPU call of the paper's Table 1 (docs/gpu.md, "Table 1 at 150M env steps"), run from the checkout on the lent
+# machine after the dependency parts have arrived:
+#
+#   bash benchmarks/gpu_table1.sh PART SEED MINUTES [METHOD...]
+#
+# PART: the last dependency part's folder (e.g. .gpu/s40/part4; its take.sh unpacks all parts), or "-" when they are
+# unpacked already. The code that trains is .gpu-work/src.tgz (a `git archive` of a commit, so the run is that
+# commit's), unpacked to /tmp/src; the motions are .gpu-work/motions_table.tgz (the training clips of ../shared/data).
+# METHOD: crossloco, crossloco-joint, r2h-only, task-only, deepmimic (default: all five), each at seed SEED, 16384
+# envs, 382 iterations (150.2M env steps), for at most MINUTES in this call. The runs resume in /tmp/runs while the
+# machine stays warm: call again at once with the same arguments (and EVAL=1 EVAL_EPISODES=4 for the evaluation,
+# which benchmarks/gpu_compare.sh runs when every run has reached its iterations). The policy files come back as
+# policies.tgz.
+set -euo pipefail
+part=$1; seed=$2; minutes=$3; shift 3
+methods=("$@"); [ ${#methods[@]} -gt 0 ] || methods=(crossloco crossloco-joint r2h-only task-only deepmimic)
+repo=$(pwd)
+[ "$part" = - ] || bash "$part/take.sh"
+[ -d /tmp/gpu-site/warp ] || { echo "gpu_table1: the dependency parts have not all arrived"; exit 1; }
+if [ ! -d /tmp/src/crossloco ]; then
+  mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
+fi
+specs=()
+for m in "${methods[@]}"; do specs+=("${m//-/_}_s$seed=$m+seed=$seed"); done
+cd /tmp/src
+MOTIONS_TGZ=$repo/.gpu-work/motions_table.tgz NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 \
+  bash benchmarks/gpu_compare.sh "$minutes" "${ITERATIONS:-382}" "${specs[@]}"
+cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi
