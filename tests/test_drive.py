@@ -386,9 +386,11 @@ def test_cli_drive_udp_in_and_out(tmp_path):
     clip = make_clip(rigid_motion(100, 50.0, lambda t: 0.0, lambda t: np.array([0.5 * t, 0.0, 0.0])))
     got = []
 
+    started, finished = threading.Event(), threading.Event()
+
     def sender():
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        time.sleep(3.0)  # the CLI loads the policy and builds the env first
+        started.wait(300)  # the CLI loads the policy and builds the env first; its first (held) command says it is up
         for k in range(50):
             s.sendto(_line(k / 50.0, clip.canonical[k]).encode(), ("127.0.0.1", in_port))
             s.sendto(b"{bad json", ("127.0.0.1", in_port))
@@ -398,10 +400,10 @@ def test_cli_drive_udp_in_and_out(tmp_path):
             time.sleep(0.02)
 
     def receiver():
-        end = time.time() + 18
-        while time.time() < end:
+        while not finished.is_set():
             try:
                 got.append(json.loads(recv.recv(65536)))
+                started.set()
             except socket.timeout:
                 pass
 
@@ -410,6 +412,9 @@ def test_cli_drive_udp_in_and_out(tmp_path):
         t.start()
     r = CliRunner().invoke(cli, ["drive", str(SHIPPED), "--source", f"udp:127.0.0.1:{in_port}", "--seconds", "4",
                                  "--out", f"udp:127.0.0.1:{out_port}"])
+    time.sleep(0.5)  # the last datagrams in flight
+    finished.set()
+    started.set()  # a run that never commanded must not leave the sender waiting
     for t in threads:
         t.join()
     assert r.exit_code == 0, r.output
