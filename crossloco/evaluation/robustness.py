@@ -18,8 +18,6 @@ from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
 
-from .report import number_cell
-
 __all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "load_condition", "run_condition", "table", "write_table"]
 
 # what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
@@ -80,6 +78,8 @@ def _figures(p: dict) -> dict:
 def table(report: dict) -> str:
     """robustness.md: one row per condition (the first is the nominal run), upright / completion / RTR / ACR for
     each split (all clips when the policy's clips have no split), and RTR's change from the nominal run."""
+    from .report import number_cell  # here, not at the top: the report loads Warp, and the CLI imports CONDITIONS
+
     rows = report["conditions"]
     splits = [s for s in ("train", "held-out") if any(s in r["splits"] for r in rows)] or ["all"]
     get = lambda r, s: r["all"] if s == "all" else r["splits"].get(s)  # noqa: E731
