@@ -5,9 +5,10 @@ from __future__ import annotations
 import click
 
 from .export_html import html
+from .export_mjcf import mjcf
 from .export_policy import policy
-from .export_usd import usd, video
-from .sim2sim import mjcf
+from .export_usd import usd
+from .export_video import video
 
 
 @click.group()

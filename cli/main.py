@@ -1,4 +1,5 @@
-"""``crossloco``: the command line. Each subcommand group lives in its own module of this package."""
+"""``crossloco``: the command line. Each command lives in the module named for it (``export video``:
+export_video.py); options.py and rollouts.py hold what several share."""
 
 from __future__ import annotations
 
@@ -10,10 +11,10 @@ from .drive import drive
 from .eval import eval_cmd
 from .export import export
 from .robustness import robustness
-from .export_html import view
 from .sim import sim
 from .sim2sim import sim2sim
 from .train import plot, train
+from .view import view
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})

@@ -120,11 +120,11 @@ def test_write_usdc_and_offset(tmp_path, walk):
 
 
 def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
-    import crossloco.cli.export_usd as m
+    import crossloco.cli.rollouts as m
     from crossloco.export.render import frame_indices
     from PIL import Image
 
-    monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)  # reuse the module's env (build ~3-6 s)
+    monkeypatch.setattr(m, "trained_policy", lambda *a, **k: runner)  # reuse the module's env (build ~3-6 s)
     out = tmp_path / "walk.usda"
     r = CliRunner().invoke(cli, ["export", "usd", str(POLICY), "--clip", "walk", "--seconds", "0.2", "--out", str(out)])
     assert r.exit_code == 0, r.output
@@ -147,9 +147,9 @@ def test_cli_usd_and_video(tmp_path, runner, monkeypatch):
 
 
 def test_cli_batch(tmp_path, runner, monkeypatch):
-    import crossloco.cli.export_usd as m
+    import crossloco.cli.rollouts as m
 
-    monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)
+    monkeypatch.setattr(m, "trained_policy", lambda *a, **k: runner)
     r = CliRunner().invoke(cli, ["export", "usd", str(POLICY), "--batch", "--seconds", "0.04", "--format", "usdc",
                                  "--out", str(tmp_path / "usd")])
     assert r.exit_code == 0, r.output

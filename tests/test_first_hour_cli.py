@@ -63,13 +63,13 @@ def test_export_policy_help_describes_the_default_input_first():
 
 
 def test_export_video_prints_the_frames_the_gif_has(tmp_path, monkeypatch):
-    import crossloco.cli.export_usd as m
+    import crossloco.cli.rollouts as m
     from PIL import Image
 
     from crossloco.learn.trained import load_trained
 
     runner = load_trained(POLICY, num_envs=1)
-    monkeypatch.setattr(m, "_trained", lambda *a, **k: runner)
+    monkeypatch.setattr(m, "trained_policy", lambda *a, **k: runner)
     gif = tmp_path / "walk.gif"
     r = CliRunner().invoke(cli, ["export", "video", str(POLICY), "--clip", "walk", "--seconds", "0.4", "--fps", "20",
                                  "--panel-px", "64", "--out", str(gif)])
@@ -145,13 +145,13 @@ def test_check_device(monkeypatch):
 @pytest.mark.parametrize("args", [["sim", "bench"], ["export", "usd", str(POLICY), "--clip", "walk", "--out", "x.usda"],
                                   ["export", "video", str(POLICY), "--clip", "walk", "--out", "x.gif"]])
 def test_a_missing_gpu_is_named_before_any_work(args, monkeypatch, tmp_path):
-    import crossloco.cli.export_usd as m
+    import crossloco.cli.rollouts as m
     import crossloco.sim.bench
 
     _gpus(monkeypatch, 0)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(crossloco.sim.bench, "bench", lambda *a, **k: pytest.fail("sim bench started"))
-    monkeypatch.setattr(m, "_trained", lambda *a, **k: pytest.fail("the env was built"))
+    monkeypatch.setattr(m, "trained_policy", lambda *a, **k: pytest.fail("the env was built"))
     r = CliRunner().invoke(cli, [*args, "--device", "cuda:0"])
     assert r.exit_code == 2 and "cuda:0: no CUDA GPU found" in r.output and "--device cpu" in r.output, r.output
     assert "4096 envs" not in r.output and list(tmp_path.iterdir()) == []

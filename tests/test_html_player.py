@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import sys
+import webbrowser
 from pathlib import Path
 
 import numpy as np
@@ -166,10 +167,10 @@ def test_export_html_cli(tmp_path):
 @pytest.fixture
 def built(monkeypatch, trained):
     """The CLI's env build replaced by the module's (one env, the same policy): the commands' own logic runs."""
-    from crossloco.cli import export_html
+    from crossloco.cli import rollouts
 
-    monkeypatch.setattr(export_html, "_built", lambda *args, **kwargs: trained)
-    return export_html
+    monkeypatch.setattr(rollouts, "built", lambda *args, **kwargs: trained)
+    return rollouts
 
 
 def test_export_html_batch(tmp_path, built):
@@ -178,7 +179,7 @@ def test_export_html_batch(tmp_path, built):
                                  "--quiet"])
     assert r.exit_code == 0, r.output
     pages = sorted(p.stem for p in out.glob("*.html") if p.name != "index.html")
-    assert pages == sorted(built._clip_names(None))
+    assert pages == sorted(built.clip_names(None))
     index = (out / "index.html").read_text(encoding="utf-8")
     for name in pages:
         assert f'href="{name}.html"' in index
@@ -197,7 +198,7 @@ def test_view_without_display_prints_the_path(monkeypatch, built):
     for var in ("DISPLAY", "WAYLAND_DISPLAY"):
         monkeypatch.delenv(var, raising=False)
     opened = []
-    monkeypatch.setattr(built.webbrowser, "open", lambda url: opened.append(url) or True)
+    monkeypatch.setattr(webbrowser, "open", lambda url: opened.append(url) or True)
     r = CliRunner().invoke(cli, ["view", str(POLICY), "--clip", "walk", "--seconds", "0.1", "--quiet"])
     assert r.exit_code == 0, r.output
     assert not opened and "no display" in r.output
@@ -209,7 +210,7 @@ def test_view_without_display_prints_the_path(monkeypatch, built):
 def test_view_opens_the_browser(monkeypatch, built):
     monkeypatch.setenv("DISPLAY", ":0")
     opened = []
-    monkeypatch.setattr(built.webbrowser, "open", lambda url: opened.append(url) or True)
+    monkeypatch.setattr(webbrowser, "open", lambda url: opened.append(url) or True)
     r = CliRunner().invoke(cli, ["view", str(POLICY), "--clip", "walk", "--seconds", "0.1", "--quiet"])
     assert r.exit_code == 0, r.output
     assert len(opened) == 1 and opened[0].startswith("file://") and "opened it" in r.output
