@@ -3,6 +3,8 @@ export_video.py); options.py and rollouts.py hold what several share."""
 
 from __future__ import annotations
 
+import os
+
 import click
 
 from .asset import asset
@@ -10,6 +12,7 @@ from .data import data
 from .drive import drive
 from .eval import eval_cmd
 from .export import export
+from .options import Interrupted
 from .robustness import robustness
 from .sim import sim
 from .sim2sim import sim2sim
@@ -17,8 +20,31 @@ from .train import plot, train
 from .view import view
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+class _Group(click.Group):
+    """The ``crossloco`` group: Ctrl-C anywhere in a command ends it with one line and exit status 130."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            raise Interrupted("interrupted") from None
+
+
+def _verbose(ctx, param, value):
+    if value:  # before any command loads Warp; the environment variable reaches spawned training processes too
+        from crossloco.core.warp_setup import set_verbose
+
+        os.environ["CROSSLOCO_VERBOSE"] = "1"
+        set_verbose(True)
+    return value
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(package_name="crossloco")
+@click.option("--verbose", is_flag=True, expose_value=False, is_eager=True, callback=_verbose,
+              help="Let Warp print what it keeps quiet by default: its start-up banner, one line per loaded kernel "
+                   "module and, on a machine without the NVIDIA driver, its CUDA-driver notice "
+                   "(also CROSSLOCO_VERBOSE=1).")
 def cli():
     """CrossLoco: human motion capture -> control of a quadruped (the Unitree Aliengo, or any robot given with --robot),
     simulated with Newton on Warp.

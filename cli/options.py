@@ -45,14 +45,23 @@ non_negative_float = _Positive(float, minimum=0.0)
 _DEVICE = re.compile(r"^(cpu|cuda)(?::(\d+))?$")
 
 
+class Interrupted(click.ClickException):
+    """Ctrl-C: the message on stderr, and the shell's exit status for SIGINT (128 + 2)."""
+
+    exit_code = 130
+
+
 def check_device(device: str, param_hint: str = "'--device'") -> str:
     """``device`` if this machine has it, else ``click.BadParameter`` saying what is missing and what to pass.
 
     Call it before any work: a CUDA device that is not there otherwise fails late, with torch's or Warp's
-    "invalid device identifier". Accepts ``cpu``, ``cuda`` and ``cuda:N``."""
+    "invalid device identifier". Accepts ``auto`` (``cuda`` where a CUDA GPU is present, else ``cpu``), ``cpu``,
+    ``cuda`` and ``cuda:N``."""
+    if str(device).strip() == "auto":
+        return "cuda" if _cuda_available() else "cpu"
     m = _DEVICE.match(str(device).strip())
     if m is None or (m.group(1) == "cpu" and m.group(2) is not None):
-        raise click.BadParameter(f"{device!r} is not a device; give cpu, cuda or cuda:N", param_hint=param_hint)
+        raise click.BadParameter(f"{device!r} is not a device; give auto, cpu, cuda or cuda:N", param_hint=param_hint)
     if m.group(1) == "cpu":
         return "cpu"
     import torch
@@ -68,8 +77,22 @@ def check_device(device: str, param_hint: str = "'--device'") -> str:
     return str(device).strip()
 
 
-def device_option(default: str = "cpu", help: str = "cpu, cuda or cuda:N (checked before any work starts).", **kwargs):
-    """``--device`` checked by :func:`check_device` as soon as it is parsed."""
+def _cuda_available() -> bool:
+    """A CUDA GPU is usable here. Without the driver library the answer is no at once, without loading torch (3 s):
+    a CPU machine's commands start, and fail on a bad argument, without waiting for it."""
+    from crossloco.core.warp_setup import cuda_driver_loadable
+
+    if not cuda_driver_loadable():
+        return False
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def device_option(default: str = "auto",
+                  help: str = "auto (CUDA where present, else the CPU), cpu, cuda or cuda:N; checked before any work starts.",
+                  **kwargs):
+    """``--device`` checked (``auto`` resolved) by :func:`check_device` as soon as it is parsed."""
     return click.option("--device", default=default, show_default=True, help=help,
                         callback=lambda ctx, param, value: check_device(value), **kwargs)
 

@@ -18,7 +18,8 @@ from .options import device_option, robot_option
 POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
 MOTIONS = click.option("--motions", type=click.Path(path_type=Path), default=None,
                         help="BVH or HumanML3D .npy file, folder or .txt list the clip comes from. Default: the shipped synthetic clips.")
-DEVICE = device_option(help="Warp/torch device of the rollout: cpu, cuda or cuda:N (checked before any work starts).")
+DEVICE = device_option(help="Warp/torch device of the rollout: auto (CUDA where present, else the CPU), cpu, cuda or cuda:N; "
+                            "checked before any work starts.")
 ROBOT = robot_option(policy=True)
 
 

@@ -32,7 +32,7 @@ _SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the c
 @sim.command()
 @click.option("--num-envs", default="16,64", show_default=True, callback=_int_list, help="Comma-separated env counts.")
 @robot_option()
-@device_option(help="Warp device: cpu, cuda or cuda:N (checked before any work starts).")
+@device_option(help="Warp device: auto (CUDA where present, else the CPU), cpu, cuda or cuda:N; checked before any work starts.")
 @click.option("--steps", type=positive_int, default=100, show_default=True, help="Timed policy steps per measurement.")
 @click.option("--warmup", type=non_negative_int, default=10, show_default=True,
               help="Untimed steps first (compilation, graph capture).")

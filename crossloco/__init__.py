@@ -14,7 +14,7 @@ first module that runs it is imported.
 __version__ = "0.1.0"
 
 # what this module defined before the subpackages; read from their new home on first use
-_MOVED = {"_quiet_warp": "quiet_warp", "_cuda_driver_loadable": "_cuda_driver_loadable",
+_MOVED = {"_quiet_warp": "quiet_warp", "_cuda_driver_loadable": "cuda_driver_loadable",
           "_init_without_driver_notice": "_init_without_driver_notice", "_NO_DRIVER_NOTICE": "_NO_DRIVER_NOTICE"}
 
 
