@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import time
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import click
 
 from crossloco.config import PRESETS, override, parse_sets
 
-from .options import check_device, device_option, quiet_option, robot_option
+from .options import Interrupted, check_device, device_option, quiet_option, robot_option
 
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
@@ -97,6 +98,11 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.ClickException(str(exc)) from None
         if iterations is not None:
             cfg = override(cfg, num_iterations=iterations)
+        if state["iteration"] >= cfg.num_iterations:  # nothing to run: say how to extend it, before building anything
+            click.echo(f"{out}: already at iteration {state['iteration']} of {cfg.num_iterations}; "
+                       f"pass --iterations M (more than {state['iteration']}) to extend")
+            click.echo(_next_steps(out, _a_clip(cfg)))
+            return
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
             try:
                 cfg = override(cfg, **_parse_set(sets))
@@ -148,13 +154,30 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     except GraphCaptureError as exc:  # nothing is lost: continue from the last checkpoint with graphs off
         raise click.ClickException(f"{exc}; continue with --resume --out {out} and that --set") from None
     except KeyboardInterrupt:
-        raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
+        raise Interrupted(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
     finally:
         bar.close()
     from crossloco.learn.plots import plot_training
 
     png = plot_training(out)
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {png}")
+    click.echo(_next_steps(out, _a_clip(cfg, runner.task.motion.held_out_names)))
+
+
+def _a_clip(cfg, held_out=()) -> str:
+    """A clip to show the run on: a held-out one if there is one (what the policy never trained on), else the first."""
+    return next(iter(held_out), None) or next(iter(cfg.motion.train_clips), "walk")
+
+
+def _next_steps(out: Path, clip: str) -> str:
+    """What to do with a trained run, as lines to paste into a shell: evaluate it, watch it, open its curves."""
+    run = shlex.quote(str(out))
+    steps = [(f"crossloco eval {run}", f"ACR, DIV, RTR on the training and held-out clips, into {out / 'eval'}"),
+             (f"crossloco view {run} --clip {shlex.quote(clip)}", "the policy on a clip, in the browser")]
+    if (out / "tensorboard").is_dir():  # only where the events were written (tensorboardX installed)
+        steps.append((f"tensorboard --logdir {shlex.quote(str(out / 'tensorboard'))}", "the training curves"))
+    width = max(len(command) for command, _ in steps)
+    return "next steps:\n" + "\n".join(f"  {command:<{width}}  # {what}" for command, what in steps)
 
 
 def _held_out_line(runner) -> str:
@@ -200,3 +223,4 @@ def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
     from crossloco.learn.plots import plot_training
 
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {plot_training(out)}")
+    click.echo(_next_steps(out, _a_clip(cfg)))

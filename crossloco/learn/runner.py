@@ -114,7 +114,7 @@ class Runner:
         """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
         first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end.
         ``bar``: a :func:`crossloco.core.progress.progress` bar advanced once per iteration (the log lines go through
-        it). Returns the last metrics row."""
+        it). Returns the last metrics row (None when the run is already at ``num_iterations``)."""
         from crossloco.core.progress import first_run_note
 
         log = bar.write if bar is not None else self.log
@@ -125,6 +125,7 @@ class Runner:
             write_text_atomic(self.out / "config.json", json.dumps(config_to_dict(self.cfg), indent=2) + "\n")
         start_iter, t0 = self.iteration, time.time()
         pending: dict | None = None  # the last row, while its (overlapped) mapper update may still run
+        row: dict | None = None
 
         def report(row: dict) -> None:
             self._finish_row(row)
