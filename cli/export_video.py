@@ -38,13 +38,17 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, r
     Example:
       crossloco export video data/checkpoints/crossloco_aliengo.pt --clip walk --seconds 4 --out walk.gif
     """
-    from crossloco.export.render import FORMATS, Skeleton, frame_indices, render
+    from crossloco.export.render import Skeleton, check_format, frame_indices, render
     from crossloco.export.rollout import record, robot_skeleton
     from crossloco.export.usd import set_default_mode
     from crossloco.learn.networks import action_noise
 
-    if out.suffix.lower() not in FORMATS:
-        raise click.BadParameter(f"{out}: use one of {', '.join(FORMATS)}", param_hint="--out")
+    try:  # a wrong suffix, or .mp4 without ffmpeg, now rather than after the rollout
+        check_format(out)
+    except ValueError as exc:
+        raise click.BadParameter(f"{out}: {exc}", param_hint="--out") from None
+    except RuntimeError as exc:
+        raise click.ClickException(f"{out}: {exc}") from None
     if panel_px < 64:
         raise click.BadParameter("must be at least 64", param_hint="--panel-px")
     names = clip_names(motions)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.evaluation.robustness import CONDITIONS, describe
+from crossloco.evaluation.robustness import CONDITIONS, describe, idle_reason
 
 from .options import device_option, positive_float, positive_int, quiet_option, robot_option
 
@@ -43,10 +43,14 @@ def robustness(policy, motions, episodes, seconds, conditions, push_interval, se
     path = Path(policy)
     names = ["nominal", *dict.fromkeys(conditions or CONDITIONS)]
     try:
-        load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
+        cfg, _, _ = load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything
         clips = len(find_clips(motions or default_motions()))
     except (FileNotFoundError, CheckpointError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
+    idle = [why for why in (idle_reason(n, push_interval, seconds or cfg.env.episode_length_s) for n in names) if why]
+    if idle:  # its row would read as a policy unmoved by the perturbation
+        raise click.UsageError(f"{idle[0]}; give a --push-interval shorter than the episode, a longer --seconds, "
+                               "or --condition without the push conditions")
     out = out or (path / "robustness" if path.is_dir() else Path("robustness") / path.stem)
     rows = []
     for k, name in enumerate(names, 1):

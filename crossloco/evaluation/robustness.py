@@ -18,7 +18,7 @@ from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
 
-__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "load_condition", "run_condition", "table", "write_table"]
+__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table"]
 
 # what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
 # crossloco.sim.randomization.PERTURBATIONS
@@ -38,6 +38,16 @@ CONDITIONS = tuple(name for name in DESCRIPTIONS if name != "nominal")  # the pe
 
 def describe(name: str, push_interval: float) -> str:
     return DESCRIPTIONS[name].format(interval=push_interval)
+
+
+def idle_reason(name: str, push_interval: float, episode_s: float) -> str | None:
+    """Why condition ``name`` would change nothing in episodes of ``episode_s`` seconds (its row would equal the
+    nominal one), or None if it acts: a push comes one ``push_interval`` after each start, so none falls inside an
+    episode that ends first."""
+    if name.startswith("push-") and push_interval >= episode_s:
+        return (f"{name} pushes first {push_interval:g} s after each start, and the episodes end at {episode_s:g} s: "
+                "no push would land")
+    return None
 
 
 def load_condition(policy: str | Path, name: str, clips: int, motions=None, episodes: int = 1,

@@ -36,7 +36,7 @@ from PIL import Image  # a matplotlib dependency
 
 from crossloco.core.io import atomic_output
 
-__all__ = ["Skeleton", "render", "frame_indices", "LAYOUTS", "FORMATS"]
+__all__ = ["Skeleton", "render", "check_format", "frame_indices", "LAYOUTS", "FORMATS"]
 
 LAYOUTS = ("side_by_side", "overlay")
 FORMATS = (".gif", ".mp4")
@@ -329,16 +329,24 @@ class _GifWriter(PillowWriter):
                              duration=int(round(1000 / self.fps)), loop=0)
 
 
-def _writer(suffix: str, fps: float, colors: Sequence[str]):
-    if suffix == ".gif":
-        return _GifWriter(fps, colors)
+def check_format(out: str | Path) -> None:
+    """Raise now what :func:`render` would raise for ``out``'s format: ``ValueError`` for a suffix other than
+    :data:`FORMATS`, ``RuntimeError`` for .mp4 without ffmpeg. For commands to call before the work that feeds it."""
+    suffix = Path(out).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"unknown output format {suffix!r}: use one of {', '.join(FORMATS)}")
     if suffix == ".mp4":
         exe = str(rcParams["animation.ffmpeg_path"])
         if shutil.which(exe) is None:
             raise RuntimeError(f"cannot write .mp4: ffmpeg ({exe!r}) is not on PATH; install ffmpeg "
                                "or render a .gif instead")
-        return FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-crf", "20"])
-    raise ValueError(f"unknown output format {suffix!r}: use one of {', '.join(FORMATS)}")
+
+
+def _writer(suffix: str, fps: float, colors: Sequence[str]):
+    check_format(f"out{suffix}")
+    if suffix == ".gif":
+        return _GifWriter(fps, colors)
+    return FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-crf", "20"])
 
 
 def render(skeletons: Sequence[Skeleton], out: str | Path, fps: float, *, layout: str = "side_by_side",
