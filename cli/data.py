@@ -54,6 +54,7 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     or .txt lists. Exits non-zero if any clip cannot be used."""
     import numpy as np
 
+    from crossloco.core.words import count
     from crossloco.motion.clips import find_clips
 
     files = []
@@ -88,7 +89,7 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
         seconds = (frames - 1) / fps
         click.echo(f"{f.name[:40]:40s} {frames:7d} {fps:5.0f} {seconds:8.1f}  {skeleton:19s} "
                    f"{clip.standing_hip_height:5.2f}  {'; '.join(problems) or '-'}")
-    click.echo(f"{len(files) - bad} usable clip(s), {total / 60:.1f} min of motion" + (f"; {bad} unusable" if bad else ""))
+    click.echo(f"{count(len(files) - bad, 'usable clip')}, {total / 60:.1f} min of motion" + (f"; {bad} unusable" if bad else ""))
     if bad:
         raise SystemExit(1)
 

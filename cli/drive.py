@@ -78,6 +78,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
     from crossloco.apps import drive as D
     from crossloco.apps.drive_io import RecordedSource, open_sink, open_source
     from crossloco.config import override
+    from crossloco.core.words import count
     from crossloco.learn.checkpoint import CheckpointError, load_policy
     from crossloco.learn.networks import action_noise
     from crossloco.robot.embodiment import motion_base_height
@@ -119,7 +120,7 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
                 click.echo(f"wrote {write_usd(rec, record, asset_path=env.robot.asset())}", err=True)
             except (ValueError, OSError) as exc:
                 raise click.ClickException(f"{record}: {exc}") from None
-        restarts = f", {stats.restarts} restarts" if stats.restarts else ""
-        click.echo(f"drive: {stats.frames} frames, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
-                   f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {stats.held_steps} steps held"
+        restarts = f", {count(stats.restarts, 'restart')}" if stats.restarts else ""
+        click.echo(f"drive: {count(stats.frames, 'frame')}, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
+                   f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {count(stats.held_steps, 'step')} held"
                    f"{restarts}", err=True)

@@ -19,13 +19,13 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 @device_option()
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
-                   "(each source's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
+                   "(each one's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
 @click.option("--compare", is_flag=True,
-              help="Evaluate (or read the eval folder of) every source and write one table (compare.md, compare.json, "
+              help="Evaluate (or read the eval folder of) every RUN_OR_CHECKPOINT and write one table (compare.md, compare.json, "
                    "compare.png), with the correct-rate stand-in when there are two methods or more.")
 @click.option("--name", "names", multiple=True,
-              help="Method name per source for the table (default: the run's preset / folder). Sources with the same "
-                   "name are seeds of one method: the table gives their mean and 95% intervals.")
+              help="Method name per RUN_OR_CHECKPOINT for the table (default: the run's preset / folder). Those with "
+                   "the same name are seeds of one method: the table gives their mean and 95% intervals.")
 @robot_option(policy=True)
 @stochastic_option
 @quiet_option
@@ -34,20 +34,27 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
     counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
-    completion, mean torque and joint-limit violations per second; over all clips and per split (the clips the
+    completion, mean torque ‖τ‖ (the norm over the joints) and joint-limit violations per second; over all clips and per split (the clips the
     policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py.
 
-    SOURCES are run folders, checkpoints or policy files (data/checkpoints/crossloco_aliengo.pt and
-    crossloco_go2.pt ship with the project); with --compare they may also be folders written by an earlier `crossloco eval`, and several
-    sources under one --name are the seeds of one method.
+    Each RUN_OR_CHECKPOINT is a run folder, a checkpoint or a policy file (data/checkpoints/crossloco_aliengo.pt and
+    crossloco_go2.pt ship with the project); with --compare it may also be a folder written by an earlier
+    `crossloco eval`, and several under one --name are the seeds of one method.
+
+    \b
+    Examples:
+      crossloco eval runs/crossloco-20261216-142501
+      crossloco eval data/checkpoints/crossloco_aliengo.pt --episodes 3
+      crossloco eval runs/crossloco-20261216-142501 runs/task-only-20261216-153012 --compare
     """
+    from crossloco.core.words import count
     from crossloco.evaluation import compare as C, report as R
     from crossloco.learn.checkpoint import CheckpointError
 
     if len(sources) > 1 and not compare:
-        raise click.UsageError("several sources need --compare")
+        raise click.UsageError("several RUN_OR_CHECKPOINT arguments need --compare")
     if names and len(names) != len(sources):
-        raise click.BadParameter(f"{len(names)} names for {len(sources)} sources", param_hint="--name")
+        raise click.BadParameter(f"{count(len(names), 'name')} for {count(len(sources), 'RUN_OR_CHECKPOINT argument')}", param_hint="--name")
     evaluations, folders = [], set()
     for k, src in enumerate(sources):
         path = Path(src)
@@ -102,12 +109,13 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     clips = len(find_clips(motions or default_motions()))  # one env per clip and episode
     extra = {"env__episode_length_s": seconds} if seconds else {}
     from crossloco.core.progress import first_run_note, follow, progress
+    from crossloco.core.words import count
     from crossloco.learn.trained import load_trained
 
     with first_run_note(quiet=quiet):
         trained = load_trained(path, num_envs=clips * episodes, device=device, motions=motions, **extra)
     held = len(trained.task.motion.held_out_names)
-    click.echo(f"evaluating {path}: {clips} clips ({held} held out of training) x {episodes} episode(s) on {device}"
+    click.echo(f"evaluating {path}: {count(clips, 'clip')} ({held} held out of training) x {count(episodes, 'episode')} on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
     if stochastic and not name:
         name = f"{trained.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart

@@ -13,6 +13,8 @@ from pathlib import Path
 import click
 
 from . import rollouts
+from crossloco.core.words import count
+
 from .options import positive_float, quiet_option, stochastic_option
 from .rollouts import DEVICE, MOTIONS, POLICY, ROBOT, clip_names, describe, export_jobs
 
@@ -83,7 +85,7 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
     \b
     Examples:
       crossloco export html data/checkpoints/crossloco_aliengo.pt --clip walk --out walk.html
-      crossloco export html runs/walk --batch --out pages/
+      crossloco export html runs/crossloco-20261216-142501 --batch --out pages/
     """
     from crossloco.core.progress import progress
     from crossloco.export.html_player import write_index
@@ -97,7 +99,7 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
     t0 = time.time()
     trained = rollouts.built(policy_path, motions, device, quiet, robot)
     if batch:
-        click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/, env built in {time.time() - t0:.1f} s")
+        click.echo(f"policy {policy_path}: {count(len(jobs), 'clip')} -> {out}/, env built in {time.time() - t0:.1f} s")
     entries = []
     bar = progress(len(jobs), desc="clips", unit="clip", quiet=quiet or not batch)
     for k, (name, path) in enumerate(jobs, 1):
@@ -119,4 +121,4 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
     bar.close()
     if batch:
         index = write_index(entries, out / "index.html", policy=str(policy_path))
-        click.echo(f"wrote {index}: {sum('href' in e for e in entries)} of {len(jobs)} clips, {time.time() - t0:.1f} s")
+        click.echo(f"wrote {index}: {sum('href' in e for e in entries)} of {count(len(jobs), 'clip')}, {time.time() - t0:.1f} s")

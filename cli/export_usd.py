@@ -8,6 +8,8 @@ from pathlib import Path
 import click
 
 from . import rollouts
+from crossloco.core.words import count
+
 from .options import positive_float, quiet_option, stochastic_option
 from .rollouts import DEVICE, MOTIONS, POLICY, ROBOT, clip_names, describe, export_jobs
 
@@ -43,7 +45,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
 
     \b
     Examples:
-      crossloco export usd runs/walk --clip walk --out walk.usda
+      crossloco export usd runs/crossloco-20261216-142501 --clip walk --out walk.usda
       crossloco export usd data/checkpoints/crossloco_aliengo.pt --batch --out usd/ --format usdc
     """
     from crossloco.export.rollout import record
@@ -65,7 +67,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
     t0 = time.time()
     trained = rollouts.built(policy_path, motions, device, quiet, robot)
     if batch:
-        click.echo(f"policy {policy_path}: {len(jobs)} clips -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
+        click.echo(f"policy {policy_path}: {count(len(jobs), 'clip')} -> {out}/ ({fmt}), env built in {time.time() - t0:.1f} s")
     clips_bar = progress(len(jobs), desc="clips", unit="clip", quiet=quiet or not batch)
     for k, (name, path) in enumerate(jobs, 1):
         t1 = time.time()
@@ -90,4 +92,4 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
                         f"rollout {t2 - t1:.1f} s, USD {t3 - t2:.2f} s")
     clips_bar.close()
     if batch:
-        click.echo(f"done: {len(jobs)} clips in {time.time() - t0:.1f} s")
+        click.echo(f"done: {count(len(jobs), 'clip')} in {time.time() - t0:.1f} s")

@@ -10,6 +10,8 @@ from pathlib import Path
 import click
 
 from . import rollouts
+from crossloco.core.words import count
+
 from .options import positive_float, positive_int, quiet_option, stochastic_option
 from .rollouts import DEVICE, MOTIONS, POLICY, ROBOT, check_clip, check_writable, clip_names, rewards
 
@@ -82,6 +84,6 @@ def video(policy_path, clip, motions, seconds, out, out_fps, panel_px, device, r
     size = os.path.getsize(out)
     # the video's own frames (render shows every fps/out_fps-th policy step), not the rollout's steps
     frames, shown_fps = len(frame_indices(rec.num_frames, rec.fps, out_fps)), min(out_fps, rec.fps)
-    click.echo(f"wrote {out} ({size / 1024:.0f} KiB, {frames} frames at {shown_fps:g} fps, {frames / shown_fps:.2f} s): "
-               f"{clip}, {rec.num_frames} policy steps, ended by {rec.termination}; {rewards(rec)}; "
+    click.echo(f"wrote {out} ({size / 1024:.0f} KiB, {count(frames, 'frame')} at {shown_fps:g} fps, {frames / shown_fps:.2f} s): "
+               f"{clip}, {count(rec.num_frames, 'policy step')}, ended by {rec.termination}; {rewards(rec)}; "
                f"env {t1 - t0:.1f} s, rollout {t2 - t1:.1f} s, render {t3 - t2:.1f} s")

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import click
 
+from crossloco.core.words import count
+
 from .options import device_option, robot_option
 
 POLICY = click.argument("policy_path", metavar="RUN_OR_CHECKPOINT", type=click.Path(path_type=Path))
@@ -105,4 +107,4 @@ def rewards(rec) -> str:
 
 def describe(rec) -> str:
     """A USD recording: one frame (time code) per policy step."""
-    return f"{rec.num_frames} frames ({rec.duration:.2f} s), ended by {rec.termination}; {rewards(rec)}"
+    return f"{count(rec.num_frames, 'frame')} ({rec.duration:.2f} s), ended by {rec.termination}; {rewards(rec)}"

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from crossloco.config import PRESETS, override, parse_sets
+from crossloco.core.words import count
 
 from .options import Interrupted, check_device, device_option, quiet_option, robot_option
 
@@ -130,8 +131,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         cfg = R.resolve_config(cfg)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
-               f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {count(cfg.env.num_envs, 'env')} on {cfg.env.device}"
+               f"{f' x {gpus} processes' if gpus > 1 else ''}  {count(cfg.num_iterations, 'iteration')} x {cfg.ppo.num_steps_per_env} steps")
     if gpus > 1:
         _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus)
         return
@@ -139,7 +140,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         runner = R.Runner(cfg, out, log=click.echo)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"motions: {runner.task.motion.num_clips} clips for training, {runner.task.motion.total_seconds / 60:.1f} min "
+    click.echo(f"motions: {count(runner.task.motion.num_clips, 'clip')} for training, {runner.task.motion.total_seconds / 60:.1f} min "
                f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
         runner.resume(state)
@@ -191,7 +192,10 @@ def _held_out_line(runner) -> str:
 @click.option("--label", "labels", multiple=True, help="Legend name per run (default: the folder names).")
 def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
     """Plot training curves (reward, ACR, RTR, episode length, upright rate, mapper losses) from metrics.csv.
-    Several runs share the panels, e.g. a method and its baselines: crossloco plot runs/a runs/b --out cmp.png
+    Several runs share the panels, e.g. a method and its baselines:
+
+    \b
+    crossloco plot runs/crossloco-20261216-142501 runs/task-only-20261216-153012 --out cmp.png
     """
     from crossloco.learn.plots import plot_training
 

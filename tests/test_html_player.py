@@ -320,6 +320,16 @@ def test_first_and_last_frames_differ(browser, walk, walk_page):
     assert np.abs(first - last).mean() > 0.5
 
 
+def test_the_clip_scale_explains_itself(browser, walk, walk_page):
+    """The side panel's "clip scale" is the recording's factor, and hovering the term says what it is."""
+    open_page(browser, walk_page)
+    terms = browser.find_elements("css selector", "#info dt")
+    term = next(t for t in terms if t.text == "clip scale")
+    value = browser.execute_script("return arguments[0].nextElementSibling.textContent", term)
+    assert float(value) == pytest.approx(walk.meta["clip_scale"], abs=5e-4)
+    assert "standing base height over the human's standing hip height" in term.get_attribute("title")
+
+
 def test_seeking_shows_the_recorded_base(browser, walk, walk_page):
     open_page(browser, walk_page)
     for k in (7, walk.num_frames // 2, walk.num_frames - 1, 0):

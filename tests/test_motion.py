@@ -338,7 +338,7 @@ def test_cli_inspect_and_preview(tmp_path):
     synth = Path(__file__).resolve().parents[1] / "data" / "synthetic"
     r = CliRunner().invoke(cli, ["data", "inspect", str(synth)])
     assert r.exit_code == 0, r.output
-    assert "walk.bvh" in r.output and "crossloco-synthetic" in r.output and "8 usable clip(s)" in r.output
+    assert "walk.bvh" in r.output and "crossloco-synthetic" in r.output and "8 usable clips" in r.output
     broken = tmp_path / "broken.bvh"
     broken.write_text(TINY.replace("0 90 0 0 0 0 0 0 0\n0 90", "0 90 0 0 0 0 0 0 0\n0 x"))
     r = CliRunner().invoke(cli, ["data", "inspect", str(broken), str(synth / "walk.bvh")])

@@ -122,7 +122,7 @@ def test_plot_overlays_several_runs(tmp_path):
     r = CliRunner().invoke(cli, ["plot", str(a), str(b)])
     assert r.exit_code != 0 and "--out" in r.output
     r = CliRunner().invoke(cli, ["plot", str(a), str(b), "--out", str(png), "--label", "one"])
-    assert r.exit_code != 0 and "1 labels for 2 runs" in r.output
+    assert r.exit_code != 0 and "1 label for 2 runs" in r.output
     r = CliRunner().invoke(cli, ["plot", str(a)])  # one run: its own training.png
     assert r.exit_code == 0 and (a / "training.png").is_file()
 

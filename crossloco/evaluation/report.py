@@ -17,6 +17,7 @@ import numpy as np
 
 from crossloco.config import LOCOMOTION_SPEED
 from crossloco.core.io import atomic_output, write_text_atomic
+from crossloco.core.words import count
 
 from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
 from .stats import BOOTSTRAP_RESAMPLES
@@ -43,7 +44,7 @@ def summary_line(summary: dict) -> str:
             f"{_f(s['ACR_played'])}, RTR {_f(s['RTR_played'])})  DIV {_f(s['DIV'], '.2f')} ± {_f(s['DIV_std'], '.2f')}  "
             f"upright {s['upright']:.0%}  completion {s['completion']:.0%}"
             + (f"  locomotion distance {loco:.0%}" if (loco := s.get("speed_ratio_locomotion")) is not None else ""))
-    parts = [f"{name} ({p['episodes']} episodes): ACR {_f(p['ACR'])}  RTR {_f(p['RTR'])}  DIV {_f(p['DIV'], '.2f')}  "
+    parts = [f"{name} ({count(p['episodes'], 'episode')}): ACR {_f(p['ACR'])}  RTR {_f(p['RTR'])}  DIV {_f(p['DIV'], '.2f')}  "
              f"upright {p['upright']:.0%}  completion {p['completion']:.0%}" for name, p in s.get("splits", {}).items()]
     return line + ("\n  " + "  |  ".join(parts) if parts else "")
 
@@ -63,7 +64,7 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
             ("upright", lambda p: f"{p['upright']:.0%}"), ("completion", lambda p: f"{p['completion']:.0%}"),
             ("episodes", lambda p: str(p["episodes"])), ("steps played / planned", lambda p: f"{p['steps']} / {p['planned_steps']}")]
     lines = [
-        f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {summary['episodes']} episodes, {summary['steps']} of "
+        f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {count(summary['episodes'], 'episode')}, {summary['steps']} of "
         f"{summary['planned_steps']} planned steps played "
         f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}).", "",
         "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
@@ -73,14 +74,15 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         "| | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts),
         *[f"| {label} | " + " | ".join(cell(p) for p in parts.values()) + " |" for label, cell in rows], "",
         f"Over the played steps of all clips: torque {summary['torque_Nm']:.1f} N m, "
-        f"{summary['limit_violations_per_s']:.3f} joint-limit violations / s.", "",
+        f"{summary['limit_violations_per_s']:.3f} joint-limit violations / s. Torque is the mean over the played steps "
+        "of ‖τ‖, the Euclidean norm of the applied joint torques over all the robot's joints (not a per-joint mean).", "",
         *([f"r_cpd = exp(-e_r2h) · exp(-e_cycle) (Eq. 8): mean factors {summary['r2h_factor']:.3f} and "
            f"{summary['cycle_factor']:.3f} over the evaluated steps.", ""] if "cycle_factor" in summary else []),
-        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {len(ev.locomotion())} episodes): RTR "
+        (f"Locomotion (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average, {count(len(ev.locomotion()), 'episode')}): RTR "
          f"{summary['RTR_locomotion']:.3f}, and the base covers {summary['speed_ratio_locomotion']:.0%} of s̄_root's distance."
          if summary["speed_ratio_locomotion"] is not None else
          f"No locomotion episodes (s̄_root at ≥ {LOCOMOTION_SPEED} m/s on average)."), "",
-        "| clip | split | start [s] | steps / planned | ACR | RTR | ACR, played | RTR, played | upright | torque | limits / s | speed / s̄_root [m/s] |",
+        "| clip | split | start [s] | steps / planned | ACR | RTR | ACR, played | RTR, played | upright | torque ‖τ‖ [N m] | limits / s | speed / s̄_root [m/s] |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
     for e in ev.episodes:

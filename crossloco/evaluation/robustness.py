@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
+from crossloco.core.words import count
 
 __all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table"]
 
@@ -97,7 +98,7 @@ def table(report: dict) -> str:
     for s in splits:
         head += [f"{s}: upright", "completion", "RTR", "ΔRTR", "ACR"]
     lines = [f"# Robustness: {report['policy']}", "",
-             f"Motions: {report['motions']}; {report['episodes']} episode(s) per clip"
+             f"Motions: {report['motions']}; {count(report['episodes'], 'episode')} per clip"
              f"{', ' + format(report['seconds'], 'g') + ' s each' if report['seconds'] else ''}; deterministic policy; "
              f"push directions from seed {report['seed']}. RTR and ACR are over the planned steps, the steps after a fall "
              "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. Each condition's full "

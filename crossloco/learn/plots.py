@@ -6,6 +6,8 @@ import csv
 import math
 from pathlib import Path
 
+from crossloco.core.words import count
+
 __all__ = ["read_metrics", "plot_training"]
 
 PANELS = (
@@ -54,7 +56,7 @@ def plot_training(run: str | Path | list, out: str | Path | None = None, labels:
         raise ValueError("several runs need an output path")
     labels = list(labels) if labels else [r.name for r in runs]
     if len(labels) != len(runs):
-        raise ValueError(f"{len(labels)} labels for {len(runs)} runs")
+        raise ValueError(f"{count(len(labels), 'label')} for {count(len(runs), 'run')}")
     metrics = [read_metrics(r) for r in runs]
     colors = plt.cm.tab10.colors
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), constrained_layout=True)
@@ -73,7 +75,7 @@ def plot_training(run: str | Path | list, out: str | Path | None = None, labels:
             ax.legend(fontsize=7)
     if len(runs) == 1:
         m = metrics[0]
-        fig.suptitle(f"{runs[0].name}: {int(m['iteration'][-1])} iterations, {m['wall_s'][-1] / 60:.1f} min", fontsize=11)
+        fig.suptitle(f"{runs[0].name}: {count(int(m['iteration'][-1]), 'iteration')}, {m['wall_s'][-1] / 60:.1f} min", fontsize=11)
     else:
         fig.suptitle(", ".join(f"{n} {int(m['iteration'][-1])} it" for n, m in zip(labels, metrics)), fontsize=10)
     out = Path(out) if out else runs[0] / "training.png"

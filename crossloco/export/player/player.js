@@ -438,6 +438,10 @@
     `t = ${endTime.toFixed(2)} s`);
   const endClass = ENDS_BADLY ? "bad" : DATA.termination === "clip_end" ? "good" : "";
 
+  const CLIP_SCALE_HELP = "The human clip's size on the robot: the robot's standing base height over the human's " +
+    "standing hip height. s̄_root (the root reference) and the human features the policy sees are scaled by it; " +
+    "the human is drawn at this scale unless \"life-size human\" is on.";
+
   function humanLabel() { return humanScale === 1 ? "human (life size)" : `human (× ${ROBOT_SCALE.toFixed(2)})`; }
   function fillSide() {
     const m = DATA.metrics || {};
@@ -447,10 +451,12 @@
     const policy = DATA.policy || "–";
     const info = [["policy", policy.split(/[\\/]/).pop() || policy, policy], ["frames", `${T} at ${FPS} Hz (${(T / FPS).toFixed(2)} s)`],
       ["ended by", DATA.termination]];
-    if (DATA.meta && DATA.meta.clip_scale) info.push(["clip scale", fmt(DATA.meta.clip_scale, 3)]);
+    if (DATA.meta && DATA.meta.clip_scale) info.push(["clip scale", fmt(DATA.meta.clip_scale, 3), CLIP_SCALE_HELP, true]);
     if (DATA.meta && DATA.meta.source) info.push(["source", String(DATA.meta.source).split(/[\\/]/).pop(), DATA.meta.source]);
-    for (const [k, v, title] of info) {
-      $("info").append(el("dt", k));
+    for (const [k, v, title, explained] of info) {
+      const dt = el("dt", k);
+      if (explained) { dt.title = title; dt.className = "explained"; }  // the term's meaning on hover, like the metrics'
+      $("info").append(dt);
       const dd = el("dd", v);
       if (title) dd.title = title;
       $("info").append(dd);
