@@ -37,6 +37,39 @@ class _Positive(click.ParamType):
         return x
 
 
+class LazyChoice(click.Choice):
+    """A ``click.Choice`` whose choices ``load()`` gives on first use (a value to check, help to show), so that
+    defining the command line loads nothing: the presets, say, live in crossloco.config, which loads NumPy."""
+
+    def __init__(self, load, case_sensitive: bool = True):
+        self._load, self._loaded = load, None
+        super().__init__((), case_sensitive)
+
+    @property
+    def choices(self):
+        if self._loaded is None:
+            self._loaded = tuple(self._load())
+        return self._loaded
+
+    @choices.setter
+    def choices(self, value):  # click.Choice.__init__ sets the (empty) eager ones; the loaded ones stand
+        pass
+
+
+class DeferredHelp(click.Option):
+    """A ``click.Option`` whose ``help`` is a function, called when the help is shown: help that quotes a config
+    default without loading the config when the command line is defined."""
+
+    def __init__(self, *args, help, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._make_help = help
+
+    def get_help_record(self, ctx):
+        if self._make_help is not None:
+            self.help, self._make_help = self._make_help(), None
+        return super().get_help_record(ctx)
+
+
 positive_int = _Positive(int)
 positive_float = _Positive(float)
 non_negative_int = _Positive(int, minimum=0)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import click
 
-from crossloco.config import SolverConfig
-
-from .options import device_option, non_negative_int, positive_int, quiet_option, robot_option
+from .options import DeferredHelp, device_option, non_negative_int, positive_int, quiet_option, robot_option
 
 
 def _int_list(ctx, param, value: str) -> list[int]:
@@ -26,7 +25,12 @@ def sim():
     """The simulated environment."""
 
 
-_SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the command runs with
+@functools.cache
+def _solver():
+    """The defaults the help text quotes: the ones the command runs with."""
+    from crossloco.config import SolverConfig
+
+    return SolverConfig()
 
 
 @sim.command()
@@ -36,13 +40,14 @@ _SOLVER = SolverConfig()  # the defaults the help text quotes are the ones the c
 @click.option("--steps", type=positive_int, default=100, show_default=True, help="Timed policy steps per measurement.")
 @click.option("--warmup", type=non_negative_int, default=10, show_default=True,
               help="Untimed steps first (compilation, graph capture).")
-@click.option("--iterations", default=None, type=positive_int, help=f"Solver iterations (default {_SOLVER.iterations}).")
-@click.option("--ls-iterations", default=None, type=positive_int,
-              help=f"Line-search iterations (default {_SOLVER.ls_iterations}).")
-@click.option("--nconmax", default=None, type=positive_int,
-              help=f"Contact capacity per world (default {_SOLVER.nconmax}).")
-@click.option("--njmax", default=None, type=positive_int,
-              help=f"Constraint-row capacity per world (default {_SOLVER.njmax}).")
+@click.option("--iterations", default=None, type=positive_int, cls=DeferredHelp,
+              help=lambda: f"Solver iterations (default {_solver().iterations}).")
+@click.option("--ls-iterations", default=None, type=positive_int, cls=DeferredHelp,
+              help=lambda: f"Line-search iterations (default {_solver().ls_iterations}).")
+@click.option("--nconmax", default=None, type=positive_int, cls=DeferredHelp,
+              help=lambda: f"Contact capacity per world (default {_solver().nconmax}).")
+@click.option("--njmax", default=None, type=positive_int, cls=DeferredHelp,
+              help=lambda: f"Constraint-row capacity per world (default {_solver().njmax}).")
 @click.option("--out", type=click.Path(), default=None, help="Also write the table (Markdown) to this file.")
 @quiet_option
 def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out, quiet):

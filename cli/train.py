@@ -8,17 +8,24 @@ from pathlib import Path
 
 import click
 
-from crossloco.config import PRESETS, override, parse_sets
 from crossloco.core.words import count
 
-from .options import Interrupted, check_device, device_option, quiet_option, robot_option
+from .options import Interrupted, LazyChoice, check_device, device_option, quiet_option, robot_option
 
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
 GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
 
 
+def _presets():
+    from crossloco.config import PRESETS
+
+    return PRESETS
+
+
 def _parse_set(values: tuple[str, ...]) -> dict:
+    from crossloco.config import parse_sets
+
     try:
         return parse_sets(values)
     except ValueError as exc:
@@ -27,7 +34,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
-              type=click.Choice(list(PRESETS)),
+              type=LazyChoice(_presets),
               help="crossloco: the paper's method, with e_root observed, rewards x dt, a 1 m root-distance "
                    "termination and the cycle's gradient stopped at R2H as in the authors' code (docs/architecture.md); "
                    "crossloco-joint: the same with the cycle's gradient reaching both mappers; crossloco-paper: the "
@@ -71,6 +78,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
     with --resume and repeats exactly what an uninterrupted run would have done.
     """
+    from crossloco.config import override
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
 

@@ -59,6 +59,22 @@ print(sorted(m for m in sys.modules if m.split(".")[0] in {HEAVY!r}))
     assert r.stdout.splitlines()[-2:] == ["NoSuchOption", "[]"]
 
 
+def test_the_top_level_help_loads_not_even_numpy():
+    """`crossloco --help` reads the commands' definitions only: not the config (NumPy), whose presets and
+    defaults the commands' own help shows."""
+    r = _fresh("""
+import sys
+from crossloco.cli.main import cli
+try:
+    cli(["--help"], standalone_mode=False)
+except SystemExit:
+    pass
+print(sorted(m for m in sys.modules if m.split(".")[0] == "numpy" or m == "crossloco.config"))
+""")
+    assert r.returncode == 0, r.stderr
+    assert "Commands:" in r.stdout and r.stdout.splitlines()[-1] == "[]"
+
+
 def test_import_crossloco_has_no_side_effects():
     r = _fresh("import sys, crossloco; print(sorted(m for m in sys.modules if m.split('.')[0] in ('warp', 'torch', 'newton')))")
     assert r.returncode == 0, r.stderr
