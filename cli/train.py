@@ -2,21 +2,30 @@
 
 from __future__ import annotations
 
+import shlex
 import time
 from pathlib import Path
 
 import click
 
-from crossloco.config import PRESETS, override, parse_sets
+from crossloco.core.words import count
 
-from .options import check_device, device_option, quiet_option, robot_option
+from .options import Interrupted, LazyChoice, check_device, device_option, quiet_option, robot_option
 
 # Small enough that a new user sees it learn on a laptop CPU in minutes; the GPU default is the paper-sized run.
 CPU_DEFAULTS = {"num_envs": 32, "iterations": 20, "save_interval": 10}
 GPU_DEFAULTS = {"num_envs": 4096, "iterations": 1500, "save_interval": 50}
 
 
+def _presets():
+    from crossloco.config import PRESETS
+
+    return PRESETS
+
+
 def _parse_set(values: tuple[str, ...]) -> dict:
+    from crossloco.config import parse_sets
+
     try:
         return parse_sets(values)
     except ValueError as exc:
@@ -25,7 +34,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
-              type=click.Choice(list(PRESETS)),
+              type=LazyChoice(_presets),
               help="crossloco: the paper's method, with e_root observed, rewards x dt, a 1 m root-distance "
                    "termination and the cycle's gradient stopped at R2H as in the authors' code (docs/architecture.md); "
                    "crossloco-joint: the same with the cycle's gradient reaching both mappers; crossloco-paper: the "
@@ -69,6 +78,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
     with --resume and repeats exactly what an uninterrupted run would have done.
     """
+    from crossloco.config import override
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
 
@@ -97,6 +107,11 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.ClickException(str(exc)) from None
         if iterations is not None:
             cfg = override(cfg, num_iterations=iterations)
+        if state["iteration"] >= cfg.num_iterations:  # nothing to run: say how to extend it, before building anything
+            click.echo(f"{out}: already at iteration {state['iteration']} of {cfg.num_iterations}; "
+                       f"pass --iterations M (more than {state['iteration']}) to extend")
+            click.echo(_next_steps(out, _a_clip(cfg)))
+            return
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
             try:
                 cfg = override(cfg, **_parse_set(sets))
@@ -124,8 +139,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         cfg = R.resolve_config(cfg)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
-               f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {count(cfg.env.num_envs, 'env')} on {cfg.env.device}"
+               f"{f' x {gpus} processes' if gpus > 1 else ''}  {count(cfg.num_iterations, 'iteration')} x {cfg.ppo.num_steps_per_env} steps")
     if gpus > 1:
         _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus)
         return
@@ -133,7 +148,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         runner = R.Runner(cfg, out, log=click.echo)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"motions: {runner.task.motion.num_clips} clips for training, {runner.task.motion.total_seconds / 60:.1f} min "
+    click.echo(f"motions: {count(runner.task.motion.num_clips, 'clip')} for training, {runner.task.motion.total_seconds / 60:.1f} min "
                f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
         runner.resume(state)
@@ -148,13 +163,30 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     except GraphCaptureError as exc:  # nothing is lost: continue from the last checkpoint with graphs off
         raise click.ClickException(f"{exc}; continue with --resume --out {out} and that --set") from None
     except KeyboardInterrupt:
-        raise click.ClickException(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
+        raise Interrupted(f"interrupted at iteration {runner.iteration}; continue with --resume --out {out}") from None
     finally:
         bar.close()
     from crossloco.learn.plots import plot_training
 
     png = plot_training(out)
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {png}")
+    click.echo(_next_steps(out, _a_clip(cfg, runner.task.motion.held_out_names)))
+
+
+def _a_clip(cfg, held_out=()) -> str:
+    """A clip to show the run on: a held-out one if there is one (what the policy never trained on), else the first."""
+    return next(iter(held_out), None) or next(iter(cfg.motion.train_clips), "walk")
+
+
+def _next_steps(out: Path, clip: str) -> str:
+    """What to do with a trained run, as lines to paste into a shell: evaluate it, watch it, open its curves."""
+    run = shlex.quote(str(out))
+    steps = [(f"crossloco eval {run}", f"ACR, DIV, RTR on the training and held-out clips, into {out / 'eval'}"),
+             (f"crossloco view {run} --clip {shlex.quote(clip)}", "the policy on a clip, in the browser")]
+    if (out / "tensorboard").is_dir():  # only where the events were written (tensorboardX installed)
+        steps.append((f"tensorboard --logdir {shlex.quote(str(out / 'tensorboard'))}", "the training curves"))
+    width = max(len(command) for command, _ in steps)
+    return "next steps:\n" + "\n".join(f"  {command:<{width}}  # {what}" for command, what in steps)
 
 
 def _held_out_line(runner) -> str:
@@ -168,7 +200,10 @@ def _held_out_line(runner) -> str:
 @click.option("--label", "labels", multiple=True, help="Legend name per run (default: the folder names).")
 def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
     """Plot training curves (reward, ACR, RTR, episode length, upright rate, mapper losses) from metrics.csv.
-    Several runs share the panels, e.g. a method and its baselines: crossloco plot runs/a runs/b --out cmp.png
+    Several runs share the panels, e.g. a method and its baselines:
+
+    \b
+    crossloco plot runs/crossloco-20261216-142501 runs/task-only-20261216-153012 --out cmp.png
     """
     from crossloco.learn.plots import plot_training
 
@@ -200,3 +235,4 @@ def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
     from crossloco.learn.plots import plot_training
 
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {plot_training(out)}")
+    click.echo(_next_steps(out, _a_clip(cfg)))

@@ -17,10 +17,9 @@ import json
 from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
+from crossloco.core.words import count
 
-from .report import number_cell
-
-__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "load_condition", "run_condition", "table", "write_table"]
+__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table"]
 
 # what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
 # crossloco.sim.randomization.PERTURBATIONS
@@ -40,6 +39,16 @@ CONDITIONS = tuple(name for name in DESCRIPTIONS if name != "nominal")  # the pe
 
 def describe(name: str, push_interval: float) -> str:
     return DESCRIPTIONS[name].format(interval=push_interval)
+
+
+def idle_reason(name: str, push_interval: float, episode_s: float) -> str | None:
+    """Why condition ``name`` would change nothing in episodes of ``episode_s`` seconds (its row would equal the
+    nominal one), or None if it acts: a push comes one ``push_interval`` after each start, so none falls inside an
+    episode that ends first."""
+    if name.startswith("push-") and push_interval >= episode_s:
+        return (f"{name} pushes first {push_interval:g} s after each start, and the episodes end at {episode_s:g} s: "
+                "no push would land")
+    return None
 
 
 def load_condition(policy: str | Path, name: str, clips: int, motions=None, episodes: int = 1,
@@ -80,6 +89,8 @@ def _figures(p: dict) -> dict:
 def table(report: dict) -> str:
     """robustness.md: one row per condition (the first is the nominal run), upright / completion / RTR / ACR for
     each split (all clips when the policy's clips have no split), and RTR's change from the nominal run."""
+    from .report import number_cell  # here, not at the top: the report loads Warp, and the CLI imports CONDITIONS
+
     rows = report["conditions"]
     splits = [s for s in ("train", "held-out") if any(s in r["splits"] for r in rows)] or ["all"]
     get = lambda r, s: r["all"] if s == "all" else r["splits"].get(s)  # noqa: E731
@@ -87,7 +98,7 @@ def table(report: dict) -> str:
     for s in splits:
         head += [f"{s}: upright", "completion", "RTR", "ΔRTR", "ACR"]
     lines = [f"# Robustness: {report['policy']}", "",
-             f"Motions: {report['motions']}; {report['episodes']} episode(s) per clip"
+             f"Motions: {report['motions']}; {count(report['episodes'], 'episode')} per clip"
              f"{', ' + format(report['seconds'], 'g') + ' s each' if report['seconds'] else ''}; deterministic policy; "
              f"push directions from seed {report['seed']}. RTR and ACR are over the planned steps, the steps after a fall "
              "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. Each condition's full "
