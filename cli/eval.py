@@ -35,7 +35,10 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
     counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
     completion, mean torque ‖τ‖ (the norm over the joints) and joint-limit violations per second; over all clips and per split (the clips the
-    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py.
+    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py. With any fall,
+    falls.csv says why each episode fell: the cause and the colliders on the ground, the base's height, tilt and
+    distance from s̄_root, torques and joint limits over the last second, and the human's speed, turn rate and
+    pelvis height then, against what the training clips cover (crossloco/evaluation/falls.py).
 
     Each RUN_OR_CHECKPOINT is a run folder, a checkpoint or a policy file (data/checkpoints/crossloco_aliengo.pt and
     crossloco_go2.pt ship with the project); with --compare it may also be a folder written by an earlier
@@ -124,5 +127,5 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
                         stochastic=stochastic)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = R.write_report(ev, out)
-    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz")
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz" + (", falls.csv" if ev.falls else ""))
     return ev, summary

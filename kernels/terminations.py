@@ -64,6 +64,26 @@ def ground_contacts(
 
 
 @wp.kernel
+def watched_clearance(
+    body_q: wp.array(dtype=wp.transform),
+    shape_body: wp.array(dtype=int),
+    shape_transform: wp.array(dtype=wp.transform),
+    shape_type: wp.array(dtype=int),
+    shape_scale: wp.array(dtype=wp.vec3),
+    shapes_per_env: int,
+    watched_shapes: wp.array(dtype=int),
+    ground_z: float,
+    clearance: wp.array2d(dtype=float),
+):
+    """Height [m] of each watched shape's lowest point above the ground plane (launch dim (N, S)): which collider
+    ``ground_contacts`` found on the ground (below its margin), for the diagnosis of falls."""
+    i, k = wp.tid()
+    s = i * shapes_per_env + watched_shapes[k]
+    X = body_q[shape_body[s]] * shape_transform[s]
+    clearance[i, k] = lowest_point_z(X, shape_type[s], shape_scale[s]) - ground_z
+
+
+@wp.kernel
 def check_state(
     joint_q: wp.array(dtype=float),
     joint_qd: wp.array(dtype=float),

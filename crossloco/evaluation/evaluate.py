@@ -53,6 +53,7 @@ from crossloco.motion.clips import SPLITS, TRAIN
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim.layout import S_R_JOINT_POS, S_R_LIN_VEL
 
+from .falls import FallRecorder
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
 
 __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS"]
@@ -61,6 +62,8 @@ __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS
 # their limits; over the played steps that did not end the episode, the planar speed of the base and of s̄_root, and
 # how many such steps
 EPISODE_SUMS = ("r_cpd", "r_root", "torque", "limit_count", "base_speed", "reference_speed", "moving_steps")
+
+FALL_WINDOW_S = 1.0  # how far back a fall's diagnosis looks (torques, joint limits, the human's speed and turns)
 
 # what Psi(s_r) is, written into every summary (a metrics.json without it has the old, standardised DIV)
 DIV_FEATURES = "raw: root linear velocity, heading frame [m/s] (3) + joint angles [rad] (12)"
@@ -141,6 +144,8 @@ class Evaluation:
     features: list = field(default_factory=list, repr=False)
     # per split present: {"DIV", "DIV_std", "div_subset"} over that split's steps
     div_by_split: dict = field(default_factory=dict)
+    # per fallen episode: why and how it fell (crossloco.evaluation.falls.FALL_COLUMNS)
+    falls: list = field(default_factory=list, repr=False)
 
     def locomotion(self, min_ref_speed: float = LOCOMOTION_SPEED) -> list[EpisodeResult]:
         """The episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average."""
@@ -215,12 +220,14 @@ def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10
 
 
 def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
-             div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0) -> Evaluation:
+             div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0,
+             falls: bool = True) -> Evaluation:
     """Play every clip of ``task.motion`` (a :class:`crossloco.sim.task.CrossLocoTask` with ``num_envs = clips x
     episodes``, e.g. from :func:`crossloco.learn.trained.load_trained`) with ``policy``, scoring r_cpd with ``mappers``,
     as described in the module docstring. ``observe(task) -> (N, task.num_obs)`` replaces the policy input (e.g. ``x_h``
     predicted from the past instead of the motion library's). ``stochastic``: a = mu(o) + sigma * eps,
-    eps ~ N(0, I) from a generator seeded with ``seed``."""
+    eps ~ N(0, I) from a generator seeded with ``seed``. ``falls``: diagnose every fall
+    (:class:`crossloco.evaluation.falls.FallRecorder`, ``Evaluation.falls``)."""
     env, motion, cfg = task.env, task.motion, task.cfg
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
@@ -249,12 +256,15 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     obs = observe(task) if observe else task.observations()
     t_end = T
     noise = action_noise(stochastic, dev, seed)
+    recorder = FallRecorder(env, round(FALL_WINDOW_S / cfg.env.policy_dt)) if falls else None
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
             feats[t] = torch.cat([s_r[:, S_R_LIN_VEL], s_r[:, S_R_JOINT_POS]], 1)
             alive_log[t] = alive
             obs, _, dones, info = task.step(policy.act_inference(obs, noise))
+            if recorder is not None:
+                recorder.record(t, alive, info, env.final_obs)
             if observe:
                 obs = observe(task)
             p_r_log[t], p_h_log[t] = info["p_r"], info["p_h"]
@@ -310,8 +320,10 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     totals = cpd_factors(cpd_terms, alive_log[:t_end])
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
+    fall_rows = recorder.reports(motion, clip.cpu().numpy(), start.cpu().numpy(), cfg.env.contact_margin, dt,
+                                 splits) if recorder is not None else []
     return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
                       actions=f"sampled, seed {seed}" if stochastic else "mean", features=features,
-                      div_by_split=div_by_split)
+                      div_by_split=div_by_split, falls=fall_rows)
 

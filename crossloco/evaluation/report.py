@@ -1,5 +1,5 @@
 """The reports of an evaluation (:mod:`crossloco.evaluation.evaluate`): writing a run's figures as ``metrics.json``,
-``metrics.md``, ``per_clip.csv`` and ``poses.npz``, reading them back, and the console summary line.
+``metrics.md``, ``per_clip.csv``, ``falls.csv`` (:mod:`crossloco.evaluation.falls`) and ``poses.npz``, reading them back, and the console summary line.
 
 ``metrics.json`` holds :meth:`Evaluation.summary` and every :class:`EpisodeResult`; :func:`load_evaluation` also
 reads the files of earlier versions (played-step ACR/RTR without a split, DIV over standardised features).
@@ -20,9 +20,10 @@ from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.core.words import count
 
 from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
+from .falls import FALL_COLUMNS, summarize_falls
 from .stats import BOOTSTRAP_RESAMPLES
 
-__all__ = ["write_report", "load_evaluation", "summary_line", "format_interval", "number_cell"]
+__all__ = ["write_report", "falls_lines", "load_evaluation", "summary_line", "format_interval", "number_cell"]
 
 
 def number_cell(x, spec: str = ".3f") -> str:
@@ -50,7 +51,8 @@ def summary_line(summary: dict) -> str:
 
 
 def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
-    """``metrics.json``, ``metrics.md`` and ``per_clip.csv`` in ``out_dir`` (each written atomically)."""
+    """``metrics.json``, ``metrics.md``, ``per_clip.csv`` and, if any episode fell, ``falls.csv`` in ``out_dir`` (each
+    written atomically)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = ev.summary()
@@ -89,6 +91,8 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         lines.append(f"| {e.clip} | {e.split} | {e.start_s:.1f} | {e.steps} / {e.planned_steps} | {e.acr:.3f} | {e.rtr:.3f} | "
                      f"{e.acr_played:.3f} | {e.rtr_played:.3f} | {'yes' if e.upright else 'no'} | {e.torque_nm:.1f} | "
                      f"{e.limit_violations_per_s:.3f} | {e.speed_mps:.2f} / {e.ref_speed_mps:.2f} |")
+    if ev.falls:
+        lines += ["", *falls_lines(ev.falls, len(ev.episodes))]
     write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
     if ev.poses:
         with atomic_output(out / "poses.npz") as tmp:
@@ -105,7 +109,24 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
                             f"{e.rtr:.5f}", f"{e.acr_played:.5f}", f"{e.rtr_played:.5f}", int(e.upright),
                             f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
                             f"{e.ref_speed_mps:.4f}"])
+    if ev.falls:
+        with atomic_output(out / "falls.csv") as tmp:
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=FALL_COLUMNS)
+                w.writeheader()
+                w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()} for r in ev.falls)
     return summary
+
+
+def falls_lines(rows: list[dict], episodes: int) -> list[str]:
+    """metrics.md's paragraph on the falls (one row each in falls.csv): how many, what ended them, which colliders
+    touched, and how many fell where the human left what the training clips cover."""
+    s = summarize_falls(rows, episodes)
+    fmt = lambda d: ", ".join(f"{k} {v}" for k, v in sorted(d.items(), key=lambda kv: -kv[1])) or "none"  # noqa: E731
+    return [f"Falls: {s['falls']} of {count(episodes, 'episode')} (falls.csv: each one's cause, the robot's state as it "
+            "fell and over the second before, and the human motion then). Causes: " + fmt(s["by_cause"]) +
+            "; colliders on the ground: " + fmt(s["by_body"]) + f"; {s['outside_training']} while the human's speed, "
+            "turn rate or pelvis height left the range of every training clip."]
 
 
 def _episode_from_json(e: dict) -> EpisodeResult:

@@ -98,6 +98,7 @@ class QuadrupedEnv:
             self.default_q, self.joint_lower, self.joint_upper = sc.default_q, sc.joint_lower, sc.joint_upper
             self.effort_limit, self.kp, self.kd = sc.effort_limit, sc.kp, sc.kd
             self._joint_coord, self._joint_dof, self._watched = sc.joint_coord, sc.joint_dof, sc.watched
+            self.watched_bodies = sc.watched_bodies  # the body of each shape whose ground contact ends an episode
             self._root_com = wp.vec3(*sc.trunk_com)
             self._capacity_bits, self._iteration_bits = sc.capacity_bits, sc.iteration_bits
             self._allocate()
@@ -132,6 +133,7 @@ class QuadrupedEnv:
         self.s_r_final, self.root_final = z(n, self.s_r_dim), z(n, obs_k.ROOT_DIM)  # before the step's resets
         self.root_ref = z(n, obs_k.ROOT_DIM)  # s̄_root: written by the motion library (default: stand still)
         self.e_root = z(n, obs_k.ROOT_ERROR_DIM)  # the optional observation e_root (root_error)
+        self.clearance = z(n, len(self._watched))  # watched_clearance's output, written on demand
         self.tau = z(n, nj)
         # what r_tor's norm is taken of: the clipped action (the paper's -||a_t||) or the applied torque
         self._r_tor_of = self.prev_action if self.cfg.reward.torque_term == "action" else self.tau
@@ -314,6 +316,19 @@ class QuadrupedEnv:
         action_scale clip(a, -action_clip, action_clip), what ``kernels/observations.joint_targets`` writes."""
         a = actions.clamp(-self.cfg.action_clip, self.cfg.action_clip)
         return wp.to_torch(self.default_q_wp) + self.robot.action_scale * a  # the kernel's own default pose
+
+    def watched_clearance(self) -> torch.Tensor:
+        """(N, S) height [m] above the ground of the lowest point of each watched shape (``watched_bodies``) in the
+        last simulated state: after a step, for an env that ended it, the state it ended in (resets rewrite the
+        joint coordinates, not the body poses). A view the next call overwrites."""
+        m = self.model
+        launch_on_torch_stream(
+            term_k.watched_clearance, (self.num_envs, len(self._watched)), self.device,
+            [self.state_0.body_q, m.shape_body, m.shape_transform, m.shape_type, m.shape_scale, self.shapes_per_env,
+             self.watched_shapes, 0.0],
+            [self.clearance],
+        )  # fmt: skip
+        return wp.to_torch(self.clearance)
 
     def root_error(self, root_ref: wp.array) -> torch.Tensor:
         """e_root (N, 3) of the base against ``root_ref`` (N, 5), s̄_root in the layout of ``root``

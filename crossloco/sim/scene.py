@@ -44,6 +44,7 @@ class Scene:
     trunk_com: np.ndarray  # (3,) in the trunk frame [m]
     trunk_inertia: np.ndarray  # (3, 3) about the centre of mass [kg m^2]
     watched: np.ndarray  # the shapes (inside one env) whose ground contact ends an episode
+    watched_bodies: tuple[str, ...]  # the body of each watched shape
     capacity_bits: int  # solver overflow bits that mean lost contacts or constraint rows
     iteration_bits: int  # solver overflow bits that mean only "stopped at the iteration limit"
 
@@ -134,6 +135,7 @@ def build_scene(cfg: EnvConfig, robot: EnvRobot, num_envs: int) -> Scene:
         kd=per_joint(builder.joint_target_kd), trunk_mass=float(builder.body_mass[0]),
         trunk_com=np.array(builder.body_com[0], dtype=np.float32),
         trunk_inertia=np.array(builder.body_inertia[0], dtype=np.float32).reshape(3, 3), watched=watched,
+        watched_bodies=tuple(builder.body_label[builder.shape_body[s]].rsplit("/", 1)[-1] for s in watched),
         capacity_bits=capacity_bits | int(bits.CONTACT_PIPELINE | bits.SOLVER_NCONMAX),
         iteration_bits=int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS),
     )  # fmt: skip

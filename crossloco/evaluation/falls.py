@@ -1,0 +1,165 @@
+"""Why an evaluated episode fell: for every fallen episode, what ended it, the robot's state as it fell and over the
+second before, and the human motion it was following at that moment, against the ranges of the training clips.
+
+:class:`FallRecorder` runs beside :func:`crossloco.evaluation.evaluate.evaluate`'s loop on the device (no host
+sync per step): a ring buffer of the last ``window`` steps of ||tau||, max |tau| / effort limit and the count of
+joints beyond their limits, and, at each env's first fall, a snapshot of that buffer, the termination bits, the
+final s_r and s̄_root, and every watched collider's clearance above the ground. :meth:`FallRecorder.reports` turns
+them into one row per fallen episode (``falls.csv``):
+
+* ``cause``: the termination bits of ``kernels/terminations`` that count as a fall (contact, low base, non-finite,
+  solver overflow); ``bodies``: the watched colliders (trunk, hips, thighs) within the contact margin of the ground;
+* ``base_height_m``, ``roll_deg``, ``pitch_deg`` (from s_r's heading-free quaternion), ``root_distance_m`` and
+  ``heading_error_deg`` (the base against s̄_root: e_root as a distance and an angle);
+* over the last ``window_s``: ``torque_mean_nm`` (mean ||tau||), ``torque_peak_ratio`` (max |tau_j| over the
+  joint's effort limit; 1 is saturation), ``limit_steps`` (joint-steps beyond the joint limits);
+* the human at the fall's clip frame: ``human_speed_mps`` (planar root speed), ``human_turn_dps`` (yaw rate),
+  ``human_root_height_m`` (pelvis height, the clip's own metres) and the largest speed and |yaw rate| over the last
+  ``window_s`` (``human_speed_max_mps``, ``human_turn_max_dps``);
+* ``outside_training``: which of those leave the range that the training clips cover anywhere (the window's max
+  speed or |yaw rate| above every training frame's, the pelvis height outside the training frames' [min, max]),
+  and ``pose_dims_outside``: how many of the 23 p_h dimensions at the fall frame lie outside the training frames'
+  [min, max].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import warp as wp
+
+from crossloco.core.rotations import quat_to_matrix
+from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NONFINITE, TERM_OVERFLOW
+from crossloco.motion.clips import TRAIN
+from crossloco.sim.layout import S_R_JOINT_POS
+
+__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "training_ranges", "summarize_falls"]
+
+FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)), ("non-finite", int(TERM_NONFINITE)),
+               ("solver overflow", int(TERM_OVERFLOW)))
+FALL_COLUMNS = ("clip", "split", "start_s", "fall_s", "clip_time_s", "cause", "bodies", "base_height_m", "roll_deg",
+                "pitch_deg", "root_distance_m", "heading_error_deg", "torque_mean_nm", "torque_peak_ratio",
+                "limit_steps", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
+                "human_root_height_m", "outside_training", "pose_dims_outside")
+DEG = 180.0 / math.pi
+
+
+class FallRecorder:
+    """``FallRecorder(env, window_steps)``: call :meth:`record` once per evaluated step, after ``task.step``."""
+
+    def __init__(self, env, window_steps: int):
+        n, dev = env.num_envs, env.torch_device
+        self.env, self.W = env, max(int(window_steps), 1)
+        self.tau = wp.to_torch(env.tau)  # the torques of the step's last physics substep
+        self.effort = torch.as_tensor(np.asarray(env.effort_limit), dtype=torch.float32, device=dev).clamp(min=1e-6)
+        self.lower = torch.as_tensor(np.asarray(env.joint_lower), dtype=torch.float32, device=dev)
+        self.upper = torch.as_tensor(np.asarray(env.joint_upper), dtype=torch.float32, device=dev)
+        z = lambda *shape: torch.zeros(*shape, device=dev)  # noqa: E731
+        self.hist = z(3, self.W, n)  # ||tau||, max |tau| / effort, joints beyond limits; row t % W
+        self.valid = torch.zeros(self.W, n, dtype=torch.bool, device=dev)
+        self.snap, self.snap_valid = z(3, self.W, n), torch.zeros(self.W, n, dtype=torch.bool, device=dev)
+        self.fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+        self.bits = torch.zeros(n, dtype=torch.int32, device=dev)
+        self.s_r = z(n, env.s_r_dim)
+        self.root, self.root_ref = z(n, 5), z(n, 5)
+        self.clearance = z(n, len(env.watched_bodies))
+
+    def record(self, t: int, alive: torch.Tensor, result_info: dict, final_obs: dict) -> None:
+        """Step ``t`` (0-based) ended; ``alive``: the envs still in their first episode before it."""
+        env, w = self.env, t % self.W
+        tau, q = self.tau, final_obs["s_r"][:, S_R_JOINT_POS]
+        self.hist[0, w] = tau.norm(dim=1)
+        self.hist[1, w] = (tau.abs() / self.effort).amax(dim=1)
+        self.hist[2, w] = ((q < self.lower) | (q > self.upper)).float().sum(dim=1)
+        self.valid[w] = alive
+        new = alive & result_info["falls"]
+        self.fall_step = torch.where(new, torch.full_like(self.fall_step, t), self.fall_step)
+        self.bits = torch.where(new, result_info["term_bits"].to(self.bits.dtype), self.bits)
+        col = new[:, None]
+        self.s_r = torch.where(col, final_obs["s_r"], self.s_r)
+        self.root = torch.where(col, final_obs["root"], self.root)
+        self.root_ref = torch.where(col, env.root_reference, self.root_ref)
+        self.clearance = torch.where(col, env.watched_clearance(), self.clearance)
+        self.snap = torch.where(new[None, None], self.hist, self.snap)
+        self.snap_valid = torch.where(new[None], self.valid, self.snap_valid)
+
+    def reports(self, motion, clip_of_env, start_frame, margin: float, policy_dt: float, splits) -> list[dict]:
+        """One row (:data:`FALL_COLUMNS`) per env that fell, in env order. ``clip_of_env`` / ``start_frame``: each
+        env's clip index and first frame; ``margin``: the contact margin [m] of ``ground_contacts``."""
+        fall = self.fall_step.cpu().numpy()
+        if not (fall >= 0).any():
+            return []
+        bits, s_r = self.bits.cpu().numpy(), self.s_r.cpu().numpy()
+        root, ref, clear = self.root.cpu().numpy(), self.root_ref.cpu().numpy(), self.clearance.cpu().numpy()
+        snap, snap_valid = self.snap.cpu().numpy(), self.snap_valid.cpu().numpy()
+        ranges = training_ranges(motion.clips, splits)
+        rate = motion.cfg.rate_hz
+        rows = []
+        for i in np.flatnonzero(fall >= 0):
+            c = int(clip_of_env[i])
+            clip = motion.clips[c]
+            frames_per_step = policy_dt * rate
+            f_end = min(int(round(int(start_frame[i]) + (fall[i] + 1) * frames_per_step)), clip.num_frames - 1)
+            f_begin = max(int(round(f_end - self.W * frames_per_step)), 0)
+            speed = np.linalg.norm(clip.root_vel[:, :2], axis=1)
+            turn = clip.root_angvel[:, 2]
+            x, y, z, qw = s_r[i, 1:5]
+            R = quat_to_matrix(np.array([x, y, z, qw]))
+            roll, pitch = math.atan2(R[2, 1], R[2, 2]), math.asin(float(np.clip(-R[2, 0], -1.0, 1.0)))
+            dpsi = (ref[i, 4] - root[i, 4] + math.pi) % (2 * math.pi) - math.pi
+            v = snap_valid[:, i]
+            h = snap[:, v, i] if v.any() else np.zeros((3, 1))
+            seg_speed, seg_turn = speed[f_begin:f_end + 1], np.abs(turn[f_begin:f_end + 1])
+            root_h = float(clip.root_pos[f_end, 2])
+            outside = []
+            if seg_speed.max() > ranges["speed_max"]:
+                outside.append("speed")
+            if seg_turn.max() > ranges["turn_max"]:
+                outside.append("turn")
+            if not ranges["root_height"][0] <= root_h <= ranges["root_height"][1]:
+                outside.append("root height")
+            p_h = clip.p_h[f_end]
+            pose_out = int(((p_h < ranges["p_h_min"]) | (p_h > ranges["p_h_max"])).sum())
+            rows.append({
+                "clip": motion.names[c], "split": splits[c], "start_s": int(start_frame[i]) / rate,
+                "fall_s": float((fall[i] + 1) * policy_dt), "clip_time_s": f_end / rate,
+                "cause": "+".join(name for name, bit in FALL_CAUSES if bits[i] & bit) or "other",
+                "bodies": "+".join(sorted({b for b, d in zip(self.env.watched_bodies, clear[i]) if d < margin})),
+                "base_height_m": float(s_r[i, 0]), "roll_deg": roll * DEG, "pitch_deg": pitch * DEG,
+                "root_distance_m": float(np.hypot(*(ref[i, :2] - root[i, :2]))), "heading_error_deg": float(dpsi) * DEG,
+                "torque_mean_nm": float(h[0].mean()), "torque_peak_ratio": float(h[1].max()),
+                "limit_steps": int(h[2].sum()),
+                "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": float(seg_speed.max()),
+                "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": float(seg_turn.max()) * DEG,
+                "human_root_height_m": root_h, "outside_training": "+".join(outside), "pose_dims_outside": pose_out,
+            })  # fmt: skip
+        return rows
+
+
+def training_ranges(clips, splits) -> dict:
+    """What the training clips cover, over all their frames: the largest planar root speed [m/s] and |yaw rate|
+    [rad/s], the pelvis height's [min, max] [m] and each p_h dimension's min and max. With no training clip (a
+    motion set without a split), every clip counts."""
+    train = [c for c, s in zip(clips, splits) if s == TRAIN] or list(clips)
+    speed = np.concatenate([np.linalg.norm(c.root_vel[:, :2], axis=1) for c in train])
+    turn = np.concatenate([np.abs(c.root_angvel[:, 2]) for c in train])
+    height = np.concatenate([c.root_pos[:, 2] for c in train])
+    p_h = np.concatenate([c.p_h for c in train])
+    return {"speed_max": float(speed.max()), "turn_max": float(turn.max()),
+            "root_height": (float(height.min()), float(height.max())),
+            "p_h_min": p_h.min(axis=0), "p_h_max": p_h.max(axis=0)}
+
+
+def summarize_falls(rows: list[dict], episodes: int) -> dict:
+    """Counts over ``rows`` (:meth:`FallRecorder.reports`) of ``episodes`` evaluated episodes: falls, per cause, per
+    body touching, and how many fell while the human left the training range (any of speed, turn, root height)."""
+    by_cause, by_body = {}, {}
+    for r in rows:
+        for c in r["cause"].split("+"):
+            by_cause[c] = by_cause.get(c, 0) + 1
+        for b in filter(None, r["bodies"].split("+")):
+            by_body[b] = by_body.get(b, 0) + 1
+    return {"episodes": episodes, "falls": len(rows), "by_cause": by_cause, "by_body": by_body,
+            "outside_training": sum(1 for r in rows if r["outside_training"])}

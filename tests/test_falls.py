@@ -1,0 +1,136 @@
+"""The diagnosis of falls: every fallen episode gets a row that matches the state it ended in (recorded beside the
+evaluation), the human motion at that clip frame (NumPy on the clip) and the ranges of the training clips; the
+clearance kernel against an analytic shift."""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from crossloco.evaluation.evaluate import evaluate
+from crossloco.evaluation.falls import training_ranges
+from crossloco.evaluation.report import write_report
+from crossloco.learn.trained import load_trained
+
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
+SPLITS = ["train", "held-out", "train", "train", "held-out", "train", "train", "held-out"]
+
+
+@pytest.fixture(scope="module")
+def fallen(tmp_path_factory):
+    """The shipped policy on the eight synthetic clips for 1.5 s with a base-height limit its gait dips below (most
+    episodes fall), and what each step left behind, recorded beside the evaluation."""
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.5, env__min_base_height=0.4)
+    task, env = runner.task, runner.task.env
+    task.motion.splits = list(SPLITS)
+    stream, step = [], task.step
+    tau = env.tau.numpy  # the torques of the step's last substep
+
+    def spy(actions):
+        out = step(actions)
+        extras = out[3]
+        stream.append({"s_r": env.final_obs["s_r"].clone().numpy(), "bits": extras["term_bits"].clone().numpy(),
+                       "done": out[2].clone().numpy(), "tau": tau().copy()})
+        return out
+
+    task.step = spy
+    ev = evaluate(task, runner.policy, runner.mappers, episodes=1)
+    out = tmp_path_factory.mktemp("falls")
+    write_report(ev, out)
+    return runner, ev, stream, out
+
+
+def test_every_fall_is_diagnosed_from_the_state_it_ended_in(fallen):
+    runner, ev, stream, out = fallen
+    env, motion = runner.task.env, runner.task.motion
+    done = np.stack([s["done"] for s in stream])
+    first = done.argmax(0)
+    fell = [not e.upright for e in ev.episodes]
+    assert 2 <= sum(fell) <= 8 and len(ev.falls) == sum(fell)
+    rows = {r["clip"]: r for r in ev.falls}
+    for i, e in enumerate(ev.episodes):
+        if e.upright:
+            assert e.clip not in rows
+            continue
+        r, t = rows[e.clip], int(first[i])
+        s_r, bits = stream[t]["s_r"][i], int(stream[t]["bits"][i])
+        assert r["split"] == SPLITS[i] and r["fall_s"] == pytest.approx((t + 1) * 0.02)
+        assert r["base_height_m"] == pytest.approx(float(s_r[0]), abs=1e-6)
+        assert ("low base" in r["cause"]) == bool(bits & 2) and ("contact" in r["cause"]) == bool(bits & 1)
+        assert bool(r["bodies"]) or "contact" not in r["cause"]  # a contact names the collider on the ground
+        assert set(filter(None, r["bodies"].split("+"))) <= set(env.watched_bodies)
+        x, y, z, w = s_r[1:5]  # roll and pitch of the heading-free quaternion, by the textbook formulas
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        assert r["roll_deg"] == pytest.approx(math.degrees(roll), abs=1e-3)
+        assert r["pitch_deg"] == pytest.approx(math.degrees(pitch), abs=1e-3)
+        window = range(max(0, t - 49), t + 1)  # the last second: 50 policy steps
+        torques = [np.linalg.norm(stream[k]["tau"][i]) for k in window]
+        assert r["torque_mean_nm"] == pytest.approx(float(np.mean(torques)), rel=1e-4)
+        ratio = max(np.max(np.abs(stream[k]["tau"][i]) / np.asarray(env.effort_limit)) for k in window)
+        assert r["torque_peak_ratio"] == pytest.approx(float(ratio), rel=1e-4)
+        q = [stream[k]["s_r"][i, 5:17] for k in window]
+        assert r["limit_steps"] == sum(int(((qq < env.joint_lower) | (qq > env.joint_upper)).sum()) for qq in q)
+        clip = motion.clips[i]  # episodes=1: env i plays clip i from its first frame, one frame per policy step
+        f = t + 1
+        assert r["clip_time_s"] == pytest.approx(f / 50.0)
+        assert r["human_speed_mps"] == pytest.approx(float(np.linalg.norm(clip.root_vel[f, :2])), rel=1e-5)
+        assert r["human_turn_dps"] == pytest.approx(math.degrees(float(clip.root_angvel[f, 2])), rel=1e-5)
+        assert r["human_root_height_m"] == pytest.approx(float(clip.root_pos[f, 2]), rel=1e-6)
+        speed_max = max(float(np.linalg.norm(c.root_vel[:, :2], axis=1).max())
+                        for c, s in zip(motion.clips, SPLITS) if s == "train")
+        seen = float(np.linalg.norm(clip.root_vel[max(0, f - 50):f + 1, :2], axis=1).max())
+        assert ("speed" in r["outside_training"]) == (seen > speed_max)
+
+
+def test_the_reports_carry_the_falls(fallen):
+    _, ev, _, out = fallen
+    with open(out / "falls.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["clip"] for r in rows] == [r["clip"] for r in ev.falls]
+    assert float(rows[0]["base_height_m"]) == pytest.approx(ev.falls[0]["base_height_m"], rel=1e-3)
+    md = (out / "metrics.md").read_text()
+    assert f"Falls: {len(ev.falls)} of 8 episodes" in md
+
+
+def test_a_run_clip_leaves_the_range_of_walking_clips():
+    """training_ranges over the training clips' frames, and a faster clip is outside them."""
+    from crossloco.motion.clips import load_clips
+
+    synthetic = Path(__file__).resolve().parents[1] / "data" / "synthetic"
+    walk, run = load_clips([synthetic / "walk.bvh", synthetic / "run.bvh"])
+    r = training_ranges([walk, run], ["train", "held-out"])
+    assert r["speed_max"] == pytest.approx(float(np.linalg.norm(walk.root_vel[:, :2], axis=1).max()))
+    assert r["root_height"] == (pytest.approx(float(walk.root_pos[:, 2].min())), pytest.approx(float(walk.root_pos[:, 2].max())))
+    assert float(np.linalg.norm(run.root_vel[:, :2], axis=1).max()) > r["speed_max"]
+    np.testing.assert_array_equal(r["p_h_max"], walk.p_h.max(axis=0))
+    assert training_ranges([walk, run], [None, None])["speed_max"] > r["speed_max"]  # no split: every clip counts
+
+
+def test_clearance_rises_with_the_robot_and_goes_negative_through_the_ground():
+    """Raising the whole robot by d raises every watched collider's lowest point by d (analytic), and a robot
+    sunk below the floor has its trunk below it."""
+    import newton
+    import warp as wp
+
+    from crossloco.sim.env import QuadrupedEnv
+
+    env = QuadrupedEnv(num_envs=2, device="cpu")
+    m = env.model
+
+    def clearance_with_base_at(dz):
+        q = env.init_q.numpy().copy()
+        q[2::env.coords_per_env] += dz  # the free root's z of each env
+        env.state_0.joint_q.assign(q)
+        newton.eval_fk(m, env.state_0.joint_q, env.state_0.joint_qd, env.state_0)
+        return env.watched_clearance().clone().numpy()
+
+    c0 = clearance_with_base_at(0.0)
+    assert c0.shape == (2, len(env.watched_bodies)) and (c0 > 0).all()  # standing: nothing watched touches
+    np.testing.assert_allclose(clearance_with_base_at(0.5), c0 + 0.5, atol=1e-5)
+    trunk = [k for k, b in enumerate(env.watched_bodies) if b == env.robot.trunk]
+    assert trunk and (clearance_with_base_at(-1.0)[:, trunk] < 0).all()
+    wp.synchronize()
