@@ -6,16 +6,18 @@ import click
 
 from .export_html import html
 from .export_policy import policy
+from .export_slim import slim
 from .export_usd import usd, video
 from .sim2sim import mjcf
 
 
 @click.group()
 def export():
-    """Export a trained policy: deployable ONNX/TorchScript, animated USD trajectories, preview videos, HTML players, MJCF for other simulators."""
+    """Export a trained policy: deployable ONNX/TorchScript, slim policy files, animated USD trajectories, preview videos, HTML players, MJCF for other simulators."""
 
 
 export.add_command(policy)
+export.add_command(slim)
 export.add_command(usd)
 export.add_command(video)
 export.add_command(html)

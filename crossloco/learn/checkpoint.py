@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import pickle
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ import torch
 
 from crossloco.core.io import atomic_output
 
-__all__ = ["load", "load_latest", "slim", "save_policy", "load_policy", "CheckpointError"]
+__all__ = ["load", "load_latest", "slim", "save_policy", "load_policy", "slim_checkpoint",
+           "SlimResult", "CheckpointError"]
 
 TRAINING_FORMAT = "crossloco-checkpoint-1"
 POLICY_FORMAT = "crossloco-policy-1"
@@ -156,3 +158,36 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str
                       pose_distance=cfg.mapper.pose_distance)
     mappers.load_state_dict(state["mappers"])
     return cfg, ac.to(device).eval(), mappers.to(device).eval()
+
+
+@dataclass
+class SlimResult:
+    path: Path
+    source_bytes: int
+    bytes: int
+    max_abs_diff: float  # mean action of the written file vs the source's, on SLIM_CHECK_BATCH observations
+
+
+SLIM_CHECK_BATCH = 256
+
+
+def slim_checkpoint(source: str | Path, out: str | Path, half_weights: bool = False, note: str = "") -> SlimResult:
+    """Write the policy file of a training checkpoint (or a run folder's ``last.pt``) to ``out``
+    (:func:`save_policy`), then load it back and compare its mean action with the source's on observations drawn
+    from the policy's own normaliser statistics (mean + std x N(0, 1), seed 0). :class:`CheckpointError` for a file
+    that is already a policy file."""
+    source = Path(source)
+    state = load(source)
+    if state["format"] == POLICY_FORMAT:
+        raise CheckpointError(f"{source}: already a policy file, nothing to slim")
+    path = save_policy(state, out, note=note, half_weights=half_weights)
+    _, before, _ = load_policy(source)
+    _, after, _ = load_policy(path)
+    norm = before.obs_normalizer
+    g = torch.Generator().manual_seed(0)
+    noise = torch.randn(SLIM_CHECK_BATCH, before.actor[0].in_features, generator=g)
+    obs = noise if norm is None else norm.mean + norm.std * noise
+    with torch.no_grad():
+        diff = float((before.act_inference(obs) - after.act_inference(obs)).abs().max())
+    file = source / "checkpoints" / "last.pt" if source.is_dir() else source
+    return SlimResult(path, file.stat().st_size, path.stat().st_size, diff)
