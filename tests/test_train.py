@@ -181,7 +181,7 @@ def test_resume_from_a_damaged_last_checkpoint_and_tensorboard_once(tmp_path):
     assert "ckpt_000002.pt" in r.output and "resumed at iteration 2" in r.output
     with open(out / "metrics.csv") as f:
         assert [int(row["iteration"]) for row in csv.DictReader(f)] == [1, 2, 3, 4]
-    steps = [s for tag, s in _tensorboard_steps(out) if tag == "train/reward"]
+    steps = [s for tag, s in _tensorboard_steps(out) if tag == "Reward/reward"]
     assert sorted(steps) == [1, 2, 3, 4]
     # nothing intact at all: a one-line error naming the folder
     for f in (out / "checkpoints").glob("*.pt"):

@@ -1,20 +1,27 @@
-"""A training run's logs: ``metrics.csv`` (one row per iteration), TensorBoard events and the console line.
+"""A training run's logs: ``metrics.csv`` (one row per iteration), TensorBoard events, optionally Weights & Biases,
+and the console line.
 
-A resumed run replays the iterations after its checkpoint; :meth:`RunLogger.truncate` first cuts metrics.csv
-and the event files back to that iteration, so every iteration appears once in each.
+TensorBoard and W&B get every metrics.csv column under rsl_rl's groups (:data:`TAG_GROUPS`: ``Loss/``,
+``Policy/``, ``Perf/``, ``Episode/``, ``Reward/``), so a run's panels sit where an rsl_rl / Isaac Lab user looks
+for them. A resumed run replays the iterations after its checkpoint; :meth:`RunLogger.truncate` first cuts
+metrics.csv and the event files back to that iteration, so every iteration appears once in each (W&B keeps what
+it was sent: there a replayed iteration appears twice).
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import os
+import secrets
 import time
 from pathlib import Path
 
 from crossloco.core.io import atomic_output
 from crossloco.sim.reward_terms import NAMES as TERM_NAMES
 
-__all__ = ["METRICS", "EPISODE_STATS", "RunLogger", "episode_metrics", "progress_line"]
+__all__ = ["METRICS", "EPISODE_STATS", "TAG_GROUPS", "TAGS", "LOGGERS", "LoggerUnavailable", "RunLogger",
+           "episode_metrics", "progress_line"]
 
 METRICS = (
     "iteration", "env_steps", "wall_s", "steps_per_s", "reward", *TERM_NAMES,  # the terms, unweighted, table order
@@ -24,6 +31,39 @@ METRICS = (
     "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
     "solver_iteration_limits", "nonfinite_r_cpd", "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
+
+
+# TensorBoard / W&B groups of the metrics.csv columns (rsl_rl's names: Loss/ also holds the learning rate, Policy/
+# the action noise, Perf/ throughput and timings; the reward terms and ACR/RTR, which are per-step reward means, under
+# Reward/; episode ends and their causes under Episode/)
+TAG_GROUPS = {
+    "Loss": ("value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "loss_r2h", "loss_cycle",
+             "grad_norm_actor", "grad_norm_critic"),
+    "Policy": ("action_std",),
+    "Perf": ("env_steps", "wall_s", "steps_per_s", "t_rollout_s", "t_ppo_s", "t_mapper_s", "solver_iteration_limits",
+             "nonfinite_r_cpd"),
+    "Episode": ("episode_length_s", "episodes", "upright_rate", "locomotion_distance", "resets_nonfinite",
+                "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance"),
+    "Reward": ("reward", *TERM_NAMES, "acr", "rtr"),
+}  # fmt: skip
+TAGS = {k: f"{group}/{k}" for group, keys in TAG_GROUPS.items() for k in keys}  # column -> tag
+if sorted(TAGS) != sorted(METRICS[1:]):  # a new column must be given a group (the iteration is the step)
+    raise ImportError(f"TAG_GROUPS does not cover metrics.csv exactly: {sorted(set(METRICS[1:]) ^ set(TAGS))}")
+
+LOGGERS = ("tensorboard", "wandb")  # --logger: metrics.csv and TensorBoard always; wandb adds Weights & Biases
+
+
+class LoggerUnavailable(RuntimeError):
+    """The chosen logger's package is not installed."""
+
+
+def wandb_module():
+    """The ``wandb`` package, or :class:`LoggerUnavailable` with the line that says how to install it."""
+    try:
+        import wandb
+    except ImportError:
+        raise LoggerUnavailable("--logger wandb needs the wandb package: pip install -e '.[wandb]'") from None
+    return wandb
 
 
 # a rollout's episode sums (crossloco.learn.tally.Tally): episodes ended, their steps, falls among them, and the
@@ -43,12 +83,18 @@ def episode_metrics(e: dict[str, float], policy_dt: float) -> dict:
 
 
 class RunLogger:
-    """``RunLogger(out_dir, log=print)``: appends rows to ``out_dir/metrics.csv`` and to TensorBoard
-    (``out_dir/tensorboard``, if tensorboardX imports). Use as a context manager, or call :meth:`close`."""
+    """``RunLogger(out_dir, log=print, logger="tensorboard", config=None)``: appends rows to ``out_dir/metrics.csv``
+    and to TensorBoard (``out_dir/tensorboard``, if tensorboardX imports); with ``logger="wandb"`` to a Weights &
+    Biases run too (files in ``out_dir/wandb``; project ``$WANDB_PROJECT``, default crossloco; ``config``: the run's
+    config dict; a resumed run continues the same W&B run, its id kept in ``out_dir/wandb/run_id``). Use as a context
+    manager, or call :meth:`close`."""
 
-    def __init__(self, out_dir: str | Path, log=print):
-        self.out, self.log = Path(out_dir), log
+    def __init__(self, out_dir: str | Path, log=print, logger: str = "tensorboard", config: dict | None = None):
+        if logger not in LOGGERS:
+            raise ValueError(f"logger {logger!r}: choose one of {', '.join(LOGGERS)}")
+        self.out, self.log, self.logger, self.config = Path(out_dir), log, logger, config
         self._writer = None
+        self._wandb = None
 
     def __enter__(self) -> "RunLogger":
         try:
@@ -57,7 +103,23 @@ class RunLogger:
             self.log("tensorboardX not installed: no TensorBoard events")
         else:
             self._writer = SummaryWriter(str(self.out / "tensorboard"))
+        if self.logger == "wandb":
+            self._wandb = self._start_wandb()
         return self
+
+    def _start_wandb(self):
+        wandb = wandb_module()
+        folder = self.out / "wandb"
+        folder.mkdir(parents=True, exist_ok=True)
+        id_file = folder / "run_id"
+        run_id = id_file.read_text().strip() if id_file.is_file() else secrets.token_hex(4)
+        run = wandb.init(project=os.environ.get("WANDB_PROJECT", "crossloco"), name=self.out.name, id=run_id,
+                         resume="allow", dir=str(self.out), config=self.config)
+        id_file.write_text(run_id + "\n")
+        # the iteration is the x axis of every panel: a resumed run's replayed iterations then need no step rewind
+        run.define_metric("iteration")
+        run.define_metric("*", step_metric="iteration")
+        return run
 
     def __exit__(self, *exc) -> None:
         self.close()
@@ -66,6 +128,9 @@ class RunLogger:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+        if self._wandb is not None:
+            self._wandb.finish()
+            self._wandb = None
 
     def write(self, row: dict) -> None:
         """One iteration's row (keys of :data:`METRICS`; missing ones are left empty)."""
@@ -76,11 +141,12 @@ class RunLogger:
             if new:
                 w.writeheader()
             w.writerow({k: row.get(k, "") for k in METRICS})
+        scalars = {TAGS[k]: v for k in METRICS[1:] if isinstance(v := row.get(k), (int, float)) and math.isfinite(v)}
         if self._writer is not None:
-            for k in METRICS[1:]:
-                v = row.get(k)
-                if isinstance(v, (int, float)) and math.isfinite(v):
-                    self._writer.add_scalar(f"train/{k}", v, row["iteration"])
+            for tag, v in scalars.items():
+                self._writer.add_scalar(tag, v, row["iteration"])
+        if self._wandb is not None:
+            self._wandb.log({"iteration": row["iteration"], **scalars})
 
     def truncate(self, iteration: int) -> None:
         """Drop what was logged after ``iteration`` (the rows and events a killed run wrote after its last checkpoint)."""
