@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import click
@@ -47,8 +46,26 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @robot_option()
 @device_option()
 @click.option("--seed", type=int, default=1, show_default=True)
-@click.option("--out", type=click.Path(path_type=Path), default=None, help="Run folder. Default: runs/<preset>-<date>.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run folder. Default: runs/<date>_<time>_<preset>_<robot>. A folder that holds an earlier run is "
+                   "refused unless --resume or --overwrite; one that another run is writing is always refused.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--overwrite", is_flag=True,
+              help="Delete the earlier run's files in --out (config.json, metrics.csv, checkpoints/, tensorboard/, "
+                   "wandb/, previews/, training.png; nothing else) and start a new run there.")
+@click.option("--init-from", "init_from", default=None, metavar="CHECKPOINT",
+              type=click.Path(exists=True, path_type=Path),
+              help="Start a new run (iteration 0, fresh optimisers and learning rate) from the policy, critic (if the "
+                   "file has one) and mappers of another run's checkpoint, run folder or policy file, normalisers "
+                   "included: fine-tuning, new clips, or another robot with the same observation and action sizes. "
+                   "Unlike --resume, this run's own config (preset, --set, --robot) applies.")
+@click.option("--keep-last", "keep_last", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Keep only the N newest checkpoints/ckpt_*.pt (each a full training checkpoint), besides last.pt, "
+                   "which --resume reads. Default: keep all. Give it again with --resume.")
+@click.option("--logger", type=click.Choice(["tensorboard", "wandb"]), default="tensorboard", show_default=True,
+              help="metrics.csv and TensorBoard events are always written; wandb logs to Weights & Biases too "
+                   "(pip install -e '.[wandb]'; project $WANDB_PROJECT, default crossloco; WANDB_MODE=offline keeps "
+                   "it on this machine).")
 @click.option("--save-interval", type=click.IntRange(min=1), default=None,
               help="Checkpoint every K iterations (and at the end). Default: 10 on the CPU, 50 on CUDA.")
 @click.option("--gpus", type=click.IntRange(min=1), default=1, show_default=True,
@@ -61,28 +78,87 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
 @quiet_option
 def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed, out,
-          resume, save_interval, gpus, max_minutes, sets, quiet):
+          resume, overwrite, init_from, keep_last, logger, save_interval, gpus, max_minutes, sets, quiet):
     """Train a CrossLoco policy: PPO on the robot (--robot, default the Aliengo) with co-trained R2H/H2R mappers
     (Algorithm 1). With --resume, --robot is only checked against the run's.
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
     (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
-    with --resume and repeats exactly what an uninterrupted run would have done.
+    with --resume and repeats exactly what an uninterrupted run would have done. One run at a time writes a
+    folder: it holds RUN/run.lock while it runs.
     """
+    from crossloco.learn.run_folder import RunFolderBusy, RunLock
+
+    if resume and (overwrite or init_from):
+        raise click.UsageError(f"--resume continues the run in --out; it cannot be combined with "
+                               f"{'--overwrite' if overwrite else '--init-from'}")
+    if out is None and resume:
+        raise click.BadParameter("--resume needs the run folder", param_hint="--out")
+    if resume and not out.is_dir():
+        raise click.ClickException(f"{out}: no such run folder to resume")
+    if logger == "wandb":
+        from crossloco.learn.logger import LoggerUnavailable, wandb_module
+
+        try:
+            wandb_module()
+        except LoggerUnavailable as exc:
+            raise click.ClickException(str(exc)) from None
+    args = dict(preset=preset, motions=motions, skeleton_map=skeleton_map, holdout_fraction=holdout_fraction,
+                holdout=holdout, num_envs=num_envs, iterations=iterations, robot=robot, device=device, seed=seed,
+                resume=resume, overwrite=overwrite, init_from=init_from, keep_last=keep_last, logger=logger,
+                save_interval=save_interval, gpus=gpus, max_minutes=max_minutes, sets=sets, quiet=quiet)
+    cfg = None if resume else _new_config(**args)
+    if out is None:
+        from crossloco.learn.run_folder import default_run_dir
+
+        out = default_run_dir(cfg.preset, cfg.env.robot)
+    try:
+        with RunLock(out):  # held until the run ends: a second run into this folder is refused, not interleaved
+            _train(cfg, out, **args)
+    except RunFolderBusy as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+def _new_config(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed,
+                save_interval, sets, **_):
+    """A new run's config, resolved (the clip split included) before the run folder is touched."""
     from crossloco.learn import runner as R
-    from crossloco.learn.cuda_graph import GraphCaptureError
 
     defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
-    if out is None:
-        if resume:
-            raise click.BadParameter("--resume needs the run folder", param_hint="--out")
-        out = Path("runs") / f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        overrides = {"seed": seed, "env__device": device,
+                     "env__num_envs": defaults["num_envs"] if num_envs is None else num_envs,
+                     "num_iterations": defaults["iterations"] if iterations is None else iterations,
+                     "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
+                     "motion__motions": motions, "motion__skeleton_map": skeleton_map,
+                     **({"env__robot": robot} if robot is not None else {}),
+                     **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
+                     **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
+        cfg = R.make_config(preset, **overrides)
+    except (TypeError, ValueError) as exc:
+        raise click.ClickException(f"bad configuration: {exc}") from None
+    try:  # one config, resolved before anything is built (the clip split included); the run only reads it
+        return R.resolve_config(cfg)
+    except (FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, logger, save_interval, gpus,
+           max_minutes, sets, quiet, **_):
+    """The run in ``out``, whose lock the caller holds: ``cfg`` for a new run, None to resume."""
+    from crossloco.learn import runner as R
+    from crossloco.learn.cuda_graph import GraphCaptureError
+    from crossloco.learn.run_folder import clear_run, earlier_run_files
+
+    init, earlier = None, []
     if resume:
         from crossloco.learn.checkpoint import load_latest
 
         try:
             ckpt, state, problems = load_latest(out)
-        except (FileNotFoundError, R.CheckpointError) as exc:
+        except FileNotFoundError as exc:
+            raise click.ClickException(f"{exc}; start it anew with --overwrite") from None
+        except R.CheckpointError as exc:
             raise click.ClickException(str(exc)) from None
         for problem in problems:  # a damaged last.pt: say so, and continue from the newest intact checkpoint
             click.echo(f"skipped a damaged checkpoint: {problem}")
@@ -105,29 +181,33 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             click.echo(f"resuming with {', '.join(sets)} changed from the checkpoint's config")
         if device != cfg.env.device:
             cfg = override(cfg, env__device=device)  # a run may move between machines; the state is device independent
-    else:
         try:
-            overrides = {"seed": seed, "env__device": device,
-                         "env__num_envs": defaults["num_envs"] if num_envs is None else num_envs,
-                         "num_iterations": defaults["iterations"] if iterations is None else iterations,
-                         "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
-                         "motion__motions": motions, "motion__skeleton_map": skeleton_map,
-                         **({"env__robot": robot} if robot is not None else {}),
-                         **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
-                         **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
-            cfg = R.make_config(preset, **overrides)
-        except (TypeError, ValueError) as exc:
-            raise click.ClickException(f"bad configuration: {exc}") from None
-        if (out / "checkpoints" / "last.pt").exists():
-            raise click.ClickException(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    try:  # one config, resolved before anything is built (the clip split included); the run only reads it
-        cfg = R.resolve_config(cfg)
-    except (FileNotFoundError, ValueError) as exc:
-        raise click.ClickException(str(exc)) from None
+            cfg = R.resolve_config(cfg)
+        except (FileNotFoundError, ValueError) as exc:
+            raise click.ClickException(str(exc)) from None
+    else:
+        earlier = earlier_run_files(out)
+        if earlier and not overwrite:
+            raise click.ClickException(f"{out} holds an earlier run ({', '.join(earlier)}); pass --resume to continue "
+                                       "it, --overwrite to replace it, or choose another --out")
+        if init_from is not None:
+            from crossloco.learn.checkpoint import load
+
+            try:
+                init = (load(init_from), str(init_from))
+            except (FileNotFoundError, R.CheckpointError) as exc:
+                raise click.ClickException(str(exc)) from None
+
+    def clear_earlier():  # only once nothing else can refuse the new run
+        if earlier:
+            clear_run(out)
+            click.echo(f"--overwrite: removed the earlier run's {', '.join(earlier)} from {out}")
     click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
                f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
+    options = {"keep_last": keep_last, "logger": logger}
     if gpus > 1:
-        _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus)
+        clear_earlier()
+        _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus, init, options)
         return
     try:
         runner = R.Runner(cfg, out, log=click.echo)
@@ -138,11 +218,19 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if resume:
         runner.resume(state)
         click.echo(f"resumed at iteration {runner.iteration}")
+    elif init is not None:
+        try:
+            runner.init_from(*init)
+        except R.CheckpointError as exc:
+            raise click.ClickException(str(exc)) from None
+        click.echo(f"initialised from {init_from} (iteration {init[0]['iteration']} of its run); this run starts at 0")
+    clear_earlier()
     from crossloco.core.progress import progress
 
     bar = progress(cfg.num_iterations, desc="train", unit="it", quiet=quiet, initial=runner.iteration)
     try:
-        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None, bar=bar)
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None,
+                     bar=bar, **options)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
     except GraphCaptureError as exc:  # nothing is lost: continue from the last checkpoint with graphs off
@@ -180,7 +268,7 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
         raise click.ClickException(str(exc)) from None
 
 
-def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
+def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus, init, options):
     import socket
 
     import torch.multiprocessing as mp
@@ -193,8 +281,10 @@ def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     try:
+        # this process holds the folder's lock for the run: the workers (rank 0 among them) do not take it again
         mp.spawn(R.train_worker, args=(gpus, port, cfg, str(out), resume, save_interval or cfg.save_interval,
-                                       max_minutes * 60 if max_minutes else None), nprocs=gpus, join=True)
+                                       max_minutes * 60 if max_minutes else None, print, init,
+                                       {**options, "lock": False}), nprocs=gpus, join=True)
     except mp.ProcessRaisedException as exc:
         raise click.ClickException(f"a training process failed: {str(exc).strip().splitlines()[-1]}") from None
     from crossloco.learn.plots import plot_training

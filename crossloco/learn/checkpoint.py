@@ -25,7 +25,7 @@ import torch
 
 from crossloco.core.io import atomic_output
 
-__all__ = ["load", "load_latest", "slim", "save_policy", "load_policy", "slim_checkpoint",
+__all__ = ["load", "load_latest", "prune_checkpoints", "slim", "save_policy", "load_policy", "slim_checkpoint",
            "SlimResult", "CheckpointError"]
 
 TRAINING_FORMAT = "crossloco-checkpoint-1"
@@ -101,6 +101,19 @@ def load_latest(run_dir: str | Path) -> tuple[Path, dict, list[str]]:
             continue
         return path, state, problems
     raise CheckpointError(f"{folder}: no intact checkpoint ({'; '.join(problems)})")
+
+
+def prune_checkpoints(folder: str | Path, keep_last: int) -> list[Path]:
+    """Delete all but the ``keep_last`` (>= 1) newest ``ckpt_<iteration>.pt`` of a run's checkpoint folder; ``last.pt``
+    (what ``--resume`` reads) and the other ranks' env files stay. Call it after the newest checkpoint is written
+    (atomically), so a kill at any moment leaves an intact one. Returns the deleted paths."""
+    if keep_last < 1:
+        raise ValueError(f"keep_last {keep_last}: keep at least the newest checkpoint")
+    numbered = [(int(p.stem[len("ckpt_"):]), p) for p in Path(folder).glob("ckpt_*.pt") if p.stem[len("ckpt_"):].isdigit()]
+    doomed = [p for _, p in sorted(numbered)[:-keep_last]]
+    for p in doomed:
+        p.unlink(missing_ok=True)
+    return doomed
 
 
 def slim(state: dict, note: str = "") -> dict:

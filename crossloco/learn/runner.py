@@ -40,11 +40,12 @@ from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
 from crossloco.sim.task import CrossLocoTask
 
-from .checkpoint import CheckpointError, load as load_checkpoint, load_latest
+from .checkpoint import CheckpointError, load as load_checkpoint, load_latest, prune_checkpoints, slim
 from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress_line
 from .mappers import MapperTrainer, Mappers, score_pairs
 from .networks import ActorCritic
 from .ppo import PPO
+from .run_folder import RunLock
 from .tally import Tally
 
 __all__ = ["PRESETS", "METRICS", "make_config", "resolve_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
@@ -106,15 +107,23 @@ class Runner:
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
+        self.init_source: str | None = None  # the checkpoint whose weights started this run (init_from)
         self.ep_len = torch.zeros(n, device=self.device)  # steps of each env's running episode
 
     # ------------------------------------------------------------------ training
     def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
-              bar=None) -> dict:
+              bar=None, keep_last: int | None = None, logger: str = "tensorboard", lock: bool = True) -> dict:
         """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
-        first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end.
-        ``bar``: a :func:`crossloco.core.progress.progress` bar advanced once per iteration (the log lines go through
+        first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end, keeping
+        the ``keep_last`` newest ``ckpt_*.pt`` (None: all) besides ``last.pt``. ``bar``: a
+        :func:`crossloco.core.progress.progress` bar advanced once per iteration (the log lines go through it).
+        ``logger``: :data:`crossloco.learn.logger.LOGGERS`. Rank 0 holds the run folder's lock
+        (:class:`~crossloco.learn.run_folder.RunLock`) throughout unless ``lock`` is False (a parent process holds
         it). Returns the last metrics row."""
+        with RunLock(self.out) if lock and self.rank == 0 else contextlib.nullcontext():
+            return self._learn(num_iterations, save_interval, max_seconds, bar, keep_last, logger)
+
+    def _learn(self, num_iterations, save_interval, max_seconds, bar, keep_last, logger_name) -> dict:
         from crossloco.core.progress import first_run_note
 
         log = bar.write if bar is not None else self.log
@@ -136,7 +145,8 @@ class Runner:
                     bar.update()
 
         obs = self.task.observations()
-        with RunLogger(self.out, self.log) if self.rank == 0 else contextlib.nullcontext() as logger:
+        run_logger = RunLogger(self.out, self.log, logger_name, config_to_dict(self.cfg)) if self.rank == 0 else None
+        with run_logger or contextlib.nullcontext() as logger:
             while self.iteration < num_iterations:
                 first = self.iteration == start_iter  # the first one compiles the step's kernels on a cold cache
                 with first_run_note(quiet=not first or bar is None or bool(bar.disable) or self.rank > 0):
@@ -152,7 +162,7 @@ class Runner:
                     report(pending)
                     pending = None
                 if self.iteration % save_interval == 0 or self.iteration == num_iterations or out_of_time:
-                    self.save()
+                    self.save(keep_last)
                 if out_of_time:
                     log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
                     break
@@ -281,11 +291,13 @@ class Runner:
             "config": config_to_dict(self.cfg),
             "ppo": self.ppo.state_dict(), "mappers": self.mapper_trainer.state_dict(),
             **self.task.state_dict(), "ep_len": self.ep_len.cpu(), "rng": rng,
+            **({"init_from": self.init_source} if self.init_source else {}),
         }  # fmt: skip
 
-    def save(self) -> Path:
-        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically. With several
-        processes, rank 0 writes those and every other rank its envs' state to ``env_rank<r>.pt``."""
+    def save(self, keep_last: int | None = None) -> Path:
+        """``checkpoints/ckpt_<iteration>.pt`` and ``checkpoints/last.pt``, each written atomically, then (with
+        ``keep_last``) all but the ``keep_last`` newest ``ckpt_*.pt`` deleted. With several processes, rank 0 writes
+        those and every other rank its envs' state to ``env_rank<r>.pt``."""
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         state = self.state_dict()
         state["world_size"] = self.world
@@ -297,7 +309,41 @@ class Runner:
         for p in (path, self.ckpt_dir / "last.pt"):
             with atomic_output(p) as tmp:
                 torch.save(state, tmp)
+        if keep_last is not None:
+            prune_checkpoints(self.ckpt_dir, keep_last)
         return path
+
+    def init_from(self, state: dict, source: str | Path) -> None:
+        """Start this (new) run from the weights of ``state``, another run's training checkpoint or a policy file
+        (:func:`crossloco.learn.checkpoint.load`) named ``source``: the actor, its observation normaliser and the
+        action std, the critic and its normaliser where the file has them (a policy file has none: the critic starts
+        fresh), and both mappers with their pose statistics. The iteration count, the optimisers, the adaptive
+        learning rate and the RNG states stay this run's own. Raises :class:`CheckpointError` naming the first
+        tensor whose shape differs from this run's networks (another observation or action size, hidden sizes or
+        robot pose size)."""
+        policy = slim(state)
+        source_ac = state["ppo"]["actor_critic"] if state["format"] != policy["format"] else policy["actor"]
+        pairs = ((self.policy, source_ac, "policy"), (self.mappers, policy["mappers"], "mappers"))
+        for module, weights, what in pairs:
+            own = module.state_dict()
+            for k, v in weights.items():
+                if k not in own:
+                    raise CheckpointError(f"{source}: {what} tensor {k} has no counterpart in this run's networks")
+                if tuple(v.shape) != tuple(own[k].shape):
+                    raise CheckpointError(f"{source}: {what} tensor {k} is {tuple(v.shape)}, this run's is "
+                                          f"{tuple(own[k].shape)} (another observation/action size or network)")
+            missing = [k for k in own if k not in weights and not (module is self.policy and k.startswith("critic"))]
+            if missing:
+                raise CheckpointError(f"{source}: {what} lacks {', '.join(missing[:3])}")
+        with torch.no_grad():  # in place: the optimisers (and any captured CUDA graph) keep the same parameters
+            for module, weights, _ in pairs:
+                own = module.state_dict()
+                for k, v in weights.items():
+                    own[k].copy_(v.to(own[k].dtype))
+        if self.world > 1:
+            dist.broadcast_module(self.policy)
+            dist.broadcast_module(self.mappers)
+        self.init_source = str(source)
 
     def load_state_dict(self, state: dict) -> None:
         self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
@@ -344,8 +390,11 @@ class Runner:
 
 
 def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
-                 save_interval: int | None, max_seconds: float | None, log=print) -> None:
-    """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU."""
+                 save_interval: int | None, max_seconds: float | None, log=print, init: tuple | None = None,
+                 learn_options: dict | None = None) -> None:
+    """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU.
+    ``init``: ``(state, source)`` for :meth:`Runner.init_from`; ``learn_options``: :meth:`Runner.learn`'s
+    ``keep_last``, ``logger`` and ``lock``."""
     backend = "nccl" if cfg.env.device.startswith("cuda") else "gloo"
     if backend == "nccl":
         torch.cuda.set_device(rank)
@@ -354,6 +403,8 @@ def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: st
         runner = Runner(cfg, out_dir, log=log)
         if resume:
             runner.resume()
-        runner.learn(cfg.num_iterations, save_interval, max_seconds)
+        elif init is not None:
+            runner.init_from(*init)
+        runner.learn(cfg.num_iterations, save_interval, max_seconds, **(learn_options or {}))
     finally:
         dist.teardown()
