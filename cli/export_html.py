@@ -38,19 +38,14 @@ def _page(trained, policy_path: Path, clip: str, seconds, stochastic: bool, quie
     """Roll out ``clip`` and write its page at ``out``; returns the Recording and the page's metrics
     (``(rec, None)`` when the robot terminated on the first step: no page)."""
     from crossloco.core.io import write_text_atomic
-    from crossloco.export.html_player import collider_shapes, page_data, page_html, planned_steps, root_reference
-    from crossloco.export.rollout import record
+    from crossloco.export.html_player import page_html, rollout_page
     from crossloco.learn.networks import action_noise
 
-    task = trained.task
-    noise = action_noise(stochastic, task.device)
-    rec = record(task, trained.policy, trained.mappers, clip, seconds, noise, quiet=quiet)
-    if rec.num_frames == 0:
+    rec, data = rollout_page(trained.task, trained.policy, trained.mappers, clip, seconds,
+                             action_noise(stochastic, trained.task.device), str(policy_path), human_offset, index_href,
+                             quiet=quiet)
+    if data is None:
         return rec, None
-    shapes = collider_shapes(rec.body_names, task.env.robot.asset())
-    data = page_data(rec, str(policy_path), reference=root_reference(task, rec),
-                     planned=planned_steps(task, clip, seconds), shapes=shapes, human_offset=human_offset,
-                     index_href=index_href)
     try:
         write_text_atomic(out, page_html(data))
     except OSError as exc:

@@ -27,7 +27,7 @@ def policy(source, out, fmt, robot):
     the robot and the source checkpoint. The written model is loaded back and checked against the policy.
 
     \b
-    crossloco export policy runs/crossloco-2026-12-12 --out policy.onnx
+    crossloco export policy runs/2026-12-12_10-00-00_crossloco_aliengo --out policy.onnx
     crossloco export policy data/checkpoints/crossloco_aliengo.pt --out policy.pt
     ONNX needs the onnx package: pip install 'crossloco[export]'.
     """

@@ -62,6 +62,10 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--keep-last", "keep_last", type=click.IntRange(min=1), default=None, metavar="N",
               help="Keep only the N newest checkpoints/ckpt_*.pt (each a full training checkpoint), besides last.pt, "
                    "which --resume reads. Default: keep all. Give it again with --resume.")
+@click.option("--preview-interval", "preview_interval", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Every N iterations, write the player page (as `crossloco view` shows it; mean action, up to 10 s) "
+                   "of the current policy on the first training clip and the first held-out clip to "
+                   "RUN/previews/it<iteration>_<clip>.html. Training is unchanged by it. Default: none.")
 @click.option("--logger", type=click.Choice(["tensorboard", "wandb"]), default="tensorboard", show_default=True,
               help="metrics.csv and TensorBoard events are always written; wandb logs to Weights & Biases too "
                    "(pip install -e '.[wandb]'; project $WANDB_PROJECT, default crossloco; WANDB_MODE=offline keeps "
@@ -78,7 +82,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
 @quiet_option
 def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed, out,
-          resume, overwrite, init_from, keep_last, logger, save_interval, gpus, max_minutes, sets, quiet):
+          resume, overwrite, init_from, keep_last, preview_interval, logger, save_interval, gpus, max_minutes, sets, quiet):
     """Train a CrossLoco policy: PPO on the robot (--robot, default the Aliengo) with co-trained R2H/H2R mappers
     (Algorithm 1). With --resume, --robot is only checked against the run's.
 
@@ -105,7 +109,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
             raise click.ClickException(str(exc)) from None
     args = dict(preset=preset, motions=motions, skeleton_map=skeleton_map, holdout_fraction=holdout_fraction,
                 holdout=holdout, num_envs=num_envs, iterations=iterations, robot=robot, device=device, seed=seed,
-                resume=resume, overwrite=overwrite, init_from=init_from, keep_last=keep_last, logger=logger,
+                resume=resume, overwrite=overwrite, init_from=init_from, keep_last=keep_last,
+                preview_interval=preview_interval, logger=logger,
                 save_interval=save_interval, gpus=gpus, max_minutes=max_minutes, sets=sets, quiet=quiet)
     cfg = None if resume else _new_config(**args)
     if out is None:
@@ -143,8 +148,8 @@ def _new_config(preset, motions, skeleton_map, holdout_fraction, holdout, num_en
         raise click.ClickException(str(exc)) from None
 
 
-def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, logger, save_interval, gpus,
-           max_minutes, sets, quiet, **_):
+def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, preview_interval, logger,
+           save_interval, gpus, max_minutes, sets, quiet, **_):
     """The run in ``out``, whose lock the caller holds: ``cfg`` for a new run, None to resume."""
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
@@ -205,6 +210,10 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
     click.echo(f"run folder {out}  preset {cfg.preset}  robot {Path(cfg.env.robot).stem}  {cfg.env.num_envs} envs on {cfg.env.device}"
                f"{f' x {gpus} processes' if gpus > 1 else ''}  {cfg.num_iterations} iterations x {cfg.ppo.num_steps_per_env} steps")
     options = {"keep_last": keep_last, "logger": logger}
+    if preview_interval is not None:
+        from crossloco.export.previews import TrainingPreviews
+
+        options["preview"] = (preview_interval, TrainingPreviews())
     if gpus > 1:
         clear_earlier()
         _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus, init, options)

@@ -269,3 +269,23 @@ def test_wandb_missing_is_one_line(tmp_path, monkeypatch):
     assert r.exit_code == 1 and "Traceback" not in r.output
     assert r.output.strip().splitlines()[-1] == "Error: --logger wandb needs the wandb package: pip install -e '.[wandb]'"
     assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------ --preview-interval
+def test_preview_pages_of_a_training_and_a_held_out_clip_and_training_unchanged(source, tmp_path):
+    from crossloco.export.html_player import read_page_data
+
+    run = tmp_path / "run"
+    r = _train("--iterations", "3", "--save-interval", "1", "--keep-last", "2", "--out", str(run),
+               "--preview-interval", "2")
+    assert r.exit_code == 0, r.output
+    train_clips = config_from_checkpoint(load(run)).motion.train_clips
+    pages = {p.name: read_page_data(p.read_text()) for p in (run / "previews").iterdir()}
+    assert len(pages) == 2 and "it000002_turn_left.html" in pages, sorted(pages)  # turn_left: the held-out clip
+    (trained,) = [name for name in pages if name != "it000002_turn_left.html"]
+    assert pages[trained]["clip"] in train_clips and trained == f"it000002_{pages[trained]['clip']}.html"
+    for data in pages.values():
+        assert data["frames"] > 0 and "iteration 2" in data["policy"]
+    a, b = load(source)["ppo"]["actor_critic"], load(run)["ppo"]["actor_critic"]
+    for k in a:  # the same run without previews: the same weights, bit for bit
+        torch.testing.assert_close(b[k], a[k], rtol=0, atol=0, msg=k)

@@ -31,9 +31,9 @@ import numpy as np
 
 from crossloco.core.io import write_text_atomic
 
-from .rollout import REWARD_TERMS, Recording
+from .rollout import REWARD_TERMS, Recording, record
 
-__all__ = ["write_html", "page_html", "page_data", "read_page_data", "decode_array", "encode_array",
+__all__ = ["write_html", "rollout_page", "page_html", "page_data", "read_page_data", "decode_array", "encode_array",
            "collider_shapes", "root_reference", "planned_steps", "episode_metrics", "write_index", "DATA_ID"]
 
 DATA_ID = "crossloco-data"
@@ -208,6 +208,20 @@ def page_data(rec: Recording, policy: str = "", reference: np.ndarray | None = N
         "meta": {k: v for k, v in rec.meta.items() if isinstance(v, (str, int, float, bool))},
         "arrays": {k: encode_array(v) for k, v in arrays.items()},
     }  # fmt: skip
+
+
+def rollout_page(task, policy, mappers, clip: str, seconds: float | None = None, noise=None, source: str = "",
+                 human_offset=(0.0, 1.0, 0.0), index_href: str | None = None, quiet: bool = True):
+    """Roll ``policy`` out on ``clip`` of ``task`` (:func:`crossloco.export.rollout.record`; mean action unless a
+    ``noise`` generator is given) and build its page's data (:func:`page_data`, with s̄_root, the planned steps and
+    the robot's own colliders; ``source``: the policy's name on the page). Returns ``(recording, data)``, data None
+    when the robot terminated on the first step (nothing to play)."""
+    rec = record(task, policy, mappers, clip, seconds, noise, quiet=quiet)
+    if rec.num_frames == 0:
+        return rec, None
+    shapes = collider_shapes(rec.body_names, task.env.robot.asset())
+    return rec, page_data(rec, str(source), reference=root_reference(task, rec), planned=planned_steps(task, clip, seconds),
+                          shapes=shapes, human_offset=human_offset, index_href=index_href)
 
 
 def _asset_text(name: str) -> str:

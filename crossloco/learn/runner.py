@@ -71,6 +71,21 @@ def seed_all(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+@contextlib.contextmanager
+def _rng_kept(device: torch.device):
+    """Python's, NumPy's and torch's (and the device's) generator states as they were on entry, restored on exit."""
+    states = random.getstate(), np.random.get_state(), torch.get_rng_state()
+    cuda = torch.cuda.get_rng_state(device) if device.type == "cuda" else None
+    try:
+        yield
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        torch.set_rng_state(states[2])
+        if cuda is not None:
+            torch.cuda.set_rng_state(cuda, device)
+
+
 class Runner:
     """``Runner(cfg, out_dir)`` builds the task, policy, PPO and mappers from ``cfg`` resolved
     (:func:`resolve_config`; ``self.cfg``, which every part reads and none writes); :meth:`learn` trains. A ``task``
@@ -112,18 +127,21 @@ class Runner:
 
     # ------------------------------------------------------------------ training
     def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
-              bar=None, keep_last: int | None = None, logger: str = "tensorboard", lock: bool = True) -> dict:
+              bar=None, keep_last: int | None = None, logger: str = "tensorboard", lock: bool = True,
+              preview: tuple | None = None) -> dict:
         """Run iterations until ``self.iteration == num_iterations`` (or, with ``max_seconds``, until the
         first iteration that ends past that wall time); checkpoint every ``save_interval`` and at the end, keeping
         the ``keep_last`` newest ``ckpt_*.pt`` (None: all) besides ``last.pt``. ``bar``: a
         :func:`crossloco.core.progress.progress` bar advanced once per iteration (the log lines go through it).
         ``logger``: :data:`crossloco.learn.logger.LOGGERS`. Rank 0 holds the run folder's lock
         (:class:`~crossloco.learn.run_folder.RunLock`) throughout unless ``lock`` is False (a parent process holds
-        it). Returns the last metrics row."""
+        it). ``preview``: ``(interval, fn)``, ``fn(runner)`` called on rank 0 after every ``interval``-th iteration
+        (``crossloco.export.previews.TrainingPreviews``), with the RNG states kept across it so that it cannot change
+        the training. Returns the last metrics row."""
         with RunLock(self.out) if lock and self.rank == 0 else contextlib.nullcontext():
-            return self._learn(num_iterations, save_interval, max_seconds, bar, keep_last, logger)
+            return self._learn(num_iterations, save_interval, max_seconds, bar, keep_last, logger, preview)
 
-    def _learn(self, num_iterations, save_interval, max_seconds, bar, keep_last, logger_name) -> dict:
+    def _learn(self, num_iterations, save_interval, max_seconds, bar, keep_last, logger_name, preview) -> dict:
         from crossloco.core.progress import first_run_note
 
         log = bar.write if bar is not None else self.log
@@ -163,6 +181,11 @@ class Runner:
                     pending = None
                 if self.iteration % save_interval == 0 or self.iteration == num_iterations or out_of_time:
                     self.save(keep_last)
+                if preview is not None and self.rank == 0 and self.iteration % preview[0] == 0:
+                    self._join_mapper_update()
+                    with _rng_kept(self.device):
+                        for page in preview[1](self) or ():
+                            log(f"preview: {page}")
                 if out_of_time:
                     log(f"time limit reached after iteration {self.iteration}: checkpoint saved, continue with --resume")
                     break

@@ -17,7 +17,7 @@ from .checkpoint import load_policy
 from .mappers import Mappers
 from .networks import ActorCritic
 
-__all__ = ["Trained", "load_trained"]
+__all__ = ["Trained", "load_trained", "playback_task"]
 
 
 @dataclass
@@ -43,7 +43,14 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: 
     ``env__randomization__...`` overrides are passed (``crossloco robustness``). ``robot``: refuse a policy trained
     on another robot (:func:`crossloco.learn.checkpoint.load_policy`)."""
     cfg, ac, mappers = load_policy(path, robot=robot)
+    task = playback_task(cfg, num_envs, device, motions, **overrides)
+    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
+
+
+def playback_task(cfg: TrainConfig, num_envs: int, device: str = "cpu", motions=None, **overrides) -> CrossLocoTask:
+    """The task a policy trained with ``cfg`` is played on (:func:`load_trained`'s): ``num_envs`` on ``device``,
+    every clip of ``motions`` (None: the shipped clips), whole episodes (no root-distance termination), the
+    nominal robot (no domain randomisation), unless ``overrides`` say otherwise."""
     cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
                            "env__max_root_distance": 0.0, "env__randomization__enabled": False, **overrides})
-    task = CrossLocoTask(cfg, part="all")
-    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
+    return CrossLocoTask(cfg, part="all")
