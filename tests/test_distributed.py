@@ -110,5 +110,12 @@ def test_cli_two_process_run_resumes_with_any_process_count(tmp_path):
     r = CliRunner().invoke(cli, ["train", "--resume", "--iterations", "2", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert load(out)["iteration"] == 2
+    # a new two-process run from that one's weights, keeping the newest checkpoint only
+    new = tmp_path / "new"
+    r = CliRunner().invoke(cli, ["train", "--gpus", "2", "--num-envs", "4", "--iterations", "2", "--save-interval", "1",
+                                 "--keep-last", "1", "--init-from", str(out), "--out", str(new), *small])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (new / "checkpoints").iterdir()) == ["ckpt_000002.pt", "env_rank1.pt", "last.pt"]
+    assert load(new)["iteration"] == 2 and load(new)["init_from"] == str(out)
     r = CliRunner().invoke(cli, ["train", "--gpus", "3", "--num-envs", "4", "--out", str(tmp_path / "x")])
     assert r.exit_code != 0 and "split evenly" in r.output
