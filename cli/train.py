@@ -99,7 +99,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if out is None and resume:
         raise click.BadParameter("--resume needs the run folder", param_hint="--out")
     if resume and not out.is_dir():
-        raise click.ClickException(f"{out}: no such run folder to resume")
+        raise click.ClickException(f"{out}: no such run folder, no checkpoint to resume from")
     if logger == "wandb":
         from crossloco.learn.logger import LoggerUnavailable, wandb_module
 
