@@ -46,9 +46,9 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
 
     \b
     Examples:
-      crossloco eval runs/crossloco-20261216-142501
+      crossloco eval runs/2026-12-16_14-25-01_crossloco_aliengo
       crossloco eval data/checkpoints/crossloco_aliengo.pt --episodes 3
-      crossloco eval runs/crossloco-20261216-142501 runs/task-only-20261216-153012 --compare
+      crossloco eval runs/2026-12-16_14-25-01_crossloco_aliengo runs/2026-12-16_15-30-12_task-only_aliengo --compare
     """
     from crossloco.core.words import count
     from crossloco.evaluation import compare as C, report as R

@@ -37,19 +37,14 @@ def write_page(trained, policy_path: Path, clip: str, seconds, stochastic: bool,
     """Roll out ``clip`` and write its page at ``out``; returns the Recording and the page's metrics
     (``(rec, None)`` when the robot terminated on the first step: no page)."""
     from crossloco.core.io import write_text_atomic
-    from crossloco.export.html_player import collider_shapes, page_data, page_html, planned_steps, root_reference
-    from crossloco.export.rollout import record
+    from crossloco.export.html_player import page_html, rollout_page
     from crossloco.learn.networks import action_noise
 
-    task = trained.task
-    noise = action_noise(stochastic, task.device)
-    rec = record(task, trained.policy, trained.mappers, clip, seconds, noise, quiet=quiet)
-    if rec.num_frames == 0:
+    rec, data = rollout_page(trained.task, trained.policy, trained.mappers, clip, seconds,
+                             action_noise(stochastic, trained.task.device), str(policy_path), human_offset, index_href,
+                             quiet=quiet)
+    if data is None:
         return rec, None
-    shapes = collider_shapes(rec.body_names, task.env.robot.asset())
-    data = page_data(rec, str(policy_path), reference=root_reference(task, rec),
-                     planned=planned_steps(task, clip, seconds), shapes=shapes, human_offset=human_offset,
-                     index_href=index_href)
     try:
         write_text_atomic(out, page_html(data))
     except OSError as exc:
@@ -85,7 +80,7 @@ def html(policy_path, clip, motions, seconds, out, batch, human_offset, device, 
     \b
     Examples:
       crossloco export html data/checkpoints/crossloco_aliengo.pt --clip walk --out walk.html
-      crossloco export html runs/crossloco-20261216-142501 --batch --out pages/
+      crossloco export html runs/2026-12-16_14-25-01_crossloco_aliengo --batch --out pages/
     """
     from crossloco.core.progress import progress
     from crossloco.export.html_player import write_index

@@ -45,7 +45,7 @@ def usd(policy_path, clip, motions, seconds, out, fmt, batch, human_offset, abso
 
     \b
     Examples:
-      crossloco export usd runs/crossloco-20261216-142501 --clip walk --out walk.usda
+      crossloco export usd runs/2026-12-16_14-25-01_crossloco_aliengo --clip walk --out walk.usda
       crossloco export usd data/checkpoints/crossloco_aliengo.pt --batch --out usd/ --format usdc
     """
     from crossloco.export.rollout import record
