@@ -23,7 +23,7 @@ def slim(source: Path, out: Path, half: bool, note: str):
     compared with the checkpoint's.
 
     \b
-    crossloco export slim runs/my-run --out my_policy.pt --half
+    crossloco export slim runs/2026-12-16_14-25-01_crossloco_aliengo --out my_policy.pt --half
     """
     from crossloco.learn.checkpoint import CheckpointError, slim_checkpoint
 

@@ -69,14 +69,17 @@ def _all_help():
 
 
 def test_help_examples_use_run_folders_as_train_names_them():
-    """`crossloco train` writes runs/<preset>-<YYYYmmdd-HHMMSS>; an example naming another form shows a folder no
-    run has."""
-    named = re.compile(rf"^runs/({'|'.join(map(re.escape, PRESETS))})-\d{{8}}-\d{{6}}$")
+    """`crossloco train` writes runs/<date>_<time>_<preset>_<robot> (default_run_dir); an example naming another form
+    shows a folder no run has."""
+    from crossloco.learn.run_folder import default_run_dir
+
+    named = re.compile(rf"^runs/\d{{4}}-\d\d-\d\d_\d\d-\d\d-\d\d_({'|'.join(map(re.escape, PRESETS))})_(aliengo|go2|go1|a1)$")
+    assert named.match(default_run_dir("task-only", "go2").as_posix())  # the pattern is what train writes
     found = {}
     for command, text in _all_help().items():
         for folder in re.findall(r"\bruns/[^\s,;)]*", text):
             found.setdefault(folder, command)
-    examples = {f: c for f, c in found.items() if f != "runs/<preset>-<date>."}  # train's --out default, described
+    examples = {f: c for f, c in found.items() if not f.startswith("runs/<")}  # train's --out default, described
     assert examples, "no example names a run folder"
     bad = {f: c for f, c in examples.items() if not named.match(f)}
     assert not bad, bad
