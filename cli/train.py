@@ -7,7 +7,9 @@ from pathlib import Path
 
 import click
 
-from crossloco.config import PRESETS, override, parse_sets
+from click.core import ParameterSource
+
+from crossloco.config import PRESETS, override, parse_sets, read_config_file, run_overrides
 
 from .options import check_device, device_option, quiet_option, robot_option
 
@@ -59,9 +61,13 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
+@click.option("--config", "config", type=click.Path(path_type=Path), default=None, metavar="FILE.toml|config.json",
+              help="Config values from a file: TOML with the keys of --set in tables ([ppo] learning_rate = 3e-4), "
+                   "or a run's config.json, which reproduces that run. Options and --set apply on top; an option "
+                   "and a --set that disagree are refused.")
 @quiet_option
 def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed, out,
-          resume, save_interval, gpus, max_minutes, sets, quiet):
+          resume, save_interval, gpus, max_minutes, sets, config, quiet):
     """Train a CrossLoco policy: PPO on the robot (--robot, default the Aliengo) with co-trained R2H/H2R mappers
     (Algorithm 1). With --resume, --robot is only checked against the run's.
 
@@ -72,7 +78,6 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
 
-    defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
     if out is None:
         if resume:
             raise click.BadParameter("--resume needs the run folder", param_hint="--out")
@@ -80,6 +85,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if resume:
         from crossloco.learn.checkpoint import load_latest
 
+        if config is not None:
+            raise click.UsageError("--config starts a new run; with --resume, change a field with --set")
         try:
             ckpt, state, problems = load_latest(out)
         except (FileNotFoundError, R.CheckpointError) as exc:
@@ -106,16 +113,23 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         if device != cfg.env.device:
             cfg = override(cfg, env__device=device)  # a run may move between machines; the state is device independent
     else:
-        try:
-            overrides = {"seed": seed, "env__device": device,
-                         "env__num_envs": defaults["num_envs"] if num_envs is None else num_envs,
-                         "num_iterations": defaults["iterations"] if iterations is None else iterations,
-                         "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
-                         "motion__motions": motions, "motion__skeleton_map": skeleton_map,
-                         **({"env__robot": robot} if robot is not None else {}),
-                         **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
-                         **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
-            cfg = R.make_config(preset, **overrides)
+        try:  # every source of a value checked in one place (crossloco.config), before any folder is made
+            flags = {"preset": ("--preset", preset), "seed": ("--seed", seed), "env__device": ("--device", device),
+                     "env__num_envs": ("--num-envs", num_envs), "num_iterations": ("--iterations", iterations),
+                     "save_interval": ("--save-interval", save_interval), "motion__motions": ("--motions", motions),
+                     "motion__skeleton_map": ("--skeleton-map", skeleton_map), "env__robot": ("--robot", robot),
+                     "motion__holdout_fraction": ("--holdout-fraction", holdout_fraction),
+                     "motion__holdout_clips": ("--holdout", tuple(holdout) or None)}
+            ctx = click.get_current_context()
+            given = {k: (f, v) for k, (f, v) in flags.items() if v is not None
+                     and ctx.get_parameter_source(f.lstrip("-").replace("-", "_")) != ParameterSource.DEFAULT}
+            overrides = run_overrides(given, _parse_set(sets), read_config_file(config) if config else {})
+            if overrides.get("env__device", device) != device:  # from --set or --config: checked like --device
+                check_device(overrides["env__device"], param_hint="env.device")
+            defaults = GPU_DEFAULTS if str(overrides.get("env__device", device)).startswith("cuda") else CPU_DEFAULTS
+            overrides = {"seed": seed, "env__device": device, "env__num_envs": defaults["num_envs"],
+                         "num_iterations": defaults["iterations"], "save_interval": defaults["save_interval"], **overrides}
+            cfg = R.make_config(overrides.pop("preset", preset), **overrides)
         except (TypeError, ValueError) as exc:
             raise click.ClickException(f"bad configuration: {exc}") from None
         if (out / "checkpoints" / "last.pt").exists():

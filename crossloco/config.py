@@ -184,14 +184,23 @@ VALUE_BEFORE_FIELD: dict[tuple[str, str], object] = {
 }
 
 
-def _coerce(owner, name: str, value, tp):
-    """``value`` as the field's annotated type ``tp`` (int -> float, list -> tuple, path -> str), or ``TypeError``:
-    ``--set env.observe_root_error=False`` must not arrive as the (truthy) string "False"."""
+class ConfigError(TypeError, ValueError):
+    """A configuration value the run cannot use, in one line naming its key (``ppo.learning_rate``), the value and what
+    is allowed. A ``TypeError`` and a ``ValueError`` both, which is what callers caught before it existed."""
+
+
+def _type_name(tp) -> str:
+    return tp.__name__ if isinstance(tp, type) else str(tp)
+
+
+def _coerce(key: str, value, tp):
+    """``value`` as the field's annotated type ``tp`` (int -> float, list -> tuple, path -> str), or
+    :class:`ConfigError`: ``--set env.observe_root_error=False`` must not arrive as the (truthy) string "False"."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         for a in sorted(args, key=lambda a: a is type(None)):  # None last: "a | None" tries a first
             try:
-                return _coerce(owner, name, value, a)
+                return _coerce(key, value, a)
             except TypeError:
                 pass
     elif tp is type(None):
@@ -213,33 +222,76 @@ def _coerce(owner, name: str, value, tp):
         if isinstance(value, (tuple, list)):
             items = args[:1] * len(value) if len(args) == 2 and args[1] is Ellipsis else args
             if len(items) == len(value):
-                return tuple(_coerce(owner, name, v, a) for v, a in zip(value, items))
+                return tuple(_coerce(key, v, a) for v, a in zip(value, items))
     else:  # dataclasses and anything else: as given
         return value
-    raise TypeError(f"{owner}.{name} must be {tp.__name__ if isinstance(tp, type) else tp}, not {value!r}")
+    raise ConfigError(f"{key} must be {_type_name(tp)}, not {value!r}")
 
 
-def override(cfg, **changes):
-    """A copy of ``cfg`` with ``changes`` applied; nested fields use dotted names via ``section__field``
-    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Unknown names, and values that are not of
-    the field's type (after int -> float and list -> tuple), raise ``TypeError``."""
+def _fields_of(cfg) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cfg)}
+
+
+def _leaf_keys(cfg, prefix: str = "") -> list[str]:
+    """Every settable key under ``cfg``, dotted (``ppo.learning_rate``)."""
+    out = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        out += _leaf_keys(value, f"{prefix}{f.name}.") if dataclasses.is_dataclass(value) else [prefix + f.name]
+    return out
+
+
+def _unknown(prefix: str, key: str, cfg) -> ConfigError:
+    """The error for a key that names no field, with the nearest keys (difflib): what a typo or a missing section
+    (``w_root`` for ``env.reward.w_root``) needs."""
+    import difflib
+
+    full = prefix + key.replace("__", ".")
+    keys = _leaf_keys(cfg, prefix)
+    near = difflib.get_close_matches(full, keys, n=3, cutoff=0.6)
+    last = full.rsplit(".", 1)[-1]
+    near += [k for k in keys if k.rsplit(".", 1)[-1] == last and k not in near]
+    if near:
+        hint = f"did you mean {' or '.join(near[:3])}?"
+    else:
+        hint = f"the keys{' under ' + prefix.rstrip('.') if prefix else ''} are {', '.join(f.name for f in dataclasses.fields(cfg))}"
+    return ConfigError(f"unknown configuration key {full!r}: {hint}")
+
+
+def _override(cfg, changes: dict, prefix: str):
     nested: dict[str, dict] = {}
     flat = {}
+    fields = _fields_of(cfg)
     for key, value in changes.items():
-        if "__" in key:
-            section, sub = key.split("__", 1)
+        section, _, sub = key.partition("__")
+        if section not in fields:
+            raise _unknown(prefix, key, cfg)
+        if sub:
+            if not dataclasses.is_dataclass(getattr(cfg, section)):
+                raise ConfigError(f"{prefix}{section} is a value, not a section: no key {prefix}{section}.{sub.replace('__', '.')}")
             nested.setdefault(section, {})[sub] = value
         else:
             flat[key] = value
     for section, sub in nested.items():
-        flat[section] = override(getattr(cfg, section), **sub)
-    names = {f.name for f in dataclasses.fields(cfg)}
-    unknown = set(flat) - names
-    if unknown:
-        raise TypeError(f"{type(cfg).__name__} has no field(s) {sorted(unknown)}")
+        if section in flat:
+            raise ConfigError(f"{prefix}{section} is a section: set its keys, as {prefix}{section}.KEY=VALUE")
+        flat[section] = _override(getattr(cfg, section), sub, f"{prefix}{section}.")
     hints = typing.get_type_hints(type(cfg))
-    flat = {k: v if k in nested else _coerce(type(cfg).__name__, k, v, hints[k]) for k, v in flat.items()}
+    for k, v in list(flat.items()):
+        if k in nested:
+            continue
+        if dataclasses.is_dataclass(getattr(cfg, k)) and not dataclasses.is_dataclass(v):
+            raise ConfigError(f"{prefix}{k} is a section: set its keys, as {prefix}{k}.KEY=VALUE")
+        flat[k] = _checked(type(cfg), k, _coerce(prefix + k, v, hints[k]), prefix + k)
     return dataclasses.replace(cfg, **flat)
+
+
+def override(cfg, **changes):
+    """A copy of ``cfg`` with ``changes`` applied; nested fields use dotted names via ``section__field``
+    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Every value is checked (:func:`check_value`):
+    unknown names (with the nearest field names), values not of the field's type (after int -> float and list ->
+    tuple) and values outside the field's range raise :class:`ConfigError`, one line naming the key."""
+    return _override(cfg, changes, "")
 
 
 @dataclass
@@ -378,24 +430,247 @@ PRESETS: dict[str, dict] = {
 }
 
 
+# ------------------------------------------------------------------ what each field allows
+# The one place a value is judged: override() checks every value it sets against its field's rule here, so a preset,
+# a --set, a --config file and a saved config all pass the same test before anything is built. A float must be finite
+# everywhere; a field with no rule below takes any value of its type (names, paths, switches).
+
+SOLVERS = ("newton", "cg")  # SolverConfig.solver (MuJoCo's)
+CONES = ("pyramidal", "elliptic")  # SolverConfig.cone
+ACTIVATIONS = ("elu", "relu", "selu", "lrelu", "tanh", "sigmoid", "gelu", "silu")  # crossloco.learn.networks.mlp
+SCHEDULES = ("adaptive", "fixed")  # PPOConfig.schedule
+AMP_MODES = ("bf16", "none")  # PPOConfig.amp, MapperConfig.amp
+CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
+CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
+POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
+GAITS = ("tripod", "trot")  # MotionConfig.retarget_gait (crossloco/robot/retarget.py)
+
+
+@dataclass(frozen=True)
+class Range:
+    """A number (or each number of a tuple) in [lo, hi]; ``open_lo`` / ``open_hi`` exclude the end."""
+
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+    open_hi: bool = False
+    pair: bool = False  # a (low, high) range: low <= high too
+    nonempty: bool = False  # a tuple that must hold at least one number
+
+    def problem(self, value) -> str | None:
+        items = value if isinstance(value, tuple) else (value,)
+        if self.nonempty and not items:
+            return "must not be empty"
+        if self.pair and items[0] > items[1]:
+            return "must be a (low, high) range with low <= high"
+        for x in items:
+            if (self.lo is not None and (x < self.lo or (self.open_lo and x == self.lo))) or \
+               (self.hi is not None and (x > self.hi or (self.open_hi and x == self.hi))):
+                return f"must be {self.text()}"
+        return None
+
+    def text(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            return f"in {'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}{')' if self.open_hi else ']'}"
+        if self.lo is not None:
+            return f"{'>' if self.open_lo else '>='} {self.lo:g}"
+        return f"{'<' if self.open_hi else '<='} {self.hi:g}"
+
+
+@dataclass(frozen=True)
+class OneOf:
+    choices: tuple[str, ...]
+
+    def problem(self, value) -> str | None:
+        return None if value in self.choices else f"must be one of {', '.join(self.choices)}"
+
+
+@dataclass(frozen=True)
+class Pattern:
+    regex: str
+    text: str
+
+    def problem(self, value) -> str | None:
+        import re
+
+        return None if re.fullmatch(self.regex, value) else f"must be {self.text}"
+
+
+POSITIVE = Range(0, open_lo=True)  # counts, sizes, learning rates, time steps
+NON_NEGATIVE = Range(0)
+PROBABILITY = Range(0, 1)
+SHARE = Range(0, 1, open_hi=True)
+LAYERS = Range(1, nonempty=True)  # hidden layer widths
+NON_NEGATIVE_RANGE = Range(0, pair=True)
+POSITIVE_RANGE = Range(0, open_lo=True, pair=True)
+
+RULES: dict[str, dict[str, object]] = {
+    "SolverConfig": {"solver": OneOf(SOLVERS), "iterations": POSITIVE, "ls_iterations": POSITIVE, "nconmax": POSITIVE,
+                     "njmax": POSITIVE, "cone": OneOf(CONES), "contact_timeconst": NON_NEGATIVE},
+    "RewardConfig": {"w_cpd": NON_NEGATIVE, "w_root": NON_NEGATIVE, "w_tor": NON_NEGATIVE, "w_lim": NON_NEGATIVE,
+                     "w_imitation": NON_NEGATIVE, "torque_term": OneOf(TORQUE_TERMS), "soft_limit_ratio": Range(0, 1, open_lo=True)},
+    "ImitationConfig": {f.name: NON_NEGATIVE for f in dataclasses.fields(ImitationConfig)},
+    "RandomizationConfig": {
+        "friction": NON_NEGATIVE_RANGE, "kp_scale": POSITIVE_RANGE, "kd_scale": NON_NEGATIVE_RANGE,
+        "effort_scale": POSITIVE_RANGE, "joint_damping": NON_NEGATIVE_RANGE, "latency_s": NON_NEGATIVE_RANGE,
+        "push_velocity": NON_NEGATIVE_RANGE, "push_interval_s": POSITIVE_RANGE, "base_mass_kg": Range(pair=True),
+        "base_com_m": NON_NEGATIVE, "joint_armature": NON_NEGATIVE_RANGE, "noise_level": NON_NEGATIVE,
+        "noise_lin_vel": NON_NEGATIVE, "noise_ang_vel": NON_NEGATIVE, "noise_dof_pos": NON_NEGATIVE,
+        "noise_dof_vel": NON_NEGATIVE, "noise_orientation": NON_NEGATIVE},
+    "EnvConfig": {"num_envs": POSITIVE, "device": Pattern(r"cpu|cuda(:\d+)?", "cpu, cuda or cuda:N"),
+                  "robot": Pattern(r".*\S.*", "a robot name or a description .toml"),
+                  "sim_dt": POSITIVE, "decimation": POSITIVE, "action_scale": POSITIVE, "action_clip": POSITIVE,
+                  "stiffness": NON_NEGATIVE, "damping": NON_NEGATIVE, "spawn_height": POSITIVE, "env_spacing": NON_NEGATIVE,
+                  "episode_length_s": POSITIVE, "min_base_height": NON_NEGATIVE, "max_root_distance": NON_NEGATIVE,
+                  "contact_margin": NON_NEGATIVE},
+    "MotionConfig": {"rate_hz": POSITIVE, "future_offsets_s": Range(0, open_lo=True, nonempty=True),
+                     "robot_base_height": POSITIVE, "min_remaining_s": NON_NEGATIVE, "root_smoothing_s": NON_NEGATIVE,
+                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE},
+    "NetworkConfig": {"actor_hidden": LAYERS, "critic_hidden": LAYERS, "mapper_hidden": LAYERS,
+                      "activation": OneOf(ACTIVATIONS), "mapper_activation": OneOf(ACTIVATIONS), "init_noise_std": POSITIVE},
+    "PPOConfig": {"num_steps_per_env": POSITIVE, "num_learning_epochs": POSITIVE, "num_mini_batches": POSITIVE,
+                  "gamma": PROBABILITY, "lam": PROBABILITY, "clip_param": POSITIVE, "value_loss_coef": NON_NEGATIVE,
+                  "entropy_coef": NON_NEGATIVE, "learning_rate": POSITIVE, "schedule": OneOf(SCHEDULES),
+                  "desired_kl": POSITIVE, "max_grad_norm": POSITIVE, "reward_scale": POSITIVE, "amp": OneOf(AMP_MODES)},
+    "MapperConfig": {"learning_rate": POSITIVE, "num_epochs": POSITIVE, "num_mini_batches": POSITIVE,
+                     "max_grad_norm": POSITIVE, "cpd_mode": OneOf(CPD_MODES), "cycle_gradient": OneOf(CYCLE_GRADIENTS),
+                     "pose_distance": OneOf(POSE_DISTANCES), "amp": OneOf(AMP_MODES)},
+    "TrainConfig": {"preset": OneOf(tuple(PRESETS)), "num_iterations": POSITIVE, "seed": Range(0, 2**32 - 1),
+                    "save_interval": POSITIVE, "log_interval": POSITIVE},
+}
+
+
+def _finite(value) -> bool:
+    items = value if isinstance(value, tuple) else (value,)
+    return all(not isinstance(x, float) or np.isfinite(x) for x in items)
+
+
+def _checked(owner: type, name: str, value, key: str):
+    """``value`` if field ``name`` of ``owner`` allows it, else :class:`ConfigError` naming ``key``, the value and what
+    is allowed. None (a field's "take the robot's") passes; floats must be finite."""
+    if value is None or dataclasses.is_dataclass(value):
+        return value
+    if not _finite(value):
+        raise ConfigError(f"{key}={value!r}: must be a finite number")
+    rule = RULES.get(owner.__name__, {}).get(name)
+    problem = rule.problem(value) if rule is not None else None
+    if problem:
+        raise ConfigError(f"{key}={value!r}: {problem}")
+    return value
+
+
+def check_config(cfg, prefix: str = ""):
+    """``cfg`` (any config dataclass) if every field passes :func:`override`'s checks, else :class:`ConfigError`: for
+    a config that did not come through :func:`override` (one read from a file)."""
+    hints = typing.get_type_hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            check_config(value, f"{prefix}{f.name}.")
+        else:
+            _checked(type(cfg), f.name, _coerce(prefix + f.name, value, hints[f.name]), prefix + f.name)
+    if isinstance(cfg, TrainConfig):  # what one field cannot say alone: a mini-batch must hold a sample
+        samples = cfg.env.num_envs * cfg.ppo.num_steps_per_env
+        for key, n in (("ppo.num_mini_batches", cfg.ppo.num_mini_batches), ("mapper.num_mini_batches", cfg.mapper.num_mini_batches)):
+            if n > samples:
+                raise ConfigError(f"{key}={n}: more mini-batches than the {samples} samples of an iteration "
+                                  f"(env.num_envs x ppo.num_steps_per_env)")
+    return cfg
+
+
 def parse_sets(items) -> dict:
     """``["ppo.entropy_coef=0.005", "network.actor_hidden=[256,256]"]`` -> ``{"ppo__entropy_coef": 0.005,
     "network__actor_hidden": (256, 256)}``: the :func:`override` keywords of ``KEY=VALUE`` strings (``crossloco
     train --set``). Values are parsed as JSON where they are JSON (lists become tuples), else kept as strings;
-    :func:`override` then checks them against the fields' types. ``ValueError`` for an item without "="."""
+    :func:`override` then checks them against the fields' types and ranges. :class:`ConfigError` for an item without
+    "=" or a key given two different values."""
     import json
 
     out = {}
     for item in items:
-        if "=" not in item:
-            raise ValueError(f"{item!r} is not KEY=VALUE")
-        key, raw = item.split("=", 1)
+        key, eq, raw = str(item).partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ConfigError(f"{item!r} is not KEY=VALUE (e.g. ppo.learning_rate=3e-4)")
         try:
             value = json.loads(raw)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             value = raw
-        out[key.strip().replace(".", "__")] = tuple(value) if isinstance(value, list) else value
+        if isinstance(value, dict):
+            raise ConfigError(f"{key}={raw}: a value, not a table; set each key (as {key}.KEY=VALUE)")
+        name = key.replace(".", "__")
+        if name in out and out[name] != _as_config_value(value):
+            raise ConfigError(f"{key} is set twice, to {out[name]!r} and {raw}")
+        out[name] = _as_config_value(value)
     return out
+
+
+def _as_config_value(value):
+    """JSON or TOML lists as tuples (the config's sequence type), nested ones too."""
+    return tuple(_as_config_value(v) for v in value) if isinstance(value, list) else value
+
+
+def _flatten(table: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}__"))
+        else:
+            out[prefix + str(key)] = _as_config_value(value)
+    return out
+
+
+def read_config_file(path: str | Path) -> dict:
+    """The :func:`override` keywords of a config file: TOML with the keys of ``--set`` as tables (``[ppo]``,
+    ``learning_rate = 3e-4``; ``[env.reward]`` ...), or JSON of the same shape, which is what a run's ``config.json``
+    holds (it reproduces that run). A top-level ``preset`` key names the preset the rest applies to.
+    :class:`ConfigError` naming the file for a file that is missing or does not parse."""
+    import json
+    import tomllib
+
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config file ({exc.strerror or type(exc).__name__})") from None
+    try:
+        if path.suffix.lower() == ".json":
+            table = json.loads(text)
+        else:
+            table = tomllib.loads(text.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:  # tomllib's and json's decode errors are ValueErrors
+        raise ConfigError(f"{path}: not a valid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} config file "
+                          f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: a config file holds a table of keys, not {type(table).__name__}")
+    values = _flatten(table)
+    try:  # each value judged here, so that the error names the file it is in
+        rest = {k: v for k, v in values.items() if k != "preset"}
+        override(make_config(values.get("preset", "crossloco")), **rest)
+    except (ConfigError, ValueError) as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return values
+
+
+def run_overrides(options: dict[str, tuple[str, object]], sets: dict, file: dict | None = None,
+                  defaults: dict | None = None) -> dict:
+    """The :func:`override` keywords of a new run from its sources, lowest first: ``defaults`` (the command's own,
+    e.g. the CPU's small run), the ``--config`` file's, then the command's options (``key: (flag, value)``, only
+    those given) and ``--set``. An option and a ``--set`` of the same key that disagree: :class:`ConfigError` (which
+    one was meant is not for the program to guess)."""
+    for key in options.keys() & sets.keys():
+        flag, value = options[key]
+        if value != sets[key]:
+            raise ConfigError(f"{flag} {value} and --set {key.replace('__', '.')}={sets[key]!r} disagree; give one of them")
+    given = {**{k: v for k, (_, v) in options.items()}, **sets}
+    file = dict(file or {})
+    if any(k in given for k in SPLIT_KEYS):  # a file's recorded split is of its motion set and rule, not of these
+        file.pop("motion__train_clips", None)
+    return {**(defaults or {}), **file, **given}
+
+
+# what a run's split (motion.train_clips) is made from
+SPLIT_KEYS = ("motion__motions", "motion__holdout_fraction", "motion__holdout_clips", "motion__train_clips")
 
 
 def config_to_dict(cfg) -> dict:
@@ -429,6 +704,6 @@ def config_from_checkpoint(state: dict) -> TrainConfig:
 def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:
     """The preset's :class:`TrainConfig` with ``overrides`` (``section__field=value``) applied on top."""
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+        raise ConfigError(f"preset={preset!r}: must be one of {', '.join(PRESETS)}")
     cfg = override(TrainConfig(preset=preset), **PRESETS[preset])
-    return override(cfg, **overrides) if overrides else cfg
+    return check_config(override(cfg, **overrides) if overrides else cfg)

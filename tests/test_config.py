@@ -23,12 +23,12 @@ def test_values_take_the_field_type():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"env__observe_root_error": "False"}, "EnvConfig.observe_root_error must be bool, not 'False'"),
-    ({"ppo__reward_scale": "abc"}, "PPOConfig.reward_scale must be float"),
-    ({"env__num_envs": 3.5}, "EnvConfig.num_envs must be int"),
-    ({"env__default_pose": ("hip", 0.6)}, "EnvConfig.default_pose must be tuple[float, ...] | None"),
-    ({"env__stiffness": "stiff"}, "EnvConfig.stiffness must be float | None"),
-    ({"env__nope": 1}, "EnvConfig has no field(s) ['nope']"),
+    ({"env__observe_root_error": "False"}, "env.observe_root_error must be bool, not 'False'"),
+    ({"ppo__reward_scale": "abc"}, "ppo.reward_scale must be float"),
+    ({"env__num_envs": 3.5}, "env.num_envs must be int"),
+    ({"env__default_pose": ("hip", 0.6)}, "env.default_pose must be tuple[float, ...] | None"),
+    ({"env__stiffness": "stiff"}, "env.stiffness must be float | None"),
+    ({"env__nope": 1}, "unknown configuration key 'env.nope'"),
 ])
 def test_wrong_types_are_refused(change, message):
     with pytest.raises(TypeError) as e:
@@ -39,7 +39,7 @@ def test_wrong_types_are_refused(change, message):
 def test_cli_set_parses_json_and_names_a_bad_value(tmp_path):
     r = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "run"), "--iterations", "1",
                                  "--set", "env.observe_root_error=False"])
-    assert r.exit_code != 0 and "bad configuration: EnvConfig.observe_root_error must be bool, not 'False'" in r.output
+    assert r.exit_code != 0 and "bad configuration: env.observe_root_error must be bool, not 'False'" in r.output
     r = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "run"), "--iterations", "1", "--num-envs", "4",
                                  "--set", "env.observe_root_error=false", "--set", "ppo.reward_scale=1"])
     assert r.exit_code == 0, r.output

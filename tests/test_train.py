@@ -85,7 +85,7 @@ def test_presets():
     assert make_config("crossloco-joint").mapper.cycle_gradient == "joint"
     assert (paper.mapper.cycle_gradient, paper.mapper.pose_distance) == ("joint", "raw")
     assert make_config("crossloco").env.reward.weights == (1.0, 1.0, 1e-4, 5.0)
-    with pytest.raises(ValueError, match="unknown preset"):
+    with pytest.raises(ValueError, match="preset=.* must be one of"):
         make_config("deepmimic-typo")
 
 

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from crossloco.config import GAITS
 from crossloco.core.rotations import yaw_matrix
 from crossloco.motion.human import HumanClip, gaussian_smooth
 from crossloco.motion.skeleton import CANONICAL
@@ -56,7 +57,6 @@ from .description import LegGeometry
 
 __all__ = ["leg_ik", "retarget", "leg_time_warps", "swing_intervals", "time_warp", "REF_DIM", "GAITS", "DRIVERS"]
 
-GAITS = ("tripod", "trot")
 # which human foot drives each robot leg (FR, FL, RR, RL)
 DRIVERS = {
     "tripod": ("right_foot", "left_foot", "right_foot", "left_foot"),  # each foot its own side's two legs
