@@ -683,11 +683,17 @@ def config_to_dict(cfg) -> dict:
 def config_from_dict(cls, data: dict):
     """Rebuild a (nested) config dataclass from :func:`config_to_dict` output; tuples come back as tuples. A field
     the saved config predates gets the value it ran with (``VALUE_BEFORE_FIELD``), else today's default."""
+    return _from_dict(cls, data, "")
+
+
+def _from_dict(cls, data, prefix: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix.rstrip('.') or 'the config'} is {type(data).__name__}, not a table of keys")
     kwargs = {}
     for f in dataclasses.fields(cls):
         factory = f.default_factory if f.default_factory is not dataclasses.MISSING else None
         if dataclasses.is_dataclass(factory):  # a section: rebuilt even if absent, so its entries apply too
-            kwargs[f.name] = config_from_dict(factory, data.get(f.name, {}))
+            kwargs[f.name] = _from_dict(factory, data.get(f.name, {}), f"{prefix}{f.name}.")
         elif f.name in data:
             v = data[f.name]
             kwargs[f.name] = tuple(v) if isinstance(v, list) else v
@@ -697,8 +703,9 @@ def config_from_dict(cls, data: dict):
 
 
 def config_from_checkpoint(state: dict) -> TrainConfig:
-    """The :class:`TrainConfig` a checkpoint or policy file was saved with."""
-    return config_from_dict(TrainConfig, state["config"])
+    """The :class:`TrainConfig` a checkpoint or policy file was saved with, checked (:func:`check_config`):
+    :class:`ConfigError` for a value a run cannot use."""
+    return check_config(config_from_dict(TrainConfig, state["config"]))
 
 
 def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:

@@ -74,7 +74,67 @@ def load(path: str | Path) -> dict:
         raise CheckpointError(f"{path}: {_why(e)}") from None
     if not isinstance(state, dict) or state.get("format") not in (TRAINING_FORMAT, POLICY_FORMAT):
         raise CheckpointError(f"{path}: not a crossloco checkpoint")
+    _check_parts(path, state)
     return state
+
+
+# what each kind of file must hold for anything to use it
+REQUIRED = {TRAINING_FORMAT: ("config", "iteration", "ppo", "mappers"), POLICY_FORMAT: ("config", "actor", "mappers")}
+REQUIRED_WEIGHTS = ("actor.0.weight", "log_std")  # the policy's input and output sizes are read from these
+
+
+def _check_parts(path: Path, state: dict) -> None:
+    """:class:`CheckpointError` naming ``path`` and what is wrong, for a file whose parts are missing, whose config
+    does not pass the config's checks or names a robot this machine cannot load, or whose weights are not finite."""
+    from crossloco.config import ConfigError, config_from_checkpoint
+    from crossloco.robot.description import RobotError, load_robot
+
+    kind = "training checkpoint" if state["format"] == TRAINING_FORMAT else "policy file"
+    missing = [k for k in REQUIRED[state["format"]] if k not in state]
+    if missing:
+        raise CheckpointError(f"{path}: damaged {kind}: it has no {', '.join(missing)}")
+    try:
+        cfg = config_from_checkpoint(state)
+    except ConfigError as exc:
+        raise CheckpointError(f"{path}: damaged {kind}: its config is unusable ({exc})") from None
+    try:
+        load_robot(cfg.env.robot)
+    except RobotError as exc:
+        raise CheckpointError(f"{path}: its robot cannot be loaded here ({exc})") from None
+    try:
+        actor = state["actor"] if kind == "policy file" else state["ppo"]["actor_critic"]
+        mappers = state["mappers"] if kind == "policy file" else state["mappers"]["mappers"]
+        tables = {"actor": dict(actor), "mappers": dict(mappers)}
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{path}: damaged {kind}: its networks are not tables of weights") from None
+    absent = [k for k in REQUIRED_WEIGHTS if k not in tables["actor"]]
+    if absent:
+        raise CheckpointError(f"{path}: damaged {kind}: its actor has no {', '.join(absent)}")
+    for part, table in tables.items():
+        for key, value in table.items():
+            if not isinstance(value, torch.Tensor):
+                raise CheckpointError(f"{path}: damaged {kind}: {part} {key} is {type(value).__name__}, not a tensor")
+            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                bad = int((~torch.isfinite(value)).sum())
+                raise CheckpointError(f"{path}: {part} weight {key} holds {bad} non-finite value{'s' if bad > 1 else ''} "
+                                      f"(NaN or inf) of {value.numel()}: a diverged or damaged policy")
+
+
+def _load_weights(path, module: torch.nn.Module, weights: dict, what: str, allow_missing: tuple[str, ...] = ()) -> None:
+    """``module.load_state_dict(weights)`` with :class:`CheckpointError` naming ``path`` and the first weight whose
+    shape is not the network's (the network is built from the file's config), or the weights missing or extra."""
+    own = module.state_dict()
+    for key, value in weights.items():
+        if key in own and tuple(own[key].shape) != tuple(value.shape):
+            raise CheckpointError(f"{path}: {what} weight {key} is {tuple(value.shape)} in the file, but the network of "
+                                  f"its config needs {tuple(own[key].shape)}: the weights and the config do not match")
+    missing = [k for k in own if k not in weights and not k.startswith(allow_missing)]
+    unexpected = [k for k in weights if k not in own]
+    if missing or unexpected:
+        raise CheckpointError(f"{path}: {what} weights do not fit the network of its config "
+                              f"({'missing ' + ', '.join(missing[:3]) if missing else ''}"
+                              f"{'; ' if missing and unexpected else ''}{'unexpected ' + ', '.join(unexpected[:3]) if unexpected else ''})")
+    module.load_state_dict(weights, strict=False)
 
 
 def load_latest(run_dir: str | Path) -> tuple[Path, dict, list[str]]:
@@ -149,10 +209,10 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str
     num_obs = state["actor"]["actor.0.weight"].shape[1]
     num_actions = state["actor"]["log_std"].shape[0]
     ac = ActorCritic(num_obs, num_obs, num_actions, cfg.network)
-    missing, unexpected = ac.load_state_dict(state["actor"], strict=False)
-    if unexpected or any(not k.startswith(("critic.", "critic_obs_normalizer.")) for k in missing):
-        raise CheckpointError(f"{path}: actor weights do not fit the network of its config ({missing + unexpected})")
+    _load_weights(path, ac, state["actor"], "actor", allow_missing=("critic.", "critic_obs_normalizer."))
+    if "norm_r.mean" not in state["mappers"]:
+        raise CheckpointError(f"{path}: damaged file: its mappers have no norm_r.mean")
     mappers = Mappers(cfg.network, robot_dim=state["mappers"]["norm_r.mean"].shape[-1],  # p_r's size: the robot's
                       pose_distance=cfg.mapper.pose_distance)
-    mappers.load_state_dict(state["mappers"])
+    _load_weights(path, mappers, state["mappers"], "mapper")
     return cfg, ac.to(device).eval(), mappers.to(device).eval()

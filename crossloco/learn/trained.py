@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from crossloco.config import TrainConfig, override
 from crossloco.sim.task import CrossLocoTask
 
-from .checkpoint import load_policy
+from .checkpoint import CheckpointError, load_policy
 from .mappers import Mappers
 from .networks import ActorCritic
 
@@ -46,4 +46,8 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: 
     cfg = override(cfg, **{"env__num_envs": num_envs, "env__device": device, "motion__motions": motions and str(motions),
                            "env__max_root_distance": 0.0, "env__randomization__enabled": False, **overrides})
     task = CrossLocoTask(cfg, part="all")
+    takes, gives = ac.actor[0].in_features, ac.log_std.shape[0]
+    if (takes, gives) != (task.num_obs, task.num_actions):  # weights of another robot or input layout, under this config
+        raise CheckpointError(f"{path}: the policy takes {takes} observations and gives {gives} actions, but its robot and "
+                              f"config have {task.num_obs} and {task.num_actions}")
     return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
