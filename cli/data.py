@@ -54,25 +54,31 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     or .txt lists. Exits non-zero if any clip cannot be used."""
     import numpy as np
 
-    from crossloco.motion.clips import find_clips
+    from crossloco.motion.clips import clip_names, find_clips
+    from crossloco.motion.human import physical_problems
 
-    files = []
+    files, labels = [], []
     for p in paths:
         try:
-            files += find_clips(p)
+            found = find_clips(p)
         except FileNotFoundError as exc:
             raise click.ClickException(str(exc)) from None
+        files += found
+        labels += [n + f.suffix if not n.endswith(f.suffix) else n for n, f in zip(clip_names(p, found), found)]
     click.echo(f"{'clip':40s} {'frames':>7s} {'fps':>5s} {'seconds':>8s}  {'skeleton':19s} {'hip m':>5s}  problems")
     bad = 0
     total = 0.0
-    for f in files:
+    for f, label in zip(files, labels):
         try:
             clip, frames, fps, skeleton, dropped_first = _inspect_one(f, skeleton_map)
         except (ValueError, OSError) as exc:  # BVHError, SkeletonError, HumanML3D shape errors: one line naming the file
             bad += 1
-            click.echo(f"{f.name[:40]:40s} {'-':>7s} {'-':>5s} {'-':>8s}  {'-':19s} {'-':>5s}  {exc}")
+            click.echo(f"{label[:40]:40s} {'-':>7s} {'-':>5s} {'-':>8s}  {'-':19s} {'-':>5s}  {exc}")
             continue
-        problems = []
+        unusable = physical_problems(clip)  # what training refuses
+        if unusable:
+            bad += 1
+        problems = [f"unusable: {'; '.join(unusable)}"] if unusable else []
         if clip.duration < 1.0:
             problems.append("shorter than 1 s (episodes start anywhere in it)")
         if not np.isfinite(clip.frame_table()).all():
@@ -84,9 +90,9 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
             problems.append(f"hip height {clip.standing_hip_height:.2f} m: wrong scale in the skeleton map?")
         if dropped_first:
             problems.append("frame 0 is a reference pose (dropped)")
-        total += clip.duration
+        total += 0.0 if unusable else clip.duration
         seconds = (frames - 1) / fps
-        click.echo(f"{f.name[:40]:40s} {frames:7d} {fps:5.0f} {seconds:8.1f}  {skeleton:19s} "
+        click.echo(f"{label[:40]:40s} {frames:7d} {fps:5.0f} {seconds:8.1f}  {skeleton:19s} "
                    f"{clip.standing_hip_height:5.2f}  {'; '.join(problems) or '-'}")
     click.echo(f"{len(files) - bad} usable clip(s), {total / 60:.1f} min of motion" + (f"; {bad} unusable" if bad else ""))
     if bad:

@@ -24,11 +24,11 @@ _ROBOT = robot_option(policy=True)
 
 
 def _clip_names(motions: Path | None) -> list[str]:
-    """Clip names of a motion set without building the env (a clip's name is its file's stem)."""
-    from crossloco.motion.clips import default_motions, find_clips
+    """Clip names of a motion set without building the env (:func:`crossloco.motion.clips.clip_names`)."""
+    from crossloco.motion.clips import clip_names, default_motions
 
     try:
-        return [f.stem for f in find_clips(motions or default_motions())]
+        return clip_names(motions or default_motions())
     except FileNotFoundError as exc:
         raise click.ClickException(str(exc)) from None
 
@@ -49,7 +49,9 @@ def _export_jobs(clip: str | None, batch: bool, out: Path, names: list[str], suf
         if out.suffix.lower() in suffixes:
             raise click.UsageError(f"with --batch, --out is a folder (got {out})")
         _check_writable(out, out)
-        return [(c, out / f"{c}{batch_suffix}") for c in names]
+        from crossloco.motion.clips import clip_file_stem
+
+        return [(c, out / f"{clip_file_stem(c)}{batch_suffix}") for c in names]
     if clip is None:
         raise click.UsageError("give --clip NAME (or --batch for every clip)")
     _check_clip(clip, names)

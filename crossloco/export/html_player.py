@@ -253,6 +253,14 @@ def read_page_data(text: str) -> dict:
     return json.loads(m.group(1))
 
 
+def page_href(file_name: str) -> str:
+    """The link to a page beside the index: URL-encoded behind ``./``, so that a clip named ``javascript:alert(1)`` or
+    ``a?b#c`` links to its file, never runs as a URL scheme nor loses its query or fragment."""
+    from urllib.parse import quote
+
+    return "./" + quote(file_name, safe="")
+
+
 def write_index(entries: list[dict], out_path: str | Path, policy: str = "") -> Path:
     """A batch's ``index.html``: one row per clip page. ``entries``: ``{"clip", "href", "metrics"}`` (metrics as
     :func:`episode_metrics` gives them) or ``{"clip", "error"}`` for a clip that gave no page."""
@@ -268,7 +276,7 @@ def write_index(entries: list[dict], out_path: str | Path, policy: str = "") -> 
             continue
         m = e["metrics"]
         end = html.escape(m["termination"])
-        rows.append(f'<tr class="end-{end}"><td><a href="{html.escape(e["href"])}">{name}</a></td>'
+        rows.append(f'<tr class="end-{end}"><td><a href="{html.escape(page_href(e["href"]))}">{name}</a></td>'
                     f'<td>{m["frames"]}</td><td>{cell(m["duration_s"], ".2f")}</td><td class="end">{end}</td>'
                     f'<td>{cell(m["ACR"])}</td><td>{cell(m["RTR"])}</td><td>{cell(m["completion"], ".0%")}</td></tr>')
     title = f"CrossLoco player · {Path(policy).name or 'policy'}"

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,14 +22,15 @@ import numpy as np
 from crossloco.config import REPO_ROOT
 
 from .bvh import load_bvh
-from .human import HumanClip, clip_from_motion
+from .human import HumanClip, clip_from_motion, physical_problems
 from .skeleton import resolve
 
-__all__ = ["find_clips", "load_clips", "load_motion_file", "default_motions", "held_out", "TRAIN", "HELD_OUT", "SPLITS"]
+__all__ = ["find_clips", "clip_names", "clip_file_stem", "load_clips", "load_motion_file", "default_motions", "held_out", "TRAIN", "HELD_OUT", "SPLITS"]
 
 CACHE_VERSION = 2  # bump when HumanClip's preparation changes
 TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
 SPLITS = (TRAIN, HELD_OUT)
+MOTION_SUFFIXES = (".bvh", ".npy")  # matched whatever their case (WALK.BVH)
 
 
 def default_motions() -> Path:
@@ -44,7 +46,7 @@ def find_clips(path: str | Path) -> list[Path]:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such motion file or folder")
     if path.is_dir():
-        files = sorted(f for f in path.rglob("*") if f.suffix in (".bvh", ".npy") and f.is_file())
+        files = sorted(f for f in path.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
         if not files:
             raise FileNotFoundError(f"{path}: folder contains no .bvh files (nor HumanML3D .npy files)")
         return files
@@ -61,6 +63,34 @@ def find_clips(path: str | Path) -> list[Path]:
             raise FileNotFoundError(f"{path}: the list names no clips")
         return files
     return [path]
+
+
+def clip_names(path: str | Path, files: list[Path] | None = None) -> list[str]:
+    """The name of each clip of the motion set ``path`` (``files``: its :func:`find_clips`, given to save a search):
+    its file's path relative to the set's root, without the extension, "/"-separated. The root is the folder
+    searched, a ``.txt`` list's clips' common folder, or a single file's folder, so the clips of a flat folder
+    are named by their file names (``walk``) and two ``walk.bvh`` in different subfolders stay apart
+    (``a/walk``, ``b/walk``). Splits, reports and exports name clips by this."""
+    path = Path(path)
+    files = find_clips(path) if files is None else [Path(f) for f in files]
+    if path.is_dir():
+        root = path
+    elif len(files) > 1:
+        root = Path(os.path.commonpath([str(Path(f).resolve().parent) for f in files]))
+        files = [Path(f).resolve() for f in files]
+    else:
+        root = files[0].parent if files else path.parent
+    rel = [Path(os.path.relpath(f, root)) for f in files]
+    names = [r.with_suffix("").as_posix() for r in rel]
+    taken = {n: names.count(n) for n in names}
+    # the same name from two extensions of one file name (walk.bvh, walk.npy): the extension tells them apart
+    return [r.as_posix() if taken[n] > 1 and len({x.suffix for x, m in zip(rel, names) if m == n}) > 1 else n
+            for r, n in zip(rel, names)]
+
+
+def clip_file_stem(name: str) -> str:
+    """A file name for clip ``name`` (:func:`clip_names`) in one folder: its "/" as "__"."""
+    return name.replace("/", "__")
 
 
 def _name_key(name: str) -> float:
@@ -109,12 +139,12 @@ def split_flags(names: list[str], cfg, where) -> list[bool]:
 
 def resolve_split(cfg):
     """``cfg`` (a :class:`crossloco.config.MotionConfig`) with ``train_clips`` set: the clips a run trains on, named
-    by their files (a clip's name is its file's stem), in the motion set's order; ``cfg`` itself if it has them (a
+    by :func:`clip_names`, in the motion set's order; ``cfg`` itself if it has them (a
     resumed run's record)."""
     if cfg.train_clips:
         return cfg
     path = cfg.motions or default_motions()
-    names = [Path(f).stem for f in find_clips(path)]
+    names = clip_names(path)
     flags = split_flags(names, cfg, path)
     return dataclasses.replace(cfg, train_clips=tuple(n for n, f in zip(names, flags) if not f))
 
@@ -137,13 +167,16 @@ def load_motion_file(file: str | Path, skeleton_map=None, rate_hz: float = 50.0)
 
 
 def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str | Path | None = None,
-               progress=None) -> list[HumanClip]:
+               progress=None, names: list[str] | None = None, check: bool = True) -> list[HumanClip]:
     """Prepare each BVH file (:func:`crossloco.motion.human.clip_from_motion`), reusing ``.npz`` caches, and each
     ``.npy`` file as HumanML3D joints (:func:`crossloco.motion.humanml3d.load_humanml3d`; ``skeleton_map`` does
     not apply to them, and they are not cached: loading one is a ``np.load`` and a resample).
 
     Caches live outside the repo (``~/.cache/crossloco/motions`` by default): converted licensed mocap
     must never be committed.
+
+    ``names``: each clip's name (:func:`clip_names`; default its file's stem). ``check``: refuse a clip with
+    non-physical values (:func:`crossloco.motion.human.physical_problems`), a ``ValueError`` naming its file.
     """
     cache = Path(cache_dir).expanduser() if cache_dir else Path("~/.cache/crossloco/motions").expanduser()
     clips = []
@@ -157,6 +190,12 @@ def load_clips(files, skeleton_map=None, rate_hz: float = 50.0, cache_dir: str |
             if clip is None:
                 clip = load_motion_file(file, skeleton_map, rate_hz)
                 _write_cache(npz, clip)
+        if names is not None and clip.name != names[k]:
+            clip = dataclasses.replace(clip, name=names[k])
+        if check:
+            problems = physical_problems(clip)
+            if problems:
+                raise ValueError(f"{file}: {'; '.join(problems)}; not used (crossloco data inspect lists every clip's problems)")
         clips.append(clip)
         if progress:
             progress(k + 1, len(files), clip)

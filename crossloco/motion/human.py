@@ -101,6 +101,37 @@ class HumanClip:
         return np.concatenate([xy, v, psi[:, None]], 1).astype(np.float32)
 
 
+# Beyond these a clip is not a human moving: a wrong unit or a damaged file (crossloco data inspect flags them,
+# training refuses them). A mocap volume or a long walk spans tens of metres; 1 km is no human recording. A sprinter
+# moves at 12 m/s and a thrown hand near 30; a joint faster than 50 m/s between two frames is a jump in the data.
+MAX_EXTENT_M = 1000.0
+MAX_JOINT_SPEED = 50.0  # [m/s]
+
+
+def physical_problems(clip: HumanClip) -> list[str]:
+    """What makes ``clip`` no human motion, one phrase each (empty if nothing): non-finite values, joints farther
+    than :data:`MAX_EXTENT_M` from the origin, a joint moving faster than :data:`MAX_JOINT_SPEED` between frames."""
+    c = np.asarray(clip.canonical, dtype=np.float64)
+    problems = []
+    finite = np.isfinite(c).all(axis=(1, 2))
+    if not finite.all():
+        problems.append(f"non-finite joint positions (frame {int(np.argmin(finite))})")
+        return problems
+    far = np.abs(c).max()
+    if far > MAX_EXTENT_M:
+        frame = int(np.abs(c).max(axis=(1, 2)).argmax())
+        problems.append(f"a joint {far:.3g} m from the origin at frame {frame} (more than {MAX_EXTENT_M:g} m: "
+                        "wrong units or damaged data)")
+        return problems
+    if c.shape[0] > 1:
+        speed = np.linalg.norm(np.diff(c, axis=0), axis=-1).max(axis=1) * clip.rate_hz  # (T-1,) fastest joint
+        k = int(speed.argmax())
+        if speed[k] > MAX_JOINT_SPEED:
+            problems.append(f"a joint jumps {speed[k] / clip.rate_hz:.3g} m between frames {k} and {k + 1} "
+                            f"({speed[k]:.3g} m/s, more than {MAX_JOINT_SPEED:g} m/s)")
+    return problems
+
+
 def gaussian_smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
     """Zero-phase Gaussian low-pass of ``x`` (T, ...) along time, the first/last frame held at the edges."""
     r = int(np.ceil(3 * sigma_frames))

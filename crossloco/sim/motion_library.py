@@ -24,7 +24,7 @@ import warp as wp
 from crossloco.config import EnvConfig, MotionConfig, override
 from crossloco.core.interop import launch_on_torch_stream, torch_device_of
 from crossloco.kernels import motion as motion_k
-from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, find_clips, load_clips, split_flags
+from crossloco.motion.clips import HELD_OUT, TRAIN, clip_names, default_motions, find_clips, load_clips, split_flags
 from crossloco.motion.human import FRAME_DIM, P_H_DIM, HumanClip
 
 __all__ = ["MotionLibrary", "X_H_DIM"]
@@ -92,8 +92,9 @@ class MotionLibrary:
         cfg = cfg or MotionConfig()
         if part not in ("all", TRAIN):
             raise ValueError(f"part must be 'all' or 'train', not {part!r}")
-        files = find_clips(path or cfg.motions or default_motions())
-        clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress)
+        where = path or cfg.motions or default_motions()
+        files = find_clips(where)
+        clips = load_clips(files, cfg.skeleton_map, cfg.rate_hz, cfg.cache_dir, progress, names=clip_names(where, files))
         flags = split_flags([c.name for c in clips], cfg, path or cfg.motions or default_motions())
         splits = [HELD_OUT if f else TRAIN for f in flags]
         held = [c.name for c, f in zip(clips, flags) if f]
