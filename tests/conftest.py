@@ -5,6 +5,9 @@ import pytest
 import torch
 
 os.environ.setdefault("CROSSLOCO_VERBOSE", "")
+# Selenium Manager (which downloads drivers and sends usage statistics) never runs: the browser tests pass
+# chromedriver's path themselves, and this turns the statistics off should anything start it
+os.environ["SE_AVOID_STATS"] = "true"
 REPO = Path(__file__).resolve().parent.parent
 # The official URDF lives in the shared folder beside the checkout; CI has it at the same place.
 URDF = Path(os.environ.get("CROSSLOCO_URDF", REPO.parent / "shared/assets/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf"))
