@@ -254,6 +254,9 @@ def _parse_hierarchy(lines, err):
     while pos < n:
         t, ln = toks[pos]
         u = t.upper()
+        if u in ("ROOT", "JOINT") or u == "END":
+            if pending is not None:  # a second joint before the first's "{" (a duplicated line)
+                raise err(f"line {ln}: expected '{{' after the {pending[0] if pending[0] == 'joint' else 'End Site'} on line {pending[1]}")
         if u in ("ROOT", "JOINT"):
             if u == "JOINT" and not stack:
                 raise err(f"line {ln}: JOINT outside a ROOT block")
