@@ -32,6 +32,7 @@ def _one_line_error(r, *expected):
 
 @pytest.mark.parametrize("item, expected", [
     ("foo.bar=1", ["unknown configuration key 'foo.bar'", "the keys are preset,"]),
+    ("w_root", ["Invalid value for --set: 'w_root' is not KEY=VALUE"]),
     ("ppo.learnign_rate=1e-3", ["unknown configuration key 'ppo.learnign_rate'", "did you mean ppo.learning_rate"]),
     ("w_root=2", ["unknown configuration key 'w_root'", "did you mean env.reward.w_root"]),
     ("env.reward.w_root=NaN", ["env.reward.w_root=nan", "must be a finite number"]),
