@@ -181,7 +181,7 @@ def test_export_html_batch(tmp_path, built):
     assert pages == sorted(built._clip_names(None))
     index = (out / "index.html").read_text(encoding="utf-8")
     for name in pages:
-        assert f'href="{name}.html"' in index
+        assert f'href="./{name}.html"' in index  # a link to a file beside the index (page_href)
         assert read_page_data((out / f"{name}.html").read_text(encoding="utf-8"))["index_href"] == "index.html"
 
 
