@@ -165,3 +165,27 @@ def test_the_drive_frame_parser_gives_a_frame_or_a_value_error(line):
         assert str(exc)
         return
     assert np.isfinite(t) and joints.shape == (len(CANONICAL), 3) and np.isfinite(joints).all()
+
+
+SPEC_TEXT = st.one_of(st.text(max_size=40), st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                                               st.integers(-5, 5), st.text(max_size=3)),
+                                                     max_size=7).map(lambda v: ",".join(map(str, v))))
+
+
+@FUZZ
+@given(st.lists(SPEC_TEXT, min_size=1, max_size=3).map(";".join), st.text(max_size=30))
+def test_the_drive_source_specs_give_a_value_or_a_spec_error(scripted, address):
+    from crossloco.apps.drive_io import SpecError, parse_scripted, udp_address
+
+    try:
+        segments = parse_scripted(scripted)
+    except SpecError as exc:
+        assert str(exc).startswith(f"scripted:{scripted}: ")
+    else:
+        assert all(len(s) == 3 and s[0] > 0 and all(np.isfinite(s)) for s in segments)
+    try:
+        host, port = udp_address(f"udp:{address}", "127.0.0.1")
+    except SpecError as exc:
+        assert "give udp:HOST:PORT" in str(exc)
+    else:
+        assert 0 <= port <= 65535 and isinstance(host, str)
