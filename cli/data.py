@@ -54,7 +54,9 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     or .txt lists. Exits non-zero if any clip cannot be used."""
     import numpy as np
 
-    from crossloco.motion.clips import clip_names, find_clips
+    from crossloco.motion.clips import find_clips
+
+    from crossloco.motion.clips import clip_names
     from crossloco.motion.human import physical_problems
 
     files, labels = [], []

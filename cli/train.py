@@ -7,9 +7,7 @@ from pathlib import Path
 
 import click
 
-from click.core import ParameterSource
-
-from crossloco.config import PRESETS, override, parse_sets, read_config_file, run_overrides
+from crossloco.config import PRESETS, override, parse_sets
 
 from .options import check_device, device_option, quiet_option, robot_option
 
@@ -113,6 +111,10 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
         if device != cfg.env.device:
             cfg = override(cfg, env__device=device)  # a run may move between machines; the state is device independent
     else:
+        from click.core import ParameterSource
+
+        from crossloco.config import read_config_file, run_overrides
+
         try:  # every source of a value checked in one place (crossloco.config), before any folder is made
             flags = {"preset": ("--preset", preset), "seed": ("--seed", seed), "env__device": ("--device", device),
                      "env__num_envs": ("--num-envs", num_envs), "num_iterations": ("--iterations", iterations),

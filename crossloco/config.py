@@ -288,7 +288,7 @@ def _override(cfg, changes: dict, prefix: str):
 
 def override(cfg, **changes):
     """A copy of ``cfg`` with ``changes`` applied; nested fields use dotted names via ``section__field``
-    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Every value is checked (:func:`check_value`):
+    (``override(EnvConfig(), num_envs=64, solver__iterations=20)``). Every value is checked against :data:`RULES`:
     unknown names (with the nearest field names), values not of the field's type (after int -> float and list ->
     tuple) and values outside the field's range raise :class:`ConfigError`, one line naming the key."""
     return _override(cfg, changes, "")
@@ -440,9 +440,10 @@ CONES = ("pyramidal", "elliptic")  # SolverConfig.cone
 ACTIVATIONS = ("elu", "relu", "selu", "lrelu", "tanh", "sigmoid", "gelu", "silu")  # crossloco.learn.networks.mlp
 SCHEDULES = ("adaptive", "fixed")  # PPOConfig.schedule
 AMP_MODES = ("bf16", "none")  # PPOConfig.amp, MapperConfig.amp
-CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
-CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
-POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
+# MapperConfig.cpd_mode (what r_cpd rewards), .cycle_gradient, .pose_distance: crossloco/learn/mappers.py's
+CPD_MODES = ("crossloco", "r2h-only")
+CYCLE_GRADIENTS = ("stop", "joint")
+POSE_DISTANCES = ("standardized", "raw")
 GAITS = ("tripod", "trot")  # MotionConfig.retarget_gait (crossloco/robot/retarget.py)
 
 

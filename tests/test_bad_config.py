@@ -48,7 +48,7 @@ def _one_line_error(r, *expected):
     ("network.actor_hidden=[64,0]", ["network.actor_hidden=(64, 0)", "must be >= 1"]),
     ("network.actor_hidden=[]", ["network.actor_hidden=()", "must not be empty"]),
     ("env.randomization.friction=[1.2,0.3]", ["env.randomization.friction=(1.2, 0.3)", "low <= high"]),
-    ("log_interval=2.5", ["log_interval must be int, not 2.5"]),
+    ("save_interval=2.5", ["save_interval must be int, not 2.5"]),
     ("env.device=gpu0", ["env.device: 'gpu0' is not a device"]),
     ("seed=-1", ["seed=-1", "must be in [0, 4.29497e+09]"]),
     ("env=1", ["env is a section"]),
@@ -175,10 +175,30 @@ def test_every_number_field_has_a_rule():
     assert set(missing) == allowed_any
 
 
-def test_the_activation_names_are_the_networks():
+def test_the_names_the_checks_allow_are_those_the_components_take():
+    from crossloco import config
+    from crossloco.learn import mappers
     from crossloco.learn.networks import _ACTIVATIONS
 
     assert set(ACTIVATIONS) == set(_ACTIVATIONS)
+    assert (config.CPD_MODES, config.CYCLE_GRADIENTS, config.POSE_DISTANCES) == \
+           (mappers.CPD_MODES, mappers.CYCLE_GRADIENTS, mappers.POSE_DISTANCES)
+
+
+def test_every_rule_names_a_field():
+    for owner, rules in RULES.items():
+        cls = next(c for c in _config_classes() if c.__name__ == owner)
+        assert set(rules) <= {f.name for f in dataclasses.fields(cls)}, owner
+
+
+def _config_classes():
+    out, todo = [], [TrainConfig]
+    while todo:
+        cls = todo.pop()
+        out.append(cls)
+        hints = typing.get_type_hints(cls)
+        todo += [hints[f.name] for f in dataclasses.fields(cls) if dataclasses.is_dataclass(hints[f.name])]
+    return out
 
 
 def test_check_config_refuses_a_value_that_came_around_override():

@@ -62,7 +62,7 @@ def test_data_inspect_flags_them_and_exits_non_zero(motions):
     assert "unusable: a joint 1e+28 m from the origin" in rows["far.bvh"]
     assert "unusable: a joint jumps" in rows["jump.bvh"]
     assert rows["WALK.BVH"].rstrip().endswith("-")
-    assert r.output.splitlines()[-1].startswith("1 usable clip(s)") and "2 unusable" in r.output
+    assert r.output.splitlines()[-1].startswith("1 usable clip") and "2 unusable" in r.output
 
 
 def test_training_refuses_a_non_physical_clip_and_names_it(motions, tmp_path):

@@ -41,7 +41,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from crossloco.config import CPD_MODES, CYCLE_GRADIENTS, POSE_DISTANCES, MapperConfig, NetworkConfig  # noqa: F401 (re-exported)
+from crossloco.config import MapperConfig, NetworkConfig
 from crossloco.core.distributed import average_gradients
 
 from .cuda_graph import GraphedStep, adam, graphs_usable, load_adam_state
@@ -49,6 +49,9 @@ from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
 HUMAN_POSE_DIM = 23
 ROBOT_POSE_DIM = 17
+CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
+CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
+POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
 ACR_MODE = "crossloco"  # ACR scores every method with the full Eq. 8, whatever its reward
 
 
