@@ -7,11 +7,12 @@ from pathlib import Path
 
 import click
 
-from . import rollouts
 from crossloco.core.words import count
 
+from . import rollouts
 from .options import positive_float, quiet_option, stochastic_option
 from .rollouts import DEVICE, MOTIONS, POLICY, ROBOT, clip_names, describe, export_jobs
+
 
 @click.command()
 @POLICY

@@ -26,11 +26,11 @@ ROBOT = robot_option(policy=True)
 
 
 def clip_names(motions: Path | None) -> list[str]:
-    """Clip names of a motion set without building the env (a clip's name is its file's stem)."""
-    from crossloco.motion.clips import default_motions, find_clips
+    """Clip names of a motion set without building the env (:func:`crossloco.motion.clips.clip_names`)."""
+    from crossloco.motion.clips import clip_names as names_of, default_motions
 
     try:
-        return [f.stem for f in find_clips(motions or default_motions())]
+        return names_of(motions or default_motions())
     except FileNotFoundError as exc:
         raise click.ClickException(str(exc)) from None
 
@@ -51,7 +51,9 @@ def export_jobs(clip: str | None, batch: bool, out: Path, names: list[str], suff
         if out.suffix.lower() in suffixes:
             raise click.UsageError(f"with --batch, --out is a folder (got {out})")
         check_writable(out, out)
-        return [(c, out / f"{c}{batch_suffix}") for c in names]
+        from crossloco.motion.clips import clip_file_stem
+
+        return [(c, out / f"{clip_file_stem(c)}{batch_suffix}") for c in names]
     if clip is None:
         raise click.UsageError("give --clip NAME (or --batch for every clip)")
     check_clip(clip, names)

@@ -89,9 +89,14 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
+@click.option("--config", "config", type=click.Path(path_type=Path), default=None, metavar="FILE.toml|config.json",
+              help="Config values from a file: TOML with the keys of --set in tables ([ppo] learning_rate = 3e-4), "
+                   "or a run's config.json, which reproduces that run. Options and --set apply on top; an option "
+                   "and a --set that disagree are refused.")
 @quiet_option
 def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed, out,
-          resume, overwrite, init_from, keep_last, preview_interval, logger, save_interval, gpus, max_minutes, sets, quiet):
+          resume, overwrite, init_from, keep_last, preview_interval, logger, save_interval, gpus, max_minutes, sets, config,
+          quiet):
     """Train a CrossLoco policy: PPO on the robot (--robot, default the Aliengo) with co-trained R2H/H2R mappers
     (Algorithm 1). With --resume, --robot is only checked against the run's.
 
@@ -105,6 +110,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     if resume and (overwrite or init_from):
         raise click.UsageError(f"--resume continues the run in --out; it cannot be combined with "
                                f"{'--overwrite' if overwrite else '--init-from'}")
+    if resume and config is not None:
+        raise click.UsageError("--config starts a new run; with --resume, change a field with --set")
     if out is None and resume:
         raise click.BadParameter("--resume needs the run folder", param_hint="--out")
     if resume and not out.is_dir():
@@ -120,7 +127,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
                 holdout=holdout, num_envs=num_envs, iterations=iterations, robot=robot, device=device, seed=seed,
                 resume=resume, overwrite=overwrite, init_from=init_from, keep_last=keep_last,
                 preview_interval=preview_interval, logger=logger,
-                save_interval=save_interval, gpus=gpus, max_minutes=max_minutes, sets=sets, quiet=quiet)
+                save_interval=save_interval, gpus=gpus, max_minutes=max_minutes, sets=sets, config=config, quiet=quiet)
     cfg = None if resume else _new_config(**args)
     if out is None:
         from crossloco.learn.run_folder import default_run_dir
@@ -134,21 +141,31 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
 
 
 def _new_config(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, iterations, robot, device, seed,
-                save_interval, sets, **_):
+                save_interval, sets, config, **_):
     """A new run's config, resolved (the clip split included) before the run folder is touched."""
     from crossloco.learn import runner as R
 
-    defaults = GPU_DEFAULTS if device.startswith("cuda") else CPU_DEFAULTS
-    try:
-        overrides = {"seed": seed, "env__device": device,
-                     "env__num_envs": defaults["num_envs"] if num_envs is None else num_envs,
-                     "num_iterations": defaults["iterations"] if iterations is None else iterations,
-                     "save_interval": defaults["save_interval"] if save_interval is None else save_interval,
-                     "motion__motions": motions, "motion__skeleton_map": skeleton_map,
-                     **({"env__robot": robot} if robot is not None else {}),
-                     **({"motion__holdout_fraction": holdout_fraction} if holdout_fraction is not None else {}),
-                     **({"motion__holdout_clips": tuple(holdout)} if holdout else {}), **_parse_set(sets)}
-        cfg = R.make_config(preset, **overrides)
+    from click.core import ParameterSource
+
+    from crossloco.config import read_config_file, run_overrides
+
+    try:  # every source of a value checked in one place (crossloco.config), before any folder is made
+        flags = {"preset": ("--preset", preset), "seed": ("--seed", seed), "env__device": ("--device", device),
+                 "env__num_envs": ("--num-envs", num_envs), "num_iterations": ("--iterations", iterations),
+                 "save_interval": ("--save-interval", save_interval), "motion__motions": ("--motions", motions),
+                 "motion__skeleton_map": ("--skeleton-map", skeleton_map), "env__robot": ("--robot", robot),
+                 "motion__holdout_fraction": ("--holdout-fraction", holdout_fraction),
+                 "motion__holdout_clips": ("--holdout", tuple(holdout) or None)}
+        ctx = click.get_current_context()
+        given = {k: (f, v) for k, (f, v) in flags.items() if v is not None
+                 and ctx.get_parameter_source(f.lstrip("-").replace("-", "_")) != ParameterSource.DEFAULT}
+        overrides = run_overrides(given, _parse_set(sets), read_config_file(config) if config else {})
+        if overrides.get("env__device", device) != device:  # from --set or --config: checked like --device
+            check_device(overrides["env__device"], param_hint="env.device")
+        defaults = GPU_DEFAULTS if str(overrides.get("env__device", device)).startswith("cuda") else CPU_DEFAULTS
+        overrides = {"seed": seed, "env__device": device, "env__num_envs": defaults["num_envs"],
+                     "num_iterations": defaults["iterations"], "save_interval": defaults["save_interval"], **overrides}
+        cfg = R.make_config(overrides.pop("preset", preset), **overrides)
     except (TypeError, ValueError) as exc:
         raise click.ClickException(f"bad configuration: {exc}") from None
     try:  # one config, resolved before anything is built (the clip split included); the run only reads it
@@ -169,6 +186,8 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
     if resume:
         from crossloco.learn.checkpoint import load_latest
 
+        if config is not None:
+            raise click.UsageError("--config starts a new run; with --resume, change a field with --set")
         try:
             ckpt, state, problems = load_latest(out)
         except FileNotFoundError as exc:

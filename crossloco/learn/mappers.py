@@ -41,7 +41,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from crossloco.config import MapperConfig, NetworkConfig
+from crossloco.config import CPD_MODES, CYCLE_GRADIENTS, POSE_DISTANCES, MapperConfig, NetworkConfig
 from crossloco.core.distributed import average_gradients
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim.layout import P_R_DIM
@@ -50,9 +50,6 @@ from .cuda_graph import GraphedStep, graphs_usable
 from .optimizer import adam, load_adam_state
 from .networks import EmpiricalNormalization, bf16_autocast, mlp
 
-CPD_MODES = ("crossloco", "r2h-only")  # MapperConfig.cpd_mode: what r_cpd rewards
-CYCLE_GRADIENTS = ("stop", "joint")  # MapperConfig.cycle_gradient
-POSE_DISTANCES = ("standardized", "raw")  # MapperConfig.pose_distance
 ACR_MODE = "crossloco"  # ACR scores every method with the full Eq. 8, whatever its reward
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from crossloco.config import TrainConfig, override
 from crossloco.sim.task import CrossLocoTask
 
-from .checkpoint import load_policy
+from .checkpoint import CheckpointError, load_policy
 from .mappers import Mappers
 from .networks import ActorCritic
 
@@ -44,6 +44,10 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: 
     on another robot (:func:`crossloco.learn.checkpoint.load_policy`)."""
     cfg, ac, mappers = load_policy(path, robot=robot)
     task = playback_task(cfg, num_envs, device, motions, **overrides)
+    takes, gives = ac.actor[0].in_features, ac.log_std.shape[0]
+    if (takes, gives) != (task.num_obs, task.num_actions):  # weights of another robot or input layout, under this config
+        raise CheckpointError(f"{path}: the policy takes {takes} observations and gives {gives} actions, but its robot and "
+                              f"config have {task.num_obs} and {task.num_actions}")
     return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
 
 
