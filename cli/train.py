@@ -169,9 +169,21 @@ def _new_config(preset, motions, skeleton_map, holdout_fraction, holdout, num_en
     except (TypeError, ValueError) as exc:
         raise click.ClickException(f"bad configuration: {exc}") from None
     try:  # one config, resolved before anything is built (the clip split included); the run only reads it
-        return R.resolve_config(cfg)
+        cfg = R.resolve_config(cfg)
+        _check_clips(cfg.motion)
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
+    return cfg
+
+
+def _check_clips(motion) -> None:
+    """Load (and cache) every clip of the run's motion set before its folder is made: a clip that cannot be used
+    is refused, naming its file, and leaves no folder behind. The run then reads the clips from the cache."""
+    from crossloco.motion.clips import clip_names, default_motions, find_clips, load_clips
+
+    where = motion.motions or default_motions()
+    files = find_clips(where)
+    load_clips(files, motion.skeleton_map, motion.rate_hz, motion.cache_dir, names=clip_names(where, files))
 
 
 def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, preview_interval, logger,

@@ -113,9 +113,9 @@ def test_the_motion_library_and_the_split_use_those_names(motions, tmp_path):
 
 
 def test_batch_exports_write_one_file_per_clip(motions, tmp_path):
-    from crossloco.cli.export_usd import _clip_names, _export_jobs
+    from crossloco.cli.rollouts import clip_names, export_jobs
 
-    jobs = _export_jobs(None, True, tmp_path / "pages", _clip_names(motions / "nested"), (".html",), ".html")
+    jobs = export_jobs(None, True, tmp_path / "pages", clip_names(motions / "nested"), (".html",), ".html")
     assert [(n, p.name) for n, p in jobs] == [("a/run", "a__run.html"), ("a/walk", "a__walk.html"),
                                               ("b/walk", "b__walk.html")]
 
