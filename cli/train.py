@@ -198,8 +198,6 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
     if resume:
         from crossloco.learn.checkpoint import load_latest
 
-        if config is not None:
-            raise click.UsageError("--config starts a new run; with --resume, change a field with --set")
         try:
             ckpt, state, problems = load_latest(out)
         except FileNotFoundError as exc:
