@@ -137,10 +137,15 @@ def test_locomotion_distance_metric_equals_a_hand_rolled_rollout(tmp_path):
         logged = float(next(csv.DictReader(f))["locomotion_distance"])
     ref = Runner(cfg, tmp_path / "b", log=lambda s: None)
     obs, base, target = ref.task.observations(), 0.0, 0.0
+    ep_len, ended, ended_steps = np.zeros(8), 0, 0.0  # the episode count and lengths, step by step
     with torch.no_grad():
         for t in range(cfg.ppo.num_steps_per_env):
             obs, rewards, dones, info = ref.task.step(ref.ppo.act(obs, obs))
             ref.ppo.process_env_step(rewards, dones, info["time_outs"])
+            ep_len += 1
+            ended += int(dones.sum())
+            ended_steps += float(ep_len[dones.numpy()].sum())
+            ep_len[dones.numpy()] = 0
             v_ref = np.linalg.norm(ref.task.env.root_reference[:, 2:4].numpy(), axis=1)
             v_base = np.linalg.norm(ref.task.env.obs["root"][:, 2:4].numpy(), axis=1)
             keep = (v_ref >= 0.2) & ~dones.numpy()
@@ -148,6 +153,8 @@ def test_locomotion_distance_metric_equals_a_hand_rolled_rollout(tmp_path):
             target += v_ref[keep].sum()
     assert target > 0 and logged == pytest.approx(base / target, rel=1e-5)
     assert row["locomotion_distance"] == logged or math.isclose(row["locomotion_distance"], logged, rel_tol=1e-6)
+    assert ended >= 8 and row["episodes"] == ended  # every 15-step episode ends within the 24 steps
+    assert row["episode_length_s"] == pytest.approx(ended_steps / ended * cfg.env.policy_dt, rel=1e-6)
 
 
 def _tensorboard_steps(run):

@@ -45,6 +45,7 @@ from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress
 from .mappers import MapperTrainer, Mappers, score_pairs
 from .networks import ActorCritic
 from .ppo import PPO
+from .rollout_log import RolloutLog
 from .run_folder import RunLock
 from .tally import Tally
 
@@ -124,6 +125,7 @@ class Runner:
         self.wall_s = 0.0
         self.init_source: str | None = None  # the checkpoint whose weights started this run (init_from)
         self.ep_len = torch.zeros(n, device=self.device)  # steps of each env's running episode
+        self._log = RolloutLog(("reward", *reward_terms.NAMES), cfg.ppo.num_steps_per_env, n, self.device)
 
     # ------------------------------------------------------------------ training
     def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
@@ -237,8 +239,6 @@ class Runner:
         term of reward_terms.NAMES; r_cpd's still 0) and the episode sums (:data:`crossloco.learn.logger.EPISODE_STATS`),
         each a :class:`~crossloco.learn.tally.Tally`."""
         task, n = self.task, self.task.num_envs
-        sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
-        ep = Tally(EPISODE_STATS, device=self.device)
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
         with torch.no_grad():
             for t in range(self.cfg.ppo.num_steps_per_env):
@@ -248,16 +248,18 @@ class Runner:
                 self.pairs_h[t].copy_(extras["p_h"])
                 self.pairs_r[t].copy_(extras["p_r"])
                 terms = extras["terms"]
-                sums.add_sums({"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES}})
-                self.ep_len += 1
-                d = dones.float()
-                fell = (extras["falls"] & ~extras["time_outs"]).float()  # a time-out in the same step is not a fall
                 # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
                 v_base, v_ref = task.planar_speeds()
-                m = ((v_ref >= LOCOMOTION_SPEED) & ~dones).float()
-                ep.add({"episodes": d.sum(), "episode_steps": (self.ep_len * d).sum(), "falls": fell.sum(),
-                        "base_distance": (m * v_base).sum(), "reference_distance": (m * v_ref).sum()})
-                self.ep_len *= 1 - d
+                m = (v_ref >= LOCOMOTION_SPEED) & ~dones
+                self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES},
+                                    "done": dones, "fell": extras["falls"] & ~extras["time_outs"],  # not a time-out
+                                    "base_distance": m * v_base, "reference_distance": m * v_ref})
+            reward_sums, episode_sums, ep_len = self._log.reduce(self.ep_len)
+            self.ep_len.copy_(ep_len)
+        sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
+        sums.add(reward_sums)
+        ep = Tally(EPISODE_STATS, device=self.device)
+        ep.add(episode_sums)
         return obs, sums, ep
 
     @torch.no_grad()

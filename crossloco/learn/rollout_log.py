@@ -1,0 +1,54 @@
+"""The rollout's per-step statistics, stored as they come and reduced once after the rollout.
+
+During a rollout each policy step writes one row of ``(channels, N)`` into a ``(T, channels, N)`` buffer with one
+``torch.stack`` (the reward, every logged reward term, whether the env's episode ended, whether it fell, and the
+planar distances of the base and of s̄_root over the locomotion steps), instead of a dozen small reductions per
+step. :meth:`RolloutLog.reduce` then gives the sums the logger needs in a few ops over the whole buffer, and the
+episode lengths from the done flags (a running maximum over time, no host sync):
+
+    len_t = t - s_t,  s_t = the last step u < t whose episode ended (-1 - L0 if none: L0 steps carried in),
+
+summed over the steps whose episode ended; the length carried out is T - 1 - (the last ended step) (L0 + T if none).
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["RolloutLog"]
+
+EPISODE_CHANNELS = ("done", "fell", "base_distance", "reference_distance")
+
+
+class RolloutLog:
+    """``RolloutLog(terms, steps, num_envs, device)``: ``terms`` the summed reward channels (e.g. "reward" and every
+    term name), then :data:`EPISODE_CHANNELS`."""
+
+    def __init__(self, terms, steps: int, num_envs: int, device=None):
+        self.terms = tuple(terms)
+        self.channels = (*self.terms, *EPISODE_CHANNELS)
+        self.buffer = torch.zeros(steps, len(self.channels), num_envs, device=device)
+        self._steps = torch.arange(steps, device=device, dtype=torch.float32)[:, None]
+
+    def write(self, t: int, values: dict[str, torch.Tensor]) -> None:
+        """Step ``t``'s values, one ``(N,)`` tensor per channel (bools as 0/1), in one op."""
+        torch.stack([values[k].float() if values[k].dtype == torch.bool else values[k] for k in self.channels],
+                    out=self.buffer[t])
+
+    def reduce(self, ep_len: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], torch.Tensor]:
+        """(the reward channels summed over steps and envs, the episode sums — "episodes", "episode_steps", "falls",
+        "base_distance", "reference_distance" — and each env's running episode length after the rollout), given
+        ``ep_len`` (N,), the steps each env's episode had before it. All 0-dimensional tensors on the device."""
+        n_terms = len(self.terms)
+        totals = self.buffer.sum(dim=(0, 2))
+        sums = dict(zip(self.terms, totals[:n_terms]))
+        done = self.buffer[:, n_terms]
+        T = done.shape[0]
+        before = -1.0 - ep_len[None]  # where each env's running episode "ended" before the rollout
+        marks = torch.where(done > 0, self._steps.expand_as(done), before.expand_as(done))
+        last_incl = torch.cummax(marks, dim=0).values  # the last ended step u <= t
+        last_excl = torch.cat([before, last_incl[:-1]], dim=0)  # ... u < t
+        lengths = self._steps - last_excl
+        ep = {"episodes": totals[n_terms], "episode_steps": (lengths * done).sum(), "falls": totals[n_terms + 1],
+              "base_distance": totals[n_terms + 2], "reference_distance": totals[n_terms + 3]}
+        return sums, ep, (T - 1) - last_incl[-1]
