@@ -260,7 +260,7 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
         options["preview"] = (preview_interval, TrainingPreviews())
     if gpus > 1:
         clear_earlier()
-        _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus, init, options)
+        _train_parallel(cfg, out, resume, save_interval, max_minutes, gpus, init, options)
         return
     try:
         runner = R.Runner(cfg, out, log=click.echo)
@@ -341,25 +341,18 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
         raise click.ClickException(str(exc)) from None
 
 
-def _train_parallel(R, cfg, out, resume, save_interval, max_minutes, gpus, init, options):
-    import socket
-
-    import torch.multiprocessing as mp
+def _train_parallel(cfg, out, resume, save_interval, max_minutes, gpus, init, options):
+    from crossloco.learn.launch import WorkerFailed, launch
 
     if cfg.env.num_envs % gpus:
         raise click.BadParameter(f"{cfg.env.num_envs} envs do not split evenly over {gpus} processes", param_hint="--num-envs")
     if cfg.env.device.startswith("cuda"):
         check_device(f"cuda:{gpus - 1}", param_hint="'--gpus'")
-    with socket.socket() as s:  # a free port for the process group's rendezvous
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    try:
-        # this process holds the folder's lock for the run: the workers (rank 0 among them) do not take it again
-        mp.spawn(R.train_worker, args=(gpus, port, cfg, str(out), resume, save_interval or cfg.save_interval,
-                                       max_minutes * 60 if max_minutes else None, print, init,
-                                       {**options, "lock": False}), nprocs=gpus, join=True)
-    except mp.ProcessRaisedException as exc:
-        raise click.ClickException(f"a training process failed: {str(exc).strip().splitlines()[-1]}") from None
+    try:  # this process holds the folder's lock for the run: the workers (rank 0 among them) do not take it again
+        launch(cfg, out, gpus, resume, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None,
+               init, options)
+    except WorkerFailed as exc:
+        raise click.ClickException(f"a training process failed: {exc}") from None
     from crossloco.learn.plots import plot_training
 
     click.echo(f"done: {out / 'checkpoints' / 'last.pt'}, {plot_training(out)}")

@@ -413,24 +413,3 @@ class Runner:
         if self.rank == 0:
             RunLogger(self.out, self.log).truncate(self.iteration)
         return True
-
-
-def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
-                 save_interval: int | None, max_seconds: float | None, log=print, init: tuple | None = None,
-                 learn_options: dict | None = None) -> None:
-    """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU.
-    ``init``: ``(state, source)`` for :meth:`Runner.init_from`; ``learn_options``: :meth:`Runner.learn`'s
-    ``keep_last``, ``logger`` and ``lock``."""
-    backend = "nccl" if cfg.env.device.startswith("cuda") else "gloo"
-    if backend == "nccl":
-        torch.cuda.set_device(rank)
-    dist.setup(rank, world, backend, port)
-    try:
-        runner = Runner(cfg, out_dir, log=log)
-        if resume:
-            runner.resume()
-        elif init is not None:
-            runner.init_from(*init)
-        runner.learn(cfg.num_iterations, save_interval, max_seconds, **(learn_options or {}))
-    finally:
-        dist.teardown()
