@@ -11,14 +11,15 @@ unless set to override the robot's. Override any field with :func:`override`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 import os
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -207,13 +208,13 @@ def _coerce(key: str, value, tp):
         if value is None:
             return None
     elif tp is bool:
-        if isinstance(value, (bool, np.bool_)):
+        if _is_bool(value):
             return bool(value)
     elif tp is int:
-        if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        if isinstance(value, numbers.Integral) and not _is_bool(value):
             return int(value)
     elif tp is float:
-        if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+        if isinstance(value, numbers.Real) and not _is_bool(value):
             return float(value)
     elif tp is str:
         if isinstance(value, (str, os.PathLike)):
@@ -542,7 +543,14 @@ RULES: dict[str, dict[str, object]] = {
 
 def _finite(value) -> bool:
     items = value if isinstance(value, tuple) else (value,)
-    return all(not isinstance(x, float) or np.isfinite(x) for x in items)
+    return all(not isinstance(x, float) or math.isfinite(x) for x in items)
+
+
+def _is_bool(value) -> bool:
+    """A Python or NumPy bool. NumPy is not imported for this: a NumPy bool exists only where NumPy is loaded, and
+    the CLI's help reads this module without it."""
+    np = sys.modules.get("numpy")
+    return isinstance(value, bool) or (np is not None and isinstance(value, np.bool_))
 
 
 def _checked(owner: type, name: str, value, key: str):

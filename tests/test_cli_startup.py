@@ -79,3 +79,17 @@ def test_import_crossloco_has_no_side_effects():
     r = _fresh("import sys, crossloco; print(sorted(m for m in sys.modules if m.split('.')[0] in ('warp', 'torch', 'newton')))")
     assert r.returncode == 0, r.stderr
     assert r.stdout == "[]\n" and r.stderr == ""
+
+
+def test_train_help_loads_not_even_numpy():
+    """train's help lists the presets from crossloco.config, which checks values without NumPy."""
+    r = _fresh("""
+import sys
+import click
+from crossloco.cli.main import cli
+cmd = cli.get_command(None, "train")
+assert "--preset" in cmd.get_help(click.Context(cmd, info_name="crossloco train"))
+print(sorted(m for m in sys.modules if m.split(".")[0] == "numpy"))
+""")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == "[]"
