@@ -30,8 +30,10 @@ def _iteration(path):
 
 def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     out = tmp_path / "out"
-    variant = "tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0"  # NAME=PRESET+KEY=VALUE...
-    _run(tmp_path, 100, 3, "crossloco", variant)
+    small = "+network.actor_hidden=[32,32]+network.critic_hidden=[32,32]+network.mapper_hidden=[32,32]"  # fast
+    plain_spec = "crossloco=crossloco" + small
+    variant = "tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0" + small  # NAME=PRESET+KEY=VALUE...
+    _run(tmp_path, 100, 3, plain_spec, variant)
     assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "tonly.pt") == 3
     cfg = json.loads((tmp_path / "runs" / "tonly" / "config.json").read_text())
     assert cfg["preset"] == "task-only" and cfg["ppo"]["entropy_coef"] == 0.01 and cfg["env"]["reward"]["w_tor"] == 0.0
@@ -43,9 +45,9 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     for p in ("crossloco", "tonly"):
         assert {f"{p}/metrics.csv", f"{p}/config.json", f"{p}/train.log", f"{p}/training.png"} <= names
         assert not any(n.startswith(f"{p}/checkpoints") for n in names)  # checkpoints stay on the machine
-    _run(tmp_path, 100, 4, "crossloco")  # crossloco runs ahead to 4
+    _run(tmp_path, 100, 4, plain_spec)  # crossloco runs ahead to 4
     # a time-limited piece: each stops after one more iteration, crossloco at 5 (saved off the 2-grid), tonly at 4
-    text = _run(tmp_path, 0.001, 100, "crossloco", variant)
+    text = _run(tmp_path, 0.001, 100, plain_spec, variant)
     assert "resumed at iteration 4" in (tmp_path / "runs" / "crossloco" / "train.log").read_text()
     assert (tmp_path / "runs" / "crossloco" / "checkpoints" / "ckpt_000005.pt").is_file()
     assert "policies at iteration 4" in text

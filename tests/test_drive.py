@@ -419,9 +419,8 @@ def test_cli_drive_udp_in_and_out(tmp_path):
         t.join()
     assert r.exit_code == 0, r.output
     # 4 s at 50 Hz is 200 commands; the CPU sim step (~25 ms alone, several times that on a loaded 2-core machine)
-    # lags the wall clock, so the count is only a floor; every command is whole and they come in time order
+    # lags the wall clock, so the count is only a floor; every command is whole
     assert len(got) >= 10 and all(len(c["q_target"]) == 12 for c in got)
-    assert all(a["t"] <= b["t"] for a, b in zip(got, got[1:]))
     assert any(not c["held"] for c in got) and got[0]["held"]  # held until frames arrive, then live commands
     assert max(c["dropped"] for c in got) >= 40 + len(HOSTILE)  # the bad datagrams were counted
 

@@ -169,9 +169,9 @@ def test_library_loads_npy_and_bvh_together(walk, tmp_path):
     assert [f.name for f in find_clips(folder / "list.txt")] == ["walk_hml.npy", "run.bvh"]
 
     lib = MotionLibrary.from_path(folder, "cpu", MotionConfig(cache_dir=str(tmp_path / "cache")))
-    assert lib.names == ["walk_hml", "run"]
+    assert lib.names == ["gen/walk_hml", "run"]  # named by the path under the motion root
     kinds = {c.name: c.skeleton for c in lib.clips}
-    assert kinds == {"run": "crossloco-synthetic", "walk_hml": "humanml3d"}
+    assert kinds == {"run": "crossloco-synthetic", "gen/walk_hml": "humanml3d"}
     assert lib.clip_len_np[0] == h.num_frames
     assert np.allclose(lib.table.numpy()[:h.num_frames], h.frame_table(), atol=1e-6)
     # the root scale uses the standing hip height, which matches the BVH clip's

@@ -73,12 +73,13 @@ def test_stands_for_4_seconds_at_zero_action(env):
     np.testing.assert_allclose(sag, table, atol=1e-2)
 
 
-def test_random_actions_for_10_seconds_never_let_a_nan_out(env):
+def test_random_actions_for_4_seconds_never_let_a_nan_out(env):
+    """4 s of random actions leave every state and reward finite (resets counted: tests/test_env.py's 10 s run)."""
     env.reset()
     before = env.counts()
     g = torch.Generator().manual_seed(0)
     dones = 0
-    for _ in range(round(10.0 / env.cfg.policy_dt)):
+    for _ in range(round(4.0 / env.cfg.policy_dt)):
         out = env.step(2 * torch.rand(N, env.num_joints, generator=g) - 1)
         assert torch.isfinite(out.obs["s_r"]).all() and torch.isfinite(out.final_obs["s_r"]).all()
         assert all(torch.isfinite(r).all() for r in out.rewards.values())
