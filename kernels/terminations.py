@@ -38,6 +38,23 @@ def lowest_point_z(X: wp.transform, geo_type: int, scale: wp.vec3) -> float:
     return c[2]
 
 
+@wp.func
+def watched_lowest_z(
+    i: int,
+    k: int,
+    body_q: wp.array(dtype=wp.transform),
+    shape_body: wp.array(dtype=int),
+    shape_transform: wp.array(dtype=wp.transform),
+    shape_type: wp.array(dtype=int),
+    shape_scale: wp.array(dtype=wp.vec3),
+    shapes_per_env: int,
+    watched_shapes: wp.array(dtype=int),
+) -> float:
+    """World z of the lowest point of env ``i``'s ``k``-th watched shape."""
+    s = i * shapes_per_env + watched_shapes[k]
+    return lowest_point_z(body_q[shape_body[s]] * shape_transform[s], shape_type[s], shape_scale[s])
+
+
 @wp.kernel
 def ground_contacts(
     body_q: wp.array(dtype=wp.transform),
@@ -57,9 +74,8 @@ def ground_contacts(
     plane (+ ``margin`` for the solver's soft contact). This needs no contact-force readback.
     """
     i, k = wp.tid()
-    s = i * shapes_per_env + watched_shapes[k]
-    X = body_q[shape_body[s]] * shape_transform[s]
-    if lowest_point_z(X, shape_type[s], shape_scale[s]) < ground_z + margin:
+    z = watched_lowest_z(i, k, body_q, shape_body, shape_transform, shape_type, shape_scale, shapes_per_env, watched_shapes)
+    if z < ground_z + margin:
         wp.atomic_or(term, i, TERM_CONTACT)
 
 
@@ -78,9 +94,8 @@ def watched_clearance(
     """Height [m] of each watched shape's lowest point above the ground plane (launch dim (N, S)): which collider
     ``ground_contacts`` found on the ground (below its margin), for the diagnosis of falls."""
     i, k = wp.tid()
-    s = i * shapes_per_env + watched_shapes[k]
-    X = body_q[shape_body[s]] * shape_transform[s]
-    clearance[i, k] = lowest_point_z(X, shape_type[s], shape_scale[s]) - ground_z
+    z = watched_lowest_z(i, k, body_q, shape_body, shape_transform, shape_type, shape_scale, shapes_per_env, watched_shapes)
+    clearance[i, k] = z - ground_z
 
 
 @wp.kernel
