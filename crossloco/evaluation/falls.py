@@ -3,8 +3,9 @@ second before, and the human motion it was following at that moment, against the
 
 :class:`FallRecorder` runs beside :func:`crossloco.evaluation.evaluate.evaluate`'s loop on the device (no host
 sync per step): a ring buffer of the last ``window`` steps of ||tau||, max |tau| / effort limit and the count of
-joints beyond their limits, and, at each env's first fall, a snapshot of that buffer, the termination bits, the
-final s_r and s̄_root, and every watched collider's clearance above the ground. :meth:`FallRecorder.reports` turns
+joints beyond their limits, written only while the env's first episode lasts (a fallen env keeps the window up to its
+fall), and, at each env's first fall, the termination bits, the final s_r and s̄_root, and every watched collider's
+clearance above the ground. :meth:`FallRecorder.reports` turns
 them into one row per fallen episode (``falls.csv``):
 
 * ``cause``: the termination bits of ``kernels/terminations`` that count as a fall (contact, low base, non-finite,
@@ -57,9 +58,10 @@ class FallRecorder:
         self.lower = torch.as_tensor(np.asarray(env.joint_lower), dtype=torch.float32, device=dev)
         self.upper = torch.as_tensor(np.asarray(env.joint_upper), dtype=torch.float32, device=dev)
         z = lambda *shape: torch.zeros(*shape, device=dev)  # noqa: E731
-        self.hist = z(3, self.W, n)  # ||tau||, max |tau| / effort, joints beyond limits; row t % W
+        # ||tau||, max |tau| / effort, joints beyond limits, row t % W, written only while the env is in its first
+        # episode: after a fall its rows stay those of the last W steps up to the fall
+        self.hist = z(3, self.W, n)
         self.valid = torch.zeros(self.W, n, dtype=torch.bool, device=dev)
-        self.snap, self.snap_valid = z(3, self.W, n), torch.zeros(self.W, n, dtype=torch.bool, device=dev)
         self.fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
         self.bits = torch.zeros(n, dtype=torch.int32, device=dev)
         self.s_r = z(n, env.s_r_dim)
@@ -70,10 +72,10 @@ class FallRecorder:
         """Step ``t`` (0-based) ended; ``alive``: the envs still in their first episode before it."""
         env, w = self.env, t % self.W
         tau, q = self.tau, final_obs["s_r"][:, S_R_JOINT_POS]
-        self.hist[0, w] = tau.norm(dim=1)
-        self.hist[1, w] = (tau.abs() / self.effort).amax(dim=1)
-        self.hist[2, w] = ((q < self.lower) | (q > self.upper)).float().sum(dim=1)
-        self.valid[w] = alive
+        step = torch.stack([tau.norm(dim=1), (tau.abs() / self.effort).amax(dim=1),
+                            ((q < self.lower) | (q > self.upper)).float().sum(dim=1)])
+        self.hist[:, w] = torch.where(alive, step, self.hist[:, w])
+        self.valid[w] |= alive
         new = alive & result_info["falls"]
         self.fall_step = torch.where(new, torch.full_like(self.fall_step, t), self.fall_step)
         self.bits = torch.where(new, result_info["term_bits"].to(self.bits.dtype), self.bits)
@@ -82,8 +84,6 @@ class FallRecorder:
         self.root = torch.where(col, final_obs["root"], self.root)
         self.root_ref = torch.where(col, env.root_reference, self.root_ref)
         self.clearance = torch.where(col, env.watched_clearance(), self.clearance)
-        self.snap = torch.where(new[None, None], self.hist, self.snap)
-        self.snap_valid = torch.where(new[None], self.valid, self.snap_valid)
 
     def reports(self, motion, clip_of_env, start_frame, margin: float, policy_dt: float, splits) -> list[dict]:
         """One row (:data:`FALL_COLUMNS`) per env that fell, in env order. ``clip_of_env`` / ``start_frame``: each
@@ -93,7 +93,7 @@ class FallRecorder:
             return []
         bits, s_r = self.bits.cpu().numpy(), self.s_r.cpu().numpy()
         root, ref, clear = self.root.cpu().numpy(), self.root_ref.cpu().numpy(), self.clearance.cpu().numpy()
-        snap, snap_valid = self.snap.cpu().numpy(), self.snap_valid.cpu().numpy()
+        hist, valid = self.hist.cpu().numpy(), self.valid.cpu().numpy()
         ranges = training_ranges(motion.clips, splits)
         rate = motion.cfg.rate_hz
         rows = []
@@ -109,8 +109,8 @@ class FallRecorder:
             R = quat_to_matrix(np.array([x, y, z, qw]))
             roll, pitch = math.atan2(R[2, 1], R[2, 2]), math.asin(float(np.clip(-R[2, 0], -1.0, 1.0)))
             dpsi = (ref[i, 4] - root[i, 4] + math.pi) % (2 * math.pi) - math.pi
-            v = snap_valid[:, i]
-            h = snap[:, v, i] if v.any() else np.zeros((3, 1))
+            v = valid[:, i]
+            h = hist[:, v, i] if v.any() else np.zeros((3, 1))
             seg_speed, seg_turn = speed[f_begin:f_end + 1], np.abs(turn[f_begin:f_end + 1])
             root_h = float(clip.root_pos[f_end, 2])
             outside = []
