@@ -366,6 +366,8 @@ class PPOConfig:
     amp: str = "bf16"
     # replay each mini-batch step as a CUDA graph (one GPU only; same arithmetic, no launches from Python)
     use_cuda_graph: bool = True
+    # the rollout's T policy steps (actor, sampling, env step, storage, statistics) as one CUDA graph (one GPU only)
+    rollout_cuda_graph: bool = False
 
 
 @dataclass

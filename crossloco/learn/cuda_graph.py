@@ -5,7 +5,11 @@ the Gaussian's log-probabilities, the clip, Adam). Launched one by one from Pyth
 host between them; replayed as one graph, it does not (what it saves: benchmarks/RESULTS.md, "CUDA-graph replay of
 the update steps").
 
-``GraphedStep(fn, enabled)`` wraps ``fn(*inputs) -> tensor``:
+The same wrapper replays the whole rollout (:meth:`crossloco.learn.runner.Runner.rollout`): the policy's T steps,
+each with the env's Warp kernels recorded into the one graph (:meth:`crossloco.sim.env.QuadrupedEnv.step`), so the
+host launches a rollout once.
+
+``GraphedStep(fn, enabled)`` wraps ``fn(*inputs) -> tensor`` (or a tuple of tensors):
 
 * disabled (the CPU, several ranks, or ``use_cuda_graph=False`` in the config): every call is ``fn(*inputs)``;
 * enabled: the first ``warmup`` calls run ``fn`` eagerly on a side stream (they are real steps; the warm-up
@@ -15,7 +19,9 @@ the update steps").
 What the caller must guarantee, because a replay reads and writes the addresses captured:
 ``fn`` reads every other tensor (storage, parameters, optimiser state, the learning-rate tensor) in place,
 allocated before the capture and never reallocated; the inputs keep their shapes; the optimiser was built
-with ``capturable=True``; ``fn`` draws no random numbers (the mini-batch order is drawn outside); nothing keeps
+with ``capturable=True``; ``fn`` draws random numbers only from torch's default CUDA generator or from the
+``generators`` given (registered with the graph, so each replay draws new numbers, the same ones an eager call would
+draw: the mini-batch order is drawn outside, because its steps replay with one order); nothing keeps
 ``fn``'s autograd graph alive after it returns (its gradient accumulators would carry the stream they were
 made on into the capture, which then fails: the PPO step drops its distribution for this). Whoever
 replaces tensors ``fn`` reads (``load_state_dict`` of an optimiser) calls :meth:`reset`. The tensor a
@@ -44,32 +50,37 @@ class GraphCaptureError(RuntimeError):
 
 
 class GraphedStep:
-    """``GraphedStep(fn, enabled, warmup=3, name="step", config_key="")``; call it as ``fn``. ``name`` and
-    ``config_key`` (the setting that turns graphs off) go into the error a failed capture raises."""
+    """``GraphedStep(fn, enabled, warmup=3, name="step", config_key="", generators=())``; call it as ``fn``.
+    ``name`` and ``config_key`` (the setting that turns graphs off) go into the error a failed capture raises;
+    ``generators``: the torch CUDA generators ``fn`` draws from besides the default one."""
 
-    def __init__(self, fn: Callable[..., torch.Tensor], enabled: bool, warmup: int = 3, name: str = "step",
-                 config_key: str = ""):
+    def __init__(self, fn: Callable[..., torch.Tensor | tuple[torch.Tensor, ...]], enabled: bool, warmup: int = 3,
+                 name: str = "step", config_key: str = "", generators: tuple[torch.Generator, ...] = ()):
         self.fn, self.enabled, self.warmup = fn, bool(enabled), int(warmup)
         self.name, self.config_key = name, config_key  # for the error message
+        self.generators = tuple(generators)
+        # one side stream for the warm-up and the capture: whatever ``fn`` wraps per stream (Warp's view of torch's
+        # stream) is made in the warm-up, not while capturing
+        self._stream = torch.cuda.Stream() if self.enabled else None
         self.reset()
 
     def reset(self) -> None:
         """Forget the graph (the tensors it read were replaced): the next calls warm up and capture again."""
         self.graph: torch.cuda.CUDAGraph | None = None
         self._static_inputs: tuple[torch.Tensor, ...] = ()
-        self._static_out: torch.Tensor | None = None
+        self._static_out: torch.Tensor | tuple[torch.Tensor, ...] | None = None
         self._calls = 0
 
     @property
     def captured(self) -> bool:
         return self.graph is not None
 
-    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
+    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
         if not self.enabled:
             return self.fn(*inputs)
         if self.graph is None and self._calls < self.warmup:
             self._calls += 1
-            side = torch.cuda.Stream()
+            side = self._stream
             side.wait_stream(torch.cuda.current_stream())
             with torch.cuda.stream(side):
                 out = self.fn(*inputs)
@@ -91,6 +102,9 @@ class GraphedStep:
     def _capture(self, inputs: tuple[torch.Tensor, ...]) -> None:
         static_inputs = tuple(x.clone() for x in inputs)
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
+        for g in self.generators:
+            graph.register_generator_state(g)
+        self._stream.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.graph(graph, stream=self._stream):
             out = self.fn(*static_inputs)
         self.graph, self._static_inputs, self._static_out = graph, static_inputs, out

@@ -40,6 +40,7 @@ from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
 from crossloco.sim.task import CrossLocoTask
 
+from .cuda_graph import GraphedStep, graphs_usable
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest, prune_checkpoints, slim
 from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress_line
 from .mappers import MapperTrainer, Mappers, score_pairs
@@ -126,6 +127,10 @@ class Runner:
         self.init_source: str | None = None  # the checkpoint whose weights started this run (init_from)
         self.ep_len = torch.zeros(n, device=self.device)  # steps of each env's running episode
         self._log = RolloutLog(("reward", *reward_terms.NAMES), cfg.ppo.num_steps_per_env, n, self.device)
+        # the rollout as one CUDA graph; the motion library draws the clips of the episodes that start
+        self._rollout_graph = GraphedStep(self._rollout_steps, graphs_usable(cfg.ppo.rollout_cuda_graph, self.device),
+                                          warmup=1, name="rollout", config_key="ppo.rollout_cuda_graph",
+                                          generators=(self.task.motion.generator,))
 
     # ------------------------------------------------------------------ training
     def learn(self, num_iterations: int, save_interval: int | None = None, max_seconds: float | None = None,
@@ -237,30 +242,41 @@ class Runner:
         """T policy steps per env from ``obs`` into PPO's storage (rewards without r_cpd) and the pair buffers.
         Returns the next observations, the reward sums over the steps and envs ("reward", the total, and every
         term of reward_terms.NAMES; r_cpd's still 0) and the episode sums (:data:`crossloco.learn.logger.EPISODE_STATS`),
-        each a :class:`~crossloco.learn.tally.Tally`."""
+        each a :class:`~crossloco.learn.tally.Tally`. On one GPU (``ppo.rollout_cuda_graph``) the T steps are one
+        CUDA graph after the first rollout, which runs them eagerly (it compiles and allocates what they use)."""
+        obs, reward_sums, episode_sums = self._rollout_graph(obs)
+        # the storage's write position is host state, which a replay does not advance: the rollout filled it
+        self.ppo.storage.step = self.cfg.ppo.num_steps_per_env
+        sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
+        sums.buffer += reward_sums
+        ep = Tally(EPISODE_STATS, device=self.device)
+        ep.buffer += episode_sums
+        return obs, sums, ep
+
+    @torch.no_grad()
+    def _rollout_steps(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The rollout's T steps from ``obs``, device work only (no host sync, so that it can be one CUDA graph):
+        returns the next observations and the reward and episode sums as vectors in the order of the tallies'
+        names. The running episode lengths ``self.ep_len`` are updated in place."""
         task, n = self.task, self.task.num_envs
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
-        with torch.no_grad():
-            for t in range(self.cfg.ppo.num_steps_per_env):
-                actions = self.ppo.act(obs, obs)
-                obs, rewards, dones, extras = task.step(actions)
-                self.ppo.process_env_step(rewards, dones, extras["time_outs"])
-                self.pairs_h[t].copy_(extras["p_h"])
-                self.pairs_r[t].copy_(extras["p_r"])
-                terms = extras["terms"]
-                # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
-                v_base, v_ref = task.planar_speeds()
-                m = (v_ref >= LOCOMOTION_SPEED) & ~dones
-                self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES},
-                                    "done": dones, "fell": extras["falls"] & ~extras["time_outs"],  # not a time-out
-                                    "base_distance": m * v_base, "reference_distance": m * v_ref})
-            reward_sums, episode_sums, ep_len = self._log.reduce(self.ep_len)
-            self.ep_len.copy_(ep_len)
-        sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
-        sums.add(reward_sums)
-        ep = Tally(EPISODE_STATS, device=self.device)
-        ep.add(episode_sums)
-        return obs, sums, ep
+        for t in range(self.cfg.ppo.num_steps_per_env):
+            actions = self.ppo.act(obs, obs)
+            obs, rewards, dones, extras = task.step(actions)
+            self.ppo.process_env_step(rewards, dones, extras["time_outs"])
+            self.pairs_h[t].copy_(extras["p_h"])
+            self.pairs_r[t].copy_(extras["p_r"])
+            terms = extras["terms"]
+            # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
+            v_base, v_ref = task.planar_speeds()
+            m = (v_ref >= LOCOMOTION_SPEED) & ~dones
+            self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES},
+                                "done": dones, "fell": extras["falls"] & ~extras["time_outs"],  # not a time-out
+                                "base_distance": m * v_base, "reference_distance": m * v_ref})
+        reward_sums, episode_sums, ep_len = self._log.reduce(self.ep_len)
+        self.ep_len.copy_(ep_len)
+        return (obs, torch.stack([reward_sums[k] for k in ("reward", *reward_terms.NAMES)]),
+                torch.stack([episode_sums[k] for k in EPISODE_STATS]))
 
     @torch.no_grad()
     def score_rollout(self, sums: Tally) -> torch.Tensor:

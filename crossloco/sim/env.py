@@ -300,7 +300,13 @@ class QuadrupedEnv:
         if actions.shape != a.shape:
             raise ValueError(f"actions must have shape {tuple(a.shape)}, got {tuple(actions.shape)}")
         a.copy_(actions)
-        if self._use_graphs():
+        if self.device.is_cuda and torch.cuda.is_current_stream_capturing():
+            # inside a caller's CUDA graph (the runner's rollout): the step's kernels go into that graph, since a
+            # graph cannot be launched on a stream that is capturing
+            with self._scope(), wp.ScopedCapture(stream=self._torch_stream(), external=True,
+                                                 capture_mode=wp.CaptureMode.GLOBAL):
+                self._step()
+        elif self._use_graphs():
             wp.capture_launch(self._graph, stream=self._torch_stream())
         else:
             with self._scope():
