@@ -13,7 +13,7 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 
 
 @click.command(name="robustness")
-@click.argument("policy", metavar="RUN_OR_CHECKPOINT")
+@click.argument("sources", nargs=-1, required=True, metavar="RUN_OR_CHECKPOINT...")
 @click.option("--motions", default=None, metavar="PATH", help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips.")
 @click.option("--episodes", type=positive_int, default=1, show_default=True, help="Episodes per clip (as in `crossloco eval`).")
 @click.option("--seconds", type=positive_float, default=None, help="Cap each episode at this length (default: the run's episode length, 20 s).")
@@ -24,23 +24,72 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the push directions.")
 @device_option()
 @click.option("--out", type=click.Path(path_type=Path), default=None,
-              help="Output folder. Default: <run>/robustness for a run folder, ./robustness/<name> for a file.")
+              help="Output folder. Default: <run>/robustness for a run folder, ./robustness/<name> for a file, "
+                   "./robustness_compare with --compare (each policy's own tables in a sub-folder).")
+@click.option("--compare", is_flag=True,
+              help="Several policies side by side: run (or read the folder of an earlier run of) every RUN_OR_CHECKPOINT "
+                   "and write robustness_compare.md and .json, held-out and training clips, means over seeds with 95% intervals.")
+@click.option("--name", "names", multiple=True,
+              help="Method name per RUN_OR_CHECKPOINT for --compare (default: its folder or file name). Those with the "
+                   "same name are seeds of one method.")
 @robot_option(policy=True)
 @quiet_option
-def robustness(policy, motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet):
+def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, out, compare, names, robot,
+               quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
     condition gets its own `crossloco eval` report in a sub-folder; robustness.md and robustness.json hold the
     table: upright rate, completion, RTR and ACR per split (the clips the policy trained on, and the held-out ones).
+
+    With --compare, every RUN_OR_CHECKPOINT is a policy (run as above, into a sub-folder of --out) or a folder an
+    earlier `crossloco robustness` wrote; robustness_compare.md puts them side by side, those under one --name as the
+    seeds of one method (mean ± 95% t interval over seeds). A folder with a `sim2sim/` report (`crossloco sim2sim
+    POLICY --out FOLDER/sim2sim`) adds a row for C MuJoCo.
+
+    \b
+    Examples:
+      crossloco robustness data/checkpoints/crossloco_aliengo.pt --episodes 4
+      crossloco robustness --compare a_s1/ a_s2/ b_s1/ b_s2/ --name A --name A --name B --name B
     """
+    from crossloco.core.words import count
+
+    if len(sources) > 1 and not compare:
+        raise click.UsageError("several RUN_OR_CHECKPOINT arguments need --compare")
+    if names and not compare:
+        raise click.UsageError("--name goes with --compare")
+    if names and len(names) != len(sources):
+        raise click.BadParameter(f"{count(len(names), 'name')} for {count(len(sources), 'RUN_OR_CHECKPOINT argument')}",
+                                 param_hint="--name")
+    if compare:
+        from crossloco.evaluation.robustness import compare_rows, load_report, write_compare
+
+        out = out or Path("robustness_compare")
+        entries = []
+        for k, src in enumerate(sources):
+            path, name = Path(src), names[k] if names else Path(src).stem
+            if not (path / "robustness.json").is_file():
+                own = out / f"{k + 1:02d}_{path.stem}"
+                _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, device, own, robot, quiet)
+                path = own
+            try:
+                entries.append((name, load_report(path)))
+            except ValueError as exc:
+                raise click.ClickException(str(exc)) from None
+        click.echo(write_compare(compare_rows(entries), out))
+        click.echo(f"wrote {out}/robustness_compare.md and robustness_compare.json")
+        return
+    _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet)
+
+
+def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet) -> None:
+    """One policy under every condition: one eval folder per condition, robustness.md and robustness.json in ``out``."""
     from crossloco.core.progress import first_run_note, follow, progress
     from crossloco.evaluation.report import summary_line
     from crossloco.evaluation.robustness import load_condition, run_condition, write_table
     from crossloco.learn.checkpoint import CheckpointError, load_policy
     from crossloco.motion.clips import default_motions, find_clips
 
-    path = Path(policy)
     names = ["nominal", *dict.fromkeys(conditions or CONDITIONS)]
     try:
         cfg, _, _ = load_policy(path, robot=robot)  # fail fast on a bad file or another robot's policy, before building anything

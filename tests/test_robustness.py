@@ -2,9 +2,11 @@
 episodes; the files, a perturbation that measurably changes the run, and one-line errors."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
@@ -14,11 +16,18 @@ from crossloco.sim.randomization import PERTURBATIONS
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
 
 
-def test_push_condition_beside_the_nominal_run(tmp_path):
-    out = tmp_path / "rob"
+@pytest.fixture(scope="module")
+def pushed(tmp_path_factory):
+    """The shipped policy, nominal and pushed, very short episodes: (folder, CLI output)."""
+    out = tmp_path_factory.mktemp("robustness") / "rob"
     r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--seconds", "0.3", "--condition", "push-1.0",
                                  "--push-interval", "0.1", "--out", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
+    return out, r
+
+
+def test_push_condition_beside_the_nominal_run(pushed):
+    out, r = pushed
     assert "[1/2] nominal" in r.output and "[2/2] push-1.0" in r.output
     for f in ("robustness.md", "robustness.json", "nominal/metrics.json", "nominal/per_clip.csv",
               "push-1.0/metrics.json", "push-1.0/poses.npz"):
@@ -48,3 +57,49 @@ def test_bad_input_is_one_line(tmp_path):
 
 def test_every_perturbation_is_described():
     assert list(DESCRIPTIONS) == ["nominal", *PERTURBATIONS]
+
+
+def test_compare_pools_seeds_into_t_intervals_and_adds_the_sim2sim_row(pushed, tmp_path):
+    """Three robustness folders, two seeds of method A and one of B; A's first seed has a sim2sim report (here the
+    nominal eval's own folder, the same format). Reference: NumPy means and t_{0.975,1} = 12.706 s / sqrt(2)."""
+    src, _ = pushed
+    a1, a2, b1 = tmp_path / "a1", tmp_path / "a2", tmp_path / "b1"
+    shutil.copytree(src, a1)
+    shutil.copytree(src / "nominal", a1 / "sim2sim")
+    report = json.loads((src / "robustness.json").read_text())
+    for folder, shift in ((a2, -0.25), (b1, -0.5)):
+        folder.mkdir()
+        changed = json.loads(json.dumps(report))
+        for row in changed["conditions"][1:]:  # the pushed row only: ΔRTR changes by the shift
+            for part in (row["all"], *row["splits"].values()):
+                part["RTR"] += shift
+                part["upright"] = max(0.0, part["upright"] + shift)
+        (folder / "robustness.json").write_text(json.dumps(changed))
+    out = tmp_path / "cmp"
+    r = CliRunner().invoke(cli, ["robustness", "--compare", str(a1), str(a2), str(b1), "--name", "A", "--name", "A",
+                                 "--name", "B", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    got = json.loads((out / "robustness_compare.json").read_text())
+    assert got["methods"] == {"A": 2, "B": 1}
+    rows = {c["condition"]: c for c in got["conditions"]}
+    assert list(rows) == ["nominal", "sim2sim", "push-1.0"]
+    split = got["splits"][0]
+    nominal = report["conditions"][0]["splits"][split]
+    push = report["conditions"][1]["splits"][split]
+    deltas = np.array([push["RTR"] - nominal["RTR"], push["RTR"] - 0.25 - nominal["RTR"]])
+    cell = rows["push-1.0"]["methods"]["A"][split]["ΔRTR"]
+    assert cell["seeds"] == 2 and cell["mean"] == pytest.approx(deltas.mean())
+    half = 12.706205 * deltas.std(ddof=1) / np.sqrt(2)
+    assert cell["ci95"] == pytest.approx([deltas.mean() - half, deltas.mean() + half], rel=1e-5)
+    b = rows["push-1.0"]["methods"]["B"][split]
+    assert b["RTR"]["mean"] == pytest.approx(push["RTR"] - 0.5) and b["RTR"]["ci95"] is None  # one seed
+    s2s = rows["sim2sim"]["methods"]["A"][split]
+    assert s2s["RTR"]["seeds"] == 1 and s2s["RTR"]["mean"] == pytest.approx(nominal["RTR"], rel=1e-6)
+    assert rows["sim2sim"]["methods"]["B"][split]["RTR"]["mean"] is None  # B has no sim2sim report
+    md = (out / "robustness_compare.md").read_text()
+    assert "| A: upright | ACR | ΔACR | RTR | ΔRTR | B: upright" in md and "| sim2sim |" in md
+    # a folder that is not a robustness report, and sources without --compare: one line each
+    r = CliRunner().invoke(cli, ["robustness", "--compare", str(tmp_path / "cmp"), "--out", str(tmp_path / "x")])
+    assert r.exit_code != 0 and len(r.output.strip().splitlines()) == 1, r.output
+    r = CliRunner().invoke(cli, ["robustness", str(a1), str(a2)])
+    assert r.exit_code != 0 and "--compare" in r.output

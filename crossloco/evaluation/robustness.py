@@ -5,6 +5,10 @@ writes (upright rate, completion, RTR and ACR per split, against the nominal run
     rows = [run_condition(load_condition(policy, name, clips), name, out / name)[0] for name in ("nominal", "push-1.0")]
     write_table({"policy": str(policy), ..., "conditions": rows}, out)
 
+Several policies side by side (``crossloco robustness --compare``), the seeds of a method pooled into means with 95%
+intervals: :func:`load_report` (a robustness folder, with a ``sim2sim/`` report as one more row), :func:`compare_rows`,
+:func:`write_compare`.
+
 The conditions are those of :data:`crossloco.sim.randomization.PERTURBATIONS` (this module names them without
 importing Newton, so that ``crossloco --help`` stays fast). Each one evaluates with
 :func:`crossloco.evaluation.evaluate.evaluate` and writes its full report
@@ -14,12 +18,14 @@ importing Newton, so that ``crossloco --help`` stays fast). Each one evaluates w
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
 from crossloco.core.words import count
 
-__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table"]
+__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table",
+           "load_report", "compare_rows", "compare_table", "write_compare"]
 
 # what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
 # crossloco.sim.randomization.PERTURBATIONS
@@ -127,4 +133,128 @@ def write_table(report: dict, out: str | Path) -> str:
     text = table(report)
     write_text_atomic(out / "robustness.json", json.dumps(report, indent=2) + "\n")
     write_text_atomic(out / "robustness.md", text)
+    return text
+
+
+# ---------------------------------------------------------------------------------------------- several policies
+SIM2SIM = "sim2sim"  # a robustness folder's sub-folder holding `crossloco sim2sim`'s report, shown as a row
+FIGURES = ("upright", "ACR", "RTR")
+
+
+def load_report(folder: str | Path) -> dict:
+    """The robustness.json of ``folder`` (a folder :func:`write_table` wrote), with the figures of its ``sim2sim/``
+    sub-folder (a `crossloco sim2sim --out FOLDER/sim2sim` report) as a condition named "sim2sim" after the nominal
+    one. Raises ValueError naming the file when it is missing or not a robustness report."""
+    from .report import load_evaluation
+
+    folder = Path(folder)
+    path = folder / "robustness.json"
+    try:
+        report = json.loads(path.read_text())
+        rows = report["conditions"]
+        if not rows or rows[0]["name"] != "nominal":
+            raise KeyError("conditions")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file (a folder that `crossloco robustness --out` wrote)") from None
+    except (json.JSONDecodeError, KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"{path}: not a robustness report ({type(exc).__name__}: {exc})") from None
+    if (folder / SIM2SIM / "metrics.json").is_file():
+        summary = load_evaluation(folder / SIM2SIM).summary()
+        row = {"name": SIM2SIM, "description": "C MuJoCo (`crossloco sim2sim`)", "folder": SIM2SIM,
+               "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
+        report = {**report, "conditions": [rows[0], row, *rows[1:]]}
+    return report
+
+
+def compare_rows(entries: list[tuple[str, dict]]) -> dict:
+    """The conditions of several policies side by side: ``entries`` are ``(method, report)`` pairs (reports of
+    :func:`load_report`; those with the same method are its seeds). Per condition, method and split: upright, ACR and
+    RTR as the mean over seeds with a 95% t interval, and ΔACR, ΔRTR, each seed's change from its own nominal run,
+    likewise. A condition appears where any seed has it; its cells count only the seeds that do."""
+    from .stats import seed_interval
+
+    methods: dict[str, list[dict]] = {}
+    for method, report in entries:
+        methods.setdefault(method, []).append(report)
+    conditions = list(dict.fromkeys(r["name"] for _, rep in entries for r in rep["conditions"]))
+    splits = [s for s in ("train", "held-out") if any(s in r["splits"] for _, rep in entries for r in rep["conditions"])]
+    splits = splits or ["all"]
+
+    def part(row, split):
+        return row["all"] if split == "all" else row["splits"].get(split)
+
+    def cell(values):
+        mean, half = seed_interval(values)
+        ok = math.isfinite(mean)
+        return {"mean": mean if ok else None, "ci95": [mean - half, mean + half] if ok and math.isfinite(half) else None,
+                "seeds": sum(1 for v in values if v is not None and math.isfinite(v))}
+
+    out = []
+    for name in conditions:
+        row = {"condition": name, "description": next(r["description"] for _, rep in entries for r in rep["conditions"]
+                                                     if r["name"] == name), "methods": {}}
+        for method, reports in methods.items():
+            per_split = {}
+            for split in splits:
+                got = [(part(r, split), part(rep["conditions"][0], split)) for rep in reports
+                       for r in rep["conditions"] if r["name"] == name]
+                got = [(p, p0) for p, p0 in got if p is not None]
+                figures = {k: cell([_num(p[k]) for p, _ in got]) for k in FIGURES}
+                for k in ("ACR", "RTR"):
+                    figures[f"Δ{k}"] = cell([_num(p[k]) - _num(p0[k]) for p, p0 in got if p0 is not None])
+                figures["episodes"] = int(sum(p["episodes"] for p, _ in got))
+                per_split[split] = figures
+            row["methods"][method] = per_split
+        out.append(row)
+    return {"methods": {m: len(r) for m, r in methods.items()}, "splits": splits, "conditions": out}
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def compare_table(compared: dict) -> str:
+    """robustness_compare.md: per split (held-out first), one row per condition and, per method, upright, ACR,
+    RTR and their change from the nominal run, each a mean over seeds ± the half width of its 95% t interval."""
+    def fmt(c, spec, pct=False):
+        if c["mean"] is None:
+            return "–"
+        v = f"{c['mean']:{'.0%' if pct else spec}}"
+        if c["ci95"] is not None:
+            half = (c["ci95"][1] - c["ci95"][0]) / 2
+            v += f" ± {half:.0%}" if pct else f" ± {half:{spec.lstrip('+')}}"
+        return v
+
+    methods = compared["methods"]
+    lines = ["# Robustness of several policies", "",
+             "Per method: the mean over its seeds ± the half width of the 95% t interval over seeds (none with one "
+             "seed); ΔACR and ΔRTR are each seed's change from its own nominal run. Deterministic policies (the mean "
+             "action); RTR and ACR over the planned steps, the steps after a fall counting 0.", "",
+             "Seeds: " + ", ".join(f"{m} {n}" for m, n in methods.items()) + "."]
+    order = [s for s in ("held-out", "train", "all") if s in compared["splits"]]
+    for split in order:
+        head = ["condition"]
+        for m in methods:
+            head += [f"{m}: upright", "ACR", "ΔACR", "RTR", "ΔRTR"]
+        lines += ["", f"## {'held-out clips' if split == 'held-out' else 'training clips' if split == 'train' else 'all clips'}",
+                  "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for row in compared["conditions"]:
+            cells = [row["condition"]]
+            for m in methods:
+                f = row["methods"][m][split]
+                nominal = row["condition"] == "nominal"
+                cells += [fmt(f["upright"], ".0%", pct=True), fmt(f["ACR"], ".3f"),
+                          "" if nominal else fmt(f["ΔACR"], "+.3f"), fmt(f["RTR"], ".3f"),
+                          "" if nominal else fmt(f["ΔRTR"], "+.3f")]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_compare(compared: dict, out: str | Path) -> str:
+    """``out``/robustness_compare.json and robustness_compare.md, each written atomically; returns the table."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = compare_table(compared)
+    write_text_atomic(out / "robustness_compare.json", json.dumps(compared, indent=2) + "\n")
+    write_text_atomic(out / "robustness_compare.md", text)
     return text
