@@ -322,6 +322,10 @@ class MotionConfig:
     # the run trains on, its record of the split (evaluation labels a clip "train" only if it is listed here; () for
     # runs saved before the split, see VALUE_BEFORE_FIELD)
     train_clips: tuple[str, ...] = ()
+    # more varied human motion in training (crossloco/motion/augment.py): each training clip's mirror image, and every
+    # clip played at these speeds (e.g. (0.8, 1.25)); evaluation plays the clips as recorded
+    mirror: bool = False
+    speed_scales: tuple[float, ...] = ()
 
 
 @dataclass
@@ -528,7 +532,7 @@ RULES: dict[str, dict[str, object]] = {
                   "contact_margin": NON_NEGATIVE},
     "MotionConfig": {"rate_hz": POSITIVE, "future_offsets_s": Range(0, open_lo=True, nonempty=True),
                      "robot_base_height": POSITIVE, "min_remaining_s": NON_NEGATIVE, "root_smoothing_s": NON_NEGATIVE,
-                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE},
+                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE, "speed_scales": Range(0, open_lo=True)},
     "NetworkConfig": {"actor_hidden": LAYERS, "critic_hidden": LAYERS, "mapper_hidden": LAYERS,
                       "activation": OneOf(ACTIVATIONS), "mapper_activation": OneOf(ACTIVATIONS), "init_noise_std": POSITIVE},
     "PPOConfig": {"num_steps_per_env": POSITIVE, "num_learning_epochs": POSITIVE, "num_mini_batches": POSITIVE,

@@ -24,6 +24,7 @@ import warp as wp
 from crossloco.config import EnvConfig, MotionConfig, override
 from crossloco.core.interop import launch_on_torch_stream, torch_device_of
 from crossloco.kernels import motion as motion_k
+from crossloco.motion.augment import augment
 from crossloco.motion.clips import HELD_OUT, TRAIN, clip_names, default_motions, find_clips, load_clips, split_flags
 from crossloco.motion.human import FRAME_DIM, P_H_DIM, HumanClip
 
@@ -87,7 +88,8 @@ class MotionLibrary:
         """The motion set at ``path`` (default ``cfg.motions``, else the shipped clips), each clip labelled with
         its split: a trained run's record ``cfg.train_clips`` if it has one (every other clip is held out), else
         :func:`crossloco.motion.clips.held_out` with ``cfg.holdout_fraction`` / ``cfg.holdout_clips``. ``part``: "all"
-        keeps every clip, "train" only the training split (what a training run sees). ``reference(clip, scale)``: the
+        keeps every clip as recorded, "train" only the training split (what a training run sees), with the copies
+        ``cfg.mirror`` and ``cfg.speed_scales`` ask for (crossloco/motion/augment.py). ``reference(clip, scale)``: the
         robot's reference (T, 37) of a clip, which ``cfg.retarget`` needs (the task passes the robot's retargeting)."""
         cfg = cfg or MotionConfig()
         if part not in ("all", TRAIN):
@@ -98,8 +100,8 @@ class MotionLibrary:
         flags = split_flags([c.name for c in clips], cfg, path or cfg.motions or default_motions())
         splits = [HELD_OUT if f else TRAIN for f in flags]
         held = [c.name for c, f in zip(clips, flags) if f]
-        if part == TRAIN:
-            clips = [c for c, f in zip(clips, flags) if not f]
+        if part == TRAIN:  # the copies (mirror images, other speeds) of training clips only
+            clips = augment([c for c, f in zip(clips, flags) if not f], cfg.mirror, cfg.speed_scales)
             splits = [TRAIN] * len(clips)
         return cls(clips, device, cfg, splits, held, reference)
 
