@@ -341,6 +341,9 @@ class NetworkConfig:
     # did not (docs/RESULTS.md, "Why the mean action falls"); a deployed robot runs the mean
     init_noise_std: float = 0.5
     normalize_observations: bool = True  # running mean / std of every network input
+    # an asymmetric critic (legged_gym, rsl_rl): the critic also reads the true s_r and what the actor cannot observe,
+    # the episode's friction, motor factors, latency, payload and this step's push (crossloco/sim/privileged.py)
+    privileged_critic: bool = False
 
 
 @dataclass

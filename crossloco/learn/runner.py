@@ -105,8 +105,9 @@ class Runner:
         self.cfg = cfg = resolve_config(cfg)  # with the split it trains on
         self.task = task or CrossLocoTask(cfg, part=TRAIN)
         self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
-        self.policy = ActorCritic(num_obs, num_obs, self.task.num_actions, cfg.network).to(self.device)
-        self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_obs, self.task.num_actions, self.device)
+        num_critic = self.task.num_critic_obs
+        self.policy = ActorCritic(num_obs, num_critic, self.task.num_actions, cfg.network).to(self.device)
+        self.ppo = PPO(self.policy, cfg.ppo, n, num_obs, num_critic, self.task.num_actions, self.device)
         self.mappers = Mappers(cfg.network, robot_dim=self.task.env.p_r_dim, pose_distance=cfg.mapper.pose_distance).to(self.device)
         self.mapper_trainer = MapperTrainer(self.mappers, cfg.mapper)
         if self.world > 1:
@@ -210,7 +211,7 @@ class Runner:
             torch.cuda.synchronize(self.device)
         t_rollout = time.time()
         nonfinite = self.score_rollout(sums)
-        self.ppo.compute_returns(obs)
+        self.ppo.compute_returns(self.task.critic_observations(obs))
         losses = self.ppo.update()
         if not all(math.isfinite(v) for v in losses.values()) or not self._finite(self.policy):
             raise TrainingError(self._nonfinite_message("PPO loss or policy parameters", self.iteration + 1))
@@ -261,7 +262,7 @@ class Runner:
         task, n = self.task, self.task.num_envs
         zero = torch.zeros(n, device=self.device)  # the terms a preset does not have
         for t in range(self.cfg.ppo.num_steps_per_env):
-            actions = self.ppo.act(obs, obs)
+            actions = self.ppo.act(obs, task.critic_observations(obs))
             obs, rewards, dones, extras = task.step(actions)
             self.ppo.process_env_step(rewards, dones, extras["time_outs"])
             self.pairs_h[t].copy_(extras["p_h"])

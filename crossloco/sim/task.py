@@ -39,6 +39,7 @@ from . import reward_terms
 from .env import QuadrupedEnv
 from .layout import policy_input, policy_input_dim
 from .motion_library import MotionLibrary
+from .privileged import PRIVILEGED_DIM, critic_input, privileged_state
 
 __all__ = ["CrossLocoTask"]
 
@@ -70,6 +71,8 @@ class CrossLocoTask:
         self.motion.bind(n, seed=cfg.seed + 1000 * rank)
         self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints)
         self.num_actions = self.env.num_joints
+        # the critic's input: the policy's, or with an asymmetric critic the true s_r and the privileged state
+        self.num_critic_obs = self.num_obs + (PRIVILEGED_DIM if cfg.network.privileged_critic else 0)
         self.r_imit = torch.zeros(n, device=self.device)
         self.p_h = torch.zeros(n, P_H_DIM, device=self.device)  # p_h of the step's pair (one step ahead)
         if self.imitation:
@@ -126,6 +129,14 @@ class CrossLocoTask:
             self.motion.reference(0)
             e_root = self.env.root_error(self.motion.root_ref_wp)
         return policy_input(self.env.policy_s_r, self.motion.features(), e_root)  # s_r with any observation noise
+
+    def critic_observations(self, obs: torch.Tensor) -> torch.Tensor:
+        """The critic's input (N, ``num_critic_obs``) beside the policy input ``obs`` of the same state (what
+        :meth:`observations` or :meth:`step` returned last): ``obs`` itself, or with ``network.privileged_critic``
+        the true s_r and the privileged state appended (crossloco/sim/privileged.py)."""
+        if not self.cfg.network.privileged_critic:
+            return obs
+        return critic_input(obs, self.env.obs["s_r"], privileged_state(self.env))
 
     def step(self, actions: torch.Tensor):
         """One policy step with ``actions`` (N, 12). Returns ``(obs, rewards (N,), dones (N,), extras)``; extras:
