@@ -117,6 +117,9 @@ class RandomizationConfig:
     noise_dof_pos: float = 0.01  # [rad]
     noise_dof_vel: float = 1.5  # [rad/s]
     noise_orientation: float = 0.05  # rotation-vector components [rad] (legged_gym's projected-gravity 0.05)
+    # a curriculum on the pushes and the friction: over the first this many training iterations, push speeds grow
+    # linearly from 0 and frictions from 1 towards their full ranges (0: the full ranges from the start)
+    curriculum_iterations: int = 0
 
 
 @dataclass
@@ -526,7 +529,7 @@ RULES: dict[str, dict[str, object]] = {
         "push_velocity": NON_NEGATIVE_RANGE, "push_interval_s": POSITIVE_RANGE, "base_mass_kg": Range(pair=True),
         "base_com_m": NON_NEGATIVE, "joint_armature": NON_NEGATIVE_RANGE, "noise_level": NON_NEGATIVE,
         "noise_lin_vel": NON_NEGATIVE, "noise_ang_vel": NON_NEGATIVE, "noise_dof_pos": NON_NEGATIVE,
-        "noise_dof_vel": NON_NEGATIVE, "noise_orientation": NON_NEGATIVE},
+        "noise_dof_vel": NON_NEGATIVE, "noise_orientation": NON_NEGATIVE, "curriculum_iterations": NON_NEGATIVE},
     "EnvConfig": {"num_envs": POSITIVE, "device": Pattern(r"cpu|cuda(:\d+)?", "cpu, cuda or cuda:N"),
                   "robot": Pattern(r".*\S.*", "a robot name or a description .toml"),
                   "sim_dt": POSITIVE, "decimation": POSITIVE, "action_scale": POSITIVE, "action_clip": POSITIVE,

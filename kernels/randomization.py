@@ -105,6 +105,7 @@ def sample_episode_params(
     latency_range: wp.vec2i,
     push_wait_range: wp.vec2,
     default_q: wp.array(dtype=float),
+    difficulty: wp.array(dtype=float),
     episode: wp.array(dtype=wp.int32),
     friction: wp.array(dtype=float),
     gains: wp.array3d(dtype=float),
@@ -117,6 +118,8 @@ def sample_episode_params(
     ``gains[i, j]`` holds joint j's factors of kp, kd and the effort limit and its damping [N m s/rad];
     ``latency[i]`` is the substeps the PD targets lag (uniform over ``latency_range``, both ends included);
     ``push_next[i]`` the episode step of the first push. The latency buffer starts at the spawn targets.
+    The friction is drawn at ``difficulty[0]`` in [0, 1] of the way from 1 (the assets' own) to the sample: the
+    curriculum's share of the range (1: the whole range).
     """
     i = wp.tid()
     if reset[i] == 0:
@@ -124,7 +127,7 @@ def sample_episode_params(
     e = episode[i] + 1
     episode[i] = e
     rng = env_rng(seed, STREAM_EPISODE, i, e, 0)
-    friction[i] = uniform(friction_range, wp.randf(rng))
+    friction[i] = 1.0 + difficulty[0] * (uniform(friction_range, wp.randf(rng)) - 1.0)
     for j in range(NUM_JOINTS):
         gains[i, j, 0] = uniform(kp_range, wp.randf(rng))
         gains[i, j, 1] = uniform(kd_range, wp.randf(rng))
@@ -173,6 +176,7 @@ def push_bases(
     speed_range: wp.vec2,
     push_wait_range: wp.vec2,
     dofs_per_env: int,
+    difficulty: wp.array(dtype=float),
     episode: wp.array(dtype=wp.int32),
     episode_step: wp.array(dtype=wp.int32),
     push_next: wp.array(dtype=wp.int32),
@@ -181,14 +185,15 @@ def push_bases(
 ):
     """Kick the bases that are due (launch dim N): a planar velocity change of speed U(speed_range) [m/s] in a
     uniformly random direction, added to the free joint's linear velocity (world frame) before the step's physics,
-    then the next push U(push_wait_range) steps later. ``kick[i]`` is the env's last kick (0 if none this step)."""
+    then the next push U(push_wait_range) steps later, the speed scaled by ``difficulty[0]`` (the curriculum's share).
+    ``kick[i]`` is the env's last kick (0 if none this step)."""
     i = wp.tid()
     t = episode_step[i]
     if t < push_next[i]:
         kick[i] = wp.vec2(0.0, 0.0)
         return
     rng = env_rng(seed, STREAM_PUSH, i, episode[i], t)
-    speed = uniform(speed_range, wp.randf(rng))
+    speed = difficulty[0] * uniform(speed_range, wp.randf(rng))
     angle = TWO_PI * wp.randf(rng)
     dv = wp.vec2(speed * wp.cos(angle), speed * wp.sin(angle))
     d0 = i * dofs_per_env

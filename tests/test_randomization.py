@@ -273,3 +273,45 @@ def test_the_captured_cuda_graph_randomises_inside_it():
         assert (dr.episode_wp.numpy() > 1).any()  # resets happened in the steps, with fresh samples
         _check_published(env)
     np.testing.assert_allclose(runs[True][:5].numpy(), runs[False][:5].numpy(), atol=1e-4)
+
+
+def test_the_curriculum_scales_pushes_and_friction_from_the_same_samples():
+    """Two envs of one seed, one at half the curriculum: its frictions are halfway from 1 to the other's samples and
+    its pushes half as fast, in the same directions (the same random streams); at 0 nothing is pushed or changed."""
+    cfg = only(friction=(0.3, 1.25), push_velocity=(0.5, 1.0), push_interval_s=(0.04, 0.04))
+    full, half, none = (QuadrupedEnv(N, "cpu", cfg=cfg, seed=SEED) for _ in range(3))
+    half.randomization.set_difficulty(0.5)
+    none.randomization.set_difficulty(0.0)
+    for env in (full, half, none):
+        env.reset()  # episodes drawn at the curriculum's share
+    f = {id(e): e.randomization.samples()["friction"] for e in (full, half, none)}
+    np.testing.assert_allclose(f[id(half)], 1 + 0.5 * (f[id(full)] - 1), rtol=1e-6)
+    np.testing.assert_array_equal(f[id(none)], np.ones(N, dtype=np.float32))
+    assert np.ptp(f[id(full)]) > 0.1
+    zero = torch.zeros(N, 12)
+    kicks = {id(e): [] for e in (full, half, none)}
+    for _ in range(4):
+        for env in (full, half, none):
+            env.step(zero)
+            kicks[id(env)].append(env.randomization.samples()["kick"])
+    k_full, k_half, k_none = (np.stack(kicks[id(e)]) for e in (full, half, none))
+    assert np.abs(k_full).max() > 0.4  # pushes every 2 steps at 0.5-1 m/s
+    np.testing.assert_allclose(k_half, 0.5 * k_full, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(k_none, 0.0)
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        full.randomization.set_difficulty(1.5)
+
+
+def test_training_sets_the_curriculum_share_from_the_iteration(tmp_path):
+    from crossloco.learn.runner import Runner
+
+    cfg = make_config("crossloco", env__num_envs=4, env__randomization__enabled=True,
+                      env__randomization__curriculum_iterations=4, network__actor_hidden=(16,),
+                      network__critic_hidden=(16,), network__mapper_hidden=(16,))
+    runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
+    share = lambda: float(wp.to_torch(runner.task.env.randomization.difficulty_wp))  # noqa: E731
+    seen = []
+    for it in range(6):
+        runner.learn(it + 1, save_interval=100)
+        seen.append(share())
+    assert seen == [0.0, 0.25, 0.5, 0.75, 1.0, 1.0]  # the share each iteration trained with

@@ -205,6 +205,7 @@ class Runner:
         metrics row (the mapper losses may still be in flight: :meth:`_finish_row`) and the next observations."""
         n, T = self.task.num_envs, self.cfg.ppo.num_steps_per_env
         t_start = time.time()
+        self._set_curriculum()
         counts_before = self.task.env.counts()
         obs, sums, ep = self.rollout(obs)
         if self.device.type == "cuda":  # the host runs ahead of the GPU: wait, or the rollout's tail counts as PPO time
@@ -278,6 +279,13 @@ class Runner:
         self.ep_len.copy_(ep_len)
         return (obs, torch.stack([reward_sums[k] for k in ("reward", *reward_terms.NAMES)]),
                 torch.stack([episode_sums[k] for k in EPISODE_STATS]))
+
+    def _set_curriculum(self) -> None:
+        """The share of the push and friction ranges this iteration trains with: iteration / curriculum_iterations,
+        at most 1 (env.randomization.curriculum_iterations; a function of the iteration, so a resumed run agrees)."""
+        dr, span = self.task.env.randomization, self.cfg.env.randomization.curriculum_iterations
+        if dr is not None and span > 0:
+            dr.set_difficulty(min(1.0, self.iteration / span))
 
     @torch.no_grad()
     def score_rollout(self, sums: Tally) -> torch.Tensor:

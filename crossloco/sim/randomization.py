@@ -114,6 +114,9 @@ class DomainRandomization:
         self.push_next_wp, self.held_targets_wp, self.kick_wp = z(n, dtype=wp.int32), z(n, nj), z(n, dtype=wp.vec2)
         self.mass_delta_wp, self.com_delta_wp, self.armature_wp = z(n), z(n, dtype=wp.vec3), z(n, nj)
         self.s_r_policy = z(n, env.s_r.shape[1]) if self.noise else env.s_r
+        # the curriculum's share of the friction and push ranges (1: all of them; set_difficulty), read by the kernels
+        # from the device, so that a captured step follows it
+        self.difficulty_wp = wp.ones(1, dtype=float)
         sc = env.scene
         self._nominal = [wp.array(a, dtype=float) for a in (sc.kp, sc.kd, sc.effort_limit)]
         t = wp.to_torch
@@ -169,7 +172,7 @@ class DomainRandomization:
         wp.launch(
             dr_k.sample_episode_params,
             dim=env.num_envs,
-            inputs=[env.reset_mask, self.seed, *self._episode_ranges, env.default_q_wp],
+            inputs=[env.reset_mask, self.seed, *self._episode_ranges, env.default_q_wp, self.difficulty_wp],
             outputs=[
                 self.episode_wp, self.friction_wp, self.gains_wp, self.latency_wp, self.push_next_wp,
                 self.held_targets_wp,
@@ -195,8 +198,8 @@ class DomainRandomization:
             wp.launch(
                 dr_k.push_bases,
                 dim=env.num_envs,
-                inputs=[self.seed, self._push_speed, self.push_wait, env.dofs_per_env, self.episode_wp,
-                        env.episode_step],
+                inputs=[self.seed, self._push_speed, self.push_wait, env.dofs_per_env, self.difficulty_wp,
+                        self.episode_wp, env.episode_step],
                 outputs=[self.push_next_wp, env.state_0.joint_qd, self.kick_wp],
             )  # fmt: skip
         if self.lags:
@@ -228,6 +231,13 @@ class DomainRandomization:
                 inputs=[self.seed, self.episode_wp, env.episode_step, env.s_r, *self.noise_scales],
                 outputs=[self.s_r_policy],
             )
+
+    def set_difficulty(self, share: float) -> None:
+        """The curriculum: pushes at ``share`` (in [0, 1]) of their sampled speed and frictions ``share`` of the way
+        from 1 to their sample, from the next push and reset on (RandomizationConfig.curriculum_iterations)."""
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"a curriculum share is in [0, 1], not {share}")
+        wp.to_torch(self.difficulty_wp).fill_(float(share))
 
     # ------------------------------------------------------------------ checkpoints
     def state_arrays(self) -> dict[str, wp.array]:
