@@ -10,7 +10,10 @@ from the same data and the same network weights. Each mode runs one untimed upda
 capture, compilation). Prints a table (ms per update, and the losses, which must agree across modes for a
 faster one to be usable). With a checkpoint, its own config (input size included) is used. ``--profile`` runs
 one eager bf16 PPO update and one mapper update under torch.profiler and prints the ops that take the most
-device time. ``--compile`` adds rows with the mini-batch steps under ``torch.compile`` (CUDA).
+device time. ``--breakdown`` profiles one eager bf16 PPO update and sums its time by part, the named ranges of
+crossloco/learn/ppo.py (mini-batch gather, forward and loss, backward, gradient clip and Adam, the KL and the
+learning-rate schedule, the update's host sync), host and device. ``--compile`` adds rows with the mini-batch steps
+under ``torch.compile`` (CUDA).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="also profile one bf16 PPO and mapper update")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd mini-batch steps (CUDA)")
+    ap.add_argument("--breakdown", action="store_true", help="also the PPO update's time by part (profiler ranges)")
     ap.add_argument("--out", default="/tmp/bench_update", help="scratch run folder")
     ap.add_argument("--smoke", action="store_true", help="--device cpu --num-envs 2 --repeats 1: checks that it runs")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -127,6 +131,10 @@ def main(argv=None):
         key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
         print(f"\nbf16 PPO update + mapper update, the 25 ops with the most {key}:")
         print(prof.key_averages().table(sort_by=key, row_limit=25))
+    if a.breakdown:
+        ppo.cfg.amp = "bf16"
+        restore()
+        _breakdown(ppo, cuda, sync)
     n = a.num_envs * cfg.ppo.num_steps_per_env
     dev = torch.cuda.get_device_name(runner.device) if cuda else "cpu"
     print(f"\n{dev}, {a.num_envs} envs x {cfg.ppo.num_steps_per_env} steps = {n} samples per iteration; "
@@ -134,6 +142,35 @@ def main(argv=None):
     print(f"{'mode':18s} {'PPO ms':>8s} {'mapper ms':>10s} {'updates/rollout':>16s} {'value loss':>11s} {'surrogate':>10s} {'L_r2h':>8s}")
     for mode, tp, tm, vl, sl, lm in rows:
         print(f"{mode:18s} {tp * 1e3:8.1f} {tm * 1e3:10.1f} {(tp + tm) / rollout_s:16.2f} {vl:11.4g} {sl:10.4g} {lm:8.4g}")
+
+
+PPO_PARTS = ("ppo.gather", "ppo.forward_loss", "ppo.backward", "ppo.clip_adam", "ppo.kl_schedule", "ppo.host_sync")
+
+
+def _breakdown(ppo, cuda: bool, sync) -> dict[str, tuple[float, float]]:
+    """One eager PPO update under torch.profiler: per part of :data:`PPO_PARTS`, its host time and the device time of
+    the kernels it launched [ms], summed over the update's mini-batches (the part of the update outside them, the
+    mini-batch order, is the rest of the total). Printed, and returned as part -> (host ms, device ms)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    ppo._step.enabled = False  # eager, so that the ranges run (a replayed graph has no Python)
+    sync()
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])) as prof:
+        ppo.update()
+        sync()
+    total = (time.perf_counter() - t0) * 1e3
+    rows = {e.key: e for e in prof.key_averages()}
+    out = {}
+    print(f"\nPPO update (eager, {ppo.cfg.amp}), {total:.1f} ms under the profiler, by part:")
+    print(f"{'part':18s} {'calls':>6s} {'host ms':>9s} {'device ms':>10s}")
+    for part in PPO_PARTS:
+        e = rows.get(part)
+        host = e.cpu_time_total / 1e3 if e else 0.0
+        device = getattr(e, "device_time_total", 0.0) / 1e3 if e and cuda else float("nan")
+        out[part] = (host, device)
+        print(f"{part:18s} {e.count if e else 0:6d} {host:9.2f} {device:10.2f}")
+    return out
 
 
 def _tensors(obj) -> dict:

@@ -28,6 +28,7 @@ import math
 
 import torch
 from torch import nn
+from torch.profiler import record_function
 
 from crossloco.config import PPOConfig
 from crossloco.core.distributed import average_gradients, global_mean_std, mean_over_ranks
@@ -164,11 +165,13 @@ class PPO:
         for idx in self.storage.mini_batch_indices(cfg.num_mini_batches, cfg.num_learning_epochs):
             sums += self._step(idx)  # the order is drawn here, outside a CUDA graph
         steps = max(cfg.num_mini_batches * cfg.num_learning_epochs, 1)
-        kl = mean_over_ranks(self.rollout_kl())  # the same rate on every rank
-        if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
-            self.adapt_learning_rate(kl, max_steps_down=MAX_STEPS_DOWN)
+        with record_function("ppo.kl_schedule"):  # the named ranges: bench_update --breakdown
+            kl = mean_over_ranks(self.rollout_kl())  # the same rate on every rank
+            if cfg.schedule == "adaptive" and cfg.desired_kl is not None:
+                self.adapt_learning_rate(kl, max_steps_down=MAX_STEPS_DOWN)
         self.storage.clear()
-        *means, kl, lr = torch.cat([sums / steps, kl.view(1), self._lr.view(1)]).tolist()  # the update's one host sync
+        with record_function("ppo.host_sync"):
+            *means, kl, lr = torch.cat([sums / steps, kl.view(1), self._lr.view(1)]).tolist()  # the update's one sync
         keys = ("value_loss", "surrogate_loss", "entropy", "clip_fraction", "grad_norm_actor", "grad_norm_critic")
         return {**dict(zip(keys, means)), "approx_kl": kl, "learning_rate": lr}
 
@@ -188,16 +191,41 @@ class PPO:
 
     def _mini_batch_step(self, idx: torch.Tensor) -> torch.Tensor:
         """One PPO step on the stored transitions ``idx`` (B,): the loss above, backward, the clip, Adam.
-        Returns (6,): value loss, surrogate, entropy, clip fraction, actor and critic gradient norms."""
+        Returns (6,): value loss, surrogate, entropy, clip fraction, actor and critic gradient norms. Its parts are
+        named profiler ranges (``ppo.*``: benchmarks/bench_update.py --breakdown)."""
         cfg, ac = self.cfg, self.actor_critic
-        mb = self.storage.mini_batch(idx)
+        with record_function("ppo.gather"):
+            mb = self.storage.mini_batch(idx)
+        with record_function("ppo.forward_loss"):
+            loss, value_loss, surrogate, entropy, ratio = self._loss(mb)
+        with record_function("ppo.backward"):
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
+        with record_function("ppo.clip_adam"):
+            with torch.no_grad():  # the two networks' norms, and from them the global one the clip uses
+                g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
+                                     for ps in (self._actor_params, self._critic_params))
+                nn.utils.clip_grads_with_norm_(ac.parameters(), cfg.max_grad_norm, torch.hypot(g_actor, g_critic))
+            self.optimizer.step()
+        # drop the distribution: it would keep this step's autograd graph, and with it the parameters' gradient
+        # accumulators and the stream they were made on, alive into the next step (a capture then fails)
+        ac.distribution = None
+        with torch.no_grad():
+            clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
+            return torch.stack([value_loss, surrogate, entropy, clip_frac, g_actor, g_critic]).detach()
+
+    def _loss(self, mb) -> tuple[torch.Tensor, ...]:
+        """The mini-batch ``mb``'s loss (module docstring) and its parts: (loss, value loss, surrogate, mean entropy,
+        the ratios rho (B,))."""
+        cfg, ac = self.cfg, self.actor_critic
         # re-evaluation: reads the normalisers, never updates them (see networks.py)
         with bf16_autocast(self.cfg.amp, self.device):
             ac.update_distribution(mb.obs, normalized=True)  # the stored inputs are normalised (see act)
             values = ac.evaluate(mb.critic_obs, normalized=True).float()
         ac.update_distribution_from(ac.action_mean.float())  # the distribution's math in fp32
         log_prob = ac.get_actions_log_prob(mb.actions)
-        entropy = ac.entropy
+        entropy = ac.entropy.mean()
 
         adv = mb.advantages.view(-1)
         adv_mean, adv_std = global_mean_std(adv)
@@ -210,22 +238,8 @@ class PPO:
             value_loss = torch.max((values - mb.returns).square(), (values_clipped - mb.returns).square()).mean()
         else:
             value_loss = (values - mb.returns).square().mean()
-
-        loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy.mean()
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        average_gradients(ac.parameters())  # data-parallel: the mean over ranks, before clipping
-        with torch.no_grad():  # the two networks' norms, and from them the global one the clip uses
-            g_actor, g_critic = (nn.utils.get_total_norm([p.grad for p in ps if p.grad is not None])
-                                 for ps in (self._actor_params, self._critic_params))
-            nn.utils.clip_grads_with_norm_(ac.parameters(), cfg.max_grad_norm, torch.hypot(g_actor, g_critic))
-        self.optimizer.step()
-        # drop the distribution: it would keep this step's autograd graph, and with it the parameters' gradient
-        # accumulators and the stream they were made on, alive into the next step (a capture then fails)
-        ac.distribution = None
-        with torch.no_grad():
-            clip_frac = ((ratio - 1.0).abs() > cfg.clip_param).float().mean()
-            return torch.stack([value_loss, surrogate, entropy.mean(), clip_frac, g_actor, g_critic]).detach()
+        loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+        return loss, value_loss, surrogate, entropy, ratio
 
     # ---- checkpoints -------------------------------------------------------------------------------
 
