@@ -7,7 +7,8 @@
 #  1. the CUDA tests of the graphs (tests/test_cuda_graph.py; the graphed rollout against an eager runner of one seed);
 #  2. two training runs at ENVS envs, ITERS iterations, seed 1, on the shipped synthetic clips, the rollout eager and
 #     then graphed (ppo.rollout_cuda_graph), on the same card one after the other; per run the mean steps/s and
-#     rollout / PPO seconds per iteration over the iterations after the third, and reward and ACR at the last one.
+#     rollout / PPO seconds per iteration over the iterations after the third, and reward and ACR at the last one;
+#  3. with BREAKDOWN=1, the PPO update at ENVS envs by part (benchmarks/bench_update.py --breakdown).
 # Needs .gpu-work/extra-site (tqdm, tensorboardX) carried. Returns $OUT/rollout_graph.tgz (metrics.csv and logs).
 set -uo pipefail
 repo=$(pwd)
@@ -19,7 +20,7 @@ if [ ! -d $proj/crossloco ]; then
   python3 -m pip install -q --no-deps --no-build-isolation --no-index --target $proj . >/dev/null 2>&1 \
     || { echo "gpu_rollout_graph: install failed"; exit 1; }
 fi
-cp -r data $proj/ 2>/dev/null
+cp -r data benchmarks $proj/ 2>/dev/null
 export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
 rm -rf /tmp/graph-tests && mkdir -p /tmp/graph-tests && cp -r tests /tmp/graph-tests/
 (cd /tmp/graph-tests && timeout 300 python3 -m pytest -q -p no:cacheprovider -rs -x tests/test_cuda_graph.py 2>&1 | tail -25)
@@ -44,4 +45,8 @@ for mode in ("false", "true"):
           f"ppo {f('t_ppo_s')*1e3:.1f} ms, mapper {f('t_mapper_s')*1e3:.1f} ms; last reward {float(rows[-1]['reward']):+.4f} "
           f"ACR {float(rows[-1]['acr']):.4f}")
 PY
+if [ "${BREAKDOWN:-0}" = 1 ]; then
+  (cd $proj && timeout 200 python3 -m benchmarks.bench_update --device cuda:0 --num-envs "$ENVS" --repeats 2 --breakdown \
+    --quiet --out /tmp/bench_update 2>&1 | grep -v "^WARN" | tail -22)
+fi
 (cd /tmp/graph-runs && tar czf "$OUT/rollout_graph.tgz" --exclude=checkpoints --exclude=tensorboard .)
