@@ -376,8 +376,9 @@ class PPOConfig:
     amp: str = "bf16"
     # replay each mini-batch step as a CUDA graph (one GPU only; same arithmetic, no launches from Python)
     use_cuda_graph: bool = True
-    # the rollout's T policy steps (actor, sampling, env step, storage, statistics) as one CUDA graph (one GPU only)
-    rollout_cuda_graph: bool = False
+    # the rollout's T policy steps (actor, sampling, env step, storage, statistics) as one CUDA graph (one GPU only;
+    # the same actions as eager for a seed: tests/test_cuda_graph.py); the host then launches a rollout once
+    rollout_cuda_graph: bool = True
 
 
 @dataclass

@@ -120,28 +120,34 @@ def test_mapper_update_replayed_matches_eager():
         torch.testing.assert_close(p_g, p_e, rtol=1e-4, atol=1e-6)
 
 
-def _rollout_runner(tmp_path, name, graph):
+def _rollout_runner(tmp_path, name, graph, preset="crossloco"):
     from crossloco.learn.runner import Runner, make_config
 
-    cfg = make_config("crossloco", seed=3, env__num_envs=64, env__device="cuda:0", ppo__rollout_cuda_graph=graph,
+    cfg = make_config(preset, seed=3, env__num_envs=64, env__device="cuda:0", ppo__rollout_cuda_graph=graph,
                       network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
     return Runner(cfg, tmp_path / name, log=lambda s: None)
 
 
 @cuda
-def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_same_steps(tmp_path):
+@pytest.mark.parametrize("preset", ["crossloco", "deepmimic", "crossloco-dr"])
+def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_same_steps(tmp_path, preset):
     """One seed, three iterations, the rollout eager in one runner and a CUDA graph in the other (eager in the
     first iteration, captured in the second, replayed in the third). The reference is the eager runner: the action
     noise eps = (a - mu) / sigma and the motion library's generator come from the random streams alone, so they
     must agree to rounding; the stored observations and the reward sums follow the physics, which a second eager
     runner of the same seed shows the run-to-run spread of."""
-    eager, twin, graphed = (_rollout_runner(tmp_path, n, g) for n, g in (("e", False), ("t", False), ("g", True)))
+    eager, twin, graphed = (_rollout_runner(tmp_path, n, g, preset) for n, g in (("e", False), ("t", False), ("g", True)))
     assert graphed._rollout_graph.enabled and not eager._rollout_graph.enabled
     obs = {r: r.task.observations() for r in (eager, twin, graphed)}
+    # torch's generators are global: each runner draws from its own copy of the seeded state, as if it ran alone
+    rng = {r: (torch.get_rng_state(), torch.cuda.get_rng_state()) for r in (eager, twin, graphed)}
     for it in range(3):
         rows = {}
         for r in (eager, twin, graphed):
+            torch.set_rng_state(rng[r][0])
+            torch.cuda.set_rng_state(rng[r][1])
             rows[r], obs[r] = r.run_iteration(obs[r])
+            rng[r] = (torch.get_rng_state(), torch.cuda.get_rng_state())
         st = {r: r.ppo.storage for r in (eager, twin, graphed)}
         noise = {r: (st[r].actions - st[r].mu) / st[r].sigma for r in st}
         torch.testing.assert_close(noise[graphed], noise[eager], rtol=0, atol=1e-4, msg=f"iteration {it + 1}: noise")
@@ -150,7 +156,9 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         diff = float((st[graphed].obs - st[eager].obs).abs().max())
         assert diff <= max(10 * spread, 1e-3), f"iteration {it + 1}: obs differ by {diff} (eager twins: {spread})"
         assert rows[graphed]["reward"] == pytest.approx(rows[eager]["reward"], rel=1e-3, abs=1e-4)
-    assert graphed._rollout_graph.captured and graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
+    assert graphed._rollout_graph.captured
+    graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
+    assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
 
 
 @cuda

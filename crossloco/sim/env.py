@@ -303,8 +303,10 @@ class QuadrupedEnv:
         if self.device.is_cuda and torch.cuda.is_current_stream_capturing():
             # inside a caller's CUDA graph (the runner's rollout): the step's kernels go into that graph, since a
             # graph cannot be launched on a stream that is capturing
-            with self._scope(), wp.ScopedCapture(stream=self._torch_stream(), external=True,
-                                                 capture_mode=wp.CaptureMode.GLOBAL):
+            # (and no stream switch that waits on the previous stream: that would join uncaptured work)
+            stream = self._torch_stream()
+            with wp.ScopedStream(stream, sync_enter=False, sync_exit=False), \
+                    wp.ScopedCapture(stream=stream, external=True, capture_mode=wp.CaptureMode.GLOBAL):
                 self._step()
         elif self._use_graphs():
             wp.capture_launch(self._graph, stream=self._torch_stream())
