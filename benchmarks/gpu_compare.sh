@@ -20,6 +20,8 @@
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
 # into robust.tgz (without poses). Motions: MOTIONS (default /tmp/motions, unpacked from MOTIONS_TGZ, default
 # .gpu-work/motions.tgz, when carried). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
+# MPS=1 runs the processes under CUDA MPS (one server shares the GPU between them, instead of time slices), if the
+# machine has nvidia-cuda-mps-control; the daemon is stopped at the end.
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
@@ -36,6 +38,16 @@ export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(
 motions=${MOTIONS:-/tmp/motions}
 if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf "${MOTIONS_TGZ:-.gpu-work/motions.tgz}"; fi
 mkdir -p "$runs"
+if [ "${MPS:-0}" = 1 ]; then
+  if command -v nvidia-cuda-mps-control >/dev/null; then
+    export CUDA_MPS_PIPE_DIRECTORY=/tmp/mps-pipe CUDA_MPS_LOG_DIRECTORY=/tmp/mps-log
+    mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
+    nvidia-cuda-mps-control -d && echo "gpu_compare: CUDA MPS on"
+    trap 'echo quit | nvidia-cuda-mps-control' EXIT
+  else
+    echo "gpu_compare: no nvidia-cuda-mps-control on this machine: the runs share the GPU without MPS"
+  fi
+fi
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
 for spec in "${specs[@]}"; do

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Several training runs on one GPU at once: their env-steps/s summed, for the layouts of a sweep (after the gpu-deps
+# calls, docs/gpu.md):
+#
+#   [LAYOUTS="3x16384 6x8192 15x4096"] [ITERS=12] [MPS=0|1] bash benchmarks/gpu_sweep.sh
+#
+# A layout NxE starts N `crossloco train` processes of E envs each (seeds 1..N, the default preset, the shipped
+# synthetic clips) at once and waits for them; each run's env-steps/s is its mean over the iterations after the third
+# (metrics.csv, so start-up and graph capture are left out), and the layout's figure is their sum. The first run of
+# the call compiles the kernels alone. MPS=1 runs every layout under CUDA MPS (benchmarks/gpu_compare.sh). Installs
+# the checkout into /tmp/proj-sweep; needs .gpu-work/extra-site carried. Prints one line per layout.
+set -uo pipefail
+repo=$(pwd)
+proj=/tmp/proj-sweep
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/gpu-site
+if [ ! -d $proj/crossloco ]; then
+  python3 -m pip install -q --no-deps --no-build-isolation --no-index --target $proj . >/dev/null 2>&1 \
+    || { echo "gpu_sweep: install failed"; exit 1; }
+  cp -r data $proj/
+fi
+export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
+if [ "${MPS:-0}" = 1 ] && command -v nvidia-cuda-mps-control >/dev/null; then
+  export CUDA_MPS_PIPE_DIRECTORY=/tmp/mps-pipe CUDA_MPS_LOG_DIRECTORY=/tmp/mps-log
+  mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
+  nvidia-cuda-mps-control -d && echo "gpu_sweep: CUDA MPS on"
+  trap 'echo quit | nvidia-cuda-mps-control' EXIT
+fi
+ITERS=${ITERS:-12}
+train() {  # seed envs folder
+  (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$2" --device "${DEVICE:-cuda:0}" --iterations "$ITERS" --seed "$1" \
+    --motions $proj/data/synthetic --out "$3" --quiet --overwrite) > "$3.log" 2>&1
+}
+[ -f /tmp/sweep-warm/metrics.csv ] || train 0 1024 /tmp/sweep-warm  # kernels into the cache, alone
+for layout in ${LAYOUTS:-3x16384 6x8192 15x4096}; do
+  n=${layout%x*}; envs=${layout#*x}; base=/tmp/sweep/$layout${MPS:+_mps$MPS}
+  rm -rf "$base" && mkdir -p "$base"
+  export OMP_NUM_THREADS=$(( $(nproc) / n > 0 ? $(nproc) / n : 1 ))
+  t0=$(date +%s)
+  for k in $(seq "$n"); do train "$k" "$envs" "$base/run$k" & done
+  wait
+  python3 - "$base" "$layout" "$(( $(date +%s) - t0 ))" <<'PY'
+import csv, statistics, sys
+from pathlib import Path
+base, layout, wall = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+rates = []
+for f in sorted(base.glob("run*/metrics.csv")):
+    rows = list(csv.DictReader(open(f)))[3:]
+    if rows:
+        rates.append(statistics.mean(float(r["steps_per_s"]) for r in rows))
+n = int(layout.split("x")[0])
+print(f"{layout}: {len(rates)}/{n} runs, summed {sum(rates):,.0f} env-steps/s (per run {min(rates, default=0):,.0f}-"
+      f"{max(rates, default=0):,.0f}), wall {wall} s")
+PY
+done
