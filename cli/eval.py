@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .options import device_option, positive_float, positive_int, quiet_option, robot_option, stochastic_option
+from .options import check_sources, compare_options, device_option, positive_float, positive_int, quiet_option, robot_option, stochastic_option
 
 
 @click.command(name="eval")
@@ -20,12 +20,9 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
                    "(each one's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
-@click.option("--compare", is_flag=True,
-              help="Evaluate (or read the eval folder of) every RUN_OR_CHECKPOINT and write one table (compare.md, compare.json, "
-                   "compare.png), with the correct-rate stand-in when there are two methods or more.")
-@click.option("--name", "names", multiple=True,
-              help="Method name per RUN_OR_CHECKPOINT for the table (default: the run's preset / folder). Those with "
-                   "the same name are seeds of one method: the table gives their mean and 95% intervals.")
+@compare_options("Evaluate (or read the eval folder of) every RUN_OR_CHECKPOINT and write one table (compare.md, "
+                 "compare.json, compare.png), with the correct-rate stand-in when there are two methods or more.",
+                 "the run's preset / folder")
 @robot_option(policy=True)
 @stochastic_option
 @quiet_option
@@ -50,14 +47,10 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
       crossloco eval data/checkpoints/crossloco_aliengo.pt --episodes 3
       crossloco eval runs/2026-12-16_14-25-01_crossloco_aliengo runs/2026-12-16_15-30-12_task-only_aliengo --compare
     """
-    from crossloco.core.words import count
     from crossloco.evaluation import compare as C, report as R
     from crossloco.learn.checkpoint import CheckpointError
 
-    if len(sources) > 1 and not compare:
-        raise click.UsageError("several RUN_OR_CHECKPOINT arguments need --compare")
-    if names and len(names) != len(sources):
-        raise click.BadParameter(f"{count(len(names), 'name')} for {count(len(sources), 'RUN_OR_CHECKPOINT argument')}", param_hint="--name")
+    check_sources(sources, compare, names)
     evaluations, folders = [], set()
     for k, src in enumerate(sources):
         path = Path(src)

@@ -156,3 +156,27 @@ def robot_option(policy: bool = False, default: str | None = None):
         help = ("The robot: a shipped one (aliengo, a1, go1, go2) or a robot description .toml (docs/robots.md). "
                 "Default: aliengo.")
     return click.option("--robot", default=default, metavar="NAME|TOML", callback=_robot, help=help)
+
+
+def compare_options(what: str, default_name: str):
+    """``--compare`` (``what``: the help, what the table holds) and ``--name`` (repeatable, one per source; ``default_name``:
+    what names a source without one) for a command that puts several policies side by side, the seeds of one method
+    under one name (``eval``, ``robustness``)."""
+    def decorate(f):
+        f = click.option("--name", "names", multiple=True,
+                         help=f"Method name per RUN_OR_CHECKPOINT for the table (default: {default_name}). Those with the "
+                              "same name are seeds of one method: the table gives their mean and 95% intervals.")(f)
+        return click.option("--compare", is_flag=True, help=what)(f)
+    return decorate
+
+
+def check_sources(sources, compare: bool, names) -> None:
+    """One line for what no command with :func:`compare_options` runs: several sources without --compare, or a
+    number of --name that is not one per source."""
+    from crossloco.core.words import count
+
+    if len(sources) > 1 and not compare:
+        raise click.UsageError("several RUN_OR_CHECKPOINT arguments need --compare")
+    if names and len(names) != len(sources):
+        raise click.BadParameter(f"{count(len(names), 'name')} for {count(len(sources), 'RUN_OR_CHECKPOINT argument')}",
+                                 param_hint="--name")

@@ -9,7 +9,7 @@ import click
 
 from crossloco.evaluation.robustness import CONDITIONS, describe, idle_reason
 
-from .options import device_option, positive_float, positive_int, quiet_option, robot_option
+from .options import check_sources, compare_options, device_option, positive_float, positive_int, quiet_option, robot_option
 
 
 @click.command(name="robustness")
@@ -26,12 +26,9 @@ from .options import device_option, positive_float, positive_int, quiet_option, 
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/robustness for a run folder, ./robustness/<name> for a file, "
                    "./robustness_compare with --compare (each policy's own tables in a sub-folder).")
-@click.option("--compare", is_flag=True,
-              help="Several policies side by side: run (or read the folder of an earlier run of) every RUN_OR_CHECKPOINT "
-                   "and write robustness_compare.md and .json, held-out and training clips, means over seeds with 95% intervals.")
-@click.option("--name", "names", multiple=True,
-              help="Method name per RUN_OR_CHECKPOINT for --compare (default: its folder or file name). Those with the "
-                   "same name are seeds of one method.")
+@compare_options("Several policies side by side: run (or read the folder of an earlier run of) every RUN_OR_CHECKPOINT "
+                 "and write robustness_compare.md and .json, held-out and training clips, means over seeds with 95% "
+                 "intervals.", "its folder or file name")
 @robot_option(policy=True)
 @quiet_option
 def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, out, compare, names, robot,
@@ -52,15 +49,9 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
       crossloco robustness data/checkpoints/crossloco_aliengo.pt --episodes 4
       crossloco robustness --compare a_s1/ a_s2/ b_s1/ b_s2/ --name A --name A --name B --name B
     """
-    from crossloco.core.words import count
-
-    if len(sources) > 1 and not compare:
-        raise click.UsageError("several RUN_OR_CHECKPOINT arguments need --compare")
+    check_sources(sources, compare, names)
     if names and not compare:
         raise click.UsageError("--name goes with --compare")
-    if names and len(names) != len(sources):
-        raise click.BadParameter(f"{count(len(names), 'name')} for {count(len(sources), 'RUN_OR_CHECKPOINT argument')}",
-                                 param_hint="--name")
     if compare:
         from crossloco.evaluation.robustness import compare_rows, load_report, write_compare
 

@@ -128,11 +128,15 @@ def table(report: dict) -> str:
 def write_table(report: dict, out: str | Path) -> str:
     """``out``/robustness.json (``report``) and robustness.md (:func:`table`), each written atomically; returns
     the table."""
+    return _write(out, "robustness", report, table(report))
+
+
+def _write(out: str | Path, stem: str, data: dict, text: str) -> str:
+    """``out``/<stem>.json (``data``) and <stem>.md (``text``), each written atomically; returns ``text``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    text = table(report)
-    write_text_atomic(out / "robustness.json", json.dumps(report, indent=2) + "\n")
-    write_text_atomic(out / "robustness.md", text)
+    write_text_atomic(out / f"{stem}.json", json.dumps(data, indent=2) + "\n")
+    write_text_atomic(out / f"{stem}.md", text)
     return text
 
 
@@ -252,9 +256,4 @@ def compare_table(compared: dict) -> str:
 
 def write_compare(compared: dict, out: str | Path) -> str:
     """``out``/robustness_compare.json and robustness_compare.md, each written atomically; returns the table."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    text = compare_table(compared)
-    write_text_atomic(out / "robustness_compare.json", json.dumps(compared, indent=2) + "\n")
-    write_text_atomic(out / "robustness_compare.md", text)
-    return text
+    return _write(out, "robustness_compare", compared, compare_table(compared))
