@@ -1,0 +1,37 @@
+"""How much fast turning the shipped Aliengo's training clips hold, as recorded and with the augmentation of
+crossloco/motion/augment.py (mirror images, speed-scaled copies).
+
+    python docs/results/2026-12-17-augment/coverage.py MOTIONS
+
+MOTIONS: the 48 clips the shipped policy file names (CMU, Bandai Namco, data/synthetic; docs/gpu.md). The training
+split is the policy's own (42 clips). Prints, per variant, the training seconds and the share of training frames
+whose yaw rate exceeds 200, 291 and 467 deg/s (the falls of docs/results/2026-12-16-falls), to the left and to the
+right, and the same as seconds of motion.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from crossloco.learn.checkpoint import load_policy
+from crossloco.motion.augment import augment
+from crossloco.motion.clips import find_clips, load_clips
+
+motions = Path(sys.argv[1])
+cfg, _, _ = load_policy("data/checkpoints/crossloco_aliengo.pt")
+train = [c for c in load_clips(find_clips(motions)) if c.name in set(cfg.motion.train_clips)]
+variants = {"as recorded": augment(train), "mirror": augment(train, mirror=True),
+            "speeds 0.8, 1.25": augment(train, speeds=(0.8, 1.25)),
+            "mirror + speeds 0.8, 1.25": augment(train, mirror=True, speeds=(0.8, 1.25)),
+            "mirror + speeds 0.8, 1.25, 1.5": augment(train, mirror=True, speeds=(0.8, 1.25, 1.5))}
+print(f"{len(train)} training clips; yaw rate > 0 turns left")
+print(f"{'variant':32s} {'clips':>5s} {'seconds':>8s}  " + "  ".join(f"{'>' + str(t) + ' L / R':>18s}" for t in (200, 291, 467)))
+for name, clips in variants.items():
+    yaw = np.concatenate([np.degrees(c.root_angvel[:, 2]) for c in clips])
+    rate = clips[0].rate_hz
+    cells = []
+    for t in (200, 291, 467):
+        left, right = np.mean(yaw > t), np.mean(yaw < -t)
+        cells.append(f"{left:6.2%} / {right:6.2%} ({(np.sum(yaw > t) + np.sum(yaw < -t)) / rate:4.0f} s)")
+    print(f"{name:32s} {len(clips):5d} {len(yaw) / rate:8.0f}  " + "  ".join(cells))
