@@ -329,6 +329,11 @@ class MotionConfig:
     # clip played at these speeds (e.g. (0.8, 1.25)); evaluation plays the clips as recorded
     mirror: bool = False
     speed_scales: tuple[float, ...] = ()
+    # episodes that start within fast_turn_window_s before the human turns faster than fast_turn_dps are drawn
+    # (1 + fast_turn_boost) times as often (MotionLibrary.reset); 0: every clip, then every start, uniformly
+    fast_turn_boost: float = 0.0
+    fast_turn_dps: float = 200.0
+    fast_turn_window_s: float = 2.0
 
 
 @dataclass
@@ -539,7 +544,8 @@ RULES: dict[str, dict[str, object]] = {
                   "contact_margin": NON_NEGATIVE},
     "MotionConfig": {"rate_hz": POSITIVE, "future_offsets_s": Range(0, open_lo=True, nonempty=True),
                      "robot_base_height": POSITIVE, "min_remaining_s": NON_NEGATIVE, "root_smoothing_s": NON_NEGATIVE,
-                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE, "speed_scales": Range(0, open_lo=True)},
+                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE, "speed_scales": Range(0, open_lo=True),
+                     "fast_turn_boost": NON_NEGATIVE, "fast_turn_dps": POSITIVE, "fast_turn_window_s": NON_NEGATIVE},
     "NetworkConfig": {"actor_hidden": LAYERS, "critic_hidden": LAYERS, "mapper_hidden": LAYERS,
                       "activation": OneOf(ACTIVATIONS), "mapper_activation": OneOf(ACTIVATIONS), "init_noise_std": POSITIVE},
     "PPOConfig": {"num_steps_per_env": POSITIVE, "num_learning_epochs": POSITIVE, "num_mini_batches": POSITIVE,

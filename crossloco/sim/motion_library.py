@@ -7,7 +7,11 @@ the current frame and the episode's first frame; one kernel launch returns ``x_h
 s̄_root and ``p_h`` one step ahead (no Python loop over envs, no host sync).
 
 Episodes sample ``(clip, start)`` uniformly over clips, then uniformly over start frames that leave at
-least ``min_remaining_s`` of the clip; they end at the clip's last frame (:meth:`episode_steps`).
+least ``min_remaining_s`` of the clip; they end at the clip's last frame (:meth:`episode_steps`). With
+``MotionConfig.fast_turn_boost`` b > 0 a start is drawn with probability proportional to
+(1 / starts of its clip) (1 + b [the human turns faster than ``fast_turn_dps`` within ``fast_turn_window_s`` after it]),
+by inverse transform sampling on the cumulative weights (:func:`start_weights`): the clips keep their shares when
+no clip turns fast, and the starts before fast turns gain.
 
 The clips come from the motion set's files (:mod:`crossloco.motion.clips`: loading, caches, the held-out split
 that :meth:`MotionLibrary.from_path` applies; evaluation reports both parts).
@@ -28,9 +32,27 @@ from crossloco.motion.augment import augment
 from crossloco.motion.clips import HELD_OUT, TRAIN, clip_names, default_motions, find_clips, load_clips, split_flags
 from crossloco.motion.human import FRAME_DIM, P_H_DIM, HumanClip
 
-__all__ = ["MotionLibrary", "X_H_DIM"]
+__all__ = ["MotionLibrary", "X_H_DIM", "start_weights"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
+
+
+def start_weights(clips: list[HumanClip], cfg: MotionConfig) -> np.ndarray:
+    """(total frames,) float64: each frame's probability of starting an episode under ``cfg.fast_turn_boost``
+    (module docstring), frames that leave less than ``min_remaining_s`` of their clip 0; sums to 1."""
+    rate, margin = cfg.rate_hz, int(round(cfg.min_remaining_s * cfg.rate_hz))
+    window = max(int(round(cfg.fast_turn_window_s * rate)), 0)
+    out = []
+    for c in clips:
+        fast = np.abs(np.degrees(c.root_angvel[:, 2])) > cfg.fast_turn_dps
+        # 1 where a fast frame lies in [f, f + window]: a running maximum over the window, looking ahead
+        ahead = np.array([fast[f:f + window + 1].any() for f in range(c.num_frames)])
+        starts = max(c.num_frames - 1 - margin, 0) + 1
+        w = np.zeros(c.num_frames)
+        w[:starts] = (1.0 + cfg.fast_turn_boost * ahead[:starts]) / starts
+        out.append(w)
+    w = np.concatenate(out)
+    return w / w.sum()
 
 
 class MotionLibrary:
@@ -81,6 +103,11 @@ class MotionLibrary:
             self.clip_start_t = torch.as_tensor(self.clip_start_np, device=self.torch_device)
         self.x_h_dim = FRAME_DIM * len(self.offsets_frames)
         self.num_envs = 0
+        # the cumulative start probabilities when fast turns are favoured (None: clips, then starts, uniformly)
+        self._start_cdf = None
+        if self.cfg.fast_turn_boost > 0:
+            self._start_cdf = torch.as_tensor(np.cumsum(start_weights(clips, self.cfg)), device=self.torch_device)
+            self._clip_start_all = torch.as_tensor(self.clip_start_np, device=self.torch_device)
 
     @classmethod
     def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
@@ -135,11 +162,18 @@ class MotionLibrary:
     def reset(self, mask: torch.Tensor | None) -> None:
         """Start a new episode in the envs where ``mask`` (N,) is true (all if None): sample clip and start."""
         n, dev, g = self.num_envs, self.torch_device, self.generator
-        clip = torch.randint(0, self.num_clips, (n,), device=dev, generator=g, dtype=torch.int64)
-        length = self.clip_len_t[clip]
-        margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
-        high = torch.clamp(length - 1 - margin, min=0)  # last allowed start frame
-        start = (torch.rand(n, device=dev, generator=g) * (high + 1).float()).long().clamp(max=high.long())
+        if self._start_cdf is not None:  # inverse transform sampling of a start frame over the whole set
+            cdf = self._start_cdf
+            u = torch.rand(n, device=dev, generator=g, dtype=cdf.dtype) * cdf[-1]
+            frame = torch.searchsorted(cdf, u, right=True).clamp(max=len(cdf) - 1)
+            clip = torch.searchsorted(self._clip_start_all, frame, right=True) - 1
+            start = frame - self._clip_start_all[clip]
+        else:
+            clip = torch.randint(0, self.num_clips, (n,), device=dev, generator=g, dtype=torch.int64)
+            length = self.clip_len_t[clip]
+            margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
+            high = torch.clamp(length - 1 - margin, min=0)  # last allowed start frame
+            start = (torch.rand(n, device=dev, generator=g) * (high + 1).float()).long().clamp(max=high.long())
         if mask is None:
             mask = torch.ones(n, dtype=torch.bool, device=dev)
         self.clip_t.copy_(torch.where(mask, clip.int(), self.clip_t))
