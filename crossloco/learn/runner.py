@@ -12,7 +12,8 @@ One iteration::
     mapper update on the pairs, minimising L_r2r              on CUDA: its own stream, beside the next rollout
 
 The rollout of iteration k+1 is scored with the mappers fitted at k, as in Algorithm 1; on one GPU the mapper
-update of k runs on a second CUDA stream while the rollout of k+1 runs, and r_cpd of k+1 waits for it.
+update of k runs on a second CUDA stream while the rollout of k+1 runs, and r_cpd of k+1 waits for it, and the
+rollout's T steps are one CUDA graph after the first iteration (``ppo.rollout_cuda_graph``; crossloco/learn/cuda_graph.py).
 
 Presets (see :data:`PRESETS`) change the config only. Everything needed to continue a run exactly —
 networks, optimisers, normalisers, RNG states, the env's physical state and each env's place in its
