@@ -306,12 +306,16 @@ def test_training_sets_the_curriculum_share_from_the_iteration(tmp_path):
     from crossloco.learn.runner import Runner
 
     cfg = make_config("crossloco", env__num_envs=4, env__randomization__enabled=True,
-                      env__randomization__curriculum_iterations=4, network__actor_hidden=(16,),
+                      env__randomization__curriculum_iterations=2, network__actor_hidden=(16,),
                       network__critic_hidden=(16,), network__mapper_hidden=(16,))
     runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
     share = lambda: float(wp.to_torch(runner.task.env.randomization.difficulty_wp))  # noqa: E731
-    seen = []
-    for it in range(6):
-        runner.learn(it + 1, save_interval=100)
+    seen, rollout = [], runner.rollout
+
+    def spy(obs):  # the share each iteration's rollout runs with
         seen.append(share())
-    assert seen == [0.0, 0.25, 0.5, 0.75, 1.0, 1.0]  # the share each iteration trained with
+        return rollout(obs)
+
+    runner.rollout = spy
+    runner.learn(4, save_interval=100)
+    assert seen == [0.0, 0.5, 1.0, 1.0]

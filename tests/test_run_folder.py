@@ -272,9 +272,11 @@ def test_wandb_missing_is_one_line(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------ --preview-interval
-def test_preview_pages_of_a_training_and_a_held_out_clip_and_training_unchanged(source, tmp_path):
+def test_preview_pages_of_a_training_and_a_held_out_clip_and_training_unchanged(source, tmp_path, monkeypatch):
+    from crossloco.export import previews
     from crossloco.export.html_player import read_page_data
 
+    monkeypatch.setattr(previews, "PREVIEW_SECONDS", 2.0)  # 100 frames a page: the same pages, shorter
     run = tmp_path / "run"
     r = _train("--iterations", "3", "--save-interval", "1", "--keep-last", "2", "--out", str(run),
                "--preview-interval", "2")
@@ -285,7 +287,7 @@ def test_preview_pages_of_a_training_and_a_held_out_clip_and_training_unchanged(
     (trained,) = [name for name in pages if name != "it000002_turn_left.html"]
     assert pages[trained]["clip"] in train_clips and trained == f"it000002_{pages[trained]['clip']}.html"
     for data in pages.values():
-        assert data["frames"] > 0 and "iteration 2" in data["policy"]
+        assert 0 < data["frames"] <= 101 and "iteration 2" in data["policy"]
     a, b = load(source)["ppo"]["actor_critic"], load(run)["ppo"]["actor_critic"]
     for k in a:  # the same run without previews: the same weights, bit for bit
         torch.testing.assert_close(b[k], a[k], rtol=0, atol=0, msg=k)

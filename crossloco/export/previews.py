@@ -26,8 +26,8 @@ class TrainingPreviews:
     """``TrainingPreviews(seconds)(runner) -> [page paths]``; the playback task is built on the first call (a
     picklable object until then, for the processes of a multi-GPU run)."""
 
-    def __init__(self, seconds: float = PREVIEW_SECONDS):
-        self.seconds = seconds
+    def __init__(self, seconds: float | None = None):
+        self.seconds = PREVIEW_SECONDS if seconds is None else seconds  # read when built, so a test can shorten it
         self._task = None
 
     def clips(self, runner) -> list[str]:
