@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["PRIVILEGED", "PRIVILEGED_DIM", "privileged_state", "critic_input"]
+__all__ = ["PRIVILEGED", "PRIVILEGED_DIM", "nominal_state", "privileged_state", "critic_input"]
 
 PRIVILEGED = {"friction": slice(0, 1), "gains": slice(1, 5), "latency_s": slice(5, 6), "mass_delta_kg": slice(6, 7),
               "com_delta_m": slice(7, 10), "push_mps": slice(10, 12)}
@@ -24,11 +24,16 @@ PRIVILEGED_DIM = 12
 _NOMINAL = (1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+def nominal_state(num_envs: int, device) -> torch.Tensor:
+    """(N, 12) the privileged values of an env without randomisation, as one read-only expanded row: built once by
+    its caller, so that a step copies nothing from the host."""
+    return torch.tensor(_NOMINAL, device=device).expand(num_envs, PRIVILEGED_DIM)
+
+
 def privileged_state(env) -> torch.Tensor:
-    """(N, 12) the privileged values of every env of ``env`` (a :class:`crossloco.sim.env.QuadrupedEnv`), a new tensor."""
+    """(N, 12) the privileged values of every env of ``env`` (a :class:`crossloco.sim.env.QuadrupedEnv` with domain
+    randomisation), a new tensor of device ops only."""
     dr = env.randomization
-    if dr is None:
-        return torch.tensor(_NOMINAL, device=env.torch_device).expand(env.num_envs, PRIVILEGED_DIM).clone()
     return torch.cat([dr.friction[:, None], dr.gains.mean(dim=1), dr.latency[:, None].float() * env.cfg.sim_dt,
                       dr.mass_delta[:, None], dr.com_delta, dr.kick], dim=1)
 

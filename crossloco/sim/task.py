@@ -39,7 +39,7 @@ from . import reward_terms
 from .env import QuadrupedEnv
 from .layout import policy_input, policy_input_dim
 from .motion_library import MotionLibrary
-from .privileged import PRIVILEGED_DIM, critic_input, privileged_state
+from .privileged import PRIVILEGED_DIM, critic_input, nominal_state, privileged_state
 
 __all__ = ["CrossLocoTask"]
 
@@ -73,6 +73,8 @@ class CrossLocoTask:
         self.num_actions = self.env.num_joints
         # the critic's input: the policy's, or with an asymmetric critic the true s_r and the privileged state
         self.num_critic_obs = self.num_obs + (PRIVILEGED_DIM if cfg.network.privileged_critic else 0)
+        self._nominal_privileged = (nominal_state(n, self.device) if cfg.network.privileged_critic
+                                    and self.env.randomization is None else None)  # without randomisation: constant
         self.r_imit = torch.zeros(n, device=self.device)
         self.p_h = torch.zeros(n, P_H_DIM, device=self.device)  # p_h of the step's pair (one step ahead)
         if self.imitation:
@@ -136,7 +138,8 @@ class CrossLocoTask:
         the true s_r and the privileged state appended (crossloco/sim/privileged.py)."""
         if not self.cfg.network.privileged_critic:
             return obs
-        return critic_input(obs, self.env.obs["s_r"], privileged_state(self.env))
+        priv = self._nominal_privileged if self._nominal_privileged is not None else privileged_state(self.env)
+        return critic_input(obs, self.env.obs["s_r"], priv)
 
     def step(self, actions: torch.Tensor):
         """One policy step with ``actions`` (N, 12). Returns ``(obs, rewards (N,), dones (N,), extras)``; extras:
