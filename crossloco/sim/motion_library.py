@@ -32,21 +32,28 @@ from crossloco.motion.augment import augment
 from crossloco.motion.clips import HELD_OUT, TRAIN, clip_names, default_motions, find_clips, load_clips, split_flags
 from crossloco.motion.human import FRAME_DIM, P_H_DIM, HumanClip
 
-__all__ = ["MotionLibrary", "X_H_DIM", "start_weights"]
+__all__ = ["MotionLibrary", "X_H_DIM", "fast_turn_ahead", "start_weights"]
 
 X_H_DIM = 4 * FRAME_DIM  # 188 for the paper's four future offsets
+
+
+def fast_turn_ahead(clip: HumanClip, dps: float, window_s: float) -> np.ndarray:
+    """(T,) bool: whether the human of ``clip`` turns faster than ``dps`` [deg/s] (|yaw rate|) at some frame of
+    [f, f + window_s] after frame f, from the running count of fast frames (one pass, no loop over frames)."""
+    fast = np.abs(np.degrees(clip.root_angvel[:, 2])) > dps
+    window = max(int(round(window_s * clip.rate_hz)), 0)
+    counts = np.concatenate([[0], np.cumsum(fast)])
+    f = np.arange(clip.num_frames)
+    return counts[np.minimum(f + window + 1, clip.num_frames)] > counts[f]
 
 
 def start_weights(clips: list[HumanClip], cfg: MotionConfig) -> np.ndarray:
     """(total frames,) float64: each frame's probability of starting an episode under ``cfg.fast_turn_boost``
     (module docstring), frames that leave less than ``min_remaining_s`` of their clip 0; sums to 1."""
-    rate, margin = cfg.rate_hz, int(round(cfg.min_remaining_s * cfg.rate_hz))
-    window = max(int(round(cfg.fast_turn_window_s * rate)), 0)
+    margin = int(round(cfg.min_remaining_s * cfg.rate_hz))
     out = []
     for c in clips:
-        fast = np.abs(np.degrees(c.root_angvel[:, 2])) > cfg.fast_turn_dps
-        # 1 where a fast frame lies in [f, f + window]: a running maximum over the window, looking ahead
-        ahead = np.array([fast[f:f + window + 1].any() for f in range(c.num_frames)])
+        ahead = fast_turn_ahead(c, cfg.fast_turn_dps, cfg.fast_turn_window_s)
         starts = max(c.num_frames - 1 - margin, 0) + 1
         w = np.zeros(c.num_frames)
         w[:starts] = (1.0 + cfg.fast_turn_boost * ahead[:starts]) / starts
@@ -100,14 +107,13 @@ class MotionLibrary:
         if self.cfg.retarget:
             ref = np.concatenate([reference(c, s) for c, s in zip(clips, self.clip_scale_np)])
             self.ref_table = torch.as_tensor(ref, device=self.torch_device)
-            self.clip_start_t = torch.as_tensor(self.clip_start_np, device=self.torch_device)
+        self.clip_start_t = torch.as_tensor(self.clip_start_np, device=self.torch_device)  # each clip's first row
         self.x_h_dim = FRAME_DIM * len(self.offsets_frames)
         self.num_envs = 0
         # the cumulative start probabilities when fast turns are favoured (None: clips, then starts, uniformly)
         self._start_cdf = None
         if self.cfg.fast_turn_boost > 0:
             self._start_cdf = torch.as_tensor(np.cumsum(start_weights(clips, self.cfg)), device=self.torch_device)
-            self._clip_start_all = torch.as_tensor(self.clip_start_np, device=self.torch_device)
 
     @classmethod
     def from_path(cls, path: str | Path | None = None, device: str = "cpu", cfg: MotionConfig | None = None,
@@ -166,8 +172,8 @@ class MotionLibrary:
             cdf = self._start_cdf
             u = torch.rand(n, device=dev, generator=g, dtype=cdf.dtype) * cdf[-1]
             frame = torch.searchsorted(cdf, u, right=True).clamp(max=len(cdf) - 1)
-            clip = torch.searchsorted(self._clip_start_all, frame, right=True) - 1
-            start = frame - self._clip_start_all[clip]
+            clip = torch.searchsorted(self.clip_start_t, frame, right=True) - 1
+            start = frame - self.clip_start_t[clip]
         else:
             clip = torch.randint(0, self.num_clips, (n,), device=dev, generator=g, dtype=torch.int64)
             length = self.clip_len_t[clip]

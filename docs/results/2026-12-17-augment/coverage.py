@@ -38,12 +38,11 @@ for name, clips in variants.items():
 
 # the episode starts: the share that begin within 2 s before a turn faster than 200 deg/s, with fast_turn_boost b
 from crossloco.config import MotionConfig  # noqa: E402
-from crossloco.sim.motion_library import start_weights  # noqa: E402
+from crossloco.sim.motion_library import fast_turn_ahead, start_weights  # noqa: E402
 
 print("\nshare of episode starts within 2 s before a turn > 200 deg/s (MotionConfig.fast_turn_boost b)")
 for name in ("as recorded", "mirror + speeds 0.8, 1.25"):
     clips = variants[name]
-    near = np.concatenate([[np.abs(np.degrees(c.root_angvel[f:f + 101, 2])).max() > 200 for f in range(c.num_frames)]
-                           for c in clips])
+    near = np.concatenate([fast_turn_ahead(c, 200.0, 2.0) for c in clips])
     cells = [f"b={b:g}: {start_weights(clips, MotionConfig(fast_turn_boost=b))[near].sum():.1%}" for b in (0, 3, 10)]
     print(f"  {name:30s} " + "  ".join(cells))
