@@ -23,7 +23,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 
 from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
 from .report import format_interval
-from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_interval
+from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_cell, seed_interval
 
 __all__ = ["correct_rate", "method_rows", "compare_table"]
 
@@ -168,9 +168,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
             for key in keys:
                 vals = ([correct_rates[k].get(name, float("nan")) for k, p in zip(ks, parts) if p] if key == "correct_rate"
                         else [nan_if_none(p[key]) for p in seeds])
-                mean, half = seed_interval(vals)
-                cell[key] = {"mean": finite_or_none(mean),
-                             "ci95": [mean - half, mean + half] if math.isfinite(half) else None}
+                cell[key] = seed_cell(vals)
             for key, attr in (("ACR", "acr_played"), ("RTR", "rtr_played")):
                 eps = [[e for e in ev.episodes if name == "all" or e.split == name] for ev in evs]
                 cell[key]["bootstrap95"] = list(bootstrap_interval(eps, attr, resamples, seed))

@@ -175,7 +175,8 @@ def compare_rows(entries: list[tuple[str, dict]]) -> dict:
     :func:`load_report`; those with the same method are its seeds). Per condition, method and split: upright, ACR and
     RTR as the mean over seeds with a 95% t interval, and ΔACR, ΔRTR, each seed's change from its own nominal run,
     likewise. A condition appears where any seed has it; its cells count only the seeds that do."""
-    from .stats import seed_interval
+    from .evaluate import nan_if_none
+    from .stats import seed_cell
 
     methods: dict[str, list[dict]] = {}
     for method, report in entries:
@@ -188,10 +189,7 @@ def compare_rows(entries: list[tuple[str, dict]]) -> dict:
         return row["all"] if split == "all" else row["splits"].get(split)
 
     def cell(values):
-        mean, half = seed_interval(values)
-        ok = math.isfinite(mean)
-        return {"mean": mean if ok else None, "ci95": [mean - half, mean + half] if ok and math.isfinite(half) else None,
-                "seeds": sum(1 for v in values if v is not None and math.isfinite(v))}
+        return {**seed_cell(values), "seeds": sum(1 for v in values if math.isfinite(v))}
 
     out = []
     for name in conditions:
@@ -203,18 +201,14 @@ def compare_rows(entries: list[tuple[str, dict]]) -> dict:
                 got = [(part(r, split), part(rep["conditions"][0], split)) for rep in reports
                        for r in rep["conditions"] if r["name"] == name]
                 got = [(p, p0) for p, p0 in got if p is not None]
-                figures = {k: cell([_num(p[k]) for p, _ in got]) for k in FIGURES}
+                figures = {k: cell([nan_if_none(p[k]) for p, _ in got]) for k in FIGURES}
                 for k in ("ACR", "RTR"):
-                    figures[f"Δ{k}"] = cell([_num(p[k]) - _num(p0[k]) for p, p0 in got if p0 is not None])
+                    figures[f"Δ{k}"] = cell([nan_if_none(p[k]) - nan_if_none(p0[k]) for p, p0 in got if p0 is not None])
                 figures["episodes"] = int(sum(p["episodes"] for p, _ in got))
                 per_split[split] = figures
             row["methods"][method] = per_split
         out.append(row)
     return {"methods": {m: len(r) for m, r in methods.items()}, "splits": splits, "conditions": out}
-
-
-def _num(v) -> float:
-    return float("nan") if v is None else float(v)
 
 
 def compare_table(compared: dict) -> str:

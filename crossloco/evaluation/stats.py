@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ["t_quantile", "seed_interval", "bootstrap_interval", "BOOTSTRAP_RESAMPLES"]
+__all__ = ["t_quantile", "seed_interval", "seed_cell", "bootstrap_interval", "BOOTSTRAP_RESAMPLES"]
 
 BOOTSTRAP_RESAMPLES = 1000
 
@@ -63,6 +63,14 @@ def seed_interval(values, level: float = 0.95) -> tuple[float, float]:
     if len(v) == 1:
         return float(v[0]), float("nan")
     return float(v.mean()), t_quantile((1 + level) / 2, len(v) - 1) * float(v.std(ddof=1)) / math.sqrt(len(v))
+
+
+def seed_cell(values, level: float = 0.95) -> dict:
+    """A table cell over seeds, as compare.json and robustness_compare.json hold it: ``{"mean", "ci95"}``, the mean
+    of :func:`seed_interval` (None where no value is finite) and its interval's ends (None with fewer than two)."""
+    mean, half = seed_interval(values, level)
+    ok = math.isfinite(mean)
+    return {"mean": mean if ok else None, "ci95": [mean - half, mean + half] if ok and math.isfinite(half) else None}
 
 
 def bootstrap_interval(groups: list[list], key: str = "acr_played",
