@@ -38,16 +38,7 @@ export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(
 motions=${MOTIONS:-/tmp/motions}
 if [ -z "${MOTIONS:-}" ] && [ ! -d /tmp/motions ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf "${MOTIONS_TGZ:-.gpu-work/motions.tgz}"; fi
 mkdir -p "$runs"
-if [ "${MPS:-0}" = 1 ]; then
-  if command -v nvidia-cuda-mps-control >/dev/null; then
-    export CUDA_MPS_PIPE_DIRECTORY=/tmp/mps-pipe CUDA_MPS_LOG_DIRECTORY=/tmp/mps-log
-    mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
-    nvidia-cuda-mps-control -d && echo "gpu_compare: CUDA MPS on"
-    trap 'echo quit | nvidia-cuda-mps-control' EXIT
-  else
-    echo "gpu_compare: no nvidia-cuda-mps-control on this machine: the runs share the GPU without MPS"
-  fi
-fi
+source benchmarks/gpu_mps.sh  # MPS=1
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
 for spec in "${specs[@]}"; do

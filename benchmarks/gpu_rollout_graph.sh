@@ -15,12 +15,9 @@ repo=$(pwd)
 proj=/tmp/proj-graph
 ENVS=${ENVS:-16384}
 ITERS=${ITERS:-15}
-export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/gpu-site
-if [ ! -d $proj/crossloco ]; then
-  python3 -m pip install -q --no-deps --no-build-isolation --no-index --target $proj . >/dev/null 2>&1 \
-    || { echo "gpu_rollout_graph: install failed"; exit 1; }
-fi
-cp -r data benchmarks $proj/ 2>/dev/null
+export PYTHONUNBUFFERED=1
+bash benchmarks/gpu_setup.sh $proj || exit 1
+cp -r benchmarks $proj/
 export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
 rm -rf /tmp/graph-tests && mkdir -p /tmp/graph-tests && cp -r tests /tmp/graph-tests/
 (cd /tmp/graph-tests && timeout 300 python3 -m pytest -q -p no:cacheprovider -rs -x tests/test_cuda_graph.py 2>&1 | tail -25)

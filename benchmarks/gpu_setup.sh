@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # On the GPU machine (see README "GPU"): the project on top of the packed dependencies in /tmp/gpu-site.
+#   bash benchmarks/gpu_setup.sh [TARGET]      # default /tmp/proj; another TARGET keeps another commit's code apart
+# A TARGET other than /tmp/proj also gets the checkout's data/ beside the package (the shipped clips and policies).
 set -eu
+target=${1:-/tmp/proj}
 export PYTHONPATH=/tmp/gpu-site
-if [ ! -d /tmp/proj/crossloco ]; then
-  python3 -m pip install -q --no-deps --no-build-isolation --no-index --target /tmp/proj . >/dev/null 2>&1 \
+if [ ! -d "$target/crossloco" ]; then
+  python3 -m pip install -q --no-deps --no-build-isolation --no-index --target "$target" . >/dev/null 2>&1 \
     || { echo "gpu_setup: project install failed"; exit 1; }
+  [ "$target" = /tmp/proj ] || cp -r data "$target/"
 fi
-echo "gpu_setup: crossloco in /tmp/proj"
+echo "gpu_setup: crossloco in $target"

@@ -7,24 +7,15 @@
 # A layout NxE starts N `crossloco train` processes of E envs each (seeds 1..N, the default preset, the shipped
 # synthetic clips) at once and waits for them; each run's env-steps/s is its mean over the iterations after the third
 # (metrics.csv, so start-up and graph capture are left out), and the layout's figure is their sum. The first run of
-# the call compiles the kernels alone. MPS=1 runs every layout under CUDA MPS (benchmarks/gpu_compare.sh). Installs
+# the call compiles the kernels alone. MPS=1 runs every layout under CUDA MPS (benchmarks/gpu_mps.sh). Installs
 # the checkout into /tmp/proj-sweep; needs .gpu-work/extra-site carried. Prints one line per layout.
 set -uo pipefail
 repo=$(pwd)
 proj=/tmp/proj-sweep
-export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/gpu-site
-if [ ! -d $proj/crossloco ]; then
-  python3 -m pip install -q --no-deps --no-build-isolation --no-index --target $proj . >/dev/null 2>&1 \
-    || { echo "gpu_sweep: install failed"; exit 1; }
-  cp -r data $proj/
-fi
+export PYTHONUNBUFFERED=1
+bash benchmarks/gpu_setup.sh $proj || exit 1
 export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
-if [ "${MPS:-0}" = 1 ] && command -v nvidia-cuda-mps-control >/dev/null; then
-  export CUDA_MPS_PIPE_DIRECTORY=/tmp/mps-pipe CUDA_MPS_LOG_DIRECTORY=/tmp/mps-log
-  mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
-  nvidia-cuda-mps-control -d && echo "gpu_sweep: CUDA MPS on"
-  trap 'echo quit | nvidia-cuda-mps-control' EXIT
-fi
+source benchmarks/gpu_mps.sh  # MPS=1
 ITERS=${ITERS:-12}
 train() {  # seed envs folder
   (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$2" --device "${DEVICE:-cuda:0}" --iterations "$ITERS" --seed "$1" \
