@@ -11,6 +11,7 @@ One more row, not part of that sum, times the env step's own Warp kernels with t
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 from .common import machine_info, markdown_table, syncs, write_outputs
 
@@ -135,4 +136,7 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
              f"best of {repeats}; each piece timed alone as often as it runs in an iteration; peak memory: torch + Warp mempool (CUDA)"]
     payload = {"benchmark": "iteration", "meta": {**info, "sizes": sizes, "repeats": repeats}, "columns": COLUMNS, "rows": rows}
     write_outputs(out_dir, name, f"Training iteration breakdown ({device})", intro, table, payload, log=log)
+    from .chart import plot_shares
+
+    plot_shares(rows, Path(out_dir) / f"{name}.png", f"training iteration on {info['device_name']}")
     return payload

@@ -103,6 +103,43 @@ def test_iteration_benchmark_breaks_the_iteration_down(smoke):
     assert all(_positive(pieces[k]["ms_per_iteration"]) for k in ("PPO update", "mapper update"))
     # the timed pieces account for the iteration (they are timed apart, so allow for noise)
     assert 0.5 < sum(r["ms_per_iteration"] for r in pieces.values()) / total["ms_per_iteration"] < 2.0
+    assert (out / "smoke_iteration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the stacked bar chart
+
+
+def _piece_rows(n, **ms):
+    from benchmarks.chart import STEP_PIECE
+    from benchmarks.iteration import KERNELS_PIECE
+
+    names = {"iteration": "iteration", "step": STEP_PIECE, "kernels": KERNELS_PIECE, "infer": "policy + critic inference",
+             "rcpd": "r_cpd (mappers, torch)", "mupd": "mapper update", "motion": "motion library (x_h, s_root, p_h kernels)",
+             "ppo": "PPO update", "other": "other (storage, statistics, bookkeeping)"}
+    return [{"num_envs": n, "piece": names[k], "ms_per_iteration": v, "env_steps_per_s": 24 * n / v * 1e3 if k == "iteration" else None,
+             "peak_mem_bytes_per_env": 2048.0 if k == "iteration" else None} for k, v in ms.items()]
+
+
+def test_chart_groups_the_pieces_into_what_bounds_them(tmp_path):
+    """Physics is the env step less its own kernels; the mappers are r_cpd plus their update; sizes merge over
+    files with the later file winning; a file of another benchmark is refused by name."""
+    from benchmarks.chart import main, read_rows, shares
+
+    a = _piece_rows(4096, iteration=100.0, step=60.0, kernels=15.0, infer=10.0, rcpd=4.0, mupd=6.0, motion=3.0, ppo=12.0, other=5.0)
+    b = _piece_rows(16384, iteration=300.0, step=200.0, kernels=20.0, infer=30.0, rcpd=8.0, mupd=10.0, motion=5.0, ppo=40.0, other=7.0)
+    t = shares(a + b)
+    assert list(t) == [4096, 16384]
+    assert t[4096]["ms"] == {"physics": 45.0, "env kernels": 15.0, "policy inference": 10.0, "mappers": 10.0,
+                             "motion library": 3.0, "PPO update": 12.0, "host, bookkeeping": 5.0}
+    assert t[16384]["ms"]["physics"] == 180.0 and abs(t[16384]["env_steps_per_s"] - 24 * 16384 / 0.3) < 1e-6
+    f1, f2, bad = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "bad.json"
+    f1.write_text(json.dumps({"benchmark": "iteration", "meta": {"device_name": "H100"}, "rows": a + b}))
+    later = _piece_rows(16384, iteration=250.0, step=150.0, kernels=20.0, infer=30.0)
+    f2.write_text(json.dumps({"benchmark": "iteration", "meta": {"device_name": "H100"}, "rows": later}))
+    rows, devices = read_rows([f1, f2])
+    assert devices == "H100" and shares(rows)[16384]["iteration_ms"] == 250.0 and shares(rows)[4096]["iteration_ms"] == 100.0
+    assert main([str(f1), str(f2), "--out", str(tmp_path / "c.png")]) == 0 and (tmp_path / "c.png").stat().st_size > 1000
+    bad.write_text(json.dumps({"benchmark": "step", "rows": []}))
+    assert main([str(bad), "--out", str(tmp_path / "d.png")]) == 2 and not (tmp_path / "d.png").exists()
+    with pytest.raises(ValueError, match="16 envs: no"):
+        shares(_piece_rows(16, iteration=1.0, step=0.5))
 
 
 def test_comparison_catches_wrong_values():
