@@ -9,7 +9,7 @@
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
-# the Warp kernels into the shared cache), then the others start. Runs live in /tmp/runs/<preset> on the lent machine
+# the Warp kernels into the shared cache), then the others start; STAGGER=0 starts them all at once (a warm cache). Runs live in /tmp/runs/<preset> on the lent machine
 # and resume there in the next call while the machine stays warm. Back to $OUT: results.tgz (metrics.csv, config.json,
 # train.log, training.png per run) and the float16 policy files (<preset>.pt, for `crossloco eval --compare` here),
 # packed three to a policies-K.tgz when there are more than six runs (a call returns at most 8 files). With EVAL=1 every
@@ -55,7 +55,7 @@ for spec in "${specs[@]}"; do
     --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" \
     "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &
   pids+=($!)
-  if [ ${#pids[@]} -eq 1 ] && [ ${#specs[@]} -gt 1 ]; then  # the first run compiles the kernels alone
+  if [ "${STAGGER:-1}" = 1 ] && [ ${#pids[@]} -eq 1 ] && [ ${#specs[@]} -gt 1 ]; then  # the first run compiles the kernels alone
     for _ in $(seq 240); do grep -q "^it " "$run/train.log" 2>/dev/null && break; kill -0 "${pids[0]}" 2>/dev/null || break; sleep 0.5; done
   fi
 done

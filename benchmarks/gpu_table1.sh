@@ -11,7 +11,8 @@
 # envs, 382 iterations (150.2M env steps), for at most MINUTES in this call. The runs resume in /tmp/runs while the
 # machine stays warm: call again at once with the same arguments (and EVAL=1 EVAL_EPISODES=4 for the evaluation,
 # which benchmarks/gpu_compare.sh runs when every run has reached its iterations). The policy files come back as
-# policies.tgz.
+# policies.tgz. SETS (e.g. +ppo.rollout_cuda_graph=false) is appended to every run's spec (KEY=VALUE pairs for
+# `crossloco train --set`); give the same SETS to every call of one table.
 set -euo pipefail
 part=$1; seed=$2; minutes=$3; shift 3
 methods=("$@"); [ ${#methods[@]} -gt 0 ] || methods=(crossloco crossloco-joint r2h-only task-only deepmimic)
@@ -22,7 +23,7 @@ if [ ! -d /tmp/src/crossloco ]; then
   mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
 fi
 specs=()
-for m in "${methods[@]}"; do specs+=("${m//-/_}_s$seed=$m+seed=$seed"); done
+for m in "${methods[@]}"; do specs+=("${m//-/_}_s$seed=$m+seed=$seed${SETS:-}"); done
 cd /tmp/src
 MOTIONS_TGZ=$repo/.gpu-work/motions_table.tgz NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 \
   bash benchmarks/gpu_compare.sh "$minutes" "${ITERATIONS:-382}" "${specs[@]}"

@@ -12,8 +12,8 @@ REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
 
 
-def _run(tmp_path, minutes, iterations, *presets):
-    env = {**os.environ, "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2", "PYTHON": sys.executable,
+def _run(tmp_path, minutes, iterations, *presets, stagger=True):
+    env = {**os.environ, "STAGGER": "1" if stagger else "0", "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2", "PYTHON": sys.executable,
            "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
     (tmp_path / "out").mkdir(exist_ok=True)
     r = subprocess.run(["bash", str(SCRIPT), str(minutes), str(iterations), *presets], cwd=REPO, env=env,
@@ -30,7 +30,8 @@ def _iteration(path):
 
 def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     out = tmp_path / "out"
-    small = "+network.actor_hidden=[32,32]+network.critic_hidden=[32,32]+network.mapper_hidden=[32,32]"  # fast
+    small = ("+network.actor_hidden=[32,32]+network.critic_hidden=[32,32]+network.mapper_hidden=[32,32]"
+             "+ppo.num_steps_per_env=4")  # fast: the script, not the learning, is under test
     plain_spec = "crossloco=crossloco" + small
     variant = "tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0" + small  # NAME=PRESET+KEY=VALUE...
     _run(tmp_path, 100, 3, plain_spec, variant)
@@ -45,9 +46,9 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     for p in ("crossloco", "tonly"):
         assert {f"{p}/metrics.csv", f"{p}/config.json", f"{p}/train.log", f"{p}/training.png"} <= names
         assert not any(n.startswith(f"{p}/checkpoints") for n in names)  # checkpoints stay on the machine
-    _run(tmp_path, 100, 4, plain_spec)  # crossloco runs ahead to 4
+    _run(tmp_path, 100, 4, plain_spec, stagger=False)  # crossloco runs ahead to 4; the kernel cache is warm now
     # a time-limited piece: each stops after one more iteration, crossloco at 5 (saved off the 2-grid), tonly at 4
-    text = _run(tmp_path, 0.001, 100, plain_spec, variant)
+    text = _run(tmp_path, 0.001, 100, plain_spec, variant, stagger=False)
     assert "resumed at iteration 4" in (tmp_path / "runs" / "crossloco" / "train.log").read_text()
     assert (tmp_path / "runs" / "crossloco" / "checkpoints" / "ckpt_000005.pt").is_file()
     assert "policies at iteration 4" in text
