@@ -8,6 +8,13 @@ os.environ.setdefault("CROSSLOCO_VERBOSE", "")
 # Selenium Manager (which downloads drivers and sends usage statistics) never runs: the browser tests pass
 # chromedriver's path themselves, and this turns the statistics off should anything start it
 os.environ["SE_AVOID_STATS"] = "true"
+# Under pytest-xdist each worker (and the processes its tests start) gets its share of the cores, so that
+# torch's thread pools do not oversubscribe the machine
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1:
+    _share = max(1, (os.cpu_count() or 1) // _WORKERS)
+    os.environ.setdefault("OMP_NUM_THREADS", str(_share))
+    torch.set_num_threads(min(torch.get_num_threads(), _share))
 REPO = Path(__file__).resolve().parent.parent
 # The official URDF lives in the shared folder beside the checkout; CI has it at the same place.
 URDF = Path(os.environ.get("CROSSLOCO_URDF", REPO.parent / "shared/assets/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf"))

@@ -15,6 +15,7 @@ SMOKE = {
     "bench_bvh.py": ["--smoke"],
     "bench_drive.py": ["--smoke"],
     "bench_update.py": ["--smoke"],
+    "chart.py": "tests/test_benchmarks.py",  # its main() on merged iteration files, and the smoke run's chart
 }
 
 
