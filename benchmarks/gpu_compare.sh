@@ -5,7 +5,8 @@
 #
 # A RUN is a preset (crossloco, crossloco-paper, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
 # KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0` (an ablation sweep) or
-# `crossloco_s2=crossloco+seed=2` (a second seed). Below, "preset" means the run's NAME.
+# `crossloco_s2=crossloco+seed=2` (a second seed); `+motion.motions=FOLDER` gives one run its own clips (e.g. MOTIONS plus
+# the synthetic spins) instead of MOTIONS. Below, "preset" means the run's NAME.
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
@@ -48,11 +49,13 @@ for spec in "${specs[@]}"; do
     preset=${parts[0]}
     for kv in "${parts[@]:1}"; do sets+=(--set "$kv"); done
   fi
+  where=(--motions "$motions")  # a run whose spec sets motion.motions trains on those clips instead
+  [[ " ${sets[*]:-} " == *" motion.motions="* ]] && where=()
   run=$runs/$p; resume=()
   [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
   mkdir -p "$run"
   "$python" -m crossloco.cli.main train --preset "$preset" --device "$device" --num-envs "$num_envs" \
-    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" --motions "$motions" --out "$run" --max-minutes "$minutes" \
+    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" "${where[@]}" --out "$run" --max-minutes "$minutes" \
     "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &
   pids+=($!)
   if [ "${STAGGER:-1}" = 1 ] && [ ${#pids[@]} -eq 1 ] && [ ${#specs[@]} -gt 1 ]; then  # the first run compiles the kernels alone

@@ -17,25 +17,31 @@ def data():
 @data.command()
 @click.option("--out", type=click.Path(path_type=Path), default=Path("data/synthetic"), show_default=True,
               help="Output folder for <clip>.bvh and README.md; files are written atomically.")
-@click.option("--clip", "clips", multiple=True, metavar="NAME",
-              help="Only this clip (repeatable). Default: all of walk, run, turn_left, turn_right, side_step, "
-                   "sway, crouch, walk_back.")
-def synth(out: Path, clips: tuple[str, ...]):
+@click.option("--set", "clip_set", type=click.Choice(["shipped", "spins"]), default="shipped", show_default=True,
+              help="shipped: the clips of data/synthetic (walk, run, turn_left, turn_right, side_step, sway, crouch, "
+                   "walk_back); spins: spin_left, spin_right, zigzag and pirouette, turns at 220-400 deg/s "
+                   "(the rates the falls came at) to add to a training set (give them their own --out).")
+@click.option("--clip", "clips", multiple=True, metavar="NAME", help="Only this clip of the set (repeatable). Default: all.")
+def synth(out: Path, clip_set: str, clips: tuple[str, ...]):
     """Write the synthetic BVH clips made by the parametric gait model in crossloco/motion/synth_gait.py
     (not motion capture): Y-up, centimetres, 30 fps, deterministic byte for byte."""
     from crossloco.motion import synth as model
     from crossloco.motion.synth_gait import FPS
 
-    unknown = [c for c in clips if c not in model.CLIPS]
+    known = model.SETS[clip_set]
+    unknown = [c for c in clips if c not in known]
     if unknown:
-        raise click.BadParameter(f"unknown clip(s) {', '.join(unknown)}; choose from {', '.join(model.CLIPS)}",
-                                 param_hint="--clip")
+        raise click.BadParameter(f"unknown clip(s) {', '.join(unknown)} in the {clip_set} set; choose from "
+                                 f"{', '.join(known)}", param_hint="--clip")
+    if clip_set != "shipped" and out.resolve() == Path("data/synthetic").resolve():
+        raise click.BadParameter(f"give the {clip_set} set its own folder: data/synthetic holds the shipped set",
+                                 param_hint="--out")
     try:
-        paths = model.write_all(out, list(clips) or None)
+        paths = model.write_all(out, list(clips) or None, clip_set)
     except OSError as exc:
         raise click.ClickException(str(exc)) from None
     for p in paths:
-        spec = model.CLIPS[p.stem]
+        spec = known[p.stem]
         frames = int(round(spec.duration * FPS))
         click.echo(f"{p}  {frames} frames  {frames / FPS:.2f} s")
 

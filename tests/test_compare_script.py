@@ -3,6 +3,7 @@ taken at the last iteration every preset saved (the device sessions depend on it
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -33,14 +34,21 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     small = ("+network.actor_hidden=[32,32]+network.critic_hidden=[32,32]+network.mapper_hidden=[32,32]"
              "+ppo.num_steps_per_env=4")  # fast: the script, not the learning, is under test
     plain_spec = "crossloco=crossloco" + small
-    variant = "tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0" + small  # NAME=PRESET+KEY=VALUE...
+    own = tmp_path / "own_clips"  # a run with its own motion folder (motion.motions) instead of MOTIONS
+    own.mkdir()
+    for clip in ("walk", "run", "turn_left", "sway"):
+        shutil.copy(REPO / "data" / "synthetic" / f"{clip}.bvh", own)
+    variant = f"tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0+motion.motions={own}" + small  # NAME=PRESET+KEY=VALUE...
     _run(tmp_path, 100, 3, plain_spec, variant)
     assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "tonly.pt") == 3
     cfg = json.loads((tmp_path / "runs" / "tonly" / "config.json").read_text())
     assert cfg["preset"] == "task-only" and cfg["ppo"]["entropy_coef"] == 0.01 and cfg["env"]["reward"]["w_tor"] == 0.0
     assert cfg["env"]["reward"]["w_cpd"] == 0.0  # the preset's own settings stay
+    assert cfg["motion"]["motions"] == str(own)
+    assert cfg["motion"]["train_clips"] and set(cfg["motion"]["train_clips"]) <= {"walk", "run", "turn_left", "sway"}
     plain = json.loads((tmp_path / "runs" / "crossloco" / "config.json").read_text())
     assert plain["ppo"]["entropy_coef"] == 0.003
+    assert plain["motion"]["motions"] == str(REPO / "data" / "synthetic")  # the others keep MOTIONS
     with tarfile.open(out / "results.tgz") as tar:
         names = set(tar.getnames())
     for p in ("crossloco", "tonly"):

@@ -220,3 +220,80 @@ def test_cli_synth(tmp_path):
     assert (tmp_path / "crouch.bvh").read_bytes() == (SHIPPED / "crouch.bvh").read_bytes()
     r = CliRunner().invoke(cli, ["data", "synth", "--out", str(tmp_path), "--clip", "moonwalk"])
     assert r.exit_code != 0 and "moonwalk" in r.output
+
+
+SPIN_NAMES = list(synth.SPINS)
+
+
+@pytest.fixture(scope="module")
+def spins(tmp_path_factory):
+    """name -> (motion, world positions Z-up metres) for the spin set as `crossloco data synth --set spins` writes it."""
+    out = tmp_path_factory.mktemp("spins")
+    paths = synth.write_all(out, clip_set="spins")
+    assert [p.stem for p in paths] == SPIN_NAMES == ["spin_left", "spin_right", "zigzag", "pirouette"]
+    clips = {}
+    for p in paths:
+        m = load_bvh(p)
+        clips[p.stem] = (m, to_z_up_metres(forward_kinematics(m)[0])[0])
+    return clips
+
+
+@pytest.mark.parametrize("name", SPIN_NAMES)
+def test_spins_turn_at_their_commanded_rates(name, spins):
+    """The hip line's heading, from the FK of the written file, turns as commanded: the peak rate (smoothed over
+    0.23 s, which averages out the stride's own pelvis yaw) within 5% of the commanded yaw rate's peak, above the
+    200 deg/s where the falls came, and the net turn within 10 degrees of the segments' sum."""
+    m, P = spins[name]
+    spec = synth.SPINS[name]
+    h = _heading(m, P)
+    rate = np.convolve(np.gradient(h) * m.fps, np.ones(7) / 7, mode="same")
+    commanded = np.degrees(np.abs(spec.velocity(np.arange(int(spec.duration * m.fps)) / m.fps)[2])).max()
+    assert np.abs(rate).max() == pytest.approx(commanded, rel=0.05)
+    assert commanded > 200.0
+    assert h[-15:].mean() - h[:15].mean() == pytest.approx(spec.turn_deg, abs=10.0)
+
+
+
+@pytest.mark.parametrize("name", SPIN_NAMES)
+def test_spin_ankles_stay_on_their_footholds(name, spins):
+    """A spin pivots on the stance foot: the ankle does not slide while it is down (the toes turn around it), both
+    feet step, bones keep their lengths and nothing goes below the ground."""
+    m, P = spins[name]
+    for foot in ("LeftFoot", "RightFoot"):
+        p = P[:, m.index(foot)]
+        low = p[:, 2] < p[:, 2].min() + 0.01
+        both = low[1:] & low[:-1]
+        assert 0.3 < both.mean() < 0.8, f"{foot} down {both.mean():.0%} of the time"
+        speed = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1) * m.fps
+        assert speed[both].max() < 0.1, f"{foot} slides at {speed[both].max():.3f} m/s"
+        assert p[:, 2].max() > p[:, 2].min() + 0.04, f"{foot} never lifts"
+    for j, parent in enumerate(m.parents):
+        if parent >= 0:
+            assert np.ptp(np.linalg.norm(P[:, j] - P[:, parent], axis=-1)) < 1e-4, m.names[j]
+    assert P[..., 2].min() > -0.01
+
+
+def test_clip_sets_are_kept_apart(tmp_path):
+    with pytest.raises(KeyError, match="no clip set"):
+        synth.write_all(tmp_path, clip_set="dances")
+    with pytest.raises(KeyError, match="not in|in the shipped set"):
+        synth.write_all(tmp_path, ["spin_left"])
+    synth.write_all(tmp_path, ["pirouette"], clip_set="spins")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["README.md", "pirouette.bvh"]
+    readme = (tmp_path / "README.md").read_text()
+    assert "crossloco data synth --set spins" in readme and "`spin_left.bvh`" in readme and "walk.bvh" not in readme
+
+
+def test_cli_writes_the_spin_set_to_its_own_folder(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from crossloco.cli.main import cli
+
+    r = CliRunner().invoke(cli, ["data", "synth", "--set", "spins", "--out", str(tmp_path / "spins"), "--clip", "zigzag"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "spins" / "zigzag.bvh").read_text() == synth.generate("zigzag") and "180 frames" in r.output
+    r = CliRunner().invoke(cli, ["data", "synth", "--set", "spins", "--clip", "walk", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "unknown clip(s) walk in the spins set" in r.output
+    monkeypatch.chdir(tmp_path)  # the default --out, data/synthetic, is the shipped set's folder
+    r = CliRunner().invoke(cli, ["data", "synth", "--set", "spins"])
+    assert r.exit_code == 2 and "its own folder" in r.output and not (tmp_path / "data").exists()

@@ -24,7 +24,7 @@ from crossloco.core.rotations import euler_zyx_from_matrix
 from .synth_gait import FPS, ClipSpec, Gait, ramp, smoothstep, tracks
 from .synth_rig import JOINTS, SKELETON, solve
 
-__all__ = ["CLIPS", "command_clip", "frames", "generate", "write_all"]
+__all__ = ["CLIPS", "SETS", "SPINS", "command_clip", "frames", "generate", "write_all"]
 
 FRAME_TIME = "0.0333333"  # 1 / FPS as LaFAN1 writes it
 
@@ -97,15 +97,25 @@ CLIPS: dict[str, ClipSpec] = {
 # poses and scripted commands
 
 
+def _spec(name: str | ClipSpec) -> ClipSpec:
+    if isinstance(name, ClipSpec):
+        return name
+    for clips in SETS.values():
+        if name in clips:
+            return clips[name]
+    raise KeyError(f"no synthetic clip {name!r}; known: {', '.join(n for c in SETS.values() for n in c)}")
+
+
 def frames(name: str | ClipSpec) -> tuple[np.ndarray, np.ndarray]:
     """A clip's root positions (F, 3) [m] and world joint rotations (F, J, 3, 3)."""
-    spec = name if isinstance(name, ClipSpec) else CLIPS[name]
-    return solve(tracks(spec))
+    return solve(tracks(_spec(name)))
 
 
-def command_clip(segments: list[tuple[float, float, float]], name: str = "scripted") -> ClipSpec:
+def command_clip(segments: list[tuple[float, float, float]], name: str = "scripted", gait: Gait | None = None,
+                 description: str | None = None) -> ClipSpec:
     """A scripted "character controller": walk (or run) following commands ``(seconds, speed m/s, turn deg/s)``
-    one segment after another, with smooth (0.8 s) transitions; the gait follows the commanded speed."""
+    one segment after another, with smooth (0.8 s) transitions; the gait follows the commanded speed unless
+    ``gait`` is given."""
     if not segments or any(d <= 0 for d, _, _ in segments):
         raise ValueError("give one or more segments of positive duration")
     ends = np.cumsum([d for d, _, _ in segments])
@@ -122,9 +132,36 @@ def command_clip(segments: list[tuple[float, float, float]], name: str = "script
     def vel(t):
         return schedule(t, speeds), np.zeros_like(np.asarray(t, float)), schedule(t, turns)
 
-    fast = float(np.max(np.abs(speeds))) > 2.0
-    gait = CLIPS["run"].gait if fast else WALK
-    return ClipSpec(name, f"scripted commands {segments}", float(ends[-1]), float(speeds.max()), "gait", gait, vel)
+    if gait is None:
+        gait = CLIPS["run"].gait if float(np.max(np.abs(speeds))) > 2.0 else WALK
+    return ClipSpec(name, description or f"scripted commands {segments}", float(ends[-1]), float(speeds.max()), "gait",
+                    gait, vel, turn_deg=float(sum(d * w for d, _, w in segments)))
+
+
+# Spins at the turn rates where the shipped Aliengo fell on the CMU dances (221-467 deg/s in the second before each
+# fall, docs/RESULTS.md), rare in the training clips (4% of frames turn faster than 200 deg/s): quick short steps
+# that pivot on the stance foot, as a person spinning does.
+SPIN = Gait(freq=1.6, duty=0.55, step_height=0.07, width=0.10, bob=0.01, yaw=3.0, lean=2.0, arm_swing=10.0,
+            elbow=35.0, arm_out=15.0, pivot=True)
+
+
+def _spins() -> dict[str, ClipSpec]:
+    specs = [
+        ("spin_left", [(1.5, 0.6, 0.0), (1.2, 0.4, 300.0), (1.5, 0.6, 0.0), (1.2, 0.4, 300.0), (1.6, 0.6, 0.0)],
+         "walk at 0.6 m/s with two full turns to the left at up to 300 deg/s"),
+        ("spin_right", [(1.5, 0.6, 0.0), (1.2, 0.4, -300.0), (1.5, 0.6, 0.0), (1.2, 0.4, -300.0), (1.6, 0.6, 0.0)],
+         "walk at 0.6 m/s with two full turns to the right at up to 300 deg/s"),
+        ("zigzag", [(1.2, 1.0, 0.0), (0.9, 1.0, 220.0), (0.9, 1.0, -220.0), (0.9, 1.0, 220.0), (0.9, 1.0, -220.0),
+                    (1.2, 1.0, 0.0)], "walk at 1.0 m/s, swerving left and right four times at up to 220 deg/s"),
+        ("pirouette", [(1.0, 0.1, 0.0), (1.0, 0.1, 400.0), (1.2, 0.1, 0.0), (1.0, 0.1, -400.0), (1.3, 0.1, 0.0)],
+         "in place: a full turn to the left and one to the right at up to 400 deg/s"),
+    ]
+    return {n: command_clip(seg, n, gait=SPIN, description=d) for n, seg, d in specs}
+
+
+SPINS: dict[str, ClipSpec] = _spins()
+# the clip sets `crossloco data synth --set` writes: the shipped one (data/synthetic) and the spins
+SETS: dict[str, dict[str, ClipSpec]] = {"shipped": CLIPS, "spins": SPINS}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -172,9 +209,7 @@ def _local_euler(Rw: np.ndarray) -> np.ndarray:
 
 def generate(name: str | ClipSpec) -> str:
     """The BVH text of clip ``name`` (or of a :class:`ClipSpec`; LF line endings, deterministic)."""
-    if not isinstance(name, ClipSpec) and name not in CLIPS:
-        raise KeyError(f"no synthetic clip {name!r}; known: {', '.join(CLIPS)}")
-    root, Rw = frames(name)
+    root, Rw = frames(_spec(name))
     eul = _local_euler(Rw)  # (F, J, 3) [z, y, x]
     values = np.concatenate([100.0 * root, eul.reshape(len(root), -1)], axis=1)
     values = np.round(values, 3) + 0.0  # no "-0.000"
@@ -183,18 +218,19 @@ def generate(name: str | ClipSpec) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _readme(names: list[str]) -> str:
+def _readme(clips: dict[str, ClipSpec], clip_set: str = "shipped") -> str:
+    command = "crossloco data synth" if clip_set == "shipped" else f"crossloco data synth --set {clip_set} --out FOLDER"
+    check = ("; a test checks that the files here are byte-identical\nto what the code produces" if clip_set == "shipped"
+             else " (deterministic:\nthe same code gives the same bytes)")
     rows = "\n".join(
-        f"| `{n}.bvh` | {CLIPS[n].duration:g} s | {int(round(CLIPS[n].duration * FPS))} | {CLIPS[n].description} |"
-        for n in names
+        f"| `{n}.bvh` | {c.duration:g} s | {int(round(c.duration * FPS))} | {c.description} |" for n, c in clips.items()
     )
     return f"""# Synthetic human motion clips
 
-These clips are **synthetic, not motion capture**: they are made by `crossloco data synth` from the
+These clips are **synthetic, not motion capture**: they are made by `{command.split(" --out")[0]}` from the
 parametric kinematic gait model in `crossloco/motion/synth_gait.py` (root path, planted footholds, smooth
 swing arcs, counter-swinging arms), posed on the rig of `crossloco/motion/synth_rig.py` (analytic two-link leg
-IK). Regenerate them with `crossloco data synth`; a test checks that the files here are byte-identical
-to what the code produces.
+IK). Regenerate them with `{command}`{check}.
 
 Conventions (as LaFAN1): Y up, centimetres, {FPS} fps, `Hips` with 6 channels
 (`Xposition Yposition Zposition Zrotation Yrotation Xrotation`), other joints `Zrotation Yrotation Xrotation`
@@ -207,15 +243,19 @@ Skeleton: {len(JOINTS)} joints, adult ~1.77 m tall, hip joints 0.94 m up with st
 """
 
 
-def write_all(out_dir: str | Path, names: list[str] | None = None) -> list[Path]:
-    """Write ``<name>.bvh`` for each clip (default: all) and a README.md into ``out_dir``, atomically."""
+def write_all(out_dir: str | Path, names: list[str] | None = None, clip_set: str = "shipped") -> list[Path]:
+    """Write ``<name>.bvh`` for each clip of ``clip_set`` (default: all of it; :data:`SETS`) and that set's
+    README.md into ``out_dir``, atomically."""
     from crossloco.core.io import write_text_atomic
 
+    if clip_set not in SETS:
+        raise KeyError(f"no clip set {clip_set!r}; known: {', '.join(SETS)}")
+    clips = SETS[clip_set]
     out_dir = Path(out_dir)
-    names = list(CLIPS) if not names else list(names)
+    names = list(clips) if not names else list(names)
     for n in names:
-        if n not in CLIPS:
-            raise KeyError(f"no synthetic clip {n!r}; known: {', '.join(CLIPS)}")
-    paths = [write_text_atomic(out_dir / f"{n}.bvh", generate(n)) for n in names]
-    write_text_atomic(out_dir / "README.md", _readme(list(CLIPS)))
+        if n not in clips:
+            raise KeyError(f"no synthetic clip {n!r} in the {clip_set} set; known: {', '.join(clips)}")
+    paths = [write_text_atomic(out_dir / f"{n}.bvh", generate(clips[n])) for n in names]
+    write_text_atomic(out_dir / "README.md", _readme(clips, clip_set))
     return paths

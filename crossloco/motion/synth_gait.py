@@ -13,7 +13,8 @@ facing +Z, its left is +X):
    sideways by the stance half-width) and the foot stays exactly there for the whole stance: no
    sliding. The swing foot moves between consecutive footholds on a minimum-jerk curve that starts
    after lift-off and ends before touch-down, under a ``sin`` arc whose height shrinks with the step.
-   Feet stay flat and turn with the heading.
+   Feet stay flat and turn with the heading: in the swing, or also in the stance for a gait that
+   pivots (``Gait.pivot``: spins, where a planted foot would otherwise twist the leg).
 3. **Pelvis.** Shifts sideways over the stance foot, rolls and yaws with the stride and bobs around a
    nominal height (which the rig lowers where a leg could not reach).
 4. **Upper body.** Spine and chest lean and counter-rotate against the pelvis, the head stays level
@@ -73,6 +74,7 @@ class Gait:
     arm_swing: float = 20.0  # shoulder flexion amplitude
     elbow: float = 15.0  # mean elbow flexion
     arm_out: float = 8.0  # shoulder abduction
+    pivot: bool = False  # stance feet turn with the heading (a spin pivots on them) instead of keeping their yaw
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,8 @@ def _gait_tracks(spec: ClipSpec, t: np.ndarray) -> Tracks:
 
     frames = slice(pad, pad + F)
     th = theta[frames]
+    if g.pivot:
+        foot_yaw = {side: th.copy() for side in foot_yaw}
     speed = np.hypot(vf, vl)[frames]
     amp = np.clip(speed / max(abs(spec.speed), 1e-6), 0.0, 1.0)  # gait amplitude follows the speed ramp
     fw = fwd[frames]

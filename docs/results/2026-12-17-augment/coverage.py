@@ -1,12 +1,13 @@
 """How much fast turning the shipped Aliengo's training clips hold, as recorded and with the augmentation of
 crossloco/motion/augment.py (mirror images, speed-scaled copies).
 
-    python docs/results/2026-12-17-augment/coverage.py MOTIONS
+    python docs/results/2026-12-17-augment/coverage.py MOTIONS [EXTRA]
 
 MOTIONS: the 48 clips the shipped policy file names (CMU, Bandai Namco, data/synthetic; docs/gpu.md). The training
 split is the policy's own (42 clips). Prints, per variant, the training seconds and the share of training frames
 whose yaw rate exceeds 200, 291 and 467 deg/s (the falls of docs/results/2026-12-16-falls), to the left and to the
-right, and the same as seconds of motion.
+right, and the same as seconds of motion. EXTRA: a folder of clips added to the training clips as they are (e.g. the
+synthetic spins, `crossloco data synth --set spins --out EXTRA`): the variants then start from both.
 """
 
 import sys
@@ -21,6 +22,10 @@ from crossloco.motion.clips import find_clips, load_clips
 motions = Path(sys.argv[1])
 cfg, _, _ = load_policy("data/checkpoints/crossloco_aliengo.pt")
 train = [c for c in load_clips(find_clips(motions)) if c.name in set(cfg.motion.train_clips)]
+if len(sys.argv) > 2:
+    extra = load_clips(find_clips(Path(sys.argv[2])))
+    print(f"+ {len(extra)} clips of {sys.argv[2]}: {', '.join(c.name for c in extra)}")
+    train += extra
 variants = {"as recorded": augment(train), "mirror": augment(train, mirror=True),
             "speeds 0.8, 1.25": augment(train, speeds=(0.8, 1.25)),
             "mirror + speeds 0.8, 1.25": augment(train, mirror=True, speeds=(0.8, 1.25)),
