@@ -17,19 +17,13 @@ import json
 import sys
 from pathlib import Path
 
-from .iteration import KERNELS_PIECE
+from .iteration import (INFERENCE_PIECE, KERNELS_PIECE, MAPPER_PIECE, MOTION_PIECE, OTHER_PIECE, PPO_PIECE,
+                        RCPD_PIECE, STEP_PIECE)
 
-STEP_PIECE = "env step (physics + Warp reward/observation/termination kernels)"
-# (category, the iteration pieces it sums); the physics is the env step less its kernels, below
-CATEGORIES = [
-    ("physics", []),
-    ("env kernels", []),
-    ("policy inference", ["policy + critic inference"]),
-    ("mappers", ["r_cpd (mappers, torch)", "mapper update"]),
-    ("motion library", ["motion library (x_h, s_root, p_h kernels)"]),
-    ("PPO update", ["PPO update"]),
-    ("host, bookkeeping", ["other (storage, statistics, bookkeeping)"]),
-]
+# category -> the iteration pieces it sums; before them, the env step split into its physics and its own kernels
+SUMS = {"policy inference": [INFERENCE_PIECE], "mappers": [RCPD_PIECE, MAPPER_PIECE], "motion library": [MOTION_PIECE],
+        "PPO update": [PPO_PIECE], "host, bookkeeping": [OTHER_PIECE]}
+CATEGORIES = ["physics", "env kernels", *SUMS]
 
 
 def shares(rows: list[dict]) -> dict[int, dict]:
@@ -48,9 +42,8 @@ def shares(rows: list[dict]) -> dict[int, dict]:
             raise ValueError(f"{n} envs: no {', '.join(sorted(missing))} row")
         ms = {k: float(v["ms_per_iteration"]) for k, v in pieces.items()}
         kernels = min(ms[KERNELS_PIECE], ms[STEP_PIECE])
-        cat = {"physics": ms[STEP_PIECE] - kernels, "env kernels": kernels}
-        for name, parts in CATEGORIES[2:]:
-            cat[name] = sum(ms.get(p, 0.0) for p in parts)
+        cat = {"physics": ms[STEP_PIECE] - kernels, "env kernels": kernels,
+               **{name: sum(ms.get(p, 0.0) for p in parts) for name, parts in SUMS.items()}}
         it = pieces["iteration"]
         out[n] = {"iteration_ms": ms["iteration"], "env_steps_per_s": it.get("env_steps_per_s"),
                   "peak_mem_bytes_per_env": it.get("peak_mem_bytes_per_env"), "ms": cat}
@@ -88,7 +81,7 @@ def plot_shares(rows: list[dict], out: str | Path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(sizes), 4.8), constrained_layout=True)
     bottom = [0.0] * len(sizes)
     x = range(len(sizes))
-    for k, (name, _) in enumerate(CATEGORIES):
+    for k, name in enumerate(CATEGORIES):
         pct = [100.0 * table[n]["ms"][name] / max(sum(table[n]["ms"].values()), 1e-12) for n in sizes]
         ax.bar(x, pct, bottom=bottom, width=0.6, label=name, color=plt.cm.tab10.colors[k])
         bottom = [b + p for b, p in zip(bottom, pct)]

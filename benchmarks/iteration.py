@@ -16,6 +16,14 @@ from pathlib import Path
 from .common import machine_info, markdown_table, syncs, write_outputs
 
 CONSECUTIVE = 4
+# the pieces' names, as the .md and .json files hold them (benchmarks/chart.py groups them)
+STEP_PIECE = "env step (physics + Warp reward/observation/termination kernels)"
+INFERENCE_PIECE = "policy + critic inference"
+RCPD_PIECE = "r_cpd (mappers, torch)"
+MOTION_PIECE = "motion library (x_h, s_root, p_h kernels)"
+PPO_PIECE = "PPO update"
+MAPPER_PIECE = "mapper update"
+OTHER_PIECE = "other (storage, statistics, bookkeeping)"
 KERNELS_PIECE = "of the env step: its Warp kernels alone (physics removed)"
 COLUMNS = ["num_envs", "piece", "ms_per_iteration", "percent", "env_steps_per_s", "peak_mem_bytes_per_env"]
 
@@ -110,15 +118,15 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
 
         t_fill = _timed(fill_storage, tsync, repeats)
         pieces = {
-            "env step (physics + Warp reward/observation/termination kernels)": _timed(env_only, tsync, repeats),
-            "policy + critic inference": _timed(inference, tsync, repeats),
-            "r_cpd (mappers, torch)": _timed(correspondence, tsync, repeats),
-            "motion library (x_h, s_root, p_h kernels)": _timed(motion_lib, tsync, repeats),
-            "PPO update": max(_timed(ppo_update, tsync, repeats) - t_fill, 0.0),
-            "mapper update": _timed(lambda: runner.mapper_trainer.update(runner.pairs_h.view(-1, 23), runner.pairs_r.view(-1, 17)),
+            STEP_PIECE: _timed(env_only, tsync, repeats),
+            INFERENCE_PIECE: _timed(inference, tsync, repeats),
+            RCPD_PIECE: _timed(correspondence, tsync, repeats),
+            MOTION_PIECE: _timed(motion_lib, tsync, repeats),
+            PPO_PIECE: max(_timed(ppo_update, tsync, repeats) - t_fill, 0.0),
+            MAPPER_PIECE: _timed(lambda: runner.mapper_trainer.update(runner.pairs_h.view(-1, 23), runner.pairs_r.view(-1, 17)),
                                     tsync, repeats),
         }
-        pieces["other (storage, statistics, bookkeeping)"] = max(total - sum(pieces.values()), 0.0)
+        pieces[OTHER_PIECE] = max(total - sum(pieces.values()), 0.0)
         # a part of the env step, not added to the sum above: the step's own reward, observation and termination kernels
         kernels = env_kernels_only()
         for piece, t in [("iteration", total), *pieces.items(), (KERNELS_PIECE, kernels)]:

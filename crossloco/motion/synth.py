@@ -219,7 +219,8 @@ def generate(name: str | ClipSpec) -> str:
 
 
 def _readme(clips: dict[str, ClipSpec], clip_set: str = "shipped") -> str:
-    command = "crossloco data synth" if clip_set == "shipped" else f"crossloco data synth --set {clip_set} --out FOLDER"
+    made_by = "crossloco data synth" + ("" if clip_set == "shipped" else f" --set {clip_set}")
+    command = made_by + ("" if clip_set == "shipped" else " --out FOLDER")
     check = ("; a test checks that the files here are byte-identical\nto what the code produces" if clip_set == "shipped"
              else " (deterministic:\nthe same code gives the same bytes)")
     rows = "\n".join(
@@ -227,7 +228,7 @@ def _readme(clips: dict[str, ClipSpec], clip_set: str = "shipped") -> str:
     )
     return f"""# Synthetic human motion clips
 
-These clips are **synthetic, not motion capture**: they are made by `{command.split(" --out")[0]}` from the
+These clips are **synthetic, not motion capture**: they are made by `{made_by}` from the
 parametric kinematic gait model in `crossloco/motion/synth_gait.py` (root path, planted footholds, smooth
 swing arcs, counter-swinging arms), posed on the rig of `crossloco/motion/synth_rig.py` (analytic two-link leg
 IK). Regenerate them with `{command}`{check}.
