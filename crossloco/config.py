@@ -151,6 +151,10 @@ class EnvConfig:
     # append e_root (3: s̄_root in the robot's heading frame, heading error) to the policy and critic input, 235 ->
     # 238. Not in the paper, whose inputs do not say where the reference is (docs/RESULTS.md: without it, no walking)
     observe_root_error: bool = True
+    # append the s_r of the last k policy steps (k x 47, newest first, as the policy read them) to the policy and
+    # critic input, after e_root: a short history from which the actor can infer what one s_r does not show (a
+    # push, a slip, the payload). 0: none (the paper). legged_gym's and rsl_rl's robust policies read one
+    s_r_history: int = 0
     # bodies whose ground contact ends an episode: a body counts when its name contains one of these; None: the robot's
     termination_bodies: tuple[str, ...] | None = None
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
@@ -541,7 +545,7 @@ RULES: dict[str, dict[str, object]] = {
                   "sim_dt": POSITIVE, "decimation": POSITIVE, "action_scale": POSITIVE, "action_clip": POSITIVE,
                   "stiffness": NON_NEGATIVE, "damping": NON_NEGATIVE, "spawn_height": POSITIVE, "env_spacing": NON_NEGATIVE,
                   "episode_length_s": POSITIVE, "min_base_height": NON_NEGATIVE, "max_root_distance": NON_NEGATIVE,
-                  "contact_margin": NON_NEGATIVE},
+                  "contact_margin": NON_NEGATIVE, "s_r_history": NON_NEGATIVE},
     "MotionConfig": {"rate_hz": POSITIVE, "future_offsets_s": Range(0, open_lo=True, nonempty=True),
                      "robot_base_height": POSITIVE, "min_remaining_s": NON_NEGATIVE, "root_smoothing_s": NON_NEGATIVE,
                      "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE, "speed_scales": Range(0, open_lo=True),

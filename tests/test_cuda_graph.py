@@ -120,23 +120,26 @@ def test_mapper_update_replayed_matches_eager():
         torch.testing.assert_close(p_g, p_e, rtol=1e-4, atol=1e-6)
 
 
-def _rollout_runner(tmp_path, name, graph, preset="crossloco"):
+def _rollout_runner(tmp_path, name, graph, preset="crossloco", **extra):
     from crossloco.learn.runner import Runner, make_config
 
     cfg = make_config(preset, seed=3, env__num_envs=64, env__device="cuda:0", ppo__rollout_cuda_graph=graph,
-                      network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64))
+                      network__actor_hidden=(64, 64), network__critic_hidden=(64, 64), network__mapper_hidden=(64, 64),
+                      **extra)
     return Runner(cfg, tmp_path / name, log=lambda s: None)
 
 
 @cuda
-@pytest.mark.parametrize("preset", ["crossloco", "deepmimic", "crossloco-dr"])
-def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_same_steps(tmp_path, preset):
+@pytest.mark.parametrize("preset,extra", [("crossloco", {}), ("deepmimic", {}), ("crossloco-dr", {}),
+                                          ("crossloco-dr", {"env__s_r_history": 3})])
+def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_same_steps(tmp_path, preset, extra):
     """One seed, three iterations, the rollout eager in one runner and a CUDA graph in the other (eager in the
     first iteration, captured in the second, replayed in the third). The reference is the eager runner: the action
     noise eps = (a - mu) / sigma and the motion library's generator come from the random streams alone, so they
     must agree to rounding; the stored observations and the reward sums follow the physics, which a second eager
     runner of the same seed shows the run-to-run spread of."""
-    eager, twin, graphed = (_rollout_runner(tmp_path, n, g, preset) for n, g in (("e", False), ("t", False), ("g", True)))
+    eager, twin, graphed = (_rollout_runner(tmp_path, n, g, preset, **extra)
+                            for n, g in (("e", False), ("t", False), ("g", True)))
     assert graphed._rollout_graph.enabled and not eager._rollout_graph.enabled
     obs = {r: r.task.observations() for r in (eager, twin, graphed)}
     # torch's generators are global: each runner draws from its own copy of the seeded state, as if it ran alone

@@ -49,6 +49,7 @@ from crossloco.learn.mappers import score_pairs
 from crossloco.motion.human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
 from crossloco.motion.skeleton import CANONICAL
 from crossloco.sim import reward_terms
+from crossloco.sim.history import SRHistory
 from crossloco.sim.layout import S_R_JOINT_POS, policy_input
 
 from .drive_io import MAX_FRAME_BYTES
@@ -287,6 +288,10 @@ class DriveController:
         if self.last_action is None:
             self.last_action = torch.zeros(1, self.env.num_joints)
         self.env.reset()
+        k = self.env.cfg.s_r_history  # a policy that reads its last k s_r (crossloco/sim/history.py)
+        self.history = SRHistory(1, k, self.env.s_r_dim) if k else None
+        if self.history is not None:
+            self.history.restart(self.env.obs["s_r"])
         self._frames: list[tuple] = []
 
     def step(self, now: float) -> dict:
@@ -301,15 +306,20 @@ class DriveController:
             # s̄_root from the stream: the env's r_root scores it, and the policy may observe e_root (3)
             self.env.root_reference[0] = torch.from_numpy(self.stream.root_reference())
             e_root = self.env.root_error(self.env.root_ref) if self.env.cfg.observe_root_error else None
-            obs = policy_input(self.env.obs["s_r"], torch.from_numpy(feats[0])[None], e_root)
+            history = None if self.history is None else self.history.flat()
+            obs = policy_input(self.env.obs["s_r"], torch.from_numpy(feats[0])[None], e_root, history)
             with torch.no_grad():
                 action = self.policy.act_inference(obs, self.noise)
             if not bool(torch.isfinite(action).all()):
                 held, action = True, self.last_action
                 self.stream.stats.held_steps += 1
             self.last_action = action.clone()
+        if self.history is not None:  # every control step, held or not: the robot's state moves on either way
+            self.history.push(self.env.obs["s_r"])
         step = self.env.step(action)
         rewards, dones = step.rewards, step.dones
+        if self.history is not None:
+            self.history.restart(self.env.obs["s_r"], dones)
         if bool(dones[0]):  # the robot fell and respawned at its origin: s̄_root starts again from here
             self.stream.reanchor()
         if self.record and self.stream.frames:

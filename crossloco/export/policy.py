@@ -1,7 +1,8 @@
 """Deployable policies: the trained actor with its observation normaliser baked in, as TorchScript or ONNX.
 
 The exported model maps ``obs`` float32 (batch, 235) = ``[s_r (47) | x_h (188)]`` (238 with ``e_root`` (3) for
-a policy trained with ``env.observe_root_error``) to ``actions`` float32
+a policy trained with ``env.observe_root_error``, and k x 47 more with the s_r of the last k steps for one trained
+with ``env.s_r_history``: the controller keeps that history, crossloco/sim/history.py) to ``actions`` float32
 (batch, 12), the policy mean (deterministic, what :meth:`ActorCritic.act_inference
 <crossloco.learn.networks.ActorCritic.act_inference>` returns), with a dynamic batch dimension. The raw
 observation goes in: the normaliser ``(obs - mean) / (std + eps)`` is part of the graph
@@ -108,10 +109,11 @@ def _part(parts: list, name: str, size: int, group: str, description: str, units
 
 
 def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root_error: bool = False,
-                       joint_names=None) -> dict:
+                       joint_names=None, history: int = 0) -> dict:
     """The policy input of a robot with ``joint_names`` (None: the default robot's, ``EnvConfig.robot``): names
-    and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``, and of ``e_root`` for a policy trained
-    with ``env.observe_root_error`` (``root_error``).
+    and ``[start, stop)`` index ranges of the parts of ``s_r`` and ``x_h``, of ``e_root`` for a policy trained
+    with ``env.observe_root_error`` (``root_error``) and of the s_r of the last ``history`` steps for one trained
+    with ``env.s_r_history`` (crossloco/sim/history.py).
 
     Layouts from ``crossloco/sim/layout.py`` (``s_r``) and ``crossloco/motion/human.py`` /
     ``crossloco/kernels/motion.py`` (``x_h``); quaternions are xyzw, joints in ``joint_names`` order.
@@ -157,13 +159,19 @@ def observation_layout(future_offsets_s=(1 / 30, 2 / 30, 10 / 30, 30 / 30), root
         _part(parts, "e_root.position", 2, "e_root", "s̄_root's position relative to the base, in the base's heading frame",
               "m (robot scale)")
         _part(parts, "e_root.heading", 1, "e_root", "s̄_root's heading minus the base's, wrapped to [-pi, pi)", "rad")
+    for k in range(history):
+        _part(parts, f"s_r_history[{k}]", s_r_size, "s_r_history",
+              f"s_r as the policy read it {k + 1} policy step(s) ago, the layout of s_r; at an episode's start, "
+              "before that many steps, the first state's s_r", "as s_r", steps_ago=k + 1)
     size = parts[-1]["stop"]
     # the groups are the training input's own (crossloco.sim.layout); the parts above subdivide them
-    groups = {k: [g.start, g.stop] for k, g in policy_input_groups(x_h_stop - s_r_size, root_error, nj).items()}
-    assert s_r_size == s_r_dim(nj) and size == policy_input_dim(x_h_stop - s_r_size, root_error, nj)
+    x_h_dim = x_h_stop - s_r_size
+    groups = {k: [g.start, g.stop] for k, g in policy_input_groups(x_h_dim, root_error, nj, history).items()}
+    assert s_r_size == s_r_dim(nj) and size == policy_input_dim(x_h_dim, root_error, nj, history)
     return {
         "size": size,
         "groups": groups,
+        "s_r_history": history,
         "x_h": {
             "future_offsets_s": [float(o) for o in future_offsets_s], "frame_size": FRAME_DIM,
             "keypoints": list(KEYPOINTS),
@@ -181,7 +189,7 @@ def policy_metadata(cfg, num_obs: int, num_actions: int, source: dict, fmt: str)
     from crossloco.robot.embodiment import env_robot
 
     env, robot = cfg.env, env_robot(cfg.env)
-    layout = observation_layout(cfg.motion.future_offsets_s, env.observe_root_error, robot.joint_names)
+    layout = observation_layout(cfg.motion.future_offsets_s, env.observe_root_error, robot.joint_names, env.s_r_history)
     if layout["size"] != num_obs:
         raise ExportError(f"the actor takes {num_obs} observations but the layout of its config has {layout['size']}")
     return {

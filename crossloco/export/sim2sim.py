@@ -19,7 +19,8 @@ the way training computes it, in NumPy:
   to MuJoCo's conventions and check the two agree.
 * ``x_h`` and s̄_root from the clip at the policy rate by :func:`crossloco.motion.human.human_feature` and
   :func:`crossloco.motion.human.reference_root` (the NumPy references of the motion library's kernels), ``e_root``
-  by :func:`root_error` (``kernels/observations.root_error``).
+  by :func:`root_error` (``kernels/observations.root_error``), and a policy's s_r history
+  (``env.s_r_history``) by the same :class:`crossloco.sim.history.SRHistory` that training keeps.
 
 Each clip plays from its start, one episode, as ``crossloco eval`` plays it: s̄_root one frame ahead is the
 step's target, r_root = exp(-||root - s̄_root||) is scored after the step, the episode ends at the clip's end
@@ -40,8 +41,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from crossloco.motion.human import P_H_DIM, human_feature, reference_root
+from crossloco.sim.history import SRHistory
 from crossloco.sim.layout import P_R_DIM, S_R_JOINT_POS, S_R_LIN_VEL
 from crossloco.sim.mujoco_robot import FALL_CONTACT, FALL_LOW_BASE, FALL_NONFINITE, MujocoRobot, root_error, root_reward
 
@@ -64,6 +67,11 @@ class Sim2SimPolicy:
     @property
     def root_error(self) -> bool:
         return "e_root" in self.meta["observation"]["groups"]
+
+    @property
+    def history(self) -> int:
+        """How many past s_r the policy reads (``env.s_r_history``; 0 for exports that predate the field)."""
+        return int(self.meta["observation"].get("s_r_history", 0))
 
     @property
     def robot(self) -> str:
@@ -157,6 +165,10 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     robot.reset()
     prev = np.zeros(len(policy.meta["joint_names"]))
     s_r, root = robot.observe(prev)
+    history = None
+    if policy.history:
+        history = SRHistory(1, policy.history, len(s_r), "cpu")
+        history.restart(torch.from_numpy(s_r).float()[None])
     steps = n_moving = 0
     rtr = torque = limits = speed = ref_speed = 0.0
     upright, bits = False, 0
@@ -166,11 +178,15 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
         parts = [s_r, human_feature(table, heading, min(t, last), offsets_frames)]
         if policy.root_error:
             parts.append(root_error(root, reference_root(traj, min(t, last), 0, scale)))
+        if history is not None:
+            parts.append(history.flat()[0].numpy())
         a = np.asarray(policy.run(np.concatenate(parts).astype(np.float32)[None])[0], dtype=np.float64)
         a = np.clip(np.where(np.isfinite(a), a, 0.0), -a_clip, a_clip)
         ahead = min(t + 1, last)
         ref = reference_root(traj, ahead, 0, scale)  # where the human is when the step ends: its target
         robot.step(default + a_scale * a, substeps)
+        if history is not None:  # the s_r this action answered joins the history
+            history.push(torch.from_numpy(s_r).float()[None])
         prev = a
         s_r, root = robot.observe(prev)
         bits = robot.falls()

@@ -7,9 +7,11 @@
     [5+n:8+n] base linear velocity, heading frame | [8+n:11+n] angular velocity | [11+n:11+2n] joint velocities
     [11+2n:11+3n] previous (clipped) action
 
-``p_r`` (5 + n = 17) = ``s_r[:5+n]``. The policy and critic input is ``[s_r (47) | x_h (188) | e_root (3)]``, e_root
-only for a policy trained with ``env.observe_root_error`` (:func:`policy_input`). The functions take the robot's
-joint count; the constants are those of the kernels' (``NUM_JOINTS``, 12).
+``p_r`` (5 + n = 17) = ``s_r[:5+n]``. The policy and critic input is
+``[s_r (47) | x_h (188) | e_root (3) | s_r_history (k x 47)]``, e_root only for a policy trained with
+``env.observe_root_error`` and the history (crossloco/sim/history.py) only with ``env.s_r_history`` = k > 0
+(:func:`policy_input`). The functions take the robot's joint count; the constants are those of the kernels'
+(``NUM_JOINTS``, 12).
 """
 
 from __future__ import annotations
@@ -52,19 +54,27 @@ P_R = slice(0, P_R_DIM)
 S_R_JOINT_POS, S_R_LIN_VEL = S_R["joint_pos"], S_R["root_lin_vel"]
 
 
-def policy_input_groups(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS) -> dict[str, slice]:
-    """The policy input's parts: "s_r", "x_h" and, with ``root_error``, "e_root", as slices of its columns."""
+def policy_input_groups(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS,
+                        history: int = 0) -> dict[str, slice]:
+    """The policy input's parts: "s_r", "x_h", with ``root_error`` "e_root", and with ``history`` > 0
+    "s_r_history" (``history`` past s_r, newest first), as slices of its columns."""
     s = s_r_dim(num_joints)
     groups = {"s_r": slice(0, s), "x_h": slice(s, s + x_h_dim)}
+    end = s + x_h_dim
     if root_error:
-        groups["e_root"] = slice(s + x_h_dim, s + x_h_dim + ROOT_ERROR_DIM)
+        groups["e_root"] = slice(end, end + ROOT_ERROR_DIM)
+        end += ROOT_ERROR_DIM
+    if history:
+        groups["s_r_history"] = slice(end, end + history * s)
     return groups
 
 
-def policy_input_dim(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS) -> int:
-    return s_r_dim(num_joints) + x_h_dim + (ROOT_ERROR_DIM if root_error else 0)
+def policy_input_dim(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS, history: int = 0) -> int:
+    return (1 + history) * s_r_dim(num_joints) + x_h_dim + (ROOT_ERROR_DIM if root_error else 0)
 
 
-def policy_input(s_r: torch.Tensor, x_h: torch.Tensor, e_root: torch.Tensor | None = None) -> torch.Tensor:
-    """``[s_r | x_h | e_root]`` (N, 235 or 238) from s_r (N, 47), x_h (N, 188) and e_root (N, 3) or None."""
-    return torch.cat([s_r, x_h] if e_root is None else [s_r, x_h, e_root], dim=1)
+def policy_input(s_r: torch.Tensor, x_h: torch.Tensor, e_root: torch.Tensor | None = None,
+                 s_r_history: torch.Tensor | None = None) -> torch.Tensor:
+    """``[s_r | x_h | e_root | s_r_history]`` (N, 235 + 3 + k x 47) from s_r (N, 47), x_h (N, 188), e_root (N, 3) or
+    None and the flat history (N, k x 47) or None (:meth:`crossloco.sim.history.SRHistory.flat`)."""
+    return torch.cat([t for t in (s_r, x_h, e_root, s_r_history) if t is not None], dim=1)

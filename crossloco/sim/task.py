@@ -15,7 +15,8 @@ the task hands out in ``extras`` ("p_h", and "p_r" before any reset) and adds w_
 crossloco/sim/reward_terms.py; every weighted sum outside the env's kernel is its :func:`~.reward_terms.total`.
 
 The policy input is ``[s_r (47) | x_h (188)]`` (paper Sec. 4.2), then e_root (3) with ``env.observe_root_error``
-(:func:`crossloco.sim.layout.policy_input`); s_r's size, and the actions', follow the robot's joint count (12: 47).
+and the s_r of the last k steps with ``env.s_r_history`` = k (:func:`crossloco.sim.layout.policy_input`,
+crossloco/sim/history.py); s_r's size, and the actions', follow the robot's joint count (12: 47).
 Human motion is scaled to the robot's standing base height (:func:`crossloco.robot.embodiment.motion_base_height`).
 """
 
@@ -37,6 +38,7 @@ from crossloco.robot.retarget import retarget
 
 from . import reward_terms
 from .env import QuadrupedEnv
+from .history import SRHistory
 from .layout import policy_input, policy_input_dim
 from .motion_library import MotionLibrary
 from .privileged import PRIVILEGED_DIM, critic_input, nominal_state, privileged_state
@@ -69,7 +71,10 @@ class CrossLocoTask:
         self.motion = motions or self._motion_library(cfg, env_cfg.device, part)
         self.cfg = cfg
         self.motion.bind(n, seed=cfg.seed + 1000 * rank)
-        self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints)
+        self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints,
+                                        cfg.env.s_r_history)
+        self.history = (SRHistory(n, cfg.env.s_r_history, self.env.s_r_dim, self.device)
+                        if cfg.env.s_r_history else None)  # the s_r of the last k steps, as the policy read them
         self.num_actions = self.env.num_joints
         # the critic's input: the policy's, or with an asymmetric critic the true s_r and the privileged state
         self.num_critic_obs = self.num_obs + (PRIVILEGED_DIM if cfg.network.privileged_critic else 0)
@@ -97,6 +102,8 @@ class CrossLocoTask:
         self.env.reset()
         self.motion.reset(None)
         self._sync_episode_limits(None)
+        if self.history is not None:
+            self.history.restart(self.env.policy_s_r)
 
     def reset(self) -> torch.Tensor:
         """Every env at its spawn state on a freshly sampled clip; returns the observations."""
@@ -113,6 +120,10 @@ class CrossLocoTask:
         m.clip_t[ids], m.anchor_t[ids], m.frame_t[ids] = clips, starts, starts
         self.env.reset(ids)
         self._sync_episode_limits(None)
+        if self.history is not None:
+            mask = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
+            mask[ids] = True
+            self.history.restart(self.env.policy_s_r, mask)
 
     def _sync_episode_limits(self, mask: torch.Tensor | None) -> None:
         """Episodes end at the clip's last frame, or at the episode length if that comes first."""
@@ -123,14 +134,16 @@ class CrossLocoTask:
     # ------------------------------------------------------------------ the step
     def observations(self) -> torch.Tensor:
         """Policy and critic input (N, 235): [s_r (47) | x_h (188)], with ``env.observe_root_error`` then
-        e_root (3) (N, 238), s̄_root of the current frame (after a reset, the new clip's start). With the env's
-        observation noise (``env.randomization``) s_r is the noisy copy; p_r, the rewards and the mappers keep the
-        true state."""
+        e_root (3) (N, 238), s̄_root of the current frame (after a reset, the new clip's start), and with
+        ``env.s_r_history`` = k the s_r of the last k steps (N, 238 + k x 47). With the env's observation noise
+        (``env.randomization``) s_r is the noisy copy, in the history too; p_r, the rewards and the mappers keep
+        the true state. It reads the state and changes nothing: call it as often as needed."""
         e_root = None
         if self.cfg.env.observe_root_error:
             self.motion.reference(0)
             e_root = self.env.root_error(self.motion.root_ref_wp)
-        return policy_input(self.env.policy_s_r, self.motion.features(), e_root)  # s_r with any observation noise
+        history = None if self.history is None else self.history.flat()
+        return policy_input(self.env.policy_s_r, self.motion.features(), e_root, history)  # s_r as observed (noise)
 
     def critic_observations(self, obs: torch.Tensor) -> torch.Tensor:
         """The critic's input (N, ``num_critic_obs``) beside the policy input ``obs`` of the same state (what
@@ -149,7 +162,11 @@ class CrossLocoTask:
         root_ref, p_h = self.motion.reference(1)
         self.p_h.copy_(p_h)  # the library's buffer: observations() below overwrites it with the next frame's
         self.env.root_reference.copy_(root_ref)
+        if self.history is not None:  # the s_r this step's actions answered joins the history (the step overwrites it)
+            self.history.push(self.env.policy_s_r)
         result = self.env.step(actions)
+        if self.history is not None:  # a new episode's history is its spawn state
+            self.history.restart(self.env.policy_s_r, result.dones)
         rewards, terms = result.rewards["total"], {k: result.rewards[k] for k in reward_terms.ENV_TERMS}
         if self.imitation:  # the baseline's tracking reward, of the state before any reset
             self._imitation_reward()
@@ -189,8 +206,16 @@ class CrossLocoTask:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        return {"env": self.env.state_dict(), "motion": self.motion.state_dict()}
+        state = {"env": self.env.state_dict(), "motion": self.motion.state_dict()}
+        if self.history is not None:
+            state["s_r_history"] = self.history.buffer.clone()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.env.load_state_dict(state["env"])
         self.motion.load_state_dict(state["motion"])
+        if self.history is not None:  # a checkpoint without one resumes as if every episode had just begun
+            if "s_r_history" in state:
+                self.history.buffer.copy_(state["s_r_history"])
+            else:
+                self.history.restart(self.env.policy_s_r)
