@@ -45,7 +45,8 @@ def input_layout(cfg, policy) -> dict:
     from crossloco.export.policy import observation_layout
     from crossloco.robot.embodiment import env_robot
 
-    layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error, env_robot(cfg.env).joint_names)
+    layout = observation_layout(cfg.motion.future_offsets_s, cfg.env.observe_root_error, env_robot(cfg.env).joint_names,
+                                cfg.env.s_r_history)
     if layout["size"] != policy.actor[0].in_features:
         raise SystemExit(f"the policy takes {policy.actor[0].in_features} inputs, its config's layout {layout['size']}")
     return layout
