@@ -174,3 +174,16 @@ def test_sim2sim_feeds_the_history_as_training_does(tmp_path, monkeypatch):
     steps = [o for o in inputs]
     starts = [np.array([t == 0]) for t in range(len(steps))]
     assert check_inputs(steps, starts, K) == len(steps)
+
+
+def test_an_asymmetric_critic_reads_the_actors_history_before_the_privileged_state():
+    from crossloco.sim.privileged import PRIVILEGED_DIM
+
+    cfg = make_config("crossloco", env__num_envs=3, env__s_r_history=2, network__privileged_critic=True,
+                      env__randomization__enabled=True, **SMALL)
+    task = CrossLocoTask(cfg)
+    obs, *_ = task.step(torch.zeros(3, 12))
+    critic = task.critic_observations(obs)
+    assert critic.shape[1] == task.num_obs + PRIVILEGED_DIM
+    torch.testing.assert_close(critic[:, :S], task.env.obs["s_r"])  # the true s_r ...
+    torch.testing.assert_close(critic[:, S:task.num_obs], obs[:, S:])  # ... then the actor's x_h, e_root, history

@@ -1,7 +1,8 @@
 """What an asymmetric critic reads beyond the policy's input: the state the robot cannot sense.
 
-With ``network.privileged_critic`` the critic's input is ``[s_r (true) | x_h | e_root | privileged (12)]``: the true
-s_r where the actor reads a noisy one (observation noise), and per env (crossloco/sim/randomization.py)::
+With ``network.privileged_critic`` the critic's input is ``[s_r (true) | x_h | e_root | privileged (12)]`` (with
+``env.s_r_history`` the actor's history before ``privileged``, as the actor read it): the true s_r where the actor
+reads a noisy one (observation noise), and per env (crossloco/sim/randomization.py)::
 
     [0] ground friction | [1:5] kp, kd, effort-limit factors and joint damping, mean over the joints
     [5] action latency [s] | [6] trunk mass change [kg] | [7:10] trunk centre-of-mass shift [m]
