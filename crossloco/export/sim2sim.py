@@ -244,7 +244,6 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     ``progress(k, n, clip_name)`` is called after each clip; ``robot``: refuse a policy trained on another robot."""
     import mujoco
     import onnxruntime
-    import torch
 
     from crossloco.config import MotionConfig, override
     from crossloco.evaluation.evaluate import Evaluation, diversity, ordered_splits
