@@ -10,8 +10,9 @@
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
-# the Warp kernels into the shared cache), then the others start; STAGGER=0 starts them all at once (a warm cache). Runs live in /tmp/runs/<preset> on the lent machine
-# and resume there in the next call while the machine stays warm. Back to $OUT: results.tgz (metrics.csv, config.json,
+# the Warp kernels into the shared cache), then the others start; STAGGER=0 starts them all at once (a warm cache).
+# Runs live in /tmp/runs/<preset> on the lent machine and resume there in the next call while the machine stays
+# warm. Back to $OUT: results.tgz (metrics.csv, config.json,
 # train.log, training.png per run) and the float16 policy files (<preset>.pt, for `crossloco eval --compare` here),
 # packed three to a policies-K.tgz when there are more than six runs (a call returns at most 8 files). With EVAL=1 every
 # policy is then evaluated on the GPU on all clips of MOTIONS (train and held-out), in parallel, into evals.tgz

@@ -11,8 +11,9 @@
 # envs, 382 iterations (150.2M env steps), for at most MINUTES in this call. The runs resume in /tmp/runs while the
 # machine stays warm: call again at once with the same arguments. The policy files come back as policies.tgz;
 # evaluate them on the CPU here, which gives the GPU's figures (docs/results/2026-12-17-cpu-eval/) and spends no
-# device time (EVAL=1 EVAL_EPISODES=4 evaluates on the GPU instead, once every run has reached its iterations). SETS (e.g. +ppo.rollout_cuda_graph=false) is appended to every run's spec (KEY=VALUE pairs for
-# `crossloco train --set`); give the same SETS to every call of one table.
+# device time (EVAL=1 EVAL_EPISODES=4 evaluates on the GPU instead, once every run has reached its iterations).
+# SETS (e.g. +ppo.rollout_cuda_graph=false) is appended to every run's spec (KEY=VALUE pairs for `crossloco train
+# --set`); give the same SETS to every call of one table.
 set -euo pipefail
 part=$1; seed=$2; minutes=$3; shift 3
 methods=("$@"); [ ${#methods[@]} -gt 0 ] || methods=(crossloco crossloco-joint r2h-only task-only deepmimic)

@@ -14,8 +14,8 @@ SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
 
 
 def _run(tmp_path, minutes, iterations, *presets, stagger=True):
-    env = {**os.environ, "STAGGER": "1" if stagger else "0", "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2", "PYTHON": sys.executable,
-           "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
+    env = {**os.environ, "STAGGER": "1" if stagger else "0", "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2",
+           "PYTHON": sys.executable, "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
     (tmp_path / "out").mkdir(exist_ok=True)
     r = subprocess.run(["bash", str(SCRIPT), str(minutes), str(iterations), *presets], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=600)
@@ -38,7 +38,7 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     own.mkdir()
     for clip in ("walk", "run", "turn_left", "sway"):
         shutil.copy(REPO / "data" / "synthetic" / f"{clip}.bvh", own)
-    variant = f"tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0+motion.motions={own}" + small  # NAME=PRESET+KEY=VALUE...
+    variant = f"tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0+motion.motions={own}" + small  # NAME=PRESET+KV
     _run(tmp_path, 100, 3, plain_spec, variant)
     assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "tonly.pt") == 3
     cfg = json.loads((tmp_path / "runs" / "tonly" / "config.json").read_text())

@@ -90,9 +90,8 @@ def test_the_tasks_input_holds_the_noisy_s_r_of_the_last_steps_and_restarts_with
     assert not np.allclose(obs[-1][:, :S], task.env.obs["s_r"].numpy())  # the noisy copy
     assert check_inputs(obs, starts, K) == 5 * 13
     # a resumed run keeps the history (the task's checkpoint state); the next step is the same
-    state = {k: v for k, v in task.state_dict().items()}
     other = CrossLocoTask(cfg)
-    other.load_state_dict(state)
+    other.load_state_dict(task.state_dict())
     np.testing.assert_array_equal(other.history.buffer.numpy(), task.history.buffer.numpy())
 
 
@@ -124,15 +123,13 @@ def test_drive_feeds_the_history_of_every_control_step():
     env = QuadrupedEnv(cfg=EnvConfig(num_envs=1, device="cpu", episode_length_s=1e6, s_r_history=K))
     n_obs = policy_input_dim(188, True, history=K)
     policy = ActorCritic(n_obs, n_obs, 12, NetworkConfig(actor_hidden=(16,), critic_hidden=(16,)))
-    inputs, starts = [], []
+    inputs, starts, last_done = [], [], [False]
     act, step = policy.act_inference, env.step
 
     def recording_act(obs, noise=None):
         inputs.append(obs.numpy().copy())
         starts.append(np.array([len(inputs) == 1 or bool(last_done[0])]))
         return act(obs, noise)
-
-    last_done = [False]
 
     def recording_step(a):
         result = step(a)
@@ -171,9 +168,8 @@ def test_sim2sim_feeds_the_history_as_training_does(tmp_path, monkeypatch):
     monkeypatch.setattr(s2s, "load_sim2sim_policy", recording_load)
     ev, _ = s2s.sim2sim(path, clips=("walk",), seconds=0.5)
     assert len(inputs) == ev.episodes[0].steps >= 10
-    steps = [o for o in inputs]
-    starts = [np.array([t == 0]) for t in range(len(steps))]
-    assert check_inputs(steps, starts, K) == len(steps)
+    starts = [np.array([t == 0]) for t in range(len(inputs))]
+    assert check_inputs(inputs, starts, K) == len(inputs)
 
 
 def test_an_asymmetric_critic_reads_the_actors_history_before_the_privileged_state():

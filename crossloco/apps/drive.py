@@ -288,10 +288,8 @@ class DriveController:
         if self.last_action is None:
             self.last_action = torch.zeros(1, self.env.num_joints)
         self.env.reset()
-        k = self.env.cfg.s_r_history  # a policy that reads its last k s_r (crossloco/sim/history.py)
-        self.history = SRHistory(1, k, self.env.s_r_dim) if k else None
-        if self.history is not None:
-            self.history.restart(self.env.obs["s_r"])
+        # a policy that reads its last k s_r (crossloco/sim/history.py)
+        self.history = SRHistory.starting_at(self.env.obs["s_r"], self.env.cfg.s_r_history)
         self._frames: list[tuple] = []
 
     def step(self, now: float) -> dict:

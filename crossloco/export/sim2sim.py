@@ -165,10 +165,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     robot.reset()
     prev = np.zeros(len(policy.meta["joint_names"]))
     s_r, root = robot.observe(prev)
-    history = None
-    if policy.history:
-        history = SRHistory(1, policy.history, len(s_r), "cpu")
-        history.restart(torch.from_numpy(s_r).float()[None])
+    history = SRHistory.starting_at(torch.from_numpy(s_r).float()[None], policy.history)
     steps = n_moving = 0
     rtr = torque = limits = speed = ref_speed = 0.0
     upright, bits = False, 0

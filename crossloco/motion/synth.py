@@ -209,7 +209,7 @@ def _local_euler(Rw: np.ndarray) -> np.ndarray:
 
 def generate(name: str | ClipSpec) -> str:
     """The BVH text of clip ``name`` (or of a :class:`ClipSpec`; LF line endings, deterministic)."""
-    root, Rw = frames(_spec(name))
+    root, Rw = frames(name)
     eul = _local_euler(Rw)  # (F, J, 3) [z, y, x]
     values = np.concatenate([100.0 * root, eul.reshape(len(root), -1)], axis=1)
     values = np.round(values, 3) + 0.0  # no "-0.000"
@@ -219,10 +219,12 @@ def generate(name: str | ClipSpec) -> str:
 
 
 def _readme(clips: dict[str, ClipSpec], clip_set: str = "shipped") -> str:
-    made_by = "crossloco data synth" + ("" if clip_set == "shipped" else f" --set {clip_set}")
-    command = made_by + ("" if clip_set == "shipped" else " --out FOLDER")
-    check = ("; a test checks that the files here are byte-identical\nto what the code produces" if clip_set == "shipped"
-             else " (deterministic:\nthe same code gives the same bytes)")
+    if clip_set == "shipped":
+        made_by = command = "crossloco data synth"
+        check = "; a test checks that the files here are byte-identical\nto what the code produces"
+    else:
+        made_by = f"crossloco data synth --set {clip_set}"
+        command, check = f"{made_by} --out FOLDER", " (deterministic:\nthe same code gives the same bytes)"
     rows = "\n".join(
         f"| `{n}.bvh` | {c.duration:g} s | {int(round(c.duration * FPS))} | {c.description} |" for n, c in clips.items()
     )

@@ -21,8 +21,17 @@ class SRHistory:
     def __init__(self, num_envs: int, steps: int, s_r_dim: int, device="cpu"):
         if steps < 1:
             raise ValueError(f"an s_r history needs at least one step, got {steps}")
-        self.steps = steps
         self.buffer = torch.zeros(num_envs, steps, s_r_dim, device=device)
+
+    @classmethod
+    def starting_at(cls, s_r: torch.Tensor, steps: int) -> SRHistory | None:
+        """The history of ``steps`` entries of the envs of ``s_r`` (N, s_r_dim) at an episode's start (every entry
+        ``s_r``), on its device; None for 0 steps (a policy that reads none)."""
+        if not steps:
+            return None
+        history = cls(s_r.shape[0], steps, s_r.shape[1], s_r.device)
+        history.restart(s_r)
+        return history
 
     def push(self, s_r: torch.Tensor) -> None:
         """The step ends: ``s_r`` (N, s_r_dim), what the policy read this step, becomes the newest entry."""

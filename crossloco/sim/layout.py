@@ -59,18 +59,17 @@ def policy_input_groups(x_h_dim: int, root_error: bool, num_joints: int = NUM_JO
     """The policy input's parts: "s_r", "x_h", with ``root_error`` "e_root", and with ``history`` > 0
     "s_r_history" (``history`` past s_r, newest first), as slices of its columns."""
     s = s_r_dim(num_joints)
-    groups = {"s_r": slice(0, s), "x_h": slice(s, s + x_h_dim)}
-    end = s + x_h_dim
-    if root_error:
-        groups["e_root"] = slice(end, end + ROOT_ERROR_DIM)
-        end += ROOT_ERROR_DIM
-    if history:
-        groups["s_r_history"] = slice(end, end + history * s)
+    sizes = {"s_r": s, "x_h": x_h_dim, "e_root": ROOT_ERROR_DIM if root_error else 0, "s_r_history": history * s}
+    groups, end = {}, 0
+    for name, size in sizes.items():
+        if size:
+            groups[name], end = slice(end, end + size), end + size
     return groups
 
 
 def policy_input_dim(x_h_dim: int, root_error: bool, num_joints: int = NUM_JOINTS, history: int = 0) -> int:
-    return (1 + history) * s_r_dim(num_joints) + x_h_dim + (ROOT_ERROR_DIM if root_error else 0)
+    """The policy input's size: where its last group ends."""
+    return list(policy_input_groups(x_h_dim, root_error, num_joints, history).values())[-1].stop
 
 
 def policy_input(s_r: torch.Tensor, x_h: torch.Tensor, e_root: torch.Tensor | None = None,

@@ -73,8 +73,8 @@ class CrossLocoTask:
         self.motion.bind(n, seed=cfg.seed + 1000 * rank)
         self.num_obs = policy_input_dim(self.motion.x_h_dim, cfg.env.observe_root_error, self.env.num_joints,
                                         cfg.env.s_r_history)
-        self.history = (SRHistory(n, cfg.env.s_r_history, self.env.s_r_dim, self.device)
-                        if cfg.env.s_r_history else None)  # the s_r of the last k steps, as the policy read them
+        # the s_r of the last k steps, as the policy read them
+        self.history = SRHistory.starting_at(self.env.policy_s_r, cfg.env.s_r_history)
         self.num_actions = self.env.num_joints
         # the critic's input: the policy's, or with an asymmetric critic the true s_r and the privileged state
         self.num_critic_obs = self.num_obs + (PRIVILEGED_DIM if cfg.network.privileged_critic else 0)
