@@ -15,6 +15,9 @@ from .options import positive_float, positive_int, quiet_option, robot_option
               help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips.")
 @click.option("--clip", "clips", multiple=True, metavar="NAME",
               help="Play only this clip (repeatable). Default: every clip.")
+@click.option("--episodes", type=positive_int, default=1, show_default=True,
+              help="Episodes per clip: the first from the clip's start, the others from the later frames "
+                   "`crossloco eval --episodes` starts at.")
 @click.option("--seconds", type=positive_float, default=None,
               help="Cap each episode at this length (default: the run's episode length, 20 s).")
 @click.option("--physics-dt", type=positive_float, default=0.002, show_default=True,
@@ -29,16 +32,18 @@ from .options import positive_float, positive_int, quiet_option, robot_option
               help="Output folder. Default: ./sim2sim/<policy name>.")
 @robot_option(policy=True)
 @quiet_option
-def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjcf_path, out, robot, quiet):
-    """Play POLICY in C MuJoCo (CPU) on every clip from its start and score it as `crossloco eval` does: upright,
-    completion, RTR (and ACR with the run's mappers), speed against s̄_root, per clip. POLICY is a run folder,
-    checkpoint or policy file (exported to ONNX first) or an .onnx file with its .onnx.json; the policy runs
-    through onnxruntime, on the robot it was trained on; the observations are computed from MuJoCo's state in
-    NumPy, at MuJoCo's own physics step and solver settings. Writes metrics.json, metrics.md, per_clip.csv, poses.npz (eval's format), sim2sim.json
-    (the settings) and model.xml (the MJCF). Conventions and measurements: docs/sim2sim.md.
+def sim2sim(policy, motions, clips, episodes, seconds, physics_dt, solver, iterations, mjcf_path, out, robot, quiet):
+    """Play POLICY in C MuJoCo (CPU) on every clip from its start (and --episodes later starts) and score it as
+    `crossloco eval` does: upright, completion, RTR (and ACR with the run's mappers), speed against s̄_root, per
+    episode. POLICY is a run folder, checkpoint or policy file (exported to ONNX first) or an .onnx file with its
+    .onnx.json; the policy runs through onnxruntime, on the robot it was trained on; the observations are computed
+    from MuJoCo's state in NumPy, at MuJoCo's own physics step and solver settings. Writes metrics.json, metrics.md,
+    per_clip.csv, poses.npz (eval's format), sim2sim.json (the settings) and model.xml (the MJCF). Conventions and
+    measurements: docs/sim2sim.md.
 
     \b
     crossloco sim2sim data/checkpoints/crossloco_aliengo.pt --seconds 8 --out sim2sim/
+    crossloco sim2sim data/checkpoints/crossloco_go2.pt --motions clips/ --episodes 4
     crossloco sim2sim policy.onnx --clip walk --physics-dt 0.001 --solver cg
     """
     from crossloco.core.progress import follow, progress
@@ -50,13 +55,13 @@ def sim2sim(policy, motions, clips, seconds, physics_dt, solver, iterations, mjc
     out = out or Path("sim2sim") / policy.stem
     click.echo(f"sim2sim {policy}: MuJoCo at {physics_dt * 1000:g} ms, {solver} solver, policy through onnxruntime")
     try:
-        with progress(None, desc="sim2sim", unit="clip", quiet=quiet) as bar:
+        with progress(None, desc="sim2sim", unit="episode", quiet=quiet) as bar:
             ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations,
-                           follow(bar), robot)
+                           follow(bar), robot, episodes)
     except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
         raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     summary = write_sim2sim_report(ev, info, out)
     click.echo(summary_line(summary))
     if info["falls"]:
-        click.echo("fell: " + ", ".join(f"{clip} ({why})" for clip, why in info["falls"].items()))
+        click.echo("fell: " + ", ".join(f"{name} ({why})" for name, why in info["falls"].items()))
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz, sim2sim.json, model.xml")

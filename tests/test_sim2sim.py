@@ -183,6 +183,60 @@ def test_cli_plays_a_clip(tmp_path):
     mujoco.MjModel.from_xml_path(str(out / "model.xml"))
 
 
+def _per_clip(folder: Path) -> list[dict]:
+    with open(folder / "per_clip.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_episodes_start_where_evals_do(tmp_path):
+    """``--episodes 3``: sim2sim plays every clip from the three frames Newton's ``crossloco eval --episodes 3``
+    starts at, with the same planned steps (eval's own per_clip.csv is the reference)."""
+    args = [str(CHECKPOINT), "--episodes", "3", "--seconds", "0.2", "-q"]
+    r = CliRunner().invoke(cli, ["eval", *args, "--device", "cpu", "--out", str(tmp_path / "eval")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["sim2sim", *args, "--out", str(tmp_path / "s2s")])
+    assert r.exit_code == 0, r.output
+    key = lambda row: (row["clip"], float(row["start_s"]))  # noqa: E731
+    newton = sorted(_per_clip(tmp_path / "eval"), key=key)
+    mujoco_rows = sorted(_per_clip(tmp_path / "s2s"), key=key)
+    assert len(newton) == len(mujoco_rows) == 3 * 8
+    assert len({row["start_s"] for row in newton}) > 3  # later starts, not every episode at 0
+    for a, b in zip(newton, mujoco_rows):
+        assert key(a) == key(b) and a["planned_steps"] == b["planned_steps"] and a["split"] == b["split"]
+    assert json.loads((tmp_path / "s2s" / "sim2sim.json").read_text())["episodes_per_clip"] == 3
+
+
+def test_a_later_start_anchors_the_root_reference_there(monkeypatch):
+    """An episode that starts inside a walk sees s̄_root from its start frame: the first e_root the policy reads is
+    the spawn's own offset, the same as at the clip's first frame (anchored at frame 0 instead, it would be the
+    metres the human has walked by then)."""
+    pytest.importorskip("onnxruntime")
+    from crossloco.export import sim2sim as s2s
+    from crossloco.sim.layout import S_R_DIM
+    from crossloco.sim.motion_library import X_H_DIM
+
+    first_inputs, load = [], s2s.load_sim2sim_policy
+
+    def recording_load(*a, **kw):
+        policy = load(*a, **kw)
+        run, t = policy.run, [0]
+
+        def recording_run(obs):
+            if t[0] % 5 == 0:  # the first input of each 5-step episode
+                first_inputs.append(np.asarray(obs, dtype=np.float64)[0].copy())
+            t[0] += 1
+            return run(obs)
+
+        policy.run = recording_run
+        return policy
+
+    monkeypatch.setattr(s2s, "load_sim2sim_policy", recording_load)
+    ev, _ = s2s.sim2sim(CHECKPOINT, clips=("walk",), seconds=0.1, episodes=3)
+    assert [e.steps for e in ev.episodes] == [5, 5, 5] and ev.episodes[2].start_s > 2.0
+    e_root = np.array([o[S_R_DIM + X_H_DIM:S_R_DIM + X_H_DIM + 3] for o in first_inputs])
+    np.testing.assert_allclose(e_root[1:], e_root[[0, 0]], atol=1e-5)
+
+
 @pytest.fixture(scope="module")
 def newton_env():
     """A one-env training environment (CPU) moved away from rest: 6 steps of random actions."""

@@ -219,6 +219,14 @@ def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10
     return float(np.mean(vals)), float(np.std(vals)), subset
 
 
+def start_frames(length: torch.Tensor, k: torch.Tensor, episodes: int, cfg) -> torch.Tensor:
+    """(N,) int32: the first frame of episode ``k`` (of ``episodes`` per clip) in a clip of ``length`` frames, the
+    starts spread evenly over the frames that leave ``cfg.min_remaining_s`` (a MotionConfig) of the clip; episode 0
+    starts at frame 0. Every evaluator of a policy (Newton's, MuJoCo's) starts its episodes here."""
+    margin = int(round(cfg.min_remaining_s * cfg.rate_hz))
+    return (k * torch.clamp(length - 1 - margin, min=0) // max(episodes, 1)).int()
+
+
 def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
              div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0,
              falls: bool = True) -> Evaluation:
@@ -236,9 +244,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     dev = task.device
     clip = torch.arange(n, device=dev) % C
     k = torch.arange(n, device=dev) // C
-    length = motion.clip_len_t[clip].long()
-    margin = int(round(motion.cfg.min_remaining_s * motion.cfg.rate_hz))
-    start = (k * torch.clamp(length - 1 - margin, min=0) // max(episodes, 1)).int()
+    start = start_frames(motion.clip_len_t[clip].long(), k, episodes, motion.cfg)
     task.start_episodes(clip, start)
     planned = env.episode_limit_t.clone().long()
     T = int(planned.max())

@@ -22,7 +22,8 @@ the way training computes it, in NumPy:
   by :func:`root_error` (``kernels/observations.root_error``), and a policy's s_r history
   (``env.s_r_history``) by the same :class:`crossloco.sim.history.SRHistory` that training keeps.
 
-Each clip plays from its start, one episode, as ``crossloco eval`` plays it: s̄_root one frame ahead is the
+Each clip plays from its start (``episodes`` > 1 adds later starts, the frames ``crossloco eval`` starts at:
+:func:`crossloco.evaluation.evaluate.start_frames`), one episode per start, as ``crossloco eval`` plays it: s̄_root one frame ahead is the
 step's target, r_root = exp(-||root - s̄_root||) is scored after the step, the episode ends at the clip's end
 (or ``seconds``) or when the robot falls: a trunk, hip or thigh collider at or below the ground (the lowest
 point of its primitive, as ``kernels/terminations.ground_contacts``), the base below ``min_base_height``, or a
@@ -151,9 +152,11 @@ class ClipRun:
 
 
 def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, offsets_frames: np.ndarray,
-              smoothing_s: float, max_steps: int, substeps: int, split: str = "train") -> ClipRun:
-    """Play ``clip`` (a :class:`crossloco.motion.human.HumanClip` at the policy rate) from its start with the policy's
-    mean action, one episode (see the module docstring); ``scale``: s̄_root's (robot base height / human hip height)."""
+              smoothing_s: float, max_steps: int, substeps: int, split: str = "train", start: int = 0) -> ClipRun:
+    """Play ``clip`` (a :class:`crossloco.motion.human.HumanClip` at the policy rate) from frame ``start`` with the
+    policy's mean action, one episode (see the module docstring): the robot spawns as at any start, and s̄_root is
+    anchored at the start frame, as in training and eval; ``scale``: s̄_root's (robot base height / human hip
+    height)."""
     from crossloco.evaluation.evaluate import EpisodeResult
 
     act = policy.meta["action"]
@@ -161,7 +164,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     dt = float(policy.meta["policy_dt"])
     table, traj = clip.frame_table(), clip.trajectory(smoothing_s)
     heading, last = traj[:, 4], clip.num_frames - 1
-    planned = int(min(max(last, 1), max_steps))
+    planned = int(min(max(last - start, 1), max_steps))
     robot.reset()
     prev = np.zeros(len(policy.meta["joint_names"]))
     s_r, root = robot.observe(prev)
@@ -170,17 +173,17 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     rtr = torque = limits = speed = ref_speed = 0.0
     upright, bits = False, 0
     feats, p_r, p_h = [], [], []
-    for t in range(planned):
+    for t in range(start, start + planned):
         feats.append(np.concatenate([s_r[S_R_LIN_VEL], s_r[S_R_JOINT_POS]]))
         parts = [s_r, human_feature(table, heading, min(t, last), offsets_frames)]
         if policy.root_error:
-            parts.append(root_error(root, reference_root(traj, min(t, last), 0, scale)))
+            parts.append(root_error(root, reference_root(traj, min(t, last), start, scale)))
         if history is not None:
             parts.append(history.flat()[0].numpy())
         a = np.asarray(policy.run(np.concatenate(parts).astype(np.float32)[None])[0], dtype=np.float64)
         a = np.clip(np.where(np.isfinite(a), a, 0.0), -a_clip, a_clip)
         ahead = min(t + 1, last)
-        ref = reference_root(traj, ahead, 0, scale)  # where the human is when the step ends: its target
+        ref = reference_root(traj, ahead, start, scale)  # where the human is when the step ends: its target
         robot.step(default + a_scale * a, substeps)
         if history is not None:  # the s_r this action answered joins the history
             history.push(torch.from_numpy(s_r).float()[None])
@@ -190,7 +193,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
         if not np.isfinite(s_r).all():
             bits |= FALL_NONFINITE
         r = root_reward(root, ref)
-        timeout = t + 1 >= planned
+        timeout = t + 1 - start >= planned
         steps += 1
         rtr += r if math.isfinite(r) else 0.0
         tau = robot.torques()
@@ -209,7 +212,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
         if bits:
             break
     s = max(steps, 1)
-    ep = EpisodeResult(clip=clip.name, start_s=0.0, steps=steps, planned_steps=planned, acr_played=float("nan"),
+    ep = EpisodeResult(clip=clip.name, start_s=start / clip.rate_hz, steps=steps, planned_steps=planned, acr_played=float("nan"),
                        rtr_played=rtr / s, upright=upright, torque_nm=torque / s, limit_violations_per_s=limits / (s * dt),
                        speed_mps=speed / max(n_moving, 1), ref_speed_mps=ref_speed / max(n_moving, 1), split=split)
     return ClipRun(ep, np.array(feats).reshape(-1, 15), np.array(p_r).reshape(-1, P_R_DIM),
@@ -233,17 +236,17 @@ def _robot_xml(policy: Sim2SimPolicy, physics_dt: float, mjcf: str | Path | None
 
 def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), seconds: float | None = None,
             physics_dt: float = 0.002, solver: str = "newton", mjcf: str | Path | None = None,
-            iterations: int | None = None, progress=None, robot: str | None = None):
+            iterations: int | None = None, progress=None, robot: str | None = None, episodes: int = 1):
     """Play every clip of the motion set (``motions``; default the shipped synthetic clips; ``clips``: only those
-    names) with the policy of ``source`` in C MuJoCo. Returns ``(evaluation, info)``: a
-    :class:`crossloco.evaluation.evaluate.Evaluation` for :func:`crossloco.evaluation.report.write_report`, and the
-    settings and the MJCF text it ran with. ``seconds`` caps each episode (default: the run's episode length, 20 s);
-    ``progress(k, n, clip_name)`` is called after each clip; ``robot``: refuse a policy trained on another robot."""
+    names) with the policy of ``source`` in C MuJoCo, ``episodes`` starts per clip (those of ``crossloco eval``).
+    Returns ``(evaluation, info)``: a :class:`crossloco.evaluation.evaluate.Evaluation` for
+    :func:`crossloco.evaluation.report.write_report`, and the settings and the MJCF text it ran with. ``seconds`` caps each episode (default: the run's episode length, 20 s);
+    ``progress(k, n, clip_name)`` is called after each episode; ``robot``: refuse a policy trained on another robot."""
     import mujoco
     import onnxruntime
 
     from crossloco.config import MotionConfig, override
-    from crossloco.evaluation.evaluate import Evaluation, diversity, ordered_splits
+    from crossloco.evaluation.evaluate import Evaluation, diversity, ordered_splits, start_frames
     from crossloco.robot.embodiment import env_robot, motion_base_height
     from crossloco.sim.motion_library import MotionLibrary
 
@@ -272,12 +275,15 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     xml = _robot_xml(policy, physics_dt, mjcf)
     er = env_robot(env)
     robot = MujocoRobot(xml, er.joint_names, physics_dt, solver, er.termination_bodies, er.min_base_height, iterations)
+    plays = [(k, int(s)) for k in chosen
+             for s in start_frames(torch.full((episodes,), int(library.clip_len_np[k])), torch.arange(episodes),
+                                   episodes, mcfg)]
     runs = []
-    for n, k in enumerate(chosen):
+    for n, (k, start) in enumerate(plays):
         runs.append(play_clip(robot, policy, library.clips[k], float(library.clip_scale_np[k]), library.offsets_frames,
-                              mcfg.root_smoothing_s, max_steps, substeps, library.splits[k]))
+                              mcfg.root_smoothing_s, max_steps, substeps, library.splits[k], start))
         if progress:
-            progress(n + 1, len(chosen), library.names[k])
+            progress(n + 1, len(plays), library.names[k])
     totals = {}
     if policy.mappers is not None:  # ACR of every played step with the run's own mappers, as eval scores it
         from crossloco.learn.mappers import ACR_MODE, cpd_factors, score_pairs
@@ -290,15 +296,15 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
                 if r.episode.steps:
                     r.episode.acr_played = float(run_r_cpd.mean())
             totals = cpd_factors(terms)
-    episodes = [r.episode for r in runs]
+    played = [r.episode for r in runs]
     features = [r.features for r in runs]
     div = diversity(np.concatenate(features))
     div_by_split = {}
-    for name in ordered_splits(e.split for e in episodes):
-        d = diversity(np.concatenate([f for f, e in zip(features, episodes) if e.split == name]))
+    for name in ordered_splits(e.split for e in played):
+        d = diversity(np.concatenate([f for f, e in zip(features, played) if e.split == name]))
         div_by_split[name] = {"DIV": d[0], "DIV_std": d[1], "div_subset": d[2]}
     method = f"{cfg.preset if cfg is not None else Path(source).stem} in MuJoCo"
-    ev = Evaluation(str(motions or "synthetic"), method, episodes, div[0], div[1], div[2], 10, totals=totals,
+    ev = Evaluation(str(motions or "synthetic"), method, played, div[0], div[1], div[2], 10, totals=totals,
                     poses=[(r.p_r, r.p_h) for r in runs], actions="mean", features=features, div_by_split=div_by_split)
     opt = robot.model.opt
     info = {
@@ -308,10 +314,15 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
         "tolerance": float(opt.tolerance), "integrator": mujoco.mjtIntegrator(opt.integrator).name[6:].lower(),
         "cone": mujoco.mjtCone(opt.cone).name[7:].lower(),
         "mjcf": str(mjcf) if mjcf else "built from the robot description (crossloco.robot.mjcf)",
-        "max_episode_s": max_steps * policy_dt, "clips": [library.names[k] for k in chosen],
-        "falls": {e.clip: _fall_names(r.fall_bits) for e, r in zip(episodes, runs) if not e.upright},
+        "max_episode_s": max_steps * policy_dt, "clips": [library.names[k] for k in chosen], "episodes_per_clip": episodes,
+        "falls": {_episode_name(e): _fall_names(r.fall_bits) for e, r in zip(played, runs) if not e.upright},
     }  # fmt: skip
     return ev, {**info, "xml": xml}
+
+
+def _episode_name(e) -> str:
+    """A played episode's name in the report: its clip, and its start where it is not the clip's first frame."""
+    return e.clip if e.start_s == 0 else f"{e.clip} from {e.start_s:.1f} s"
 
 
 def _fall_names(bits: int) -> str:
