@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.evaluation.robustness import CONDITIONS, describe, idle_reason
+from crossloco.evaluation.robustness import CONDITIONS, SIM2SIM, describe, idle_reason
 
 from .options import check_sources, compare_options, device_option, positive_float, positive_int, quiet_option, robot_option
 
@@ -23,6 +23,9 @@ from .options import check_sources, compare_options, device_option, positive_flo
               help="Seconds between pushes in the push conditions (the first one interval after each start).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the push directions.")
 @device_option()
+@click.option("--sim2sim/--no-sim2sim", "sim2sim", default=None,
+              help="Also play the nominal episodes in C MuJoCo (`crossloco sim2sim`, the same clips and starts) into "
+                   "OUT/sim2sim, a row of the table. Default: when mujoco and onnxruntime are installed.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder. Default: <run>/robustness for a run folder, ./robustness/<name> for a file, "
                    "./robustness_compare with --compare (each policy's own tables in a sub-folder).")
@@ -31,8 +34,8 @@ from .options import check_sources, compare_options, device_option, positive_flo
                  "intervals.", "its folder or file name")
 @robot_option(policy=True)
 @quiet_option
-def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, out, compare, names, robot,
-               quiet):
+def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, compare, names,
+               robot, quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
@@ -41,8 +44,8 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
 
     With --compare, every RUN_OR_CHECKPOINT is a policy (run as above, into a sub-folder of --out) or a folder an
     earlier `crossloco robustness` wrote; robustness_compare.md puts them side by side, those under one --name as the
-    seeds of one method (mean ± 95% t interval over seeds). A folder with a `sim2sim/` report (`crossloco sim2sim
-    POLICY --out FOLDER/sim2sim`) adds a row for C MuJoCo.
+    seeds of one method (mean ± 95% t interval over seeds). A folder's `sim2sim/` report (--sim2sim, or `crossloco
+    sim2sim POLICY --episodes N --out FOLDER/sim2sim`) is the row for C MuJoCo.
 
     \b
     Examples:
@@ -61,7 +64,8 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
             path, name = Path(src), names[k] if names else Path(src).stem
             if not (path / "robustness.json").is_file():
                 own = out / f"{k + 1:02d}_{path.stem}"
-                _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, device, own, robot, quiet)
+                _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, own, robot,
+                         quiet)
                 path = own
             try:
                 entries.append((name, load_report(path)))
@@ -70,11 +74,14 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
         click.echo(write_compare(compare_rows(entries), out))
         click.echo(f"wrote {out}/robustness_compare.md and robustness_compare.json")
         return
-    _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet)
+    _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
+             quiet)
 
 
-def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, device, out, robot, quiet) -> None:
-    """One policy under every condition: one eval folder per condition, robustness.md and robustness.json in ``out``."""
+def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
+             quiet) -> None:
+    """One policy under every condition: one eval folder per condition, robustness.md and robustness.json in ``out``,
+    and with ``sim2sim`` (None: if its packages are installed) the nominal episodes in C MuJoCo in ``out``/sim2sim."""
     from crossloco.core.progress import first_run_note, follow, progress
     from crossloco.evaluation.report import summary_line
     from crossloco.evaluation.robustness import load_condition, run_condition, write_table
@@ -92,6 +99,7 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
         raise click.UsageError(f"{idle[0]}; give a --push-interval shorter than the episode, a longer --seconds, "
                                "or --condition without the push conditions")
     out = out or (path / "robustness" if path.is_dir() else Path("robustness") / path.stem)
+    sim2sim = _sim2sim_available(sim2sim)
     rows = []
     for k, name in enumerate(names, 1):
         click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
@@ -104,7 +112,43 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
             row, summary = run_condition(trained, name, out / name, episodes, push_interval, progress=follow(bar))
         click.echo("  " + summary_line(summary).replace("\n", "\n  "))
         rows.append(row)
+    if sim2sim:
+        _run_sim2sim(path, motions, episodes, seconds, out / SIM2SIM, robot, quiet)
+    elif (out / SIM2SIM / "metrics.json").is_file():
+        click.echo(f"note: the table keeps the C MuJoCo row of the report already in {out / SIM2SIM}")
     report = {"policy": str(path), "motions": str(motions or "synthetic"), "episodes": episodes, "seconds": seconds,
               "push_interval_s": push_interval, "seed": seed, "device": device, "conditions": rows}
     click.echo(write_table(report, out))
     click.echo(f"wrote {out}/robustness.md, robustness.json and one eval folder per condition")
+
+
+def _sim2sim_available(wanted: bool | None) -> bool:
+    """Whether to play the C MuJoCo row: as asked, or (``wanted`` None) when mujoco and onnxruntime import."""
+    if wanted is False:
+        return False
+    try:
+        import mujoco  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        if wanted:
+            raise click.ClickException("--sim2sim needs mujoco and onnxruntime: pip install 'crossloco[sim2sim]'") from None
+        click.echo("note: no C MuJoCo row (mujoco or onnxruntime is not installed: pip install 'crossloco[sim2sim]')")
+        return False
+    return True
+
+
+def _run_sim2sim(path: Path, motions, episodes, seconds, out: Path, robot, quiet) -> None:
+    """The nominal episodes (the same clips and starts) in C MuJoCo, `crossloco sim2sim`'s report in ``out``."""
+    from crossloco.core.progress import follow, progress
+    from crossloco.evaluation.report import summary_line
+    from crossloco.export.policy import ExportError
+    from crossloco.export.sim2sim import sim2sim, write_sim2sim_report
+    from crossloco.learn.checkpoint import CheckpointError
+
+    click.echo("[sim2sim] the nominal episodes in C MuJoCo (`crossloco sim2sim`)")
+    try:
+        with progress(None, desc="sim2sim", unit="episode", quiet=quiet) as bar:
+            ev, info = sim2sim(path, motions, seconds=seconds, progress=follow(bar), robot=robot, episodes=episodes)
+    except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
+        raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    click.echo("  " + summary_line(write_sim2sim_report(ev, info, out)).replace("\n", "\n  "))

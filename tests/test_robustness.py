@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
-from crossloco.evaluation.robustness import DESCRIPTIONS
+from crossloco.evaluation.robustness import DESCRIPTIONS, load_report
 from crossloco.sim.randomization import PERTURBATIONS
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
@@ -21,7 +21,7 @@ def pushed(tmp_path_factory):
     """The shipped policy, nominal and pushed, very short episodes: (folder, CLI output)."""
     out = tmp_path_factory.mktemp("robustness") / "rob"
     r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--seconds", "0.3", "--condition", "push-1.0",
-                                 "--push-interval", "0.1", "--out", str(out), "--quiet"])
+                                 "--push-interval", "0.1", "--out", str(out), "--quiet", "--no-sim2sim"])
     assert r.exit_code == 0, r.output
     return out, r
 
@@ -46,6 +46,30 @@ def test_push_condition_beside_the_nominal_run(pushed):
     assert a["p_r"].shape == b["p_r"].shape and not np.allclose(a["p_r"], b["p_r"], atol=1e-3)
     md = (out / "robustness.md").read_text()
     assert "| push-1.0 | base kicked by 1.0 m/s every 0.1 s |" in md and "ΔRTR" in md
+
+
+def test_the_c_mujoco_row_is_sim2sims_own_report(pushed, tmp_path):
+    """By default (mujoco and onnxruntime installed) the nominal episodes also play in C MuJoCo into OUT/sim2sim, and
+    the table's "sim2sim" row holds the figures `crossloco sim2sim` itself gives for the same clips and starts."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("onnxruntime")
+    out = tmp_path / "rob"
+    args = ["--seconds", "0.3", "--episodes", "2", "--quiet"]
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), *args, "--condition", "friction-1.2", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert (out / "sim2sim" / "sim2sim.json").is_file() and not (pushed[0] / "sim2sim").exists()
+    r = CliRunner().invoke(cli, ["sim2sim", str(SHIPPED), *args, "--out", str(tmp_path / "alone")])
+    assert r.exit_code == 0, r.output
+    alone = json.loads((tmp_path / "alone" / "metrics.json").read_text())["summary"]
+    row = next(line for line in (out / "robustness.md").read_text().splitlines() if line.startswith("| sim2sim |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert alone["episodes"] == 16
+    assert cells[2] == f"{alone['upright']:.0%}" and cells[4] == f"{alone['RTR']:.3f}" and cells[6] == f"{alone['ACR']:.3f}"
+    assert list(json.loads((out / "robustness.json").read_text())["conditions"][k]["name"] for k in (0, 1)) == [
+        "nominal", "friction-1.2"]  # the json keeps Newton's conditions; the row is read from sim2sim/
+    nominal, mujoco_row = load_report(out)["conditions"][:2]
+    assert mujoco_row["all"]["RTR"] == pytest.approx(alone["RTR"], abs=1e-12)
+    assert mujoco_row["all"]["RTR"] != pytest.approx(nominal["all"]["RTR"], abs=1e-6)  # another simulator, not a copy
 
 
 def test_bad_input_is_one_line(tmp_path):

@@ -126,9 +126,9 @@ def table(report: dict) -> str:
 
 
 def write_table(report: dict, out: str | Path) -> str:
-    """``out``/robustness.json (``report``) and robustness.md (:func:`table`), each written atomically; returns
-    the table."""
-    return _write(out, "robustness", report, table(report))
+    """``out``/robustness.json (``report``) and robustness.md (:func:`table`, with the row of a ``sim2sim/`` report in
+    ``out`` after the nominal one), each written atomically; returns the table."""
+    return _write(out, "robustness", report, table(with_sim2sim_row(report, out)))
 
 
 def _write(out: str | Path, stem: str, data: dict, text: str) -> str:
@@ -149,8 +149,6 @@ def load_report(folder: str | Path) -> dict:
     """The robustness.json of ``folder`` (a folder :func:`write_table` wrote), with the figures of its ``sim2sim/``
     sub-folder (a `crossloco sim2sim --out FOLDER/sim2sim` report) as a condition named "sim2sim" after the nominal
     one. Raises ValueError naming the file when it is missing or not a robustness report."""
-    from .report import load_evaluation
-
     folder = Path(folder)
     path = folder / "robustness.json"
     try:
@@ -162,12 +160,21 @@ def load_report(folder: str | Path) -> dict:
         raise ValueError(f"{path}: no such file (a folder that `crossloco robustness --out` wrote)") from None
     except (json.JSONDecodeError, KeyError, TypeError, IndexError) as exc:
         raise ValueError(f"{path}: not a robustness report ({type(exc).__name__}: {exc})") from None
-    if (folder / SIM2SIM / "metrics.json").is_file():
-        summary = load_evaluation(folder / SIM2SIM).summary()
-        row = {"name": SIM2SIM, "description": "C MuJoCo (`crossloco sim2sim`)", "folder": SIM2SIM,
-               "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
-        report = {**report, "conditions": [rows[0], row, *rows[1:]]}
-    return report
+    return with_sim2sim_row(report, folder)
+
+
+def with_sim2sim_row(report: dict, folder: str | Path) -> dict:
+    """``report`` with the figures of ``folder``/sim2sim (a `crossloco sim2sim` report, if there is one) as the
+    condition "sim2sim" after the nominal one."""
+    from .report import load_evaluation
+
+    if not (Path(folder) / SIM2SIM / "metrics.json").is_file():
+        return report
+    summary = load_evaluation(Path(folder) / SIM2SIM).summary()
+    row = {"name": SIM2SIM, "description": "C MuJoCo (`crossloco sim2sim`)", "folder": SIM2SIM,
+           "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
+    rows = report["conditions"]
+    return {**report, "conditions": [rows[0], row, *rows[1:]]}
 
 
 def compare_rows(entries: list[tuple[str, dict]]) -> dict:
