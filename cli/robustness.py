@@ -131,7 +131,8 @@ def _sim2sim_available(wanted: bool | None) -> bool:
         import onnxruntime  # noqa: F401
     except ImportError:
         if wanted:
-            raise click.ClickException("--sim2sim needs mujoco and onnxruntime: pip install 'crossloco[sim2sim]'") from None
+            raise click.ClickException("--sim2sim needs mujoco and onnxruntime: "
+                                       "pip install 'crossloco[sim2sim]'") from None
         click.echo("note: no C MuJoCo row (mujoco or onnxruntime is not installed: pip install 'crossloco[sim2sim]')")
         return False
     return True

@@ -64,7 +64,8 @@ def test_the_c_mujoco_row_is_sim2sims_own_report(pushed, tmp_path):
     row = next(line for line in (out / "robustness.md").read_text().splitlines() if line.startswith("| sim2sim |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert alone["episodes"] == 16
-    assert cells[2] == f"{alone['upright']:.0%}" and cells[4] == f"{alone['RTR']:.3f}" and cells[6] == f"{alone['ACR']:.3f}"
+    assert cells[2] == f"{alone['upright']:.0%}"
+    assert cells[4] == f"{alone['RTR']:.3f}" and cells[6] == f"{alone['ACR']:.3f}"
     assert list(json.loads((out / "robustness.json").read_text())["conditions"][k]["name"] for k in (0, 1)) == [
         "nominal", "friction-1.2"]  # the json keeps Newton's conditions; the row is read from sim2sim/
     nominal, mujoco_row = load_report(out)["conditions"][:2]

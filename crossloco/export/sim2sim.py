@@ -23,8 +23,8 @@ the way training computes it, in NumPy:
   (``env.s_r_history``) by the same :class:`crossloco.sim.history.SRHistory` that training keeps.
 
 Each clip plays from its start (``episodes`` > 1 adds later starts, the frames ``crossloco eval`` starts at:
-:func:`crossloco.evaluation.evaluate.start_frames`), one episode per start, as ``crossloco eval`` plays it: s̄_root one frame ahead is the
-step's target, r_root = exp(-||root - s̄_root||) is scored after the step, the episode ends at the clip's end
+:func:`crossloco.evaluation.evaluate.start_frames`), one episode per start, as ``crossloco eval`` plays it: s̄_root
+one frame ahead is the step's target, r_root = exp(-||root - s̄_root||) is scored after the step, the episode ends at the clip's end
 (or ``seconds``) or when the robot falls: a trunk, hip or thigh collider at or below the ground (the lowest
 point of its primitive, as ``kernels/terminations.ground_contacts``), the base below ``min_base_height``, or a
 non-finite state. The result is a :class:`crossloco.evaluation.evaluate.Evaluation`, so
@@ -212,9 +212,10 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
         if bits:
             break
     s = max(steps, 1)
-    ep = EpisodeResult(clip=clip.name, start_s=start / clip.rate_hz, steps=steps, planned_steps=planned, acr_played=float("nan"),
-                       rtr_played=rtr / s, upright=upright, torque_nm=torque / s, limit_violations_per_s=limits / (s * dt),
-                       speed_mps=speed / max(n_moving, 1), ref_speed_mps=ref_speed / max(n_moving, 1), split=split)
+    ep = EpisodeResult(clip=clip.name, start_s=start / clip.rate_hz, steps=steps, planned_steps=planned,
+                       acr_played=float("nan"), rtr_played=rtr / s, upright=upright, torque_nm=torque / s,
+                       limit_violations_per_s=limits / (s * dt), speed_mps=speed / max(n_moving, 1),
+                       ref_speed_mps=ref_speed / max(n_moving, 1), split=split)
     return ClipRun(ep, np.array(feats).reshape(-1, 15), np.array(p_r).reshape(-1, P_R_DIM),
                    np.array(p_h).reshape(-1, P_H_DIM), bits)
 
@@ -240,8 +241,9 @@ def sim2sim(source: str | Path, motions: str | Path | None = None, clips=(), sec
     """Play every clip of the motion set (``motions``; default the shipped synthetic clips; ``clips``: only those
     names) with the policy of ``source`` in C MuJoCo, ``episodes`` starts per clip (those of ``crossloco eval``).
     Returns ``(evaluation, info)``: a :class:`crossloco.evaluation.evaluate.Evaluation` for
-    :func:`crossloco.evaluation.report.write_report`, and the settings and the MJCF text it ran with. ``seconds`` caps each episode (default: the run's episode length, 20 s);
-    ``progress(k, n, clip_name)`` is called after each episode; ``robot``: refuse a policy trained on another robot."""
+    :func:`crossloco.evaluation.report.write_report`, and the settings and the MJCF text it ran with. ``seconds``
+    caps each episode (default: the run's episode length, 20 s); ``progress(k, n, clip_name)`` is called after each
+    episode; ``robot``: refuse a policy trained on another robot."""
     import mujoco
     import onnxruntime
 
