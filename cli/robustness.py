@@ -119,7 +119,8 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
     report = {"policy": str(path), "motions": str(motions or "synthetic"), "episodes": episodes, "seconds": seconds,
               "push_interval_s": push_interval, "seed": seed, "device": device, "conditions": rows}
     click.echo(write_table(report, out))
-    click.echo(f"wrote {out}/robustness.md, robustness.json and one eval folder per condition")
+    click.echo(f"wrote {out}/robustness.md, robustness.json and one eval folder per condition"
+               f"{' (sim2sim/: C MuJoCo)' if sim2sim else ''}")
 
 
 def _sim2sim_available(wanted: bool | None) -> bool:
@@ -140,16 +141,10 @@ def _sim2sim_available(wanted: bool | None) -> bool:
 
 def _run_sim2sim(path: Path, motions, episodes, seconds, out: Path, robot, quiet) -> None:
     """The nominal episodes (the same clips and starts) in C MuJoCo, `crossloco sim2sim`'s report in ``out``."""
-    from crossloco.core.progress import follow, progress
     from crossloco.evaluation.report import summary_line
-    from crossloco.export.policy import ExportError
-    from crossloco.export.sim2sim import sim2sim, write_sim2sim_report
-    from crossloco.learn.checkpoint import CheckpointError
+
+    from .sim2sim import play_in_mujoco
 
     click.echo("[sim2sim] the nominal episodes in C MuJoCo (`crossloco sim2sim`)")
-    try:
-        with progress(None, desc="sim2sim", unit="episode", quiet=quiet) as bar:
-            ev, info = sim2sim(path, motions, seconds=seconds, progress=follow(bar), robot=robot, episodes=episodes)
-    except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
-        raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    click.echo("  " + summary_line(write_sim2sim_report(ev, info, out)).replace("\n", "\n  "))
+    summary, _ = play_in_mujoco(path, out, motions, episodes, seconds, robot, quiet)
+    click.echo("  " + summary_line(summary).replace("\n", "\n  "))

@@ -46,22 +46,31 @@ def sim2sim(policy, motions, clips, episodes, seconds, physics_dt, solver, itera
     crossloco sim2sim data/checkpoints/crossloco_go2.pt --motions clips/ --episodes 4
     crossloco sim2sim policy.onnx --clip walk --physics-dt 0.001 --solver cg
     """
-    from crossloco.core.progress import follow, progress
     from crossloco.evaluation.report import summary_line
-    from crossloco.export.policy import ExportError
-    from crossloco.export.sim2sim import sim2sim as run, write_sim2sim_report
-    from crossloco.learn.checkpoint import CheckpointError
 
     out = out or Path("sim2sim") / policy.stem
     click.echo(f"sim2sim {policy}: MuJoCo at {physics_dt * 1000:g} ms, {solver} solver, policy through onnxruntime")
-    try:
-        with progress(None, desc="sim2sim", unit="episode", quiet=quiet) as bar:
-            ev, info = run(policy, motions, clips, seconds, physics_dt, solver.lower(), mjcf_path, iterations,
-                           follow(bar), robot, episodes)
-    except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
-        raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    summary = write_sim2sim_report(ev, info, out)
+    summary, info = play_in_mujoco(policy, out, motions, episodes, seconds, robot, quiet, clips=clips,
+                                   physics_dt=physics_dt, solver=solver.lower(), mjcf=mjcf_path, iterations=iterations)
     click.echo(summary_line(summary))
     if info["falls"]:
         click.echo("fell: " + ", ".join(f"{name} ({why})" for name, why in info["falls"].items()))
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz, sim2sim.json, model.xml")
+
+
+def play_in_mujoco(policy: Path, out: Path, motions, episodes: int, seconds, robot, quiet: bool, **settings):
+    """`crossloco sim2sim`'s work, for it and for `crossloco robustness`: the policy in C MuJoCo on every clip and
+    start (``settings``: :func:`crossloco.export.sim2sim.sim2sim`'s clips and simulator options), its report written
+    to ``out``; returns (the summary, the settings it ran with). A bad input is one line (click's error)."""
+    from crossloco.core.progress import follow, progress
+    from crossloco.export.policy import ExportError
+    from crossloco.export.sim2sim import sim2sim, write_sim2sim_report
+    from crossloco.learn.checkpoint import CheckpointError
+
+    try:
+        with progress(None, desc="sim2sim", unit="episode", quiet=quiet) as bar:
+            ev, info = sim2sim(policy, motions, seconds=seconds, progress=follow(bar), robot=robot, episodes=episodes,
+                               **settings)
+    except (FileNotFoundError, CheckpointError, ExportError, ValueError) as exc:
+        raise click.ClickException(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    return write_sim2sim_report(ev, info, out), info
