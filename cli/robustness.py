@@ -124,19 +124,17 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
 
 
 def _sim2sim_available(wanted: bool | None) -> bool:
-    """Whether to play the C MuJoCo row: as asked, or (``wanted`` None) when mujoco and onnxruntime import."""
+    """Whether to play the C MuJoCo row: as asked, or (``wanted`` None) when its packages are installed."""
     if wanted is False:
         return False
-    try:
-        import mujoco  # noqa: F401
-        import onnxruntime  # noqa: F401
-    except ImportError:
-        if wanted:
-            raise click.ClickException("--sim2sim needs mujoco and onnxruntime: "
-                                       "pip install 'crossloco[sim2sim]'") from None
-        click.echo("note: no C MuJoCo row (mujoco or onnxruntime is not installed: pip install 'crossloco[sim2sim]')")
-        return False
-    return True
+    from crossloco.export.sim2sim import SIM2SIM_INSTALL, missing_packages
+
+    missing = missing_packages()
+    if missing and wanted:
+        raise click.ClickException(f"--sim2sim needs {' and '.join(missing)}: {SIM2SIM_INSTALL}")
+    if missing:
+        click.echo(f"note: no C MuJoCo row ({' and '.join(missing)} not installed: {SIM2SIM_INSTALL})")
+    return not missing
 
 
 def _run_sim2sim(path: Path, motions, episodes, seconds, out: Path, robot, quiet) -> None:

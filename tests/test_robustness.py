@@ -73,6 +73,22 @@ def test_the_c_mujoco_row_is_sim2sims_own_report(pushed, tmp_path):
     assert mujoco_row["all"]["RTR"] != pytest.approx(nominal["all"]["RTR"], abs=1e-6)  # another simulator, not a copy
 
 
+def test_without_the_sim2sim_packages_the_row_is_refused_or_left_out(monkeypatch, tmp_path):
+    """A package sim-to-sim needs is missing (a name that is no package): --sim2sim refuses in one line before any
+    evaluation; by default the table comes without the C MuJoCo row, and says so."""
+    import crossloco.export.sim2sim as s2s
+
+    monkeypatch.setattr(s2s, "SIM2SIM_PACKAGES", ("onnx", "no_such_package_crossloco"))
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--sim2sim", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 1 and "no_such_package_crossloco" in r.output and "crossloco[sim2sim]" in r.output
+    assert len(r.output.strip().splitlines()) == 1 and not (tmp_path / "a").exists()
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--seconds", "0.1", "--condition", "friction-1.2",
+                                 "--out", str(tmp_path / "b"), "-q"])
+    assert r.exit_code == 0, r.output
+    assert "note: no C MuJoCo row" in r.output and not (tmp_path / "b" / "sim2sim").exists()
+    assert "| sim2sim |" not in (tmp_path / "b" / "robustness.md").read_text()
+
+
 def test_bad_input_is_one_line(tmp_path):
     r = CliRunner().invoke(cli, ["robustness", str(tmp_path / "missing.pt")])
     assert r.exit_code != 0 and r.output.strip().startswith("Error:") and len(r.output.strip().splitlines()) == 1

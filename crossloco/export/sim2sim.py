@@ -49,7 +49,17 @@ from crossloco.sim.history import SRHistory
 from crossloco.sim.layout import P_R_DIM, S_R_JOINT_POS, S_R_LIN_VEL
 from crossloco.sim.mujoco_robot import FALL_CONTACT, FALL_LOW_BASE, FALL_NONFINITE, MujocoRobot, root_error, root_reward
 
-__all__ = ["Sim2SimPolicy", "load_sim2sim_policy", "play_clip", "sim2sim", "write_sim2sim_report"]
+__all__ = ["Sim2SimPolicy", "load_sim2sim_policy", "missing_packages", "play_clip", "sim2sim", "write_sim2sim_report"]
+
+SIM2SIM_INSTALL = "pip install 'crossloco[sim2sim]'"
+SIM2SIM_PACKAGES = ("onnx", "onnxruntime")  # the ONNX export and its runtime; MuJoCo is a dependency of the package
+
+
+def missing_packages() -> list[str]:
+    """The packages sim-to-sim needs that are not installed (found without importing them)."""
+    from importlib.util import find_spec
+
+    return [name for name in SIM2SIM_PACKAGES if find_spec(name) is None]
 
 
 # ------------------------------------------------------------------------------------------------ the policy
@@ -112,7 +122,7 @@ def load_sim2sim_policy(source: str | Path, workdir: str | Path, robot: str | No
         cfg, mappers = _source_run(meta.get("source", {}))
     run, runner = load_exported(model, "onnx")
     if runner != "onnxruntime":
-        raise ExportError("sim2sim runs the policy with onnxruntime, which is not installed (pip install 'crossloco[sim2sim]')")
+        raise ExportError(f"sim2sim runs the policy with onnxruntime, which is not installed ({SIM2SIM_INSTALL})")
     from crossloco.robot.embodiment import check_robot, env_robot
 
     policy = Sim2SimPolicy(run, model, meta, cfg, mappers)
@@ -173,7 +183,8 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
     rtr = torque = limits = speed = ref_speed = 0.0
     upright, bits = False, 0
     feats, p_r, p_h = [], [], []
-    for t in range(start, start + planned):
+    for n in range(planned):
+        t = start + n  # the clip's frame
         feats.append(np.concatenate([s_r[S_R_LIN_VEL], s_r[S_R_JOINT_POS]]))
         parts = [s_r, human_feature(table, heading, min(t, last), offsets_frames)]
         if policy.root_error:
@@ -193,7 +204,7 @@ def play_clip(robot: MujocoRobot, policy: Sim2SimPolicy, clip, scale: float, off
         if not np.isfinite(s_r).all():
             bits |= FALL_NONFINITE
         r = root_reward(root, ref)
-        timeout = t + 1 - start >= planned
+        timeout = n + 1 >= planned
         steps += 1
         rtr += r if math.isfinite(r) else 0.0
         tau = robot.torques()
