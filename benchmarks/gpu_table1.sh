@@ -7,7 +7,8 @@
 # PART: the last dependency part's folder (e.g. .gpu/s40/part4; its take.sh unpacks all parts), or "-" when they are
 # unpacked already. The code that trains is .gpu-work/src.tgz (a `git archive` of a commit, so the run is that
 # commit's), unpacked to /tmp/src; the motions are .gpu-work/motions_table.tgz (the training clips of ../shared/data).
-# METHOD: crossloco, crossloco-joint, r2h-only, task-only, deepmimic (default: all five), each at seed SEED, 16384
+# METHOD: crossloco, crossloco-joint, r2h-only, task-only, deepmimic (default: all five), each at seed SEED, or at its
+# own seed as METHOD:SEED (e.g. `task-only r2h-only:2` mixes one seed's missing method with the next seed), 16384
 # envs, 382 iterations (150.2M env steps), for at most MINUTES in this call. The runs resume in /tmp/runs while the
 # machine stays warm: call again at once with the same arguments. The policy files come back as policies.tgz;
 # evaluate them on the CPU here, which gives the GPU's figures (docs/results/2026-12-17-cpu-eval/) and spends no
@@ -24,7 +25,10 @@ if [ ! -d /tmp/src/crossloco ]; then
   mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
 fi
 specs=()
-for m in "${methods[@]}"; do specs+=("${m//-/_}_s$seed=$m+seed=$seed${SETS:-}"); done
+for entry in "${methods[@]}"; do
+  m=${entry%%:*}; s=$seed; [ "$m" = "$entry" ] || s=${entry#*:}
+  specs+=("${m//-/_}_s$s=$m+seed=$s${SETS:-}")
+done
 cd /tmp/src
 MOTIONS_TGZ=$repo/.gpu-work/motions_table.tgz NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 \
   bash benchmarks/gpu_compare.sh "$minutes" "${ITERATIONS:-382}" "${specs[@]}"
