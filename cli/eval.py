@@ -25,8 +25,11 @@ from .options import check_sources, compare_options, device_option, positive_flo
                  "the run's preset / folder")
 @robot_option(policy=True)
 @stochastic_option
+@click.option("--training-motions", default=None, metavar="PATH",
+              help="The clips the policy trained on, for falls.csv's outside_training when the policy file does not "
+                   "record what its motions cover (files written before runs saved it).")
 @quiet_option
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, robot, stochastic, quiet):
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, robot, stochastic, training_motions, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
@@ -61,7 +64,7 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
                 # with --compare every source's own report goes into the table's folder, one sub-folder each
                 own = Path(out or "compare") / _unique(_slug(names[k] if names else path.stem), folders) if compare else out
                 ev, _ = _evaluate_one(path, motions, episodes, seconds, device, own, names[k] if names else None,
-                                      stochastic, quiet, robot)
+                                      stochastic, quiet, robot, training_motions)
             except (FileNotFoundError, CheckpointError, ValueError) as exc:
                 raise click.ClickException(str(exc)) from None
         if names:
@@ -96,7 +99,8 @@ def _slug(name: str) -> str:
     return "-".join("".join(c if c.isalnum() or c in "-_." else " " for c in name).split()) or "method"
 
 
-def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False, robot=None):
+def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, stochastic=False, quiet=False, robot=None,
+                  training_motions=None):
     from crossloco.evaluation import evaluate as E, report as R
     from crossloco.learn.checkpoint import load_policy
     from crossloco.motion.clips import default_motions, find_clips
@@ -113,11 +117,16 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     held = len(trained.task.motion.held_out_names)
     click.echo(f"evaluating {path}: {count(clips, 'clip')} ({held} held out of training) x {count(episodes, 'episode')} on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
+    ranges = trained.motion_ranges
+    if training_motions:  # a policy file written before runs recorded what their motions cover
+        from crossloco.motion.coverage import ranges_of_motions
+
+        ranges = ranges_of_motions(training_motions, trained.cfg.motion)
     if stochastic and not name:
         name = f"{trained.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
     with progress(None, desc="eval", unit="step", quiet=quiet) as bar:
         ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=follow(bar),
-                        stochastic=stochastic)
+                        stochastic=stochastic, ranges=ranges)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = R.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz" + (", falls.csv" if ev.falls else ""))

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from crossloco.evaluation.evaluate import evaluate
-from crossloco.evaluation.falls import training_ranges
+from crossloco.evaluation.falls import UNKNOWN
+from crossloco.motion.coverage import ranges_of_motions, training_ranges
 from crossloco.evaluation.report import write_report
 from crossloco.learn.trained import load_trained
 
@@ -104,10 +105,60 @@ def test_a_run_clip_leaves_the_range_of_walking_clips():
     walk, run = load_clips([synthetic / "walk.bvh", synthetic / "run.bvh"])
     r = training_ranges([walk, run], ["train", "held-out"])
     assert r["speed_max"] == pytest.approx(float(np.linalg.norm(walk.root_vel[:, :2], axis=1).max()))
-    assert r["root_height"] == (pytest.approx(float(walk.root_pos[:, 2].min())), pytest.approx(float(walk.root_pos[:, 2].max())))
+    assert r["root_height"] == [pytest.approx(float(walk.root_pos[:, 2].min())), pytest.approx(float(walk.root_pos[:, 2].max()))]
     assert float(np.linalg.norm(run.root_vel[:, :2], axis=1).max()) > r["speed_max"]
     np.testing.assert_array_equal(r["p_h_max"], walk.p_h.max(axis=0))
     assert training_ranges([walk, run], [None, None])["speed_max"] > r["speed_max"]  # no split: every clip counts
+    assert training_ranges([walk, run], ["held-out", "held-out"]) is None  # nothing says what trained
+
+
+def test_a_policy_file_records_what_its_training_clips_cover(tmp_path):
+    """A run's policy file carries the ranges of its training clips (NumPy over the clip files, the held-out one
+    left out), and --training-motions computes the same from the clips for files without the record."""
+    from crossloco.learn.checkpoint import load, save_policy
+    from crossloco.learn.runner import Runner, make_config
+    from crossloco.motion.clips import find_clips, load_clips
+
+    small = dict(network__actor_hidden=(32, 32), network__critic_hidden=(32, 32), network__mapper_hidden=(32, 32))
+    cfg = make_config("crossloco", env__num_envs=2, motion__holdout_clips=("run",), **small)
+    runner = Runner(cfg, tmp_path / "run", log=lambda s: None)
+    record = load(save_policy(runner.state_dict(), tmp_path / "policy.pt"))["motion_ranges"]
+    synthetic = Path(__file__).resolve().parents[1] / "data" / "synthetic"
+    clips = {c.name: c for c in load_clips(find_clips(synthetic))}
+    train = [c for n, c in clips.items() if n != "run"]
+    speed = max(float(np.linalg.norm(c.root_vel[:, :2], axis=1).max()) for c in train)
+    assert record["speed_max"] == pytest.approx(speed)
+    assert float(np.linalg.norm(clips["run"].root_vel[:, :2], axis=1).max()) > record["speed_max"]
+    assert record["turn_max"] == pytest.approx(max(float(np.abs(c.root_angvel[:, 2]).max()) for c in train))
+    np.testing.assert_allclose(record["p_h_min"], np.min([c.p_h.min(axis=0) for c in train], axis=0), rtol=1e-6)
+    again = ranges_of_motions(synthetic, runner.cfg.motion)  # the run's config names its training clips
+    assert again["speed_max"] == pytest.approx(record["speed_max"]) and again["p_h_max"] == pytest.approx(record["p_h_max"])
+
+
+def test_falls_on_unseen_clips_are_judged_against_the_policys_training_ranges(tmp_path):
+    """Every clip held out (a user's own mocap): without the policy's ranges the comparison is unknown, not
+    "inside" (the clips against themselves); with them, each fall's speed is judged against them (NumPy)."""
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.5, env__min_base_height=0.4)
+    task, motion = runner.task, runner.task.motion
+    task.motion.splits = ["held-out"] * 8
+    assert runner.motion_ranges is None  # the synthetic policy predates the record
+    ev = evaluate(task, runner.policy, runner.mappers, episodes=1)
+    assert ev.falls and all(r["outside_training"] == UNKNOWN == r["pose_dims_outside"] for r in ev.falls)
+    write_report(ev, tmp_path / "unknown")
+    assert "against no known training range" in (tmp_path / "unknown" / "metrics.md").read_text()
+    walk = motion.clips[motion.names.index("walk")]
+    ranges = training_ranges([walk], ["train"])
+    ev = evaluate(task, runner.policy, runner.mappers, episodes=1, ranges=ranges)
+    walk_speed = float(np.linalg.norm(walk.root_vel[:, :2], axis=1).max())
+    judged = 0
+    for r in ev.falls:
+        clip = motion.clips[motion.names.index(r["clip"])]
+        f = round(r["clip_time_s"] * 50)
+        seen = float(np.linalg.norm(clip.root_vel[max(0, f - 50):f + 1, :2], axis=1).max())
+        assert ("speed" in r["outside_training"]) == (seen > walk_speed)
+        assert isinstance(r["pose_dims_outside"], int)
+        judged += seen > walk_speed
+    assert judged >= 1  # some fall came faster than the walk: the check can say "outside"
 
 
 def test_clearance_rises_with_the_robot_and_goes_negative_through_the_ground():

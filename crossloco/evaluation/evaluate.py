@@ -229,13 +229,14 @@ def start_frames(length: torch.Tensor, k: torch.Tensor, episodes: int, cfg) -> t
 
 def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None, div_subset: int | None = None,
              div_repeats: int = 10, progress=None, observe=None, stochastic: bool = False, seed: int = 0,
-             falls: bool = True) -> Evaluation:
+             falls: bool = True, ranges: dict | None = None) -> Evaluation:
     """Play every clip of ``task.motion`` (a :class:`crossloco.sim.task.CrossLocoTask` with ``num_envs = clips x
     episodes``, e.g. from :func:`crossloco.learn.trained.load_trained`) with ``policy``, scoring r_cpd with ``mappers``,
     as described in the module docstring. ``observe(task) -> (N, task.num_obs)`` replaces the policy input (e.g. ``x_h``
     predicted from the past instead of the motion library's). ``stochastic``: a = mu(o) + sigma * eps,
     eps ~ N(0, I) from a generator seeded with ``seed``. ``falls``: diagnose every fall
-    (:class:`crossloco.evaluation.falls.FallRecorder`, ``Evaluation.falls``)."""
+    (:class:`crossloco.evaluation.falls.FallRecorder`, ``Evaluation.falls``), against ``ranges``, what the policy's
+    training motions cover (``Trained.motion_ranges``; None: the training split of ``task.motion``)."""
     env, motion, cfg = task.env, task.motion, task.cfg
     n, C = env.num_envs, motion.num_clips
     if n != C * episodes:
@@ -327,7 +328,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     fall_rows = recorder.reports(motion, clip.cpu().numpy(), start.cpu().numpy(), cfg.env.contact_margin, dt,
-                                 splits) if recorder is not None else []
+                                 splits, ranges) if recorder is not None else []
     return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
                       actions=f"sampled, seed {seed}" if stochastic else "mean", features=features,

@@ -20,7 +20,10 @@ them into one row per fallen episode (``falls.csv``):
 * ``outside_training``: which of those leave the range that the training clips cover anywhere (the window's max
   speed or |yaw rate| above every training frame's, the pelvis height outside the training frames' [min, max]),
   and ``pose_dims_outside``: how many of the 23 p_h dimensions at the fall frame lie outside the training frames'
-  [min, max].
+  [min, max]. The ranges are the policy's own record of its training clips where it has one (a run saves it,
+  :func:`crossloco.motion.coverage.training_ranges`), else those of the evaluated set's training split; a set
+  whose clips are all held out and a policy without the record leave both ``unknown`` (comparing the clips with
+  themselves would say that nothing is outside).
 """
 
 from __future__ import annotations
@@ -33,10 +36,10 @@ import warp as wp
 
 from crossloco.core.rotations import quat_to_matrix
 from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NONFINITE, TERM_OVERFLOW
-from crossloco.motion.clips import TRAIN
+from crossloco.motion.coverage import training_ranges
 from crossloco.sim.layout import S_R_JOINT_POS
 
-__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "training_ranges", "summarize_falls"]
+__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "UNKNOWN", "summarize_falls"]
 
 FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)), ("non-finite", int(TERM_NONFINITE)),
                ("solver overflow", int(TERM_OVERFLOW)))
@@ -45,6 +48,7 @@ FALL_COLUMNS = ("clip", "split", "start_s", "fall_s", "clip_time_s", "cause", "b
                 "limit_steps", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
                 "human_root_height_m", "outside_training", "pose_dims_outside")
 DEG = 180.0 / math.pi
+UNKNOWN = "unknown"  # outside_training / pose_dims_outside when no training range is known
 
 
 class FallRecorder:
@@ -85,16 +89,19 @@ class FallRecorder:
         self.root_ref = torch.where(col, env.root_reference, self.root_ref)
         self.clearance = torch.where(col, env.watched_clearance(), self.clearance)
 
-    def reports(self, motion, clip_of_env, start_frame, margin: float, policy_dt: float, splits) -> list[dict]:
+    def reports(self, motion, clip_of_env, start_frame, margin: float, policy_dt: float, splits,
+                ranges: dict | None = None) -> list[dict]:
         """One row (:data:`FALL_COLUMNS`) per env that fell, in env order. ``clip_of_env`` / ``start_frame``: each
-        env's clip index and first frame; ``margin``: the contact margin [m] of ``ground_contacts``."""
+        env's clip index and first frame; ``margin``: the contact margin [m] of ``ground_contacts``; ``ranges``:
+        the policy's training ranges (:func:`crossloco.motion.coverage.training_ranges`; None: those of
+        ``motion``'s training split)."""
         fall = self.fall_step.cpu().numpy()
         if not (fall >= 0).any():
             return []
         bits, s_r = self.bits.cpu().numpy(), self.s_r.cpu().numpy()
         root, ref, clear = self.root.cpu().numpy(), self.root_ref.cpu().numpy(), self.clearance.cpu().numpy()
         hist, valid = self.hist.cpu().numpy(), self.valid.cpu().numpy()
-        ranges = training_ranges(motion.clips, splits)
+        ranges = ranges if ranges is not None else training_ranges(motion.clips, splits)
         rate = motion.cfg.rate_hz
         rows = []
         for i in np.flatnonzero(fall >= 0):
@@ -113,15 +120,7 @@ class FallRecorder:
             h = hist[:, v, i] if v.any() else np.zeros((3, 1))
             seg_speed, seg_turn = speed[f_begin:f_end + 1], np.abs(turn[f_begin:f_end + 1])
             root_h = float(clip.root_pos[f_end, 2])
-            outside = []
-            if seg_speed.max() > ranges["speed_max"]:
-                outside.append("speed")
-            if seg_turn.max() > ranges["turn_max"]:
-                outside.append("turn")
-            if not ranges["root_height"][0] <= root_h <= ranges["root_height"][1]:
-                outside.append("root height")
-            p_h = clip.p_h[f_end]
-            pose_out = int(((p_h < ranges["p_h_min"]) | (p_h > ranges["p_h_max"])).sum())
+            outside, pose_out = _outside(ranges, seg_speed.max(), seg_turn.max(), root_h, clip.p_h[f_end])
             rows.append({
                 "clip": motion.names[c], "split": splits[c], "start_s": int(start_frame[i]) / rate,
                 "fall_s": float((fall[i] + 1) * policy_dt), "clip_time_s": f_end / rate,
@@ -133,28 +132,30 @@ class FallRecorder:
                 "limit_steps": int(h[2].sum()),
                 "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": float(seg_speed.max()),
                 "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": float(seg_turn.max()) * DEG,
-                "human_root_height_m": root_h, "outside_training": "+".join(outside), "pose_dims_outside": pose_out,
+                "human_root_height_m": root_h, "outside_training": outside, "pose_dims_outside": pose_out,
             })  # fmt: skip
         return rows
 
 
-def training_ranges(clips, splits) -> dict:
-    """What the training clips cover, over all their frames: the largest planar root speed [m/s] and |yaw rate|
-    [rad/s], the pelvis height's [min, max] [m] and each p_h dimension's min and max. With no training clip (a
-    motion set without a split), every clip counts."""
-    train = [c for c, s in zip(clips, splits) if s == TRAIN] or list(clips)
-    speed = np.concatenate([np.linalg.norm(c.root_vel[:, :2], axis=1) for c in train])
-    turn = np.concatenate([np.abs(c.root_angvel[:, 2]) for c in train])
-    height = np.concatenate([c.root_pos[:, 2] for c in train])
-    p_h = np.concatenate([c.p_h for c in train])
-    return {"speed_max": float(speed.max()), "turn_max": float(turn.max()),
-            "root_height": (float(height.min()), float(height.max())),
-            "p_h_min": p_h.min(axis=0), "p_h_max": p_h.max(axis=0)}
+def _outside(ranges: dict | None, speed_max: float, turn_max: float, root_h: float, p_h) -> tuple[str, object]:
+    """``(outside_training, pose_dims_outside)`` of one fall against ``ranges`` (:data:`UNKNOWN` without)."""
+    if ranges is None:
+        return UNKNOWN, UNKNOWN
+    outside = []
+    if speed_max > ranges["speed_max"]:
+        outside.append("speed")
+    if turn_max > ranges["turn_max"]:
+        outside.append("turn")
+    if not ranges["root_height"][0] <= root_h <= ranges["root_height"][1]:
+        outside.append("root height")
+    pose_out = int(((p_h < np.asarray(ranges["p_h_min"])) | (p_h > np.asarray(ranges["p_h_max"]))).sum())
+    return "+".join(outside), pose_out
 
 
 def summarize_falls(rows: list[dict], episodes: int) -> dict:
     """Counts over ``rows`` (:meth:`FallRecorder.reports`) of ``episodes`` evaluated episodes: falls, per cause, per
-    body touching, and how many fell while the human left the training range (any of speed, turn, root height)."""
+    body touching, and how many fell while the human left the training range (any of speed, turn, root height;
+    ``outside_unknown``: those without a known range)."""
     by_cause, by_body = {}, {}
     for r in rows:
         for c in r["cause"].split("+"):
@@ -162,4 +163,5 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
         for b in filter(None, r["bodies"].split("+")):
             by_body[b] = by_body.get(b, 0) + 1
     return {"episodes": episodes, "falls": len(rows), "by_cause": by_cause, "by_body": by_body,
-            "outside_training": sum(1 for r in rows if r["outside_training"])}
+            "outside_training": sum(1 for r in rows if r["outside_training"] not in ("", UNKNOWN)),
+            "outside_unknown": sum(1 for r in rows if r["outside_training"] == UNKNOWN)}

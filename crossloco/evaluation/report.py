@@ -125,8 +125,16 @@ def falls_lines(rows: list[dict], episodes: int) -> list[str]:
     fmt = lambda d: ", ".join(f"{k} {v}" for k, v in sorted(d.items(), key=lambda kv: -kv[1])) or "none"  # noqa: E731
     return [f"Falls: {s['falls']} of {count(episodes, 'episode')} (falls.csv: each one's cause, the robot's state as it "
             "fell and over the second before, and the human motion then). Causes: " + fmt(s["by_cause"]) +
-            "; colliders on the ground: " + fmt(s["by_body"]) + f"; {s['outside_training']} while the human's speed, "
-            "turn rate or pelvis height left the range of every training clip."]
+            "; colliders on the ground: " + fmt(s["by_body"]) + "; " + _outside_line(s)]
+
+
+def _outside_line(s: dict) -> str:
+    """How many falls came where the human left the training range, or why that is unknown."""
+    if s["outside_unknown"]:
+        return (f"{s['outside_unknown']} against no known training range (every clip held out, and a policy file "
+                "without its training ranges: give `--training-motions` the clips it trained on).")
+    return (f"{s['outside_training']} while the human's speed, turn rate or pelvis height left the range of every "
+            "training clip.")
 
 
 def _episode_from_json(e: dict) -> EpisodeResult:

@@ -79,7 +79,8 @@ def run_condition(trained, name: str, out: str | Path, episodes: int = 1, push_i
     from .evaluate import evaluate
     from .report import write_report
 
-    ev = evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=progress)
+    ev = evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=progress,
+                  ranges=trained.motion_ranges)
     summary = write_report(ev, out)
     row = {"name": name, "description": describe(name, push_interval),
            "overrides": perturbation_overrides(name, push_interval), "folder": Path(out).name,

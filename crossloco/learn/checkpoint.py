@@ -3,7 +3,8 @@
 A training checkpoint (``RUN/checkpoints/*.pt``, written by :class:`crossloco.learn.runner.Runner`) holds all
 that resuming needs: networks, optimisers, normalisers, RNG states, env and motion-library state.
 A policy file (``crossloco-policy-1``) keeps what using a trained policy needs: the config, the actor with
-its observation normaliser, and the mappers with their pose statistics (for ACR), a few MB. Either records the
+its observation normaliser, the mappers with their pose statistics (for ACR), and the ranges its training motions
+cover (``motion_ranges``, for the fall diagnosis; files written before it have none), a few MB. Either records the
 robot it was trained on in its config (``env.robot``); :func:`load_policy` refuses it for another robot.
 
 Opening a file never runs code from it: :func:`load` unpickles with ``torch.load(weights_only=True)``, which
@@ -25,7 +26,8 @@ import torch
 
 from crossloco.core.io import atomic_output
 
-__all__ = ["load", "load_latest", "prune_checkpoints", "slim", "save_policy", "load_policy", "slim_checkpoint",
+__all__ = ["load", "load_latest", "prune_checkpoints", "slim", "save_policy", "load_policy", "policy_from_state",
+           "slim_checkpoint",
            "SlimResult", "CheckpointError"]
 
 TRAINING_FORMAT = "crossloco-checkpoint-1"
@@ -185,6 +187,7 @@ def slim(state: dict, note: str = "") -> dict:
     return {
         "format": POLICY_FORMAT, "config": state["config"], "iteration": state["iteration"],
         "env_steps": state["env_steps"], "actor": actor, "mappers": state["mappers"]["mappers"], "note": note,
+        **({"motion_ranges": state["motion_ranges"]} if "motion_ranges" in state else {}),
     }  # fmt: skip
 
 
@@ -209,13 +212,17 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str
     actor-critic's critic is left untrained when the file has none (it is not needed to act). ``robot`` (a name or
     a description .toml): :class:`CheckpointError` "PATH was trained on aliengo, not go2" if the policy's robot
     is another one."""
+    return policy_from_state(slim(load(path)), path, device, robot)
+
+
+def policy_from_state(state: dict, path: str | Path, device: str | torch.device = "cpu", robot: str | None = None):
+    """:func:`load_policy` of a policy file's ``state`` (:func:`slim`) already read from ``path``."""
     from crossloco.config import config_from_checkpoint
     from crossloco.robot.embodiment import RobotMismatch, check_robot
 
     from .mappers import Mappers
     from .networks import ActorCritic
 
-    state = slim(load(path))
     cfg = config_from_checkpoint(state)
     try:
         check_robot(path, cfg.env.robot, robot)

@@ -37,6 +37,7 @@ from crossloco.config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from
 from crossloco.core import distributed as dist
 from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.motion.clips import TRAIN, resolve_split
+from crossloco.motion.coverage import training_ranges
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim import reward_terms
 from crossloco.sim.task import CrossLocoTask
@@ -105,6 +106,8 @@ class Runner:
             torch.backends.cudnn.allow_tf32 = True
         self.cfg = cfg = resolve_config(cfg)  # with the split it trains on
         self.task = task or CrossLocoTask(cfg, part=TRAIN)
+        motion = self.task.motion  # what it trains on, recorded with the policy for the fall diagnosis
+        self.motion_ranges = training_ranges(motion.clips, motion.splits or [TRAIN] * motion.num_clips)
         self.device, n, num_obs = self.task.device, self.task.num_envs, self.task.num_obs
         num_critic = self.task.num_critic_obs
         self.policy = ActorCritic(num_obs, num_critic, self.task.num_actions, cfg.network).to(self.device)
@@ -342,7 +345,7 @@ class Runner:
             "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
             "config": config_to_dict(self.cfg),
             "ppo": self.ppo.state_dict(), "mappers": self.mapper_trainer.state_dict(),
-            **self.task.state_dict(), "ep_len": self.ep_len.cpu(), "rng": rng,
+            **self.task.state_dict(), "ep_len": self.ep_len.cpu(), "rng": rng, "motion_ranges": self.motion_ranges,
             **({"init_from": self.init_source} if self.init_source else {}),
         }  # fmt: skip
 

@@ -2,7 +2,7 @@
 
 Evaluation, export and live control start here (:func:`load_trained`): the policy file (or run folder, or
 training checkpoint) gives the config, the actor-critic and the mappers
-(:func:`crossloco.learn.checkpoint.load_policy`), and the config builds the task
+(:func:`crossloco.learn.checkpoint.load_policy`) with the ranges of its training motions, and the config builds the task
 (:class:`crossloco.sim.task.CrossLocoTask`) with every clip of the motion set.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from crossloco.config import TrainConfig, override
 from crossloco.sim.task import CrossLocoTask
 
-from .checkpoint import CheckpointError, load_policy
+from .checkpoint import CheckpointError, load, policy_from_state, slim
 from .mappers import Mappers
 from .networks import ActorCritic
 
@@ -28,6 +28,8 @@ class Trained:
     task: CrossLocoTask
     policy: ActorCritic
     mappers: Mappers
+    # what the training motions cover (crossloco.evaluation.falls.training_ranges), None in older files
+    motion_ranges: dict | None = None
 
     @property
     def cfg(self) -> TrainConfig:
@@ -42,13 +44,14 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: 
     is passed, and so is any domain randomisation the policy trained with (the nominal robot), unless
     ``env__randomization__...`` overrides are passed (``crossloco robustness``). ``robot``: refuse a policy trained
     on another robot (:func:`crossloco.learn.checkpoint.load_policy`)."""
-    cfg, ac, mappers = load_policy(path, robot=robot)
+    state = slim(load(path))
+    cfg, ac, mappers = policy_from_state(state, path, robot=robot)
     task = playback_task(cfg, num_envs, device, motions, **overrides)
     takes, gives = ac.actor[0].in_features, ac.log_std.shape[0]
     if (takes, gives) != (task.num_obs, task.num_actions):  # weights of another robot or input layout, under this config
         raise CheckpointError(f"{path}: the policy takes {takes} observations and gives {gives} actions, but its robot and "
                               f"config have {task.num_obs} and {task.num_actions}")
-    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval())
+    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval(), state.get("motion_ranges"))
 
 
 def playback_task(cfg: TrainConfig, num_envs: int, device: str = "cpu", motions=None, **overrides) -> CrossLocoTask:
