@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from .options import check_sources, compare_options, device_option, positive_float, positive_int, quiet_option, robot_option, stochastic_option
+from .options import (check_sources, compare_options, device_option, positive_float, positive_int, quiet_option,
+                      robot_option, stochastic_option, training_motions_option)
 
 
 @click.command(name="eval")
@@ -25,9 +26,7 @@ from .options import check_sources, compare_options, device_option, positive_flo
                  "the run's preset / folder")
 @robot_option(policy=True)
 @stochastic_option
-@click.option("--training-motions", default=None, metavar="PATH",
-              help="The clips the policy trained on, for falls.csv's outside_training when the policy file does not "
-                   "record what its motions cover (files written before runs saved it).")
+@training_motions_option
 @quiet_option
 def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, robot, stochastic, training_motions, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
@@ -113,20 +112,16 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
     from crossloco.learn.trained import load_trained
 
     with first_run_note(quiet=quiet):
-        trained = load_trained(path, num_envs=clips * episodes, device=device, motions=motions, **extra)
+        trained = load_trained(path, num_envs=clips * episodes, device=device, motions=motions,
+                               training_motions=training_motions, **extra)
     held = len(trained.task.motion.held_out_names)
     click.echo(f"evaluating {path}: {count(clips, 'clip')} ({held} held out of training) x {count(episodes, 'episode')} on {device}"
                f"{', actions sampled from the policy' if stochastic else ''}")
-    ranges = trained.motion_ranges
-    if training_motions:  # a policy file written before runs recorded what their motions cover
-        from crossloco.motion.coverage import ranges_of_motions
-
-        ranges = ranges_of_motions(training_motions, trained.cfg.motion)
     if stochastic and not name:
         name = f"{trained.cfg.preset} (sampled actions)"  # a --compare table must tell the two modes apart
     with progress(None, desc="eval", unit="step", quiet=quiet) as bar:
         ev = E.evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=follow(bar),
-                        stochastic=stochastic, ranges=ranges)
+                        stochastic=stochastic, ranges=trained.motion_ranges)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = R.write_report(ev, out)
     click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz" + (", falls.csv" if ev.falls else ""))

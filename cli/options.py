@@ -11,6 +11,11 @@ stochastic_option = click.option(
     help="Sample the actions from the policy's Gaussian as in training (seed 0) instead of taking its mean. "
          "A policy that leans on its exploration noise falls more often without it.")
 
+training_motions_option = click.option(
+    "--training-motions", default=None, metavar="PATH",
+    help="The clips the policy trained on, for falls.csv's outside_training when the policy file does not record what "
+         "its motions cover (files written before runs saved it).")
+
 quiet_option = click.option(
     "--quiet", "-q", is_flag=True,
     help="No progress bars (they are drawn only on a terminal anyway).")

@@ -9,7 +9,8 @@ import click
 
 from crossloco.evaluation.robustness import CONDITIONS, SIM2SIM, describe, idle_reason
 
-from .options import check_sources, compare_options, device_option, positive_float, positive_int, quiet_option, robot_option
+from .options import (check_sources, compare_options, device_option, positive_float, positive_int, quiet_option,
+                      robot_option, training_motions_option)
 
 
 @click.command(name="robustness")
@@ -33,9 +34,10 @@ from .options import check_sources, compare_options, device_option, positive_flo
                  "and write robustness_compare.md and .json, held-out and training clips, means over seeds with 95% "
                  "intervals.", "its folder or file name")
 @robot_option(policy=True)
+@training_motions_option
 @quiet_option
 def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, compare, names,
-               robot, quiet):
+               robot, training_motions, quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
@@ -65,7 +67,7 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
             if not (path / "robustness.json").is_file():
                 own = out / f"{k + 1:02d}_{path.stem}"
                 _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, own, robot,
-                         quiet)
+                         training_motions, quiet)
                 path = own
             try:
                 entries.append((name, load_report(path)))
@@ -75,11 +77,11 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
         click.echo(f"wrote {out}/robustness_compare.md and robustness_compare.json")
         return
     _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
-             quiet)
+             training_motions, quiet)
 
 
 def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
-             quiet) -> None:
+             training_motions, quiet) -> None:
     """One policy under every condition: one eval folder per condition, robustness.md and robustness.json in ``out``,
     and with ``sim2sim`` (None: if its packages are installed) the nominal episodes in C MuJoCo in ``out``/sim2sim."""
     from crossloco.core.progress import first_run_note, follow, progress
@@ -105,7 +107,8 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
         click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
         try:
             with first_run_note(quiet=quiet):
-                trained = load_condition(path, name, clips, motions, episodes, seconds, push_interval, seed, device)
+                trained = load_condition(path, name, clips, motions, episodes, seconds, push_interval, seed, device,
+                                         training_motions)
         except (FileNotFoundError, CheckpointError, ValueError) as exc:
             raise click.ClickException(str(exc)) from None
         with progress(None, desc=name, unit="step", quiet=quiet) as bar:

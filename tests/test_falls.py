@@ -161,6 +161,45 @@ def test_falls_on_unseen_clips_are_judged_against_the_policys_training_ranges(tm
     assert judged >= 1  # some fall came faster than the walk: the check can say "outside"
 
 
+def test_robustness_judges_every_condition_against_the_given_training_motions(tmp_path, monkeypatch):
+    """--training-motions reaches every condition of `crossloco robustness`: each one's policy carries the ranges of
+    exactly those clips (NumPy over the clip), and a path holding none of the policy's clips is refused in one line
+    before any evaluation."""
+    from click.testing import CliRunner
+
+    import crossloco.evaluation.robustness as robustness
+    from crossloco.cli.main import cli
+    from crossloco.motion.clips import load_clips
+
+    walk_file = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"
+    (walk,) = load_clips([walk_file])
+    seen, load = [], robustness.load_condition
+
+    def spy(*args, **kwargs):
+        trained = load(*args, **kwargs)
+        seen.append(trained.motion_ranges)
+        return trained
+
+    monkeypatch.setattr(robustness, "load_condition", spy)
+    out = tmp_path / "rb"
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--motions", str(walk_file), "--seconds", "0.2",
+                                 "--condition", "friction-0.4", "--no-sim2sim", "--training-motions", str(walk_file),
+                                 "--quiet", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert len(seen) == 2  # nominal, friction-0.4
+    for ranges in seen:
+        assert ranges["speed_max"] == pytest.approx(float(np.linalg.norm(walk.root_vel[:, :2], axis=1).max()))
+        np.testing.assert_allclose(ranges["p_h_max"], walk.p_h.max(axis=0), rtol=1e-6)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "dance.bvh").write_bytes(walk_file.read_bytes())  # a clip the policy never trained on, by name
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--motions", str(walk_file), "--seconds", "0.2",
+                                 "--condition", "friction-0.4", "--no-sim2sim", "--training-motions", str(other),
+                                 "--out", str(tmp_path / "no")])
+    assert r.exit_code == 1 and str(other) in r.output and "none of its 1 clips" in r.output, r.output
+    assert not (tmp_path / "no" / "nominal").exists()
+
+
 def test_clearance_rises_with_the_robot_and_goes_negative_through_the_ground():
     """Raising the whole robot by d raises every watched collider's lowest point by d (analytic), and a robot
     sunk below the floor has its trunk below it."""

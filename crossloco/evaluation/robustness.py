@@ -58,15 +58,17 @@ def idle_reason(name: str, push_interval: float, episode_s: float) -> str | None
 
 
 def load_condition(policy: str | Path, name: str, clips: int, motions=None, episodes: int = 1,
-                   seconds: float | None = None, push_interval: float = 2.0, seed: int = 0, device: str = "cpu"):
+                   seconds: float | None = None, push_interval: float = 2.0, seed: int = 0, device: str = "cpu",
+                   training_motions=None):
     """``policy`` on its task under condition ``name`` ("nominal" or one of :data:`CONDITIONS`), with envs for its
-    ``clips`` clips x ``episodes`` (a :class:`crossloco.learn.trained.Trained`). ``seed`` draws the push directions."""
+    ``clips`` clips x ``episodes`` (a :class:`crossloco.learn.trained.Trained`). ``seed`` draws the push directions;
+    ``training_motions`` as :func:`crossloco.learn.trained.load_trained`."""
     from crossloco.learn.trained import load_trained
     from crossloco.sim.randomization import perturbation_overrides
 
     extra = {"seed": seed, **({"env__episode_length_s": seconds} if seconds else {})}
     return load_trained(policy, num_envs=clips * episodes, device=device, motions=motions,
-                        **perturbation_overrides(name, push_interval), **extra)
+                        training_motions=training_motions, **perturbation_overrides(name, push_interval), **extra)
 
 
 def run_condition(trained, name: str, out: str | Path, episodes: int = 1, push_interval: float = 2.0,

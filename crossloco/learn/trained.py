@@ -37,13 +37,15 @@ class Trained:
 
 
 def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: str | None = None,
-                 **overrides) -> Trained:
+                 training_motions=None, **overrides) -> Trained:
     """The policy of a run folder, checkpoint or policy file on its task with ``num_envs``, ``device`` and
     ``motions`` (None: the shipped clips), every clip of the set (held-out ones labelled). The training-only
     early termination on root distance is off (an episode is judged whole), unless ``env__max_root_distance``
     is passed, and so is any domain randomisation the policy trained with (the nominal robot), unless
     ``env__randomization__...`` overrides are passed (``crossloco robustness``). ``robot``: refuse a policy trained
-    on another robot (:func:`crossloco.learn.checkpoint.load_policy`)."""
+    on another robot (:func:`crossloco.learn.checkpoint.load_policy`). ``training_motions``: the clips the policy
+    trained on, whose ranges (:func:`crossloco.motion.coverage.ranges_of_motions`) replace the file's record; for
+    files written before runs recorded them."""
     state = slim(load(path))
     cfg, ac, mappers = policy_from_state(state, path, robot=robot)
     task = playback_task(cfg, num_envs, device, motions, **overrides)
@@ -51,7 +53,12 @@ def load_trained(path, num_envs: int, device: str = "cpu", motions=None, robot: 
     if (takes, gives) != (task.num_obs, task.num_actions):  # weights of another robot or input layout, under this config
         raise CheckpointError(f"{path}: the policy takes {takes} observations and gives {gives} actions, but its robot and "
                               f"config have {task.num_obs} and {task.num_actions}")
-    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval(), state.get("motion_ranges"))
+    ranges = state.get("motion_ranges")
+    if training_motions:
+        from crossloco.motion.coverage import ranges_of_motions
+
+        ranges = ranges_of_motions(training_motions, cfg.motion)
+    return Trained(task, ac.to(task.device).eval(), mappers.to(task.device).eval(), ranges)
 
 
 def playback_task(cfg: TrainConfig, num_envs: int, device: str = "cpu", motions=None, **overrides) -> CrossLocoTask:
