@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# One GPU call of the paper's Table 1 (docs/gpu.md, "Table 1 at 150M env steps"), run from the checkout on the lent
-# machine after the dependency parts have arrived:
+# One GPU call of the paper's Table 1 (docs/gpu.md, "Table 1 at 150M env steps"): benchmarks/gpu_runs.sh with the
+# table's runs, from the checkout on the lent machine after the dependency parts have arrived:
 #
 #   bash benchmarks/gpu_table1.sh PART SEED MINUTES [METHOD...]
 #
@@ -18,18 +18,9 @@
 set -euo pipefail
 part=$1; seed=$2; minutes=$3; shift 3
 methods=("$@"); [ ${#methods[@]} -gt 0 ] || methods=(crossloco crossloco-joint r2h-only task-only deepmimic)
-repo=$(pwd)
-[ "$part" = - ] || bash "$part/take.sh"
-[ -d /tmp/gpu-site/warp ] || { echo "gpu_table1: the dependency parts have not all arrived"; exit 1; }
-if [ ! -d /tmp/src/crossloco ]; then
-  mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
-fi
 specs=()
 for entry in "${methods[@]}"; do
   m=${entry%%:*}; s=$seed; [ "$m" = "$entry" ] || s=${entry#*:}
   specs+=("${m//-/_}_s$s=$m+seed=$s${SETS:-}")
 done
-cd /tmp/src
-MOTIONS_TGZ=$repo/.gpu-work/motions_table.tgz NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 \
-  bash benchmarks/gpu_compare.sh "$minutes" "${ITERATIONS:-382}" "${specs[@]}"
-cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi
+MOTIONS_TGZ=.gpu-work/motions_table.tgz bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-382}" "${specs[@]}"

@@ -61,3 +61,46 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     assert (tmp_path / "runs" / "crossloco" / "checkpoints" / "ckpt_000005.pt").is_file()
     assert "policies at iteration 4" in text
     assert _iteration(out / "crossloco.pt") == 4 and _iteration(out / "tonly.pt") == 4
+
+
+def _specs(script, *args, env=None):
+    r = subprocess.run(["bash", str(REPO / "benchmarks" / script), "--list", *args], cwd=REPO, capture_output=True,
+                       text=True, timeout=60, env={**os.environ, **(env or {})})
+    assert r.returncode == 0, r.stdout + r.stderr
+    return dict(line.split("=", 1) for line in r.stdout.split())
+
+
+def test_every_robust_variant_is_a_run_train_accepts():
+    """benchmarks/gpu_robust.sh's table, read as `crossloco train --preset P --set ...` reads it: every variant is a
+    valid config, each differs from `dr` in exactly what its name says, and ROBOT / VARIANT:SEED reach the specs."""
+    from crossloco.config import config_to_dict, make_config, parse_sets
+
+    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "boost", "pushes", "all")
+    specs = _specs("gpu_robust.sh", *names, "dr:2")
+    assert set(specs) == {f"{n}_s1" for n in names} | {"dr_s2"}
+
+    def config(spec):
+        preset, *sets = spec.split("+")
+        return config_to_dict(make_config(preset, **parse_sets(sets)))
+
+    def changed(a, b, prefix=""):
+        out = set()
+        for k in a:
+            if isinstance(a[k], dict):
+                out |= changed(a[k], b[k], f"{prefix}{k}.")
+            elif a[k] != b[k]:
+                out.add(prefix + k)
+        return out
+
+    dr = config(specs["dr_s1"])
+    assert dr["env"]["randomization"]["enabled"] and dr["seed"] == 1 and dr["env"]["robot"] == "aliengo"
+    assert changed(config(specs["dr_s2"]), dr) == {"seed"}
+    expect = {"privileged": {"network.privileged_critic"}, "history": {"env.s_r_history"},
+              "curriculum": {"env.randomization.curriculum_iterations"}, "augment": {"motion.mirror", "motion.speed_scales"},
+              "boost": {"motion.fast_turn_boost"}, "pushes": {"env.randomization.push_interval_s"}}
+    for name, keys in expect.items():
+        assert changed(config(specs[f"{name}_s1"]), dr) == keys, name
+    assert changed(config(specs["all_s1"]), dr) == set().union(*expect.values())
+    assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
+    go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
+    assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"

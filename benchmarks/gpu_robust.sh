@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# One GPU call of the robust runs (docs/gpu.md, "Left for the next visits"): benchmarks/gpu_runs.sh with the
+# variants below, each measured against `dr` (its absence) at an equal budget, on the clips a shipped policy may
+# train on (.gpu-work/motions_ship.tgz: CMU, Bandai Namco, synthetic), from the checkout after the dependency parts:
+#
+#   bash benchmarks/gpu_robust.sh PART SEED MINUTES [VARIANT...]
+#   bash benchmarks/gpu_robust.sh --list [VARIANT...]      # the runs' specs, nothing run
+#
+# VARIANT: a name of the table below (default: dr privileged history), at seed SEED, or at its own seed as
+# VARIANT:SEED (e.g. `dr:2 privileged:2`). ROBOT=go2 trains the Go2 instead of the Aliengo (its runs are named
+# go2_...). 16384 envs, 763 iterations (300.0M env steps) each unless ITERATIONS says otherwise, for at most MINUTES
+# in this call; the runs resume in /tmp/runs while the machine stays warm, so call again at once with the same
+# arguments. The policy files come back as policies.tgz: evaluate them here with `crossloco robustness POLICY
+# --motions HELDOUT --episodes 4` and compare with `crossloco robustness --compare`.
+set -euo pipefail
+declare -A VARIANTS=(
+  [plain]="crossloco"                                                  # the shipped policies' recipe
+  [dr]="crossloco-dr"                                                  # domain randomisation, the base of the rest
+  [privileged]="crossloco-dr+network.privileged_critic=true"           # an asymmetric critic
+  [history]="crossloco-dr+env.s_r_history=3"                           # the last 3 steps' s_r in the actor's input
+  [curriculum]="crossloco-dr+env.randomization.curriculum_iterations=200"
+  [augment]="crossloco-dr+motion.mirror=true+motion.speed_scales=[0.8,1.25]"
+  [boost]="crossloco-dr+motion.fast_turn_boost=3"                      # starts before fast turns, 4 times as often
+  [pushes]="crossloco-dr+env.randomization.push_interval_s=[2,5]"      # as often as the robustness table's
+  [all]="crossloco-dr+network.privileged_critic=true+env.s_r_history=3+env.randomization.curriculum_iterations=200+motion.mirror=true+motion.speed_scales=[0.8,1.25]+motion.fast_turn_boost=3+env.randomization.push_interval_s=[2,5]"
+)
+list=0
+if [ "${1:-}" = --list ]; then list=1; shift; part=-; seed=1; minutes=0; else part=$1; seed=$2; minutes=$3; shift 3; fi
+chosen=("$@"); [ ${#chosen[@]} -gt 0 ] || chosen=(dr privileged history)
+robot=${ROBOT:-aliengo}; prefix=; robot_set=
+[ "$robot" = aliengo ] || { prefix=${robot}_; robot_set=+env.robot=$robot; }
+specs=()
+for entry in "${chosen[@]}"; do
+  v=${entry%%:*}; s=$seed; [ "$v" = "$entry" ] || s=${entry#*:}
+  [ -n "${VARIANTS[$v]:-}" ] || { echo "gpu_robust: no variant '$v' (one of: ${!VARIANTS[*]})"; exit 2; }
+  specs+=("$prefix${v}_s$s=${VARIANTS[$v]}$robot_set+seed=$s")
+done
+if [ $list = 1 ]; then printf '%s\n' "${specs[@]}"; exit 0; fi
+MOTIONS_TGZ=.gpu-work/motions_ship.tgz bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-763}" "${specs[@]}"
