@@ -85,6 +85,14 @@ def test_every_fall_is_diagnosed_from_the_state_it_ended_in(fallen):
                         for c, s in zip(motion.clips, SPLITS) if s == "train")
         seen = float(np.linalg.norm(clip.root_vel[max(0, f - 50):f + 1, :2], axis=1).max())
         assert ("speed" in r["outside_training"]) == (seen > speed_max)
+        train = [c for c, s in zip(motion.clips, SPLITS) if s == "train"]  # the shares, counted over their frames
+        v = np.concatenate([np.linalg.norm(c.root_vel[:, :2], axis=1) for c in train])
+        w = np.concatenate([np.abs(c.root_angvel[:, 2]) for c in train])
+        h = np.concatenate([c.root_pos[:, 2] for c in train])
+        turned = float(np.abs(clip.root_angvel[max(0, f - 50):f + 1, 2]).max())
+        assert r["train_share_faster"] == pytest.approx(float(np.mean(v >= seen)), abs=0.02)
+        assert r["train_share_turning_faster"] == pytest.approx(float(np.mean(w >= turned)), abs=0.02)
+        assert r["train_share_as_low"] == pytest.approx(float(np.mean(h <= clip.root_pos[f, 2])), abs=0.02)
 
 
 def test_the_reports_carry_the_falls(fallen):
@@ -95,6 +103,9 @@ def test_the_reports_carry_the_falls(fallen):
     assert float(rows[0]["base_height_m"]) == pytest.approx(ev.falls[0]["base_height_m"], rel=1e-3)
     md = (out / "metrics.md").read_text()
     assert f"Falls: {len(ev.falls)} of 8 episodes" in md
+    shares = ("train_share_faster", "train_share_turning_faster", "train_share_as_low")
+    rare = sum(min(float(r[k]) for k in shares) < 0.01 for r in rows)  # read back from the CSV
+    assert f"; {rare} in motion that fewer than 1% of the training frames match" in md
 
 
 def test_a_run_clip_leaves_the_range_of_walking_clips():
@@ -110,6 +121,34 @@ def test_a_run_clip_leaves_the_range_of_walking_clips():
     np.testing.assert_array_equal(r["p_h_max"], walk.p_h.max(axis=0))
     assert training_ranges([walk, run], [None, None])["speed_max"] > r["speed_max"]  # no split: every clip counts
     assert training_ranges([walk, run], ["held-out", "held-out"]) is None  # nothing says what trained
+
+
+def test_the_share_of_training_frames_read_off_the_quantiles_matches_a_count():
+    """share_at_least / share_at_most from the recorded quantiles against counting the frames (NumPy): within the
+    levels' spacing, 0.1% in the tails where a fall's motion is rare; 0 beyond the largest frame, 1 below the least;
+    a record without quantiles (written before they were kept) leaves a fall's shares unknown."""
+    from crossloco.evaluation.falls import _shares
+    from crossloco.motion.clips import find_clips, load_clips
+    from crossloco.motion.coverage import share_at_least, share_at_most
+
+    clips = load_clips(find_clips(Path(__file__).resolve().parents[1] / "data" / "synthetic"))
+    r = training_ranges(clips, ["train"] * len(clips))
+    v = np.concatenate([np.linalg.norm(c.root_vel[:, :2], axis=1) for c in clips])
+    h = np.concatenate([c.root_pos[:, 2] for c in clips])
+    for p, tol in ((0.5, 0.02), (0.9, 0.02), (0.995, 0.0015), (0.999, 0.0015)):
+        x = float(np.quantile(v, p))
+        assert share_at_least(r["speed_quantiles"], x) == pytest.approx(float(np.mean(v >= x)), abs=tol)
+        y = float(np.quantile(h, 1 - p))
+        assert share_at_most(r["root_height_quantiles"], y) == pytest.approx(float(np.mean(h <= y)), abs=tol)
+    assert share_at_least(r["speed_quantiles"], float(v.max()) + 0.1) == 0.0
+    assert share_at_least(r["speed_quantiles"], float(v.min()) - 0.1) == 1.0
+    assert share_at_most(r["root_height_quantiles"], float(h.min()) - 0.1) == 0.0
+    w = np.concatenate([np.abs(c.root_angvel[:, 2]) for c in clips])
+    assert np.mean(w == 0.0) > 0.05  # straight walks: a tie at 0 that "at least" must count whole
+    assert share_at_least(r["turn_quantiles"], 0.0) == 1.0
+    old = {k: r[k] for k in ("speed_max", "turn_max", "root_height", "p_h_min", "p_h_max")}
+    assert set(_shares(old, 1.0, 1.0, 0.9).values()) == {UNKNOWN}
+    assert all(isinstance(x, float) for x in _shares(r, 1.0, 1.0, 0.9).values())
 
 
 def test_a_policy_file_records_what_its_training_clips_cover(tmp_path):

@@ -20,10 +20,14 @@ them into one row per fallen episode (``falls.csv``):
 * ``outside_training``: which of those leave the range that the training clips cover anywhere (the window's max
   speed or |yaw rate| above every training frame's, the pelvis height outside the training frames' [min, max]),
   and ``pose_dims_outside``: how many of the 23 p_h dimensions at the fall frame lie outside the training frames'
-  [min, max]. The ranges are the policy's own record of its training clips where it has one (a run saves it,
+  [min, max]; and how rare that motion was in training, as shares of the training frames (from their recorded
+  quantiles): ``train_share_faster`` (at least the window's largest speed), ``train_share_turning_faster`` (at
+  least its largest |yaw rate|) and ``train_share_as_low`` (the pelvis at most this high). One fast frame sets a
+  range; the share says whether training saw such motion for seconds or for a frame. The ranges are the policy's own record of its training clips where it has one (a run saves it,
   :func:`crossloco.motion.coverage.training_ranges`), else those of the evaluated set's training split; a set
   whose clips are all held out and a policy without the record leave both ``unknown`` (comparing the clips with
-  themselves would say that nothing is outside).
+  themselves would say that nothing is outside), and a record without quantiles (written before they were kept)
+  leaves the shares ``unknown``.
 """
 
 from __future__ import annotations
@@ -36,19 +40,22 @@ import warp as wp
 
 from crossloco.core.rotations import quat_to_matrix
 from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NONFINITE, TERM_OVERFLOW
-from crossloco.motion.coverage import training_ranges
+from crossloco.motion.coverage import share_at_least, share_at_most, training_ranges
 from crossloco.sim.layout import S_R_JOINT_POS
 
-__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "UNKNOWN", "summarize_falls"]
+__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "RARE", "UNKNOWN", "summarize_falls"]
 
 FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)), ("non-finite", int(TERM_NONFINITE)),
                ("solver overflow", int(TERM_OVERFLOW)))
 FALL_COLUMNS = ("clip", "split", "start_s", "fall_s", "clip_time_s", "cause", "bodies", "base_height_m", "roll_deg",
                 "pitch_deg", "root_distance_m", "heading_error_deg", "torque_mean_nm", "torque_peak_ratio",
                 "limit_steps", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
-                "human_root_height_m", "outside_training", "pose_dims_outside")
+                "human_root_height_m", "outside_training", "pose_dims_outside", "train_share_faster",
+                "train_share_turning_faster", "train_share_as_low")
 DEG = 180.0 / math.pi
-UNKNOWN = "unknown"  # outside_training / pose_dims_outside when no training range is known
+UNKNOWN = "unknown"  # outside_training, pose_dims_outside and the shares when no training range is known
+RARE = 0.01  # a fall's motion is rare in training when fewer than this share of the training frames are like it
+SHARES = FALL_COLUMNS[-3:]
 
 
 class FallRecorder:
@@ -133,6 +140,7 @@ class FallRecorder:
                 "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": float(seg_speed.max()),
                 "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": float(seg_turn.max()) * DEG,
                 "human_root_height_m": root_h, "outside_training": outside, "pose_dims_outside": pose_out,
+                **_shares(ranges, seg_speed.max(), seg_turn.max(), root_h),
             })  # fmt: skip
         return rows
 
@@ -152,10 +160,21 @@ def _outside(ranges: dict | None, speed_max: float, turn_max: float, root_h: flo
     return "+".join(outside), pose_out
 
 
+def _shares(ranges: dict | None, speed_max: float, turn_max: float, root_h: float) -> dict:
+    """The share of training frames at least as fast, turning at least as fast and with the pelvis at most as high
+    as one fall's motion (:data:`UNKNOWN` without the recorded quantiles)."""
+    if ranges is None or "speed_quantiles" not in ranges:
+        return dict.fromkeys(SHARES, UNKNOWN)
+    return {"train_share_faster": share_at_least(ranges["speed_quantiles"], speed_max),
+            "train_share_turning_faster": share_at_least(ranges["turn_quantiles"], turn_max),
+            "train_share_as_low": share_at_most(ranges["root_height_quantiles"], root_h)}
+
+
 def summarize_falls(rows: list[dict], episodes: int) -> dict:
     """Counts over ``rows`` (:meth:`FallRecorder.reports`) of ``episodes`` evaluated episodes: falls, per cause, per
-    body touching, and how many fell while the human left the training range (any of speed, turn, root height;
-    ``outside_unknown``: those without a known range)."""
+    body touching, how many fell while the human left the training range (any of speed, turn, root height;
+    ``outside_unknown``: those without a known range), and how many fell in motion that fewer than :data:`RARE` of
+    the training frames match in one of the three shares (``rare_in_training``; None where no share is known)."""
     by_cause, by_body = {}, {}
     for r in rows:
         for c in r["cause"].split("+"):
@@ -164,4 +183,12 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
             by_body[b] = by_body.get(b, 0) + 1
     return {"episodes": episodes, "falls": len(rows), "by_cause": by_cause, "by_body": by_body,
             "outside_training": sum(1 for r in rows if r["outside_training"] not in ("", UNKNOWN)),
-            "outside_unknown": sum(1 for r in rows if r["outside_training"] == UNKNOWN)}
+            "outside_unknown": sum(1 for r in rows if r["outside_training"] == UNKNOWN),
+            "rare_in_training": _rare(rows)}
+
+
+def _rare(rows: list[dict]) -> int | None:
+    known = [r for r in rows if all(r.get(k, UNKNOWN) != UNKNOWN for k in SHARES)]
+    if rows and not known:
+        return None
+    return sum(1 for r in known if min(r[k] for k in SHARES) < RARE)

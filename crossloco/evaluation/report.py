@@ -20,7 +20,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.core.words import count
 
 from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
-from .falls import FALL_COLUMNS, summarize_falls
+from .falls import FALL_COLUMNS, RARE, summarize_falls
 from .stats import BOOTSTRAP_RESAMPLES
 
 __all__ = ["write_report", "falls_lines", "load_evaluation", "summary_line", "format_interval", "number_cell"]
@@ -133,8 +133,12 @@ def _outside_line(s: dict) -> str:
     if s["outside_unknown"]:
         return (f"{s['outside_unknown']} against no known training range (every clip held out, and a policy file "
                 "without its training ranges: give `--training-motions` the clips it trained on).")
-    return (f"{s['outside_training']} while the human's speed, turn rate or pelvis height left the range of every "
-            "training clip.")
+    line = (f"{s['outside_training']} while the human's speed, turn rate or pelvis height left the range of every "
+            "training clip")
+    if s["rare_in_training"] is None:
+        return line + "."
+    return (line + f"; {s['rare_in_training']} in motion that fewer than {RARE:.0%} of the training frames match "
+            "(as fast, turning as fast, or the pelvis as low; falls.csv's train_share_*).")
 
 
 def _episode_from_json(e: dict) -> EpisodeResult:
