@@ -20,6 +20,7 @@ declare -A VARIANTS=(
   [history]="crossloco-dr+env.s_r_history=3"                           # the last 3 steps' s_r in the actor's input
   [curriculum]="crossloco-dr+env.randomization.curriculum_iterations=200"
   [augment]="crossloco-dr+motion.mirror=true+motion.speed_scales=[0.8,1.25]"
+  [fast]="crossloco-dr+motion.mirror=true+motion.speed_scales=[1.25,1.5]"  # the running speeds of the unseen falls
   [boost]="crossloco-dr+motion.fast_turn_boost=3"                      # starts before fast turns, 4 times as often
   [pushes]="crossloco-dr+env.randomization.push_interval_s=[2,5]"      # as often as the robustness table's
   [all]="crossloco-dr+network.privileged_critic=true+env.s_r_history=3+env.randomization.curriculum_iterations=200+motion.mirror=true+motion.speed_scales=[0.8,1.25]+motion.fast_turn_boost=3+env.randomization.push_interval_s=[2,5]"

@@ -75,7 +75,7 @@ def test_every_robust_variant_is_a_run_train_accepts():
     valid config, each differs from `dr` in exactly what its name says, and ROBOT / VARIANT:SEED reach the specs."""
     from crossloco.config import config_to_dict, make_config, parse_sets
 
-    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "boost", "pushes", "all")
+    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all")
     specs = _specs("gpu_robust.sh", *names, "dr:2")
     assert set(specs) == {f"{n}_s1" for n in names} | {"dr_s2"}
 
@@ -97,6 +97,7 @@ def test_every_robust_variant_is_a_run_train_accepts():
     assert changed(config(specs["dr_s2"]), dr) == {"seed"}
     expect = {"privileged": {"network.privileged_critic"}, "history": {"env.s_r_history"},
               "curriculum": {"env.randomization.curriculum_iterations"}, "augment": {"motion.mirror", "motion.speed_scales"},
+              "fast": {"motion.mirror", "motion.speed_scales"},
               "boost": {"motion.fast_turn_boost"}, "pushes": {"env.randomization.push_interval_s"}}
     for name, keys in expect.items():
         assert changed(config(specs[f"{name}_s1"]), dr) == keys, name
