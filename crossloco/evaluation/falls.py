@@ -40,7 +40,7 @@ import warp as wp
 
 from crossloco.core.rotations import quat_to_matrix
 from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NONFINITE, TERM_OVERFLOW
-from crossloco.motion.coverage import share_at_least, share_at_most, training_ranges
+from crossloco.motion.coverage import frame_motion, share_at_least, share_at_most, training_ranges
 from crossloco.sim.layout import S_R_JOINT_POS
 
 __all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "RARE", "UNKNOWN", "summarize_falls"]
@@ -117,8 +117,7 @@ class FallRecorder:
             frames_per_step = policy_dt * rate
             f_end = min(int(round(int(start_frame[i]) + (fall[i] + 1) * frames_per_step)), clip.num_frames - 1)
             f_begin = max(int(round(f_end - self.W * frames_per_step)), 0)
-            speed = np.linalg.norm(clip.root_vel[:, :2], axis=1)
-            turn = clip.root_angvel[:, 2]
+            speed, turn, height = frame_motion(clip)
             x, y, z, qw = s_r[i, 1:5]
             R = quat_to_matrix(np.array([x, y, z, qw]))
             roll, pitch = math.atan2(R[2, 1], R[2, 2]), math.asin(float(np.clip(-R[2, 0], -1.0, 1.0)))
@@ -126,7 +125,7 @@ class FallRecorder:
             v = valid[:, i]
             h = hist[:, v, i] if v.any() else np.zeros((3, 1))
             seg_speed, seg_turn = speed[f_begin:f_end + 1], np.abs(turn[f_begin:f_end + 1])
-            root_h = float(clip.root_pos[f_end, 2])
+            root_h = float(height[f_end])
             outside, pose_out = _outside(ranges, seg_speed.max(), seg_turn.max(), root_h, clip.p_h[f_end])
             rows.append({
                 "clip": motion.names[c], "split": splits[c], "start_s": int(start_frame[i]) / rate,

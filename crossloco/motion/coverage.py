@@ -9,12 +9,19 @@ import numpy as np
 
 from .clips import TRAIN, clip_names, find_clips, load_clips
 
-__all__ = ["QUANTILE_LEVELS", "share_at_least", "share_at_most", "training_ranges", "ranges_of_motions"]
+__all__ = ["QUANTILE_LEVELS", "frame_motion", "share_at_least", "share_at_most", "training_ranges", "ranges_of_motions"]
 
 # the quantile levels recorded: every 2% between, every 0.1% in the tails, where a fall's motion is rare enough to
 # matter (one fast frame sets the range; the share of frames as fast says how often training saw it)
 QUANTILE_LEVELS = np.unique(np.concatenate([np.linspace(0.0, 0.01, 11), np.linspace(0.02, 0.98, 49),
                                             np.linspace(0.99, 1.0, 11)])).round(4)
+
+
+def frame_motion(clip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame of ``clip`` (a :class:`crossloco.motion.human.HumanClip`): the planar root speed [m/s], the yaw
+    rate [rad/s, positive to the left] and the pelvis height [m]: what the training ranges and the falls are read
+    in."""
+    return np.linalg.norm(clip.root_vel[:, :2], axis=1), clip.root_angvel[:, 2], clip.root_pos[:, 2]
 
 
 def training_ranges(clips, splits) -> dict | None:
@@ -28,9 +35,8 @@ def training_ranges(clips, splits) -> dict | None:
         if any(s is not None for s in splits):
             return None
         train = list(clips)
-    speed = np.concatenate([np.linalg.norm(c.root_vel[:, :2], axis=1) for c in train])
-    turn = np.concatenate([np.abs(c.root_angvel[:, 2]) for c in train])
-    height = np.concatenate([c.root_pos[:, 2] for c in train])
+    speed, yaw, height = (np.concatenate(x) for x in zip(*(frame_motion(c) for c in train)))
+    turn = np.abs(yaw)
     p_h = np.concatenate([c.p_h for c in train])
     return {"speed_max": float(speed.max()), "turn_max": float(turn.max()),
             "root_height": [float(height.min()), float(height.max())],

@@ -17,6 +17,7 @@ import numpy as np
 
 from crossloco.learn.checkpoint import load_policy
 from crossloco.motion.clips import find_clips, load_clips
+from crossloco.motion.coverage import frame_motion
 
 SPEED = (1.0, 2.0, 3.0)  # m/s
 TURN = (100.0, 200.0, 300.0)  # deg/s
@@ -31,9 +32,8 @@ def shares(speed, turn, height) -> str:
 
 
 def frames(clip, lo=0, hi=None):
-    s = slice(lo, hi)
-    return (np.linalg.norm(clip.root_vel[s, :2], axis=1), np.degrees(np.abs(clip.root_angvel[s, 2])),
-            clip.root_pos[s, 2])
+    speed, yaw, height = (x[lo:hi] for x in frame_motion(clip))
+    return speed, np.degrees(np.abs(yaw)), height
 
 
 cfg, _, _ = load_policy("data/checkpoints/crossloco_aliengo.pt")
