@@ -13,8 +13,8 @@ stochastic_option = click.option(
 
 training_motions_option = click.option(
     "--training-motions", default=None, metavar="PATH",
-    help="The clips the policy trained on, for falls.csv's outside_training when the policy file does not record what "
-         "its motions cover (files written before runs saved it).")
+    help="The clips the policy trained on, for falls.csv's outside_training and train_share_* when the policy file "
+         "does not record what its motions cover, or not its quantiles (files written before runs saved them).")
 
 quiet_option = click.option(
     "--quiet", "-q", is_flag=True,
