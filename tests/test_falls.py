@@ -148,6 +148,12 @@ def test_the_share_of_training_frames_read_off_the_quantiles_matches_a_count():
     assert share_at_least(r["turn_quantiles"], 0.0) == 1.0
     old = {k: r[k] for k in ("speed_max", "turn_max", "root_height", "p_h_min", "p_h_max")}
     assert set(_shares(old, 1.0, 1.0, 0.9).values()) == {UNKNOWN}
+    from crossloco.evaluation.report import falls_lines
+
+    row = {"cause": "contact", "bodies": "trunk", "outside_training": "", **_shares(old, 1.0, 1.0, 0.9)}
+    assert "how rare their motion was in training is unknown" in falls_lines([row], 1)[0]
+    row.update(_shares(r, 1.0, 1.0, 0.9))
+    assert "fewer than 1% of the training frames match" in falls_lines([row], 1)[0]
     assert all(isinstance(x, float) for x in _shares(r, 1.0, 1.0, 0.9).values())
 
 

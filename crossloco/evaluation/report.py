@@ -136,7 +136,8 @@ def _outside_line(s: dict) -> str:
     line = (f"{s['outside_training']} while the human's speed, turn rate or pelvis height left the range of every "
             "training clip")
     if s["rare_in_training"] is None:
-        return line + "."
+        return line + ("; how rare their motion was in training is unknown (a policy file without the quantiles of its "
+                       "training clips: give `--training-motions` the clips it trained on).")
     return (line + f"; {s['rare_in_training']} in motion that fewer than {RARE:.0%} of the training frames match "
             "(as fast, turning as fast, or the pelvis as low; falls.csv's train_share_*).")
 
