@@ -23,8 +23,9 @@ declare -A VARIANTS=(
   [fast]="crossloco-dr+motion.mirror=true+motion.speed_scales=[1.25,1.5]"  # the running speeds of the unseen falls
   [boost]="crossloco-dr+motion.fast_turn_boost=3"                      # starts before fast turns, 4 times as often
   [pushes]="crossloco-dr+env.randomization.push_interval_s=[2,5]"      # as often as the robustness table's
-  [all]="crossloco-dr+network.privileged_critic=true+env.s_r_history=3+env.randomization.curriculum_iterations=200+motion.mirror=true+motion.speed_scales=[0.8,1.25]+motion.fast_turn_boost=3+env.randomization.push_interval_s=[2,5]"
 )
+VARIANTS[all]=crossloco-dr  # every variant's settings together, `augment`'s speeds rather than `fast`'s
+for v in privileged history curriculum augment boost pushes; do VARIANTS[all]+=${VARIANTS[$v]#crossloco-dr}; done
 list=0
 if [ "${1:-}" = --list ]; then list=1; shift; part=-; seed=1; minutes=0; else part=$1; seed=$2; minutes=$3; shift 3; fi
 chosen=("$@"); [ ${#chosen[@]} -gt 0 ] || chosen=(dr privileged history)

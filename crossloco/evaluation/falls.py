@@ -23,7 +23,8 @@ them into one row per fallen episode (``falls.csv``):
   [min, max]; and how rare that motion was in training, as shares of the training frames (from their recorded
   quantiles): ``train_share_faster`` (at least the window's largest speed), ``train_share_turning_faster`` (at
   least its largest |yaw rate|) and ``train_share_as_low`` (the pelvis at most this high). One fast frame sets a
-  range; the share says whether training saw such motion for seconds or for a frame. The ranges are the policy's own record of its training clips where it has one (a run saves it,
+  range; the share says whether training saw such motion for seconds or for a frame. The ranges are the policy's
+  own record of its training clips where it has one (a run saves it,
   :func:`crossloco.motion.coverage.training_ranges`), else those of the evaluated set's training split; a set
   whose clips are all held out and a policy without the record leave both ``unknown`` (comparing the clips with
   themselves would say that nothing is outside), and a record without quantiles (written before they were kept)
@@ -124,9 +125,10 @@ class FallRecorder:
             dpsi = (ref[i, 4] - root[i, 4] + math.pi) % (2 * math.pi) - math.pi
             v = valid[:, i]
             h = hist[:, v, i] if v.any() else np.zeros((3, 1))
-            seg_speed, seg_turn = speed[f_begin:f_end + 1], np.abs(turn[f_begin:f_end + 1])
+            speed_max = float(speed[f_begin:f_end + 1].max())  # over the window before the fall
+            turn_max = float(np.abs(turn[f_begin:f_end + 1]).max())
             root_h = float(height[f_end])
-            outside, pose_out = _outside(ranges, seg_speed.max(), seg_turn.max(), root_h, clip.p_h[f_end])
+            outside, pose_out = _outside(ranges, speed_max, turn_max, root_h, clip.p_h[f_end])
             rows.append({
                 "clip": motion.names[c], "split": splits[c], "start_s": int(start_frame[i]) / rate,
                 "fall_s": float((fall[i] + 1) * policy_dt), "clip_time_s": f_end / rate,
@@ -136,10 +138,10 @@ class FallRecorder:
                 "root_distance_m": float(np.hypot(*(ref[i, :2] - root[i, :2]))), "heading_error_deg": float(dpsi) * DEG,
                 "torque_mean_nm": float(h[0].mean()), "torque_peak_ratio": float(h[1].max()),
                 "limit_steps": int(h[2].sum()),
-                "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": float(seg_speed.max()),
-                "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": float(seg_turn.max()) * DEG,
+                "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": speed_max,
+                "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": turn_max * DEG,
                 "human_root_height_m": root_h, "outside_training": outside, "pose_dims_outside": pose_out,
-                **_shares(ranges, seg_speed.max(), seg_turn.max(), root_h),
+                **_shares(ranges, speed_max, turn_max, root_h),
             })  # fmt: skip
         return rows
 

@@ -60,12 +60,10 @@ def _cdf(quantiles, x: float, strict: bool) -> float:
     """The share of frames below ``x`` (``strict``) or at most ``x``, from the quantiles; frames tied at one value
     (a clip standing still: many turn rates of exactly 0) count on the side the comparison puts them."""
     q = np.asarray(quantiles, dtype=float)
-    if (x <= q[0]) if strict else (x < q[0]):
-        return 0.0
-    if (x > q[-1]) if strict else (x >= q[-1]):
-        return 1.0
     # the first quantile at or above x (strict) or above x; the one before it lies below x (at or below)
     hi = int(np.searchsorted(q, x, side="left" if strict else "right"))
+    if hi == 0 or hi == len(q):  # before the smallest frame, or past the largest
+        return float(hi == len(q))
     lo = hi - 1
     t = (x - q[lo]) / (q[hi] - q[lo]) if q[hi] > q[lo] else 0.0
     return float(QUANTILE_LEVELS[lo] + t * (QUANTILE_LEVELS[hi] - QUANTILE_LEVELS[lo]))

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crossloco.evaluation.falls import UNKNOWN
 from crossloco.learn.checkpoint import load_policy
 from crossloco.motion.clips import find_clips, load_clips
 from crossloco.motion.coverage import frame_motion
@@ -54,8 +55,8 @@ for folder in map(Path, sys.argv[3:]):
     last = [frames(by_name[r["clip"]], max(0, round(float(r["clip_time_s"]) * rate) - int(rate)),
                    round(float(r["clip_time_s"]) * rate) + 1) for r in rows]
     v, w, h = (np.concatenate(x) for x in zip(*last))
-    outside = sum(bool(r["outside_training"]) and r["outside_training"] != "unknown" for r in rows)
-    posed = sum(r["pose_dims_outside"] not in ("", "unknown", "0") for r in rows)
+    outside = sum(r["outside_training"] not in ("", UNKNOWN) for r in rows)
+    posed = sum(r["pose_dims_outside"] not in ("", UNKNOWN, "0") for r in rows)
     early = sum(float(r["fall_s"]) < 3.0 for r in rows)
     print(f"\n{folder.name}: {len(rows)} nominal falls; {outside} outside the training ranges of speed, turn rate or "
           f"pelvis height, {posed} with a p_h dimension outside its training range; {early} within 3 s of the "
