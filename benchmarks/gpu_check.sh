@@ -8,9 +8,10 @@
 # kernels/ inside) off sys.path, so the installed package is the one tested.
 set -euo pipefail
 repo=$(pwd)
-bash benchmarks/gpu_setup.sh
+bash benchmarks/gpu_setup.sh /tmp/proj-check  # its own folder, with data/ beside the package (the tests read data/synthetic)
+if [ -d "$repo/.gpu-work/robots" ]; then export CROSSLOCO_ROBOT_PATH=$repo/.gpu-work/robots; fi  # the URDFs (deepmimic)
 rm -rf /tmp/gpu-tests && mkdir -p /tmp/gpu-tests && cp -r tests /tmp/gpu-tests/
-export PYTHONPATH=/tmp/proj:/tmp/gpu-site:$repo/.gpu-work/pytest-site:$repo/.gpu-work/extra-site
+export PYTHONPATH=/tmp/proj-check:/tmp/gpu-site:$repo/.gpu-work/pytest-site:$repo/.gpu-work/extra-site
 cd /tmp/gpu-tests
 if [ $# -eq 0 ]; then set -- tests/test_cuda_graph.py tests/test_randomization.py::test_the_captured_cuda_graph_randomises_inside_it; fi
 python3 -m pytest -q -p no:cacheprovider -rs "$@"
