@@ -158,7 +158,11 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         spread = float((st[twin].obs - st[eager].obs).abs().max())
         diff = float((st[graphed].obs - st[eager].obs).abs().max())
         assert diff <= max(10 * spread, 1e-3), f"iteration {it + 1}: obs differ by {diff} (eager twins: {spread})"
-        assert rows[graphed]["reward"] == pytest.approx(rows[eager]["reward"], rel=1e-3, abs=1e-4)
+        # the reward sum follows the physics too: within the twins' spread (randomised pushes amplify rounding)
+        r_spread = abs(rows[twin]["reward"] - rows[eager]["reward"])
+        r_diff = abs(rows[graphed]["reward"] - rows[eager]["reward"])
+        assert r_diff <= max(10 * r_spread, 1e-3 * abs(rows[eager]["reward"]), 1e-4), \
+            f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread})"
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
