@@ -74,7 +74,10 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
         rates, one = None, len({ev.method for ev in evaluations}) < 2
         if one:
             click.echo("correct rate: undefined with one method (its judge is trained on the other methods' rollouts)")
-        if all(ev.poses for ev in evaluations):
+        missing = [src for src, ev in zip(sources, evaluations) if not ev.poses]
+        if missing and not one:  # the judges' pools would differ between methods: no partial rate
+            click.echo(f"correct rate: left out, no poses.npz in {', '.join(missing)} (it needs every evaluation's poses)")
+        if not missing:
             if not one:
                 click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
             rates = C.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why

@@ -1,6 +1,6 @@
 """``crossloco eval --compare`` over seeds, without a simulation: eval folders written by write_report from
 constructed evaluations, grouped into methods by repeated --name; the table's means and intervals against NumPy
-(t_{0.975,2} = 4.303 from the printed table), the chart's error bars, one method's undefined correct rate."""
+(t_{0.975,2} = 4.303 from the printed table), the chart's error bars, one method's undefined correct rate, the correct rate left out without poses."""
 
 import json
 import math
@@ -52,6 +52,8 @@ def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, m
     names = ["--name", "CrossLoco"] * 3 + ["--name", "Task-only"]
     r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
+    # these reports hold no poses: the correct rate is left out, and the output names the folders
+    assert f"correct rate: left out, no poses.npz in {folders[0]}, {folders[1]}" in r.output, r.output
     table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
     body = [line for line in table[2:] if line.startswith("| ")]
     assert [line.split(" | ")[:3] for line in body[:4]] == [["| CrossLoco", "train", "3"], ["| CrossLoco", "held-out", "3"],
