@@ -9,7 +9,6 @@
 set -euo pipefail
 repo=$(pwd)
 bash benchmarks/gpu_setup.sh /tmp/proj-check  # its own folder, with data/ beside the package (the tests read data/synthetic)
-if [ -d "$repo/.gpu-work/robots" ]; then export CROSSLOCO_ROBOT_PATH=$repo/.gpu-work/robots; fi  # the URDFs (deepmimic)
 rm -rf /tmp/gpu-tests && mkdir -p /tmp/gpu-tests && cp -r tests /tmp/gpu-tests/
 export PYTHONPATH=/tmp/proj-check:/tmp/gpu-site:$repo/.gpu-work/pytest-site:$repo/.gpu-work/extra-site
 cd /tmp/gpu-tests

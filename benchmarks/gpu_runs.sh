@@ -15,8 +15,6 @@ set -euo pipefail
 part=$1; minutes=$2; iterations=$3; shift 3
 [ $# -gt 0 ] || { echo "gpu_runs: name at least one RUN"; exit 2; }
 repo=$(pwd)
-# the URDFs that the deepmimic baseline's leg model reads (../shared/assets does not travel): carry .gpu-work/robots
-if [ -d "$repo/.gpu-work/robots" ]; then export CROSSLOCO_ROBOT_PATH=$repo/.gpu-work/robots; fi
 motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}
 [[ $motions == /* ]] || motions=$repo/$motions
 [ "$part" = - ] || bash "$part/take.sh"

@@ -18,7 +18,7 @@ def asset():
 @robot_option(default="aliengo")
 @click.option("--urdf", "urdf_path", type=click.Path(path_type=Path), default=None,
               help="Read this URDF instead of the one the description names (which is looked up beside the .toml, "
-                   "in $CROSSLOCO_ROBOT_PATH, then in ../shared/assets).")
+                   "in $CROSSLOCO_ROBOT_PATH, in the shipped assets/urdf, then in ../shared/assets).")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output stage (.usda text or .usdc binary); default assets/<robot>.usda. Written atomically.")
 @click.option("--stiffness", type=positive_float, default=None, help="PD drive kp [N*m/rad]; default: the description's kp.")

@@ -16,8 +16,8 @@ if _WORKERS > 1:
     os.environ.setdefault("OMP_NUM_THREADS", str(_share))
     torch.set_num_threads(min(torch.get_num_threads(), _share))
 REPO = Path(__file__).resolve().parent.parent
-# The official URDF lives in the shared folder beside the checkout; CI has it at the same place.
-URDF = Path(os.environ.get("CROSSLOCO_URDF", REPO.parent / "shared/assets/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf"))
+# The official URDF, shipped unchanged in assets/urdf (assets/urdf/README.md)
+URDF = Path(os.environ.get("CROSSLOCO_URDF", REPO / "assets/urdf/aliengo/unitree_ros/robots/aliengo_description/urdf/aliengo.urdf"))
 ASSET = REPO / "assets" / "aliengo.usda"
 
 

@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 from crossloco.config import EnvConfig
-from crossloco.robot.description import ROBOTS, ROBOTS_DIR, SHARED_ASSETS, load_robot
+from crossloco.robot.description import ROBOTS, ROBOTS_DIR, load_robot
 from crossloco.robot.embodiment import ASSET_CACHE_ENV, env_robot, robot_asset
 from crossloco.sim.env import QuadrupedEnv
 
@@ -107,8 +107,6 @@ def test_one_training_iteration_and_the_checkpoint_keeps_its_robot(env, tmp_path
 
 def test_a_users_description_builds_its_asset_into_the_cache(tmp_path, monkeypatch, one_torch_thread):
     """A TOML outside the package: its asset is built on first use under a name hashing TOML and URDF, then reused."""
-    if not SHARED_ASSETS.is_dir():
-        pytest.skip(f"the robots' URDFs are not here: {SHARED_ASSETS} is absent")
     text = (ROBOTS_DIR / "go2.toml").read_text()
     urdf = load_robot("go2").urdf_path()
     text = re.sub(r'^name = "go2"', 'name = "my_dog"', text, flags=re.M)

@@ -14,11 +14,10 @@ from crossloco.core.rotations import yaw_matrix
 from crossloco.kernels import imitation as imit_k
 from crossloco.learn.runner import Runner, make_config
 from crossloco.motion.human import gaussian_smooth, load_clip
-from crossloco.robot.description import ROBOTS, SHARED_ASSETS, load_robot
+from crossloco.robot.description import ROBOTS, load_robot
 from crossloco.robot.retarget import leg_ik, leg_time_warps, retarget, swing_intervals, time_warp
 from tests.test_motion import CANONICAL, make_clip, rigid_motion
 
-pytestmark = pytest.mark.skipif(not SHARED_ASSETS.is_dir(), reason=f"the robots' URDFs are not here ({SHARED_ASSETS})")
 WALK = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "walk.bvh"
 FR, FL, RR, RL = range(4)
 

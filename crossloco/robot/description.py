@@ -10,8 +10,8 @@ cannot disagree with its robot. The format is documented in ``docs/robots.md``.
 
 Where the URDF is found: the TOML names it by a path. An absolute path is used as it is; a relative one is
 looked up in the TOML file's own folder, then in each folder of ``$CROSSLOCO_ROBOT_PATH`` (``os.pathsep``
-separated), then in ``../shared/assets`` beside the checkout (where the shipped robots' URDFs live; they are
-not part of the package). Only reading the URDF needs it: the rest of a description loads without it.
+separated), then in the shipped robots' URDFs (``assets/urdf``, installed with the package), then in
+``../shared/assets`` beside the checkout. Only reading the URDF needs it: the rest of a description loads without it.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from .urdf import Articulation, URDFError, load_urdf
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "descriptions"
 ROBOTS = tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))  # the shipped descriptions
+SHIPPED_URDFS = REPO_ROOT / "assets" / "urdf"  # the shipped robots' URDFs (BSD-3-Clause, assets/urdf/README.md)
 SHARED_ASSETS = REPO_ROOT.parent / "shared" / "assets"
 SEARCH_PATH_ENV = "CROSSLOCO_ROBOT_PATH"
 # a description without min_base_height ends an episode below this share of its standing height: the Aliengo's
@@ -142,7 +143,7 @@ class RobotDescription:
     def urdf_search_path(self) -> list[Path]:
         """Folders a relative ``urdf`` is looked up in, first match wins."""
         env = [Path(p) for p in os.environ.get(SEARCH_PATH_ENV, "").split(os.pathsep) if p]
-        return [self.path.parent, *env, SHARED_ASSETS]
+        return [self.path.parent, *env, shipped_urdfs(), SHARED_ASSETS]
 
     def urdf_path(self) -> Path:
         """The URDF file, or :class:`RobotError` (one line) naming the TOML, the URDF and where it was looked for."""
@@ -238,6 +239,16 @@ class RobotDescription:
         hip_pos, offsets = np.array(hip_pos, dtype=float), np.array(offsets, dtype=float)
         hip_pos.flags.writeable = offsets.flags.writeable = False  # frozen like the dataclass
         return LegGeometry(hip_pos, offsets, float(thighs[0]), float(calves[0]), float(radii[0]))
+
+
+def shipped_urdfs() -> Path:
+    """The folder of the shipped robots' URDFs: the checkout's ``assets/urdf``, or its copy installed as package
+    data (a wheel has no checkout)."""
+    if SHIPPED_URDFS.is_dir():
+        return SHIPPED_URDFS
+    from importlib.resources import files
+
+    return Path(str(files("crossloco.assets").joinpath("urdf")))
 
 
 # ---------------------------------------------------------------------------------------------- reading TOML
