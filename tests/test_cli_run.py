@@ -84,6 +84,9 @@ def write_all(*args, **kwargs):
     time.sleep(30)
 
 synth.write_all = write_all
+# Python turns SIGINT into KeyboardInterrupt only where it was not ignored at start (a shell's background job
+# ignores it): give the child an interactive shell's disposition
+signal.signal(signal.SIGINT, signal.default_int_handler)
 main()
 """
     p = subprocess.run([sys.executable, "-c", code, "data", "synth", "--out", str(tmp_path / "clips")], cwd=REPO,
