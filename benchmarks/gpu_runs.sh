@@ -17,11 +17,16 @@ part=$1; minutes=$2; iterations=$3; shift 3
 repo=$(pwd)
 motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}
 [[ $motions == /* ]] || motions=$repo/$motions
-[ "$part" = - ] || bash "$part/take.sh"
+stamp() { echo "gpu_runs: $(date +%T) $*"; }  # where a call's time goes: the parts, the setup, the runs, the return
+stamp start
+[ "$part" = - ] || { bash "$part/take.sh"; stamp "dependencies unpacked"; }
 [ -d /tmp/gpu-site/warp ] || { echo "gpu_runs: the dependency parts have not all arrived"; exit 1; }
 if [ ! -d /tmp/src/crossloco ]; then
   mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
 fi
 cd /tmp/src
+stamp "runs start"
 MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 bash benchmarks/gpu_compare.sh "$minutes" "$iterations" "$@"
+stamp "runs stopped"
 cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi
+stamp done
