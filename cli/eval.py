@@ -75,13 +75,15 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
         if one:
             click.echo("correct rate: undefined with one method (its judge is trained on the other methods' rollouts)")
         missing = [src for src, ev in zip(sources, evaluations) if not ev.poses]
+        notes = ()
         if missing and not one:  # the judges' pools would differ between methods: no partial rate
-            click.echo(f"correct rate: left out, no poses.npz in {', '.join(missing)} (it needs every evaluation's poses)")
+            notes = (f"Correct rate: left out, no poses.npz in {', '.join(missing)} (it needs every evaluation's poses).",)
+            click.echo(notes[0])
         if not missing:
             if not one:
                 click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
             rates = C.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
-        md, png = C.compare_table(evaluations, out or Path("compare"), rates)
+        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes)
         click.echo(md.read_text())
         click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
 

@@ -53,8 +53,10 @@ def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, m
     r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
     # these reports hold no poses: the correct rate is left out, and the output names the folders
-    assert f"correct rate: left out, no poses.npz in {folders[0]}, {folders[1]}" in r.output, r.output
+    note = f"Correct rate: left out, no poses.npz in {', '.join(folders)} (it needs every evaluation's poses)."
+    assert note in r.output.splitlines(), r.output
     table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
+    assert table[-1] == note and "correct rate*" not in table[0]
     body = [line for line in table[2:] if line.startswith("| ")]
     assert [line.split(" | ")[:3] for line in body[:4]] == [["| CrossLoco", "train", "3"], ["| CrossLoco", "held-out", "3"],
                                                             ["| Task-only", "train", "1"], ["| Task-only", "held-out", "1"]]

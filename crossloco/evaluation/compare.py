@@ -196,10 +196,11 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
 
 
 def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_rates: list[dict] | None = None,
-                  resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[Path, Path]:
+                  resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, notes: tuple[str, ...] = ()) -> tuple[Path, Path]:
     """The paper's layout (rows: methods, one per split; columns: ACR, DIV, RTR, then the extras) over seeds
     (:func:`method_rows`) as ``compare.md``, the same numbers as ``compare.json``, and a bar chart with the 95%
-    intervals ``compare.png`` in ``out_dir``. Returns the paths of the table and the chart."""
+    intervals ``compare.png`` in ``out_dir``; ``notes`` end the table's text (e.g. why a column is absent). Returns
+    the paths of the table and the chart."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -248,6 +249,8 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                   "learned from the other methods' robot motion tells this method's robot motions apart by their human "
                   "source; it is not human judgement, and it depends on the pool of other methods (undefined, –, with "
                   "one method). crossloco/evaluation/compare.py `correct_rate`."]
+    for note in notes:
+        lines += ["", note]
     md = out / "compare.md"
     write_text_atomic(md, "\n".join(lines) + "\n")
     write_text_atomic(out / "compare.json", json.dumps({"methods": rows}, indent=2) + "\n")
