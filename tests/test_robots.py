@@ -32,7 +32,7 @@ def urdfs():
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
-def robot(request, urdfs):
+def robot(request):
     """(description, URDF path, independent reading: joints, links, tree)."""
     desc = load_robot(request.param)
     path = desc.urdf_path()
@@ -174,7 +174,7 @@ def test_leg_geometry_is_the_distances_between_joint_origins(robot):
         assert [g.foot_radius] == spheres[f"{name}_foot"]
 
 
-def test_aliengo_leg_geometry_is_the_one_retargeting_used(urdfs):
+def test_aliengo_leg_geometry_is_the_one_retargeting_used():
     """The numbers the retargeting and the imitation kernel had as constants before they took any robot's."""
     g = load_robot("aliengo").leg_geometry()
     hip = np.array([[0.2407, -0.051, 0.0], [0.2407, 0.051, 0.0], [-0.2407, -0.051, 0.0], [-0.2407, 0.051, 0.0]])
@@ -182,7 +182,7 @@ def test_aliengo_leg_geometry_is_the_one_retargeting_used(urdfs):
     assert (g.thigh_length, g.calf_length, g.foot_radius) == (0.25, 0.25, 0.0265)
 
 
-def test_shipped_base_heights_are_the_default_poses_kinematic_height(urdfs):
+def test_shipped_base_heights_are_the_default_poses_kinematic_height():
     """The TOMLs give base_height so that no URDF is needed at run time; it is what it would be computed as (the
     Aliengo keeps CrossLoco's 0.42)."""
     for name in ("go2", "go1", "a1"):
@@ -200,7 +200,7 @@ def test_committed_assets_are_what_the_converter_writes(robot, tmp_path):
     assert strip(out.read_text()) == strip((REPO / "assets" / f"{desc.name}.usda").read_text())
 
 
-def test_cli_builds_any_robot_from_its_name_or_file(urdfs, tmp_path):
+def test_cli_builds_any_robot_from_its_name_or_file(tmp_path):
     out = tmp_path / "go2.usda"
     r = CliRunner().invoke(cli, ["asset", "build", "--robot", str(ROBOTS_DIR / "go2.toml"), "--out", str(out)])
     assert r.exit_code == 0, r.output
@@ -255,7 +255,7 @@ def test_bad_description_gives_one_line_error_naming_the_file(tmp_path, text, me
         ("position = [-0.524, 3.927]", "effort = 40.0", "continuous joint has no position limit"),
     ],
 )
-def test_description_that_does_not_fit_its_urdf_gives_one_line_error(urdfs, tmp_path, old, new, message):
+def test_description_that_does_not_fit_its_urdf_gives_one_line_error(tmp_path, old, new, message):
     path = tmp_path / "robot.toml"
     path.write_text(_edit(old, new))
     desc = load_robot(path)  # the TOML itself is fine: the URDF is needed to find out
@@ -275,7 +275,7 @@ def test_missing_files_and_unknown_names(tmp_path):
         load_robot("aliengo").articulation(tmp_path / "none.urdf")
 
 
-def test_mass_above_the_root_is_not_lost_silently(urdfs):
+def test_mass_above_the_root_is_not_lost_silently():
     with pytest.raises(URDFError, match="carry mass but are not below the root link 'FR_hip'"):
         load_urdf(load_robot("aliengo").urdf_path(), root="FR_hip", continuous_limits={"thigh": (-1.0, 1.0)})
 
@@ -333,7 +333,7 @@ def _assert_cli_fails(path, message, tmp_path):
     assert not out.exists()
 
 
-def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height(urdfs):
+def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height():
     """An explicit ``min_base_height`` is used as written; without one the env ends episodes below
     LOW_BASE_RATIO of the standing height; EnvConfig.min_base_height overrides both."""
     assert env_robot(EnvConfig()).min_base_height == 0.18  # the Aliengo's, as before descriptions had the field
@@ -346,7 +346,7 @@ def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height(u
     assert env_robot(EnvConfig(robot="go2", min_base_height=0.3)).min_base_height == 0.3
 
 
-def test_the_readme_example_description_loads_and_builds(urdfs, tmp_path):
+def test_the_readme_example_description_loads_and_builds(tmp_path):
     """The TOML README shows for a user's own robot is a valid description: it loads, derives what it leaves out
     from the URDF, and builds an asset."""
     readme = (REPO / "README.md").read_text()
