@@ -24,11 +24,16 @@ from .options import (check_sources, compare_options, device_option, positive_fl
 @compare_options("Evaluate (or read the eval folder of) every RUN_OR_CHECKPOINT and write one table (compare.md, "
                  "compare.json, compare.png), with the correct-rate stand-in when there are two methods or more.",
                  "the run's preset / folder")
+@click.option("--baseline", default=None, metavar="NAME",
+              help="With --compare: also set every other method against this one (a --name) episode by episode: the "
+                   "mean difference of ACR and RTR over the matched episodes, its bootstrap interval and the share of "
+                   "episodes where the method is the higher.")
 @robot_option(policy=True)
 @stochastic_option
 @training_motions_option
 @quiet_option
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, robot, stochastic, training_motions, quiet):
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, baseline, robot, stochastic,
+             training_motions, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
@@ -53,6 +58,11 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
     from crossloco.learn.checkpoint import CheckpointError
 
     check_sources(sources, compare, names)
+    if baseline is not None and not compare:
+        raise click.UsageError("--baseline needs --compare")
+    if baseline is not None and names and baseline not in names:  # before any evaluation
+        raise click.BadParameter(f"'{baseline}' is none of the --name values ({', '.join(dict.fromkeys(names))})",
+                                 param_hint="--baseline")
     evaluations, folders = [], set()
     for k, src in enumerate(sources):
         path = Path(src)
@@ -83,7 +93,12 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, r
             if not one:
                 click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
             rates = C.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
-        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes)
+        if baseline is not None:  # before any table is written: a wrong name costs no file
+            try:
+                C.paired_rows(evaluations, baseline, resamples=1)
+            except ValueError as exc:
+                raise click.BadParameter(str(exc), param_hint="--baseline") from None
+        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes, baseline=baseline)
         click.echo(md.read_text())
         click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
 

@@ -98,3 +98,46 @@ def test_repeated_names_get_their_own_folders():
     taken = set()
     assert [_unique(n, taken) for n in ("CrossLoco", "CrossLoco", "Task-only", "CrossLoco")] == [
         "CrossLoco", "CrossLoco-2", "Task-only", "CrossLoco-3"]
+
+
+def test_baseline_sets_each_method_against_it_episode_by_episode(tmp_path):
+    """--baseline: episodes matched by clip and start, each method's value the mean over its seeds; the mean
+    difference and the share of episodes where the method is higher against NumPy, per split; the bootstrap interval
+    holds the mean difference; a method set against itself differs by exactly 0; a wrong name is one line, before
+    any table is written."""
+    seeds = [_seed("crossloco", s) for s in (1, 2)]
+    base = _seed("r2h-only", 7)
+    folders = []
+    for k, ev in enumerate([*seeds, base]):
+        folders.append(str(tmp_path / f"run{k}"))
+        write_report(ev, folders[-1])
+    names = ["--name", "CrossLoco", "--name", "CrossLoco", "--name", "R2H-only"]
+    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--baseline", "R2H-only", "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    paired = json.loads((tmp_path / "cmp" / "compare.json").read_text())["paired"]
+    assert [(row["method"], row["baseline"]) for row in paired] == [("CrossLoco", "R2H-only")]
+    for split in ("all", "train", "held-out"):
+        keep = [k for k, e in enumerate(base.episodes) if split == "all" or e.split == split]
+        for key in ("acr", "rtr"):
+            mine = np.mean([[getattr(ev.episodes[k], key) for k in keep] for ev in seeds], axis=0)
+            d = mine - np.array([getattr(base.episodes[k], key) for k in keep])
+            cell = paired[0]["splits"][split][key.upper()]
+            assert paired[0]["splits"][split]["episodes"] == len(keep)
+            assert cell["mean_diff"] == pytest.approx(d.mean(), rel=1e-9)
+            assert cell["share_higher"] == pytest.approx((d > 0).mean())
+            lo, hi = cell["bootstrap95"]
+            assert lo <= d.mean() <= hi and lo < hi
+    table = (tmp_path / "cmp" / "compare.md").read_text()
+    c = paired[0]["splits"]["held-out"]["ACR"]
+    assert f"| CrossLoco | held-out | 2 | {c['mean_diff']:+.3f} [{c['bootstrap95'][0]:+.3f}, {c['bootstrap95'][1]:+.3f}] |" in table
+    # the same runs under two names: every difference is exactly 0, no episode higher
+    r = CliRunner().invoke(cli, ["eval", "--compare", folders[0], folders[0], "--name", "a", "--name", "b",
+                                 "--baseline", "a", "--out", str(tmp_path / "self")])
+    assert r.exit_code == 0, r.output
+    cell = json.loads((tmp_path / "self" / "compare.json").read_text())["paired"][0]["splits"]["all"]["ACR"]
+    assert cell == {"mean_diff": 0.0, "share_higher": 0.0, "bootstrap95": [0.0, 0.0]}
+    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--baseline", "Task-only", "--out", str(tmp_path / "bad")])
+    assert r.exit_code != 0 and "'Task-only' is none of the --name values (CrossLoco, R2H-only)" in r.output
+    assert not (tmp_path / "bad").exists()
+    r = CliRunner().invoke(cli, ["eval", folders[0], "--baseline", "x"])
+    assert r.exit_code != 0 and "--baseline needs --compare" in r.output

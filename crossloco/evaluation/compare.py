@@ -5,6 +5,9 @@ Evaluations (:class:`crossloco.evaluation.evaluate.Evaluation`) with the same me
 percentile bootstrap interval over episodes (:mod:`crossloco.evaluation.stats`). :func:`compare_table` writes them as
 compare.md, compare.json and compare.png.
 
+Paired against a baseline (:func:`paired_rows`): every evaluation on one motion set plays the same episodes (clip and
+start), so each method's ACR and RTR can be set against the baseline's episode by episode.
+
 Correct rate (:func:`correct_rate`): an automatic stand-in for the paper's user study, in its direction (one
 human clip, four robot motions of one method), judged by a mapper never trained on the method's own rollouts.
 """
@@ -25,7 +28,7 @@ from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
 from .report import format_interval
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_cell, seed_interval
 
-__all__ = ["correct_rate", "method_rows", "compare_table"]
+__all__ = ["correct_rate", "method_rows", "paired_rows", "compare_table"]
 
 JUDGE_BATCH = 4096  # pairs per Adam step of the correct-rate judge
 
@@ -179,6 +182,56 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     return rows
 
 
+PAIRED_KEYS = ("acr", "rtr")  # EpisodeResult's planned-step means, a fall's unplayed steps counting 0
+
+
+def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = BOOTSTRAP_RESAMPLES,
+                seed: int = 0) -> list[dict]:
+    """Every other method against ``baseline``, episode by episode. Episodes match by (clip, start), and the
+    episodes of a clip that start at the same time (a clip too short for several starts) count once; an episode's
+    value for a method is the mean over its seeds and such repeats. Per split and key of
+    :data:`PAIRED_KEYS`: ``mean_diff``, the mean over matched episodes of method - baseline; ``bootstrap95``, a 95%
+    percentile bootstrap interval of that mean (episodes resampled with replacement); ``share_higher``, the share of
+    matched episodes where the method's value is the higher. ValueError (one line) for a baseline that is not a
+    method, or a method that shares no episode with it."""
+    by_method: dict[str, list[Evaluation]] = {}
+    for ev in evaluations:
+        by_method.setdefault(ev.method, []).append(ev)
+    if baseline not in by_method:
+        raise ValueError(f"baseline '{baseline}' is none of the methods compared ({', '.join(by_method)})")
+
+    def episode_means(evs: list[Evaluation]) -> dict[tuple, dict]:
+        acc: dict[tuple, list] = {}
+        for ev in evs:
+            for e in ev.episodes:
+                acc.setdefault((e.clip, round(e.start_s, 6)), []).append(e)
+        return {k: {"split": es[0].split, **{key: float(np.mean([getattr(e, key) for e in es])) for key in PAIRED_KEYS}}
+                for k, es in acc.items()}
+
+    base = episode_means(by_method[baseline])
+    rng = np.random.default_rng(seed)
+    rows = []
+    for method, evs in by_method.items():
+        if method == baseline:
+            continue
+        mine = episode_means(evs)
+        common = [k for k in mine if k in base]
+        if not common:
+            raise ValueError(f"'{method}' and the baseline '{baseline}' played no episode in common (other motion sets?)")
+        splits = {}
+        for name in ["all", *ordered_splits(base[k]["split"] for k in common)]:
+            keys = [k for k in common if name == "all" or base[k]["split"] == name]
+            cell = {"episodes": len(keys)}
+            for key in PAIRED_KEYS:
+                d = np.array([mine[k][key] - base[k][key] for k in keys])
+                boot = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(axis=1)
+                cell[key.upper()] = {"mean_diff": float(d.mean()), "share_higher": float((d > 0).mean()),
+                                     "bootstrap95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]}
+            splits[name] = cell
+        rows.append({"method": method, "baseline": baseline, "splits": splits})
+    return rows
+
+
 def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
     """mean ± t half width (several seeds) [bootstrap interval] for one figure of :func:`method_rows`."""
     scale, spec = (100.0, ".0f") if pct else (1.0, spec)
@@ -196,10 +249,12 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
 
 
 def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_rates: list[dict] | None = None,
-                  resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, notes: tuple[str, ...] = ()) -> tuple[Path, Path]:
+                  resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, notes: tuple[str, ...] = (),
+                  baseline: str | None = None) -> tuple[Path, Path]:
     """The paper's layout (rows: methods, one per split; columns: ACR, DIV, RTR, then the extras) over seeds
     (:func:`method_rows`) as ``compare.md``, the same numbers as ``compare.json``, and a bar chart with the 95%
-    intervals ``compare.png`` in ``out_dir``; ``notes`` end the table's text (e.g. why a column is absent). Returns
+    intervals ``compare.png`` in ``out_dir``; with ``baseline`` (a method's name) also every other method against it
+    episode by episode (:func:`paired_rows`); ``notes`` end the table's text (e.g. why a column is absent). Returns
     the paths of the table and the chart."""
     import matplotlib
 
@@ -209,6 +264,7 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = method_rows(evaluations, correct_rates, resamples, seed)
+    paired = paired_rows(evaluations, baseline, resamples, seed) if baseline is not None else []
     cr = bool(correct_rates)
     lines = ["| method | clips | seeds | ACR | DIV | RTR |" + (" correct rate* |" if cr else "")
              + " ACR, played | RTR, played | upright | completion | episodes |",
@@ -249,11 +305,27 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                   "learned from the other methods' robot motion tells this method's robot motions apart by their human "
                   "source; it is not human judgement, and it depends on the pool of other methods (undefined, –, with "
                   "one method). crossloco/evaluation/compare.py `correct_rate`."]
+    if paired:
+        lines += ["", f"Against {baseline}, episode by episode (matched by clip and start, an episode repeated from the "
+                  "same start counting once; each method's value of an episode is its mean over seeds):", "",
+                  "| method | clips | episodes | ΔACR | ACR higher in | ΔRTR | RTR higher in |", "|---|---|---|---|---|---|---|"]
+        for row in paired:
+            for name, c in row["splits"].items():
+                if name == "all":
+                    continue
+                lines.append(f"| {row['method']} | {name} | {c['episodes']} | " + " | ".join(
+                    f"{c[k]['mean_diff']:+.3f} {format_interval(c[k]['bootstrap95'], '+.3f')} | {c[k]['share_higher']:.0%}"
+                    for k in ("ACR", "RTR")) + " |")
+        lines += ["", "Δ: the mean over the matched episodes of the method's value minus the baseline's (each episode's "
+                  "mean over its planned steps, a fall's unplayed steps counting 0), in brackets a 95% percentile "
+                  f"bootstrap interval over those episodes ({resamples} resamples); higher in: the share of the matched "
+                  "episodes where the method's value is the higher. crossloco/evaluation/compare.py `paired_rows`."]
     for note in notes:
         lines += ["", note]
     md = out / "compare.md"
     write_text_atomic(md, "\n".join(lines) + "\n")
-    write_text_atomic(out / "compare.json", json.dumps({"methods": rows}, indent=2) + "\n")
+    table = {"methods": rows, **({"paired": paired} if paired else {})}
+    write_text_atomic(out / "compare.json", json.dumps(table, indent=2) + "\n")
     png = out / "compare.png"
     _compare_chart(rows, png, plt)
     return md, png
