@@ -139,5 +139,13 @@ def test_baseline_sets_each_method_against_it_episode_by_episode(tmp_path):
     r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--baseline", "Task-only", "--out", str(tmp_path / "bad")])
     assert r.exit_code != 0 and "'Task-only' is none of the --name values (CrossLoco, R2H-only)" in r.output
     assert not (tmp_path / "bad").exists()
+    # a clip held out by one method and trained on by the other: refused, not mixed into one split's row
+    other = _seed("task-only", 8)
+    other.episodes[0].split = "held-out"
+    write_report(other, tmp_path / "other")
+    r = CliRunner().invoke(cli, ["eval", "--compare", folders[2], str(tmp_path / "other"), "--name", "R2H-only",
+                                 "--name", "Task-only", "--baseline", "R2H-only", "--out", str(tmp_path / "apart")])
+    assert r.exit_code != 0 and "'Task-only' and the baseline 'R2H-only' split the clips differently (clip0)" in r.output
+    assert not (tmp_path / "apart").exists()
     r = CliRunner().invoke(cli, ["eval", folders[0], "--baseline", "x"])
     assert r.exit_code != 0 and "--baseline needs --compare" in r.output

@@ -193,7 +193,7 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
     :data:`PAIRED_KEYS`: ``mean_diff``, the mean over matched episodes of method - baseline; ``bootstrap95``, a 95%
     percentile bootstrap interval of that mean (episodes resampled with replacement); ``share_higher``, the share of
     matched episodes where the method's value is the higher. ValueError (one line) for a baseline that is not a
-    method, or a method that shares no episode with it."""
+    method, a method that shares no episode with it, or one that puts a clip in another split."""
     by_method: dict[str, list[Evaluation]] = {}
     for ev in evaluations:
         by_method.setdefault(ev.method, []).append(ev)
@@ -218,6 +218,10 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
         common = [k for k in mine if k in base]
         if not common:
             raise ValueError(f"'{method}' and the baseline '{baseline}' played no episode in common (other motion sets?)")
+        split_apart = sorted({k[0] for k in common if mine[k]["split"] != base[k]["split"]})
+        if split_apart:  # a clip held out by one and trained on by the other: its rows would mix the two
+            raise ValueError(f"'{method}' and the baseline '{baseline}' split the clips differently "
+                             f"({', '.join(split_apart[:3])}{', ...' if len(split_apart) > 3 else ''})")
         splits = {}
         for name in ["all", *ordered_splits(base[k]["split"] for k in common)]:
             keys = [k for k in common if name == "all" or base[k]["split"] == name]
