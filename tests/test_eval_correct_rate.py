@@ -82,3 +82,24 @@ def test_the_judge_of_a_method_never_sees_that_methods_rollouts(humans, monkeypa
 def test_one_method_has_no_judge():
     evs = [_method([np.ones((T, 23))] * 4, "A", "noise", s) for s in (1, 2)]
     assert all(math.isnan(r["all"]) for r in correct_rate(evs, epochs=1))
+
+
+def test_the_tables_correct_rate_has_a_bootstrap_interval_over_the_trials(humans, one_torch_thread):
+    """Each trial's credit comes back with the rates; the table's cell (two seeds) is their mean over seeds with a
+    percentile bootstrap interval over each seed's trials, against NumPy with the same seeded draws; a constant
+    pose's credit is exactly 1/4 in every trial, so its interval is [25%, 25%]."""
+    evs = [_method(humans, "A", "linear", 1), _method(humans, "A", "linear", 2), _method(humans, "noise", "noise", 4),
+           _method(humans, "constant", "constant")]
+    rates = correct_rate(evs, epochs=5)
+    for r in rates:
+        assert r["all"] == pytest.approx(np.mean(r["credits"]["all"])) and len(r["credits"]["all"]) == CLIPS
+    rows = C.method_rows(evs, rates, resamples=500, seed=3)
+    cell = rows[0]["splits"]["train"]["correct_rate"]
+    rng, stat = np.random.default_rng(3), np.zeros(500)
+    for r in rates[:2]:
+        x = np.asarray(r["credits"]["train"])
+        stat += x[rng.integers(0, len(x), size=(500, len(x)))].mean(1) / 2
+    assert cell["bootstrap95"] == pytest.approx(list(np.percentile(stat, [2.5, 97.5])))
+    assert cell["bootstrap95"][0] <= cell["mean"] <= cell["bootstrap95"][1]
+    assert rows[2]["splits"]["all"]["correct_rate"]["bootstrap95"] == pytest.approx([0.25, 0.25])
+    assert C._cell(rows[2]["splits"]["all"]["correct_rate"], pct=True) == "25% [25, 25]"

@@ -26,7 +26,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 
 from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
 from .report import format_interval
-from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, seed_cell, seed_interval
+from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, bootstrap_mean_interval, seed_cell, seed_interval
 
 __all__ = ["correct_rate", "method_rows", "paired_rows", "compare_table"]
 
@@ -121,7 +121,8 @@ def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int
 
 
 def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
-    """The trials of :func:`correct_rate` on one evaluation: accuracy over all trials and per split."""
+    """The trials of :func:`correct_rate` on one evaluation: accuracy over all trials and per split, and under
+    ``"credits"`` each trial's credit per split (1 for the right pick, 1/k for a k-way tie with it, else 0)."""
     played = [i for i, (p, _) in enumerate(ev.poses) if len(p)]
     preds = {i: judge(ev.poses[i][0]) for i in played}
     credit: dict[str, list[float]] = {"all": []}
@@ -137,7 +138,7 @@ def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
         c = float(best[0]) / best.sum()
         credit["all"].append(c)
         credit.setdefault(ev.episodes[i].split, []).append(c)
-    return {k: float(np.mean(v)) if v else float("nan") for k, v in credit.items()}
+    return {**{k: float(np.mean(v)) if v else float("nan") for k, v in credit.items()}, "credits": credit}
 
 
 # the per-split figures of the comparison (mean over seeds, t interval) and the extras over all clips
@@ -175,6 +176,9 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
             for key, attr in (("ACR", "acr_played"), ("RTR", "rtr_played")):
                 eps = [[e for e in ev.episodes if name == "all" or e.split == name] for ev in evs]
                 cell[key]["bootstrap95"] = list(bootstrap_interval(eps, attr, resamples, seed))
+            if correct_rates:  # over the judge's trials of every seed
+                trials = [correct_rates[k].get("credits", {}).get(name, []) for k in ks]
+                cell["correct_rate"]["bootstrap95"] = list(bootstrap_mean_interval(trials, resamples, seed))
             cell["DIV"]["sd_repeats"] = finite_or_none(seed_interval([nan_if_none(p["DIV_std"]) for p in seeds])[0])
             splits[name] = cell
         extras = {key: finite_or_none(seed_interval([nan_if_none(s.get(key)) for s in summaries])[0]) for key in EXTRA_KEYS}
@@ -209,7 +213,6 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
                 for k, es in acc.items()}
 
     base = episode_means(by_method[baseline])
-    rng = np.random.default_rng(seed)
     rows = []
     for method, evs in by_method.items():
         if method == baseline:
@@ -228,9 +231,8 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
             cell = {"episodes": len(keys)}
             for key in PAIRED_KEYS:
                 d = np.array([mine[k][key] - base[k][key] for k in keys])
-                boot = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(axis=1)
                 cell[key.upper()] = {"mean_diff": float(d.mean()), "share_higher": float((d > 0).mean()),
-                                     "bootstrap95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]}
+                                     "bootstrap95": list(bootstrap_mean_interval([d], resamples, seed))}
             splits[name] = cell
         rows.append({"method": method, "baseline": baseline, "splits": splits})
     return rows
@@ -248,7 +250,7 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
     elif c.get("sd_repeats") is not None:
         s += f" (s.d. {c['sd_repeats']:{spec}})"
     if c.get("bootstrap95") and all(math.isfinite(v) for v in c["bootstrap95"]):
-        s += " " + format_interval(c["bootstrap95"], spec)
+        s += " " + format_interval([v * scale for v in c["bootstrap95"]], spec)
     return s
 
 
@@ -308,7 +310,8 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                   "trained only on the other methods' rollouts (leave one method out). It measures whether a pose map "
                   "learned from the other methods' robot motion tells this method's robot motions apart by their human "
                   "source; it is not human judgement, and it depends on the pool of other methods (undefined, –, with "
-                  "one method). crossloco/evaluation/compare.py `correct_rate`."]
+                  "one method). In brackets a 95% percentile bootstrap interval over its trials. "
+                  "crossloco/evaluation/compare.py `correct_rate`."]
     if paired:
         lines += ["", f"Against {baseline}, episode by episode (matched by clip and start, an episode repeated from the "
                   "same start counting once; each method's value of an episode is its mean over seeds):", "",

@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-__all__ = ["t_quantile", "seed_interval", "seed_cell", "bootstrap_interval", "BOOTSTRAP_RESAMPLES"]
+__all__ = ["t_quantile", "seed_interval", "seed_cell", "bootstrap_groups", "bootstrap_interval", "bootstrap_mean_interval",
+           "BOOTSTRAP_RESAMPLES"]
 
 BOOTSTRAP_RESAMPLES = 1000
 
@@ -73,23 +74,36 @@ def seed_cell(values, level: float = 0.95) -> dict:
     return {"mean": mean if ok else None, "ci95": [mean - half, mean + half] if ok and math.isfinite(half) else None}
 
 
-def bootstrap_interval(groups: list[list], key: str = "acr_played",
-                       resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval over episodes (:class:`crossloco.evaluation.evaluate.EpisodeResult`) of the primary
-    (planned-step) mean of ``key``, averaged over
-    ``groups`` (the seeds of one method). Each resample draws, within every group, as many episodes as it has
-    (with replacement) and takes sum T_i x_i / sum P_i; the statistic is the mean of the groups' values, like
-    the mean over seeds it brackets. Seeded (``numpy.random.default_rng(seed)``); (nan, nan) without episodes."""
-    groups = [g for g in groups if g]
+def bootstrap_groups(groups: list[tuple[np.ndarray, np.ndarray]], resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+                     level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of a mean of ratios over groups (the seeds of one method): each group is
+    (numerators, denominators) of its items; each resample draws, within every group, as many items as it has (with
+    replacement) and takes sum num / sum den; the statistic is the mean of the groups' values, like the mean over
+    seeds it brackets. Seeded (``numpy.random.default_rng(seed)``); (nan, nan) without items."""
+    groups = [(np.asarray(n, dtype=float), np.asarray(d, dtype=float)) for n, d in groups if len(n)]
     if not groups:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     stat = np.zeros(resamples)
-    for g in groups:
-        num = np.array([getattr(e, key) * e.steps for e in g], dtype=float)
-        den = np.array([e.planned_steps for e in g], dtype=float)
-        idx = rng.integers(0, len(g), size=(resamples, len(g)))
+    for num, den in groups:
+        idx = rng.integers(0, len(num), size=(resamples, len(num)))
         stat += num[idx].sum(1) / np.maximum(den[idx].sum(1), 1.0)
     stat /= len(groups)
     lo, hi = np.percentile(stat, [50 * (1 - level), 50 * (1 + level)])
     return float(lo), float(hi)
+
+
+def bootstrap_interval(groups: list[list], key: str = "acr_played",
+                       resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval over episodes (:class:`crossloco.evaluation.evaluate.EpisodeResult`) of the primary
+    (planned-step) mean of ``key``, sum T_i x_i / sum P_i, averaged over ``groups`` (the seeds of one method):
+    :func:`bootstrap_groups`."""
+    return bootstrap_groups([([getattr(e, key) * e.steps for e in g], [e.planned_steps for e in g]) for g in groups],
+                            resamples, seed, level)
+
+
+def bootstrap_mean_interval(groups: list, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+                            level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of plain values (e.g. paired differences, a judge's credits),
+    averaged over ``groups`` (the seeds of one method, or one group): :func:`bootstrap_groups` with unit weights."""
+    return bootstrap_groups([(g, np.ones(len(g))) for g in groups], resamples, seed, level)
