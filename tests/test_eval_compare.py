@@ -149,3 +149,19 @@ def test_baseline_sets_each_method_against_it_episode_by_episode(tmp_path):
     assert not (tmp_path / "apart").exists()
     r = CliRunner().invoke(cli, ["eval", folders[0], "--baseline", "x"])
     assert r.exit_code != 0 and "--baseline needs --compare" in r.output
+
+
+def test_metrics_md_says_which_episodes_repeat_a_start(tmp_path):
+    """Episodes of a clip that start where an earlier one did (the clip too short for several starts) are counted and
+    their clips named in metrics.md; a report without any has no such line."""
+    from crossloco.evaluation.report import repeated_starts
+
+    ev = _seed("crossloco", 1)
+    assert repeated_starts(ev.episodes) == (0, [])
+    write_report(ev, tmp_path / "distinct")
+    assert "start where another" not in (tmp_path / "distinct" / "metrics.md").read_text()
+    ev.episodes[1].clip = ev.episodes[2].clip = ev.episodes[3].clip = "clip0"  # all start at 0 s, as clip0's first
+    assert repeated_starts(ev.episodes) == (3, ["clip0"])
+    write_report(ev, tmp_path / "short")
+    assert ("3 episodes start where another of the same clip does (clip0: too short for several starts)"
+            in (tmp_path / "short" / "metrics.md").read_text())

@@ -50,6 +50,19 @@ def summary_line(summary: dict) -> str:
     return line + ("\n  " + "  |  ".join(parts) if parts else "")
 
 
+def repeated_starts(episodes) -> tuple[int, list[str]]:
+    """The episodes that start where an earlier one of the same clip did (a clip too short for several starts), and
+    those clips: with the mean action such an episode replays the earlier one."""
+    seen, repeats, clips = set(), 0, []
+    for e in episodes:
+        key = (e.clip, round(e.start_s, 6))
+        if key in seen:
+            repeats += 1
+            clips += [e.clip] if e.clip not in clips else []
+        seen.add(key)
+    return repeats, clips
+
+
 def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     """``metrics.json``, ``metrics.md``, ``per_clip.csv`` and, if any episode fell, ``falls.csv`` in ``out_dir`` (each
     written atomically)."""
@@ -59,6 +72,7 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     write_text_atomic(out / "metrics.json", json.dumps({"summary": summary, "episodes": [
         asdict(e) | {"completion": e.completion, "acr": e.acr, "rtr": e.rtr} for e in ev.episodes]}, indent=2) + "\n")
     parts = {"all clips": summary, **summary["splits"]}
+    repeats, short = repeated_starts(ev.episodes)
     rows = [("ACR", lambda p: f"{_f(p['ACR'])} {format_interval(p['ACR_bootstrap95'])}"),
             ("DIV", lambda p: f"{_f(p['DIV'], '.2f')} ± {_f(p['DIV_std'], '.2f')}"),
             ("RTR", lambda p: f"{_f(p['RTR'])} {format_interval(p['RTR_bootstrap95'])}"),
@@ -69,6 +83,8 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         f"# Evaluation: {ev.method}", "", f"Motions: {ev.source}; {count(summary['episodes'], 'episode')}, {summary['steps']} of "
         f"{summary['planned_steps']} planned steps played "
         f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}).", "",
+        *([f"{count(repeats, 'episode')} start where another of the same clip does ({', '.join(short)}: too short for "
+           "several starts); the bootstrap intervals count them as independent.", ""] if repeats else []),
         "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
         f"over episodes ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
         f"features in raw units ({DIV_FEATURES}), subset S_d = {ev.div_subset} (over all clips), "
