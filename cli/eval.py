@@ -93,12 +93,13 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
             if not one:
                 click.echo("training one evaluator R2H mapper per method, on the other methods' rollouts, for the correct rate ...")
             rates = C.correct_rate(evaluations)  # NaN for one method: the table shows "–" and says why
-        if baseline is not None:  # before any table is written: a wrong name costs no file
+        paired = []
+        if baseline is not None:  # before any table is written: a refused baseline costs no file
             try:
-                C.paired_rows(evaluations, baseline, resamples=1)
+                paired = C.paired_rows(evaluations, baseline)
             except ValueError as exc:
                 raise click.BadParameter(str(exc), param_hint="--baseline") from None
-        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes, baseline=baseline)
+        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes, paired=paired)
         click.echo(md.read_text())
         click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
 

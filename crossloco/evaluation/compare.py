@@ -102,7 +102,7 @@ def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int
 
     Returns, per evaluation, ``{"all": rate, <split>: rate, ...}`` (the trials whose human clip is in that split).
     """
-    methods = list(dict.fromkeys(ev.method for ev in evaluations))
+    methods = list(_by_method(evaluations))
     out = [{"all": float("nan")} for _ in evaluations]
     if len(methods) < 2:
         return out
@@ -147,6 +147,14 @@ EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor
               "speed_ratio_locomotion")
 
 
+def _by_method(evaluations: list[Evaluation]) -> dict[str, list[int]]:
+    """The indices of each method's evaluations (its seeds), methods in the order they first come."""
+    groups: dict[str, list[int]] = {}
+    for k, ev in enumerate(evaluations):
+        groups.setdefault(ev.method, []).append(k)
+    return groups
+
+
 def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None = None,
                 resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> list[dict]:
     """One row per method (evaluations with the same ``method`` are its seeds, in the order they first come):
@@ -155,11 +163,8 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
     ``bootstrap95`` (:func:`bootstrap_interval` over the episodes of every seed); DIV also ``sd_repeats``, the mean
     s.d. over its subset repetitions."""
-    groups: dict[str, list[int]] = {}
-    for k, ev in enumerate(evaluations):
-        groups.setdefault(ev.method, []).append(k)
     rows = []
-    for method, ks in groups.items():
+    for method, ks in _by_method(evaluations).items():
         evs = [evaluations[k] for k in ks]
         summaries = [ev.summary() for ev in evs]
         names = ["all", *ordered_splits(s for ev in evs for s in ev.split_names())]
@@ -198,9 +203,7 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
     percentile bootstrap interval of that mean (episodes resampled with replacement); ``share_higher``, the share of
     matched episodes where the method's value is the higher. ValueError (one line) for a baseline that is not a
     method, a method that shares no episode with it, or one that puts a clip in another split."""
-    by_method: dict[str, list[Evaluation]] = {}
-    for ev in evaluations:
-        by_method.setdefault(ev.method, []).append(ev)
+    by_method = {m: [evaluations[k] for k in ks] for m, ks in _by_method(evaluations).items()}
     if baseline not in by_method:
         raise ValueError(f"baseline '{baseline}' is none of the methods compared ({', '.join(by_method)})")
 
@@ -208,7 +211,7 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
         acc: dict[tuple, list] = {}
         for ev in evs:
             for e in ev.episodes:
-                acc.setdefault((e.clip, round(e.start_s, 6)), []).append(e)
+                acc.setdefault(e.start_key, []).append(e)
         return {k: {"split": es[0].split, **{key: float(np.mean([getattr(e, key) for e in es])) for key in PAIRED_KEYS}}
                 for k, es in acc.items()}
 
@@ -256,12 +259,12 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
 
 def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_rates: list[dict] | None = None,
                   resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, notes: tuple[str, ...] = (),
-                  baseline: str | None = None) -> tuple[Path, Path]:
+                  paired: list[dict] = ()) -> tuple[Path, Path]:
     """The paper's layout (rows: methods, one per split; columns: ACR, DIV, RTR, then the extras) over seeds
     (:func:`method_rows`) as ``compare.md``, the same numbers as ``compare.json``, and a bar chart with the 95%
-    intervals ``compare.png`` in ``out_dir``; with ``baseline`` (a method's name) also every other method against it
-    episode by episode (:func:`paired_rows`); ``notes`` end the table's text (e.g. why a column is absent). Returns
-    the paths of the table and the chart."""
+    intervals ``compare.png`` in ``out_dir``; with ``paired`` (:func:`paired_rows`) also every other method against
+    the baseline episode by episode; ``notes`` end the table's text (e.g. why a column is absent). Returns the paths
+    of the table and the chart."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -270,7 +273,6 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = method_rows(evaluations, correct_rates, resamples, seed)
-    paired = paired_rows(evaluations, baseline, resamples, seed) if baseline is not None else []
     cr = bool(correct_rates)
     lines = ["| method | clips | seeds | ACR | DIV | RTR |" + (" correct rate* |" if cr else "")
              + " ACR, played | RTR, played | upright | completion | episodes |",
@@ -313,8 +315,9 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                   "one method). In brackets a 95% percentile bootstrap interval over its trials. "
                   "crossloco/evaluation/compare.py `correct_rate`."]
     if paired:
-        lines += ["", f"Against {baseline}, episode by episode (matched by clip and start, an episode repeated from the "
-                  "same start counting once; each method's value of an episode is its mean over seeds):", "",
+        lines += ["", f"Against {paired[0]['baseline']}, episode by episode (matched by clip and start, an episode "
+                  "repeated from the same start counting once; each method's value of an episode is its mean over "
+                  "seeds):", "",
                   "| method | clips | episodes | ΔACR | ACR higher in | ΔRTR | RTR higher in |", "|---|---|---|---|---|---|---|"]
         for row in paired:
             for name, c in row["splits"].items():
@@ -331,7 +334,7 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
         lines += ["", note]
     md = out / "compare.md"
     write_text_atomic(md, "\n".join(lines) + "\n")
-    table = {"methods": rows, **({"paired": paired} if paired else {})}
+    table = {"methods": rows, **({"paired": list(paired)} if paired else {})}
     write_text_atomic(out / "compare.json", json.dumps(table, indent=2) + "\n")
     png = out / "compare.png"
     _compare_chart(rows, png, plt)

@@ -86,6 +86,11 @@ class EpisodeResult:
     split: str = "train"  # the clip's part of the motion set ("train" for files written before the split)
 
     @property
+    def start_key(self) -> tuple[str, float]:
+        """(clip, start): the same for every evaluation of one motion set that plays this episode."""
+        return self.clip, round(self.start_s, 6)
+
+    @property
     def completion(self) -> float:
         return self.steps / max(self.planned_steps, 1)
 

@@ -53,14 +53,12 @@ def summary_line(summary: dict) -> str:
 def repeated_starts(episodes) -> tuple[int, list[str]]:
     """The episodes that start where an earlier one of the same clip did (a clip too short for several starts), and
     those clips: with the mean action such an episode replays the earlier one."""
-    seen, repeats, clips = set(), 0, []
+    seen, repeated = set(), []
     for e in episodes:
-        key = (e.clip, round(e.start_s, 6))
-        if key in seen:
-            repeats += 1
-            clips += [e.clip] if e.clip not in clips else []
-        seen.add(key)
-    return repeats, clips
+        if e.start_key in seen:
+            repeated.append(e.clip)
+        seen.add(e.start_key)
+    return len(repeated), list(dict.fromkeys(repeated))
 
 
 def write_report(ev: Evaluation, out_dir: str | Path) -> dict:

@@ -31,7 +31,6 @@ from .urdf import Articulation, URDFError, load_urdf
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "descriptions"
 ROBOTS = tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))  # the shipped descriptions
-SHIPPED_URDFS = REPO_ROOT / "assets" / "urdf"  # the shipped robots' URDFs (BSD-3-Clause, assets/urdf/README.md)
 SHARED_ASSETS = REPO_ROOT.parent / "shared" / "assets"
 SEARCH_PATH_ENV = "CROSSLOCO_ROBOT_PATH"
 # a description without min_base_height ends an episode below this share of its standing height: the Aliengo's
@@ -241,14 +240,20 @@ class RobotDescription:
         return LegGeometry(hip_pos, offsets, float(thighs[0]), float(calves[0]), float(radii[0]))
 
 
-def shipped_urdfs() -> Path:
-    """The folder of the shipped robots' URDFs: the checkout's ``assets/urdf``, or its copy installed as package
-    data (a wheel has no checkout)."""
-    if SHIPPED_URDFS.is_dir():
-        return SHIPPED_URDFS
+def shipped_asset(name: str) -> Path:
+    """``assets/<name>`` (a robot's USD, the ``urdf`` folder): the checkout's, or else the copy installed as package
+    data (a wheel has no checkout). The path may not exist."""
+    repo = REPO_ROOT / "assets" / name
+    if repo.exists():
+        return repo
     from importlib.resources import files
 
-    return Path(str(files("crossloco.assets").joinpath("urdf")))
+    return Path(str(files("crossloco.assets").joinpath(name)))
+
+
+def shipped_urdfs() -> Path:
+    """The folder of the shipped robots' URDFs (BSD-3-Clause, ``assets/urdf/README.md``)."""
+    return shipped_asset("urdf")
 
 
 # ---------------------------------------------------------------------------------------------- reading TOML

@@ -19,9 +19,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from crossloco.config import REPO_ROOT, EnvConfig, MotionConfig
+from crossloco.config import EnvConfig, MotionConfig
 
-from .description import ROBOTS, ROBOTS_DIR, RobotDescription, RobotError, load_robot
+from .description import ROBOTS, ROBOTS_DIR, RobotDescription, RobotError, load_robot, shipped_asset
 
 __all__ = ["EnvRobot", "RobotMismatch", "env_robot", "robot_asset", "default_asset", "robot_spec", "robot_name", "check_robot",
            "motion_base_height", "ASSET_CACHE_ENV"]
@@ -111,14 +111,9 @@ def robot_asset(desc: RobotDescription) -> Path:
     """The USD asset of ``desc``: a shipped robot's committed or installed one, else a copy built from the
     description and its URDF into the asset cache (built once per TOML and URDF content)."""
     if desc.path.resolve().parent == ROBOTS_DIR:
-        repo = REPO_ROOT / "assets" / f"{desc.name}.usda"
-        if repo.is_file():
-            return repo
-        from importlib.resources import files
-
-        installed = Path(str(files("crossloco.assets").joinpath(f"{desc.name}.usda")))
-        if installed.is_file():
-            return installed
+        shipped = shipped_asset(f"{desc.name}.usda")
+        if shipped.is_file():
+            return shipped
     urdf = desc.urdf_path()
     key = hashlib.sha256(f"{ASSET_CACHE_VERSION}\n".encode() + desc.path.read_bytes() + urdf.read_bytes())
     cache = Path(os.environ.get(ASSET_CACHE_ENV) or "~/.cache/crossloco/assets").expanduser()
