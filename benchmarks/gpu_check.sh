@@ -13,4 +13,4 @@ rm -rf /tmp/gpu-tests && mkdir -p /tmp/gpu-tests && cp -r tests /tmp/gpu-tests/
 export PYTHONPATH=/tmp/proj-check:/tmp/gpu-site:$repo/.gpu-work/pytest-site:$repo/.gpu-work/extra-site
 cd /tmp/gpu-tests
 if [ $# -eq 0 ]; then set -- tests/test_cuda_graph.py tests/test_randomization.py::test_the_captured_cuda_graph_randomises_inside_it; fi
-python3 -m pytest -q -p no:cacheprovider -rs "$@"
+python3 -m pytest -q -p no:cacheprovider -rfEs "$@"  # the failed cases named, and the skipped with why

@@ -189,7 +189,7 @@ def _check_clips(motion) -> None:
 def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, preview_interval, logger,
            save_interval, gpus, max_minutes, sets, quiet, **_):
     """The run in ``out``, whose lock the caller holds: ``cfg`` for a new run, None to resume."""
-    from crossloco.config import override
+    from crossloco.config import changed_keys, override
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
     from crossloco.learn.run_folder import clear_run, earlier_run_files
@@ -219,10 +219,13 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
             cfg = override(cfg, num_iterations=iterations)
         if sets:  # e.g. the precision or the update's speed settings; the next iterations then differ from an uninterrupted run
             try:
-                cfg = override(cfg, **_parse_set(sets))
+                before, cfg = cfg, override(cfg, **_parse_set(sets))
             except (TypeError, ValueError) as exc:
                 raise click.ClickException(f"bad configuration: {exc}") from None
-            click.echo(f"resuming with {', '.join(sets)} changed from the checkpoint's config")
+            changed = changed_keys(before, cfg)  # a --set that repeats the run's own value changes nothing
+            if changed:
+                click.echo(f"resuming with {', '.join(f'{k}={v!r}' for k, v in changed.items())} changed from the "
+                           "checkpoint's config")
         if device != cfg.env.device:
             cfg = override(cfg, env__device=device)  # a run may move between machines; the state is device independent
         if state["iteration"] >= cfg.num_iterations:  # nothing to run: say how to extend it, before building anything

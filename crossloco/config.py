@@ -711,6 +711,13 @@ def config_to_dict(cfg) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
 
 
+def changed_keys(before, after) -> dict:
+    """The fields whose values differ between two configs of one class, as dotted keys (``ppo.learning_rate``) with
+    the new value: what a resumed run's ``--set`` actually changed."""
+    old, new = _flatten(config_to_dict(before)), _flatten(config_to_dict(after))
+    return {k.replace("__", "."): v for k, v in new.items() if old.get(k) != v}
+
+
 def config_from_dict(cls, data: dict):
     """Rebuild a (nested) config dataclass from :func:`config_to_dict` output; tuples come back as tuples. A field
     the saved config predates gets the value it ran with (``VALUE_BEFORE_FIELD``), else today's default."""

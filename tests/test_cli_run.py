@@ -72,6 +72,22 @@ def test_ctrl_c_in_training_exits_130_and_says_how_to_continue(run, monkeypatch)
     assert f"interrupted at iteration 1; continue with --resume --out {out}" in r.output
 
 
+def test_resume_names_only_the_settings_a_set_changes(run, monkeypatch):
+    """A resumed run's --set that repeats the run's own value (a script that passes the seed every call) changes
+    nothing and is not reported as a change; one that differs is named with its new value."""
+    from crossloco.learn.runner import Runner
+
+    out, _ = run
+    monkeypatch.setattr(Runner, "learn", lambda self, *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    resume = ["train", "--resume", "--out", str(out), "--iterations", "2", "--device", "cpu", "--quiet"]
+    same = CliRunner().invoke(cli, [*resume, "--set", "network.actor_hidden=[32]"])
+    assert same.exit_code == 130, same.output
+    assert "changed from the checkpoint's config" not in same.output
+    other = CliRunner().invoke(cli, [*resume, "--set", "network.actor_hidden=[32]", "--set", "ppo.learning_rate=0.0005"])
+    assert other.exit_code == 130, other.output
+    assert "resuming with ppo.learning_rate=0.0005 changed from the checkpoint's config" in other.output
+
+
 def test_ctrl_c_exits_130(tmp_path):
     """A real SIGINT while a command works (here: while `data synth` writes), through the installed entry point."""
     code = f"""

@@ -18,6 +18,7 @@ from crossloco.learn.optimizer import adam, load_adam_state
 from crossloco.learn.mappers import Mappers, MapperTrainer
 from crossloco.learn.networks import ActorCritic
 from crossloco.learn.ppo import PPO
+from crossloco.sim import reward_terms
 
 from .test_mappers import poses
 from .test_ppo import fill
@@ -151,6 +152,10 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
             torch.cuda.set_rng_state(rng[r][1])
             rows[r], obs[r] = r.run_iteration(obs[r])
             rng[r] = (torch.get_rng_state(), torch.cuda.get_rng_state())
+            # alone on the card too: a runner's mapper update goes on after run_iteration returns (on its own
+            # stream), while the next runner steps, whose graphs may have been captured on the same pooled stream
+            r._join_mapper_update()
+            torch.cuda.synchronize()
         st = {r: r.ppo.storage for r in (eager, twin, graphed)}
         noise = {r: (st[r].actions - st[r].mu) / st[r].sigma for r in st}
         torch.testing.assert_close(noise[graphed], noise[eager], rtol=0, atol=1e-4, msg=f"iteration {it + 1}: noise")
@@ -161,8 +166,11 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         # the reward sum follows the physics too: within the twins' spread (randomised pushes amplify rounding)
         r_spread = abs(rows[twin]["reward"] - rows[eager]["reward"])
         r_diff = abs(rows[graphed]["reward"] - rows[eager]["reward"])
+        terms = {k: (abs(rows[graphed][k] - rows[eager][k]), abs(rows[twin][k] - rows[eager][k])) for k in reward_terms.NAMES}
+        worst = max(terms, key=lambda k: terms[k][0] - 10 * terms[k][1])  # where the difference is, should it fail
         assert r_diff <= max(10 * r_spread, 1e-3 * abs(rows[eager]["reward"]), 1e-4), \
-            f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread})"
+            (f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread}); most in {worst}: "
+             f"{terms[worst][0]} (twins: {terms[worst][1]})")
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
