@@ -27,7 +27,8 @@ def _seed(method, seed):
         eps.append(EpisodeResult(f"clip{k}", 0.0, steps, planned, float(rng.uniform(0.5, 1)), float(rng.uniform(0.5, 1)),
                                  steps == planned, 20.0, 0.0, split="held-out" if k >= 6 else "train"))
     div = {s: {"DIV": float(rng.uniform(0.5, 1.5)), "DIV_std": 0.01, "div_subset": 50} for s in ("train", "held-out")}
-    return Evaluation("fake", method, eps, float(rng.uniform(0.5, 1.5)), 0.02, 100, 10, div_by_split=div)
+    factors = {"r2h_factor": float(rng.uniform(0.6, 0.9)), "cycle_factor": float(rng.uniform(0.8, 1.0))}
+    return Evaluation("fake", method, eps, float(rng.uniform(0.5, 1.5)), 0.02, 100, 10, totals=factors, div_by_split=div)
 
 
 def _planned_acr(eps):
@@ -77,6 +78,18 @@ def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, m
         assert (hi - lo) / 2 == pytest.approx(4.303 * div.std(ddof=1) / math.sqrt(3), rel=2e-4)
         assert rows[1]["splits"][split]["ACR"]["ci95"] is None  # one seed: no interval over seeds
     assert rows[0]["splits"]["all"]["ACR"]["mean"] == pytest.approx(np.mean([_planned_acr(ev.episodes) for ev in seeds]))
+    # r_cpd's two factors (over all clips) per method: their mean and t interval over seeds, in the json and the table
+    for key, label in (("r2h_factor", "exp(-e_r2h)"), ("cycle_factor", "exp(-e_cycle)")):
+        per_seed = np.array([ev.totals[key] for ev in seeds])
+        cell = rows[0]["extras"][key]
+        assert cell["mean"] == pytest.approx(per_seed.mean())
+        assert (cell["ci95"][1] - cell["ci95"][0]) / 2 == pytest.approx(4.303 * per_seed.std(ddof=1) / math.sqrt(3), rel=2e-4)
+        assert rows[1]["extras"][key]["ci95"] is None and rows[1]["extras"][key]["mean"] == pytest.approx(other.totals[key])
+    cells = lambda line: [x.strip() for x in line.strip("|").split("|")]  # noqa: E731
+    at = next(k for k, line in enumerate(table) if "exp(-e_r2h)" in line)
+    head, first = cells(table[at]), cells(table[at + 2])  # the header, then the first method's row
+    c = rows[0]["extras"]["cycle_factor"]
+    assert first[0] == "CrossLoco" and first[head.index("exp(-e_cycle)")] == f"{c['mean']:.3f} ± {c['ci95'][1] - c['mean']:.3f}"
     # the table's cell: mean ± t half width [bootstrap]
     c = rows[0]["splits"]["train"]["ACR"]
     assert f"| {c['mean']:.3f} ± {c['ci95'][1] - c['mean']:.3f} [{c['bootstrap95'][0]:.3f}, {c['bootstrap95'][1]:.3f}] |" in body[0]

@@ -162,7 +162,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     split "all" and each split present. Each KEY of :data:`ROW_KEYS` (and "correct_rate" when given) has the mean
     over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
     ``bootstrap95`` (:func:`bootstrap_interval` over the episodes of every seed); DIV also ``sd_repeats``, the mean
-    s.d. over its subset repetitions."""
+    s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its mean and ``ci95`` too."""
     rows = []
     for method, ks in _by_method(evaluations).items():
         evs = [evaluations[k] for k in ks]
@@ -186,7 +186,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
                 cell["correct_rate"]["bootstrap95"] = list(bootstrap_mean_interval(trials, resamples, seed))
             cell["DIV"]["sd_repeats"] = finite_or_none(seed_interval([nan_if_none(p["DIV_std"]) for p in seeds])[0])
             splits[name] = cell
-        extras = {key: finite_or_none(seed_interval([nan_if_none(s.get(key)) for s in summaries])[0]) for key in EXTRA_KEYS}
+        extras = {key: seed_cell([nan_if_none(s.get(key)) for s in summaries]) for key in EXTRA_KEYS}
         rows.append({"method": method, "seeds": len(evs), "splits": splits, "extras": extras})
     return rows
 
@@ -285,16 +285,16 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                          f"{_cell(c['DIV'], '.2f')} | {_cell(c['RTR'])} |" + (f" {_cell(c['correct_rate'], pct=True)} |" if cr else "")
                          + f" {_cell(c['ACR_played'])} | {_cell(c['RTR_played'])} | {_cell(c['upright'], pct=True)} | "
                          f"{_cell(c['completion'], pct=True)} | {c['episodes']} |")
-    extras = [k for k in EXTRA_KEYS if all(row["extras"][k] is not None for row in rows)]
+    extras = [k for k in EXTRA_KEYS if all(row["extras"][k]["mean"] is not None for row in rows)]
     labels = {"torque_Nm": "torque [N m]", "limit_violations_per_s": "limit violations / s", "r2h_factor": "exp(-e_r2h)",
               "cycle_factor": "exp(-e_cycle)",
               "RTR_locomotion": "RTR, locomotion†", "speed_ratio_locomotion": "locomotion distance†"}
     if extras:
-        lines += ["", "All clips, mean over seeds:", "", "| method | " + " | ".join(labels[k] for k in extras) + " |",
-                  "|---|" + "---|" * len(extras)]
-        fmt = {"torque_Nm": ".1f", "speed_ratio_locomotion": ".0%"}
-        lines += [f"| {row['method']} | " + " | ".join(format(row["extras"][k], fmt.get(k, ".3f")) for k in extras) + " |"
-                  for row in rows]
+        lines += ["", "All clips, mean over seeds (± the half width of its 95% t interval, with several seeds):", "",
+                  "| method | " + " | ".join(labels[k] for k in extras) + " |", "|---|" + "---|" * len(extras)]
+        spec = {"torque_Nm": ".1f"}
+        lines += [f"| {row['method']} | " + " | ".join(_cell(row["extras"][k], spec.get(k, ".3f"), pct=k == "speed_ratio_locomotion")
+                                                     for k in extras) + " |" for row in rows]
     lines += ["", "ACR, RTR: means over the planned steps of each episode, the steps after a fall counting 0 (\"played\": "
               "over the played steps only). DIV: mean paired distance of the raw features (root velocity [m/s], joint "
               "angles [rad]) of two random subsets of steps (crossloco/evaluation/evaluate.py). Each cell: the mean over seeds; "
