@@ -168,9 +168,13 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         r_diff = abs(rows[graphed]["reward"] - rows[eager]["reward"])
         terms = {k: (abs(rows[graphed][k] - rows[eager][k]), abs(rows[twin][k] - rows[eager][k])) for k in reward_terms.NAMES}
         worst = max(terms, key=lambda k: terms[k][0] - 10 * terms[k][1])  # where the difference is, should it fail
+        gap = (st[graphed].rewards - st[eager].rewards).abs().squeeze(-1)  # (T, N), stored (scaled) rewards
+        t, n = divmod(int(gap.argmax()), gap.shape[1])
         assert r_diff <= max(10 * r_spread, 1e-3 * abs(rows[eager]["reward"]), 1e-4), \
             (f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread}); most in {worst}: "
-             f"{terms[worst][0]} (twins: {terms[worst][1]})")
+             f"{terms[worst][0]} (twins: {terms[worst][1]}); the largest stored difference {float(gap[t, n]):.4g} at "
+             f"step {t}, env {n} (done there: eager {bool(st[eager].dones[t, n])}, graphed {bool(st[graphed].dones[t, n])}; "
+             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3)")
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
