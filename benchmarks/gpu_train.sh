@@ -15,8 +15,8 @@ bash benchmarks/gpu_setup.sh
 tb=""
 for d in /tmp/tb-site "$repo/.gpu-work/tb-site"; do if [ -d "$d/tensorboardX" ]; then tb=":$d"; break; fi; done
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site$tb PYTHONUNBUFFERED=1
-motions=${MOTIONS:-/tmp/motions}  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
-if [ -z "${MOTIONS:-}" ]; then mkdir -p /tmp/motions && tar -C /tmp/motions -xzf .gpu-work/motions.tgz; fi
+source benchmarks/gpu_motions.sh  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
+motions=${MOTIONS:-$(motions_folder .gpu-work/motions.tgz)}
 run=/tmp/run
 resume=()
 # checkpoint pieces may come over several calls (each call's carry limit): earlier calls leave theirs in /tmp/ckpt

@@ -105,3 +105,31 @@ def test_every_robust_variant_is_a_run_train_accepts():
     assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
     go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
     assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"
+
+
+def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
+    """Two archives in one visit (the table's clips, then the shipped ones) must not mix: the runs of the second
+    would train on the first one's clips too. The same archive again gives the same folder, unpacked once."""
+    archives = {}
+    for name, clips in (("table", ["a.bvh", "b.bvh"]), ("ship", ["c.bvh"])):
+        src = tmp_path / name
+        src.mkdir()
+        for c in clips:
+            (src / c).write_text(c)
+        archives[name] = tmp_path / f"motions_{name}.tgz"
+        with tarfile.open(archives[name], "w:gz") as tar:
+            for c in clips:
+                tar.add(src / c, arcname=c)
+    helper = REPO / "benchmarks" / "gpu_motions.sh"
+    script = (f"set -euo pipefail; source {helper}; motions_folder {archives['table']}; motions_folder {archives['ship']}; "
+              f"motions_folder {archives['table']}")
+    r = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "MOTIONS_ROOT": str(tmp_path / "root")})
+    assert r.returncode == 0, r.stderr
+    table, ship, again = r.stdout.split()
+    assert sorted(p.name for p in Path(table).iterdir()) == ["a.bvh", "b.bvh"]
+    assert sorted(p.name for p in Path(ship).iterdir()) == ["c.bvh"]
+    assert again == table and len(list((tmp_path / "root").iterdir())) == 2
+    missing = subprocess.run(["bash", "-c", f"set -e; source {helper}; motions_folder {tmp_path / 'none.tgz'}"],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode != 0 and "no motion archive" in missing.stderr
