@@ -33,8 +33,9 @@ device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-4096}; runs=${RUNS:-/tmp/runs}; o
 python=${PYTHON:-python3}
 repo=$(pwd)
 if [[ $device == cuda* ]]; then
-  bash benchmarks/gpu_setup.sh
-  export PYTHONPATH=/tmp/proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (docs/gpu.md)
+  proj=${PROJ:-/tmp/proj}  # PROJ: where this code is installed (gpu_runs.sh: one folder per code archive)
+  bash benchmarks/gpu_setup.sh "$proj"
+  export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (docs/gpu.md)
 fi
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
 source benchmarks/gpu_motions.sh
@@ -55,6 +56,10 @@ for spec in "${specs[@]}"; do
   run=$runs/$p; resume=()
   [ -f "$run/checkpoints/last.pt" ] && resume=(--resume)
   mkdir -p "$run"
+  if [ -n "${CODE_ID:-}" ]; then  # which code archive a run started with; a resume with another one is said
+    [ -f "$run/code_id" ] || echo "$CODE_ID" > "$run/code_id"
+    [ "$(cat "$run/code_id")" = "$CODE_ID" ] || echo "gpu_compare: $p started with code $(cat "$run/code_id") and resumes with $CODE_ID"
+  fi
   "$python" -m crossloco.cli.main train --preset "$preset" --device "$device" --num-envs "$num_envs" \
     --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" "${where[@]}" --out "$run" --max-minutes "$minutes" \
     "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &

@@ -6,7 +6,7 @@
 #
 # PART: the last dependency part's folder (its take.sh unpacks all parts), or "-" when they are unpacked already.
 # The code that trains is .gpu-work/src.tgz (a `git archive` of a commit, so the runs are that commit's), unpacked
-# once to /tmp/src; the motions are MOTIONS_TGZ (carried, relative to the checkout or absolute). RUN: NAME=PRESET
+# once to /tmp/src-<its checksum>; the motions are MOTIONS_TGZ (carried, relative to the checkout or absolute). RUN: NAME=PRESET
 # [+KEY=VALUE...], as benchmarks/gpu_compare.sh takes it, NUM_ENVS (16384) envs each, ITERATIONS in all, at most
 # MINUTES in this call. The runs resume in /tmp/runs while the machine stays warm: call again at once with the same
 # arguments. The policy files come back as policies.tgz, to evaluate on the CPU here. Callers with fixed tables of
@@ -26,12 +26,17 @@ stamp() { echo "gpu_runs: $(date +%T) $*"; }  # where a call's time goes: the pa
 stamp start
 [ "$part" = - ] || { bash "$part/take.sh"; stamp "dependencies unpacked"; }
 [ -d /tmp/gpu-site/warp ] || { echo "gpu_runs: the dependency parts have not all arrived"; exit 1; }
-if [ ! -d /tmp/src/crossloco ]; then
-  mkdir -p /tmp/src/.gpu-work && tar -xzf .gpu-work/src.tgz -C /tmp/src && cp -r .gpu-work/extra-site /tmp/src/.gpu-work/
+# the code in folders named by the archive's checksum: a src.tgz rebuilt within a visit is the one that runs
+code=$(cksum < .gpu-work/src.tgz | cut -d' ' -f1)
+src=/tmp/src-$code
+if [ ! -d "$src/crossloco" ]; then
+  rm -rf "$src.part" && mkdir -p "$src.part/.gpu-work" && tar -xzf .gpu-work/src.tgz -C "$src.part" \
+    && cp -r .gpu-work/extra-site "$src.part/.gpu-work/" && mv "$src.part" "$src"
 fi
-cd /tmp/src
-stamp "runs start"
-MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 bash benchmarks/gpu_compare.sh "$minutes" "$iterations" "$@"
+cd "$src"
+stamp "runs start (code $code)"
+MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=/tmp/proj-$code CODE_ID=$code \
+  bash benchmarks/gpu_compare.sh "$minutes" "$iterations" "$@"
 stamp "runs stopped"
 cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi
 stamp done

@@ -8,6 +8,6 @@ export PYTHONPATH=/tmp/gpu-site
 if [ ! -d "$target/crossloco" ]; then
   python3 -m pip install -q --no-deps --no-build-isolation --no-index --target "$target" . >/dev/null 2>&1 \
     || { echo "gpu_setup: project install failed"; exit 1; }
-  [ "$target" = /tmp/proj ] || cp -r data "$target/"
+  [ "$target" = /tmp/proj ] || [ ! -d data ] || cp -r data "$target/"  # a code archive (src.tgz) has no data/
 fi
 echo "gpu_setup: crossloco in $target"
