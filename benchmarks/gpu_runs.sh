@@ -25,17 +25,18 @@ motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}
 stamp() { echo "gpu_runs: $(date +%T) $*"; }  # where a call's time goes: the parts, the setup, the runs, the return
 stamp start
 [ "$part" = - ] || { bash "$part/take.sh"; stamp "dependencies unpacked"; }
-[ -d /tmp/gpu-site/warp ] || { echo "gpu_runs: the dependency parts have not all arrived"; exit 1; }
+[[ ${DEVICE:-cuda:0} != cuda* ]] || [ -d /tmp/gpu-site/warp ] || { echo "gpu_runs: the dependency parts have not all arrived"; exit 1; }
 # the code in folders named by the archive's checksum: a src.tgz rebuilt within a visit is the one that runs
 code=$(cksum < .gpu-work/src.tgz | cut -d' ' -f1)
-src=/tmp/src-$code
+scratch=${SCRATCH:-/tmp}  # where the code goes (a test's own folder)
+src=$scratch/src-$code
 if [ ! -d "$src/crossloco" ]; then
   rm -rf "$src.part" && mkdir -p "$src.part/.gpu-work" && tar -xzf .gpu-work/src.tgz -C "$src.part" \
     && cp -r .gpu-work/extra-site "$src.part/.gpu-work/" && mv "$src.part" "$src"
 fi
 cd "$src"
 stamp "runs start (code $code)"
-MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=/tmp/proj-$code CODE_ID=$code \
+MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=$scratch/proj-$code CODE_ID=$code \
   bash benchmarks/gpu_compare.sh "$minutes" "$iterations" "$@"
 stamp "runs stopped"
 cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi

@@ -133,3 +133,48 @@ def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
     missing = subprocess.run(["bash", "-c", f"set -e; source {helper}; motions_folder {tmp_path / 'none.tgz'}"],
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode != 0 and "no motion archive" in missing.stderr
+
+
+def test_gpu_runs_runs_the_code_archive_it_is_given_and_says_when_a_resume_changes_it(tmp_path):
+    """benchmarks/gpu_runs.sh on the CPU: the code archive (.gpu-work/src.tgz) unpacks into a folder named by its
+    checksum, so an archive rebuilt within a visit is the code that runs (the first one used to stay, silently); a
+    run resumed under another archive says so."""
+    checkout = tmp_path / "checkout"
+    (checkout / ".gpu-work" / "extra-site").mkdir(parents=True)
+    shutil.copytree(REPO / "benchmarks", checkout / "benchmarks")
+    with tarfile.open(checkout / ".gpu-work" / "motions.tgz", "w:gz") as tar:
+        tar.add(REPO / "data" / "synthetic", arcname=".")
+
+    def archive(mark):  # the scripts (gpu_runs.sh runs gpu_compare.sh from the archive) and a mark to tell it by
+        src = tmp_path / f"code_{mark}"
+        shutil.copytree(REPO / "benchmarks", src / "benchmarks")
+        script = src / "benchmarks" / "gpu_compare.sh"
+        script.write_text(script.read_text().replace("set -euo pipefail\n", f"set -euo pipefail\necho 'code mark: {mark}'\n", 1))
+        (src / "MARK").write_text(mark)
+        with tarfile.open(checkout / ".gpu-work" / "src.tgz", "w:gz") as tar:
+            tar.add(src, arcname=".")
+
+    scratch, runs = tmp_path / "scratch", tmp_path / "runs"
+    env = {**os.environ, "DEVICE": "cpu", "NUM_ENVS": "4", "PYTHON": sys.executable, "RUNS": str(runs),
+           "OUT": str(tmp_path / "out"), "SCRATCH": str(scratch), "MOTIONS_ROOT": str(tmp_path / "motions"),
+           "MOTIONS_TGZ": ".gpu-work/motions.tgz"}
+    (tmp_path / "out").mkdir()
+    spec = "a=crossloco+network.actor_hidden=[32]+network.critic_hidden=[32]+network.mapper_hidden=[32]+ppo.num_steps_per_env=4"
+
+    def call(iterations):
+        r = subprocess.run(["bash", "benchmarks/gpu_runs.sh", "-", "1", str(iterations), spec], cwd=checkout, env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout
+
+    archive("one")
+    first = call(1)
+    [one] = list(scratch.glob("src-*"))
+    assert (one / "MARK").read_text() == "one" and f"(code {one.name[4:]})" in first and "code mark: one" in first
+    assert (runs / "a" / "code_id").read_text().strip() == one.name[4:]
+    archive("two")
+    second = call(2)
+    [two] = [p for p in scratch.glob("src-*") if p != one]
+    assert (two / "MARK").read_text() == "two" and "code mark: two" in second and "code mark: one" not in second
+    assert f"gpu_compare: a started with code {one.name[4:]} and resumes with {two.name[4:]}" in second
+    assert _iteration(runs / "a" / "checkpoints" / "last.pt") == 2
