@@ -6,7 +6,8 @@
 # A RUN is a preset (crossloco, crossloco-paper, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
 # KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0` (an ablation sweep) or
 # `crossloco_s2=crossloco+seed=2` (a second seed); `+motion.motions=FOLDER` gives one run its own clips (e.g. MOTIONS plus
-# the synthetic spins) instead of MOTIONS. Below, "preset" means the run's NAME.
+# the synthetic spins) instead of MOTIONS, and `+motion.motions=ARCHIVE.tgz` a carried archive of them (relative to the
+# checkout, CHECKOUT when the code runs from elsewhere), unpacked as MOTIONS_TGZ is. Below, "preset" means the run's NAME.
 # Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
@@ -49,7 +50,13 @@ for spec in "${specs[@]}"; do
   if [[ $spec == *=* ]]; then  # NAME=PRESET+KEY=VALUE+...
     IFS=+ read -r -a parts <<< "${spec#*=}"
     preset=${parts[0]}
-    for kv in "${parts[@]:1}"; do sets+=(--set "$kv"); done
+    for kv in "${parts[@]:1}"; do
+      if [[ $kv == motion.motions=*.tgz ]]; then  # a carried archive of the run's own clips, unpacked as MOTIONS_TGZ is
+        a=${kv#motion.motions=}; [[ $a == /* ]] || a=${CHECKOUT:-$repo}/$a
+        kv=motion.motions=$(motions_folder "$a")
+      fi
+      sets+=(--set "$kv")
+    done
   fi
   where=(--motions "$motions")  # a run whose spec sets motion.motions trains on those clips instead
   [[ " ${sets[*]:-} " == *" motion.motions="* ]] && where=()

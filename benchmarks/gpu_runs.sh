@@ -36,7 +36,7 @@ if [ ! -d "$src/crossloco" ]; then
 fi
 cd "$src"
 stamp "runs start (code $code)"
-MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=$scratch/proj-$code CODE_ID=$code \
+MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=$scratch/proj-$code CODE_ID=$code CHECKOUT=$repo \
   bash benchmarks/gpu_compare.sh "$minutes" "$iterations" "$@"
 stamp "runs stopped"
 cd "$OUT" && if ls ./*.pt >/dev/null 2>&1; then tar czf policies.tgz ./*.pt && rm -f ./*.pt; fi

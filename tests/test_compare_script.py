@@ -15,7 +15,8 @@ SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
 
 def _run(tmp_path, minutes, iterations, *presets, stagger=True):
     env = {**os.environ, "STAGGER": "1" if stagger else "0", "DEVICE": "cpu", "NUM_ENVS": "4", "SAVE_INTERVAL": "2",
-           "PYTHON": sys.executable, "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
+           "PYTHON": sys.executable, "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out"),
+           "MOTIONS_ROOT": str(tmp_path / "motions")}
     (tmp_path / "out").mkdir(exist_ok=True)
     r = subprocess.run(["bash", str(SCRIPT), str(minutes), str(iterations), *presets], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=600)
@@ -34,17 +35,18 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
     small = ("+network.actor_hidden=[32,32]+network.critic_hidden=[32,32]+network.mapper_hidden=[32,32]"
              "+ppo.num_steps_per_env=4")  # fast: the script, not the learning, is under test
     plain_spec = "crossloco=crossloco" + small
-    own = tmp_path / "own_clips"  # a run with its own motion folder (motion.motions) instead of MOTIONS
-    own.mkdir()
-    for clip in ("walk", "run", "turn_left", "sway"):
-        shutil.copy(REPO / "data" / "synthetic" / f"{clip}.bvh", own)
+    own = tmp_path / "own_clips.tgz"  # a run with its own carried motion archive (motion.motions) instead of MOTIONS
+    with tarfile.open(own, "w:gz") as tar:
+        for clip in ("walk", "run", "turn_left", "sway"):
+            tar.add(REPO / "data" / "synthetic" / f"{clip}.bvh", arcname=f"{clip}.bvh")
     variant = f"tonly=task-only+ppo.entropy_coef=0.01+env.reward.w_tor=0.0+motion.motions={own}" + small  # NAME=PRESET+KV
     _run(tmp_path, 100, 3, plain_spec, variant)
     assert _iteration(out / "crossloco.pt") == 3 and _iteration(out / "tonly.pt") == 3
     cfg = json.loads((tmp_path / "runs" / "tonly" / "config.json").read_text())
     assert cfg["preset"] == "task-only" and cfg["ppo"]["entropy_coef"] == 0.01 and cfg["env"]["reward"]["w_tor"] == 0.0
     assert cfg["env"]["reward"]["w_cpd"] == 0.0  # the preset's own settings stay
-    assert cfg["motion"]["motions"] == str(own)
+    unpacked = Path(cfg["motion"]["motions"])  # the archive, unpacked into a folder of its own
+    assert unpacked.parent == tmp_path / "motions" and unpacked.name.startswith("own_clips-")
     assert cfg["motion"]["train_clips"] and set(cfg["motion"]["train_clips"]) <= {"walk", "run", "turn_left", "sway"}
     plain = json.loads((tmp_path / "runs" / "crossloco" / "config.json").read_text())
     assert plain["ppo"]["entropy_coef"] == 0.003
