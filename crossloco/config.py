@@ -159,6 +159,8 @@ class EnvConfig:
     termination_bodies: tuple[str, ...] | None = None
     contact_margin: float = 0.0  # a watched shape at or below the ground plus this counts as touching [m]
     use_cuda_graph: bool = True  # capture the step on CUDA devices
+    # replay the step as a Warp CPU graph too: on the CPU, Warp's launches from Python are most of a step's time
+    cpu_graph: bool = True
     solver: SolverConfig = field(default_factory=SolverConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)

@@ -276,3 +276,27 @@ def test_solver_iteration_limits_are_counted_not_printed(capfd):
     out, err = capfd.readouterr()
     assert env.counts()["solver_iteration_limit"] > 0
     assert "iterations limit reached" not in out + err
+
+
+@pytest.mark.parametrize("randomized", [False, True])
+def test_the_cpu_graph_steps_exactly_as_the_eager_step(randomized):
+    """On the CPU the step is replayed as a Warp CPU graph (``env.cpu_graph``, the default), which launches no kernel
+    from Python. The reference is the same env stepped eagerly: with the same seed and actions, falls and resets
+    included (and pushes, latency and friction drawn inside the graph when randomised), every observation, reward
+    and termination bit must be the same."""
+    cfg = EnvConfig()
+    if randomized:
+        cfg = override(cfg, randomization__enabled=True, randomization__push_interval_s=(0.1, 0.3))
+    envs = {g: QuadrupedEnv(6, "cpu", cfg=override(cfg, cpu_graph=g), seed=3) for g in (False, True)}
+    gen = torch.Generator().manual_seed(0)
+    ended = 0
+    for t in range(40):
+        a = 3.0 * (2 * torch.rand(6, 12, generator=gen) - 1)  # hard enough to topple some envs
+        out = {g: env.step(a) for g, env in envs.items()}
+        for key in ("s_r", "root"):
+            torch.testing.assert_close(out[True].obs[key], out[False].obs[key], rtol=0, atol=1e-6, msg=f"step {t}: {key}")
+        torch.testing.assert_close(out[True].rewards["total"], out[False].rewards["total"], rtol=0, atol=1e-6)
+        assert torch.equal(out[True].info["term_bits"], out[False].info["term_bits"]), f"step {t}"
+        ended += int(out[False].dones.sum())
+    assert envs[True]._graph is not None and envs[False]._graph is None  # the replayed path was the one tested
+    assert ended > 0  # resets were replayed too

@@ -156,8 +156,15 @@ def test_observation_noise_only_touches_the_policy_copy(off_run):
     assert angle.max() <= np.sqrt(3) * c.noise_orientation * 1.01 and angle.mean() > 0.3 * c.noise_orientation
 
 
+def eager(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` with the step launched from Python every time: a graph replay runs no Python, so no hook in it."""
+    return override(cfg, cpu_graph=False, use_cuda_graph=False)
+
+
 def _record_substeps(env, what):
-    """Wrap the solver's step so every physics substep records ``what()`` (a host copy) just before it runs."""
+    """Wrap the solver's step so every physics substep records ``what()`` (a host copy) just before it runs (an
+    env built with :func:`eager`)."""
+    assert not env.cfg.cpu_graph and not env.cfg.use_cuda_graph, "a replayed graph would skip the recording"
     log, step = [], env.solver.step
 
     def recording(*args, **kwargs):
@@ -170,7 +177,7 @@ def _record_substeps(env, what):
 
 def test_latency_holds_the_previous_targets_for_k_substeps():
     n = 8
-    env = QuadrupedEnv(n, "cpu", cfg=only(latency_s=(0.0, 0.02)), seed=SEED)
+    env = QuadrupedEnv(n, "cpu", cfg=eager(only(latency_s=(0.0, 0.02))), seed=SEED)
     k = env.randomization.samples()["latency"]
     assert set(k) <= set(range(5)) and len(set(k)) >= 3  # 0..20 ms in 5 ms substeps
     coords = env._joint_coord
@@ -190,7 +197,7 @@ def test_latency_holds_the_previous_targets_for_k_substeps():
 
 def test_pushes_kick_the_base_by_the_sampled_velocity():
     n = 6
-    env = QuadrupedEnv(n, "cpu", cfg=only(push_velocity=(0.5, 1.0), push_interval_s=(0.1, 0.1)), seed=SEED)
+    env = QuadrupedEnv(n, "cpu", cfg=eager(only(push_velocity=(0.5, 1.0), push_interval_s=(0.1, 0.1))), seed=SEED)
     dr = env.randomization
     qd = lambda: env.state_0.joint_qd.numpy().reshape(n, -1)  # noqa: E731
     log = _record_substeps(env, qd)

@@ -309,7 +309,7 @@ class QuadrupedEnv:
                     wp.ScopedCapture(stream=stream, external=True, capture_mode=wp.CaptureMode.GLOBAL):
                 self._step()
         elif self._use_graphs():
-            wp.capture_launch(self._graph, stream=self._torch_stream())
+            wp.capture_launch(self._graph, stream=self._torch_stream() if self.device.is_cuda else None)
         else:
             with self._scope():
                 self._step()
@@ -413,14 +413,14 @@ class QuadrupedEnv:
 
     # ------------------------------------------------------------------ CUDA graphs
     def _use_graphs(self) -> bool:
-        if not (self.device.is_cuda and self.cfg.use_cuda_graph):
+        if not (self.cfg.use_cuda_graph if self.device.is_cuda else self.cfg.cpu_graph):
             return False
         if self._graph is None:
             self._capture()
         return True
 
     def discard_graph(self) -> None:
-        """Forget the captured step; the next step on CUDA captures again (after changing what a step does)."""
+        """Forget the captured step; the next step captures again (after changing what a step does)."""
         self._graph = None
 
     def _capture(self) -> None:
