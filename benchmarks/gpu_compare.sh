@@ -22,7 +22,7 @@
 # keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
 # into robust.tgz (without poses). Motions: MOTIONS (a folder), else MOTIONS_TGZ (default .gpu-work/motions.tgz,
-# carried) unpacked into a folder of its own (benchmarks/gpu_motions.sh). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
+# carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 # MPS=1 runs the processes under CUDA MPS (one server shares the GPU between them, instead of time slices), if the
 # machine has nvidia-cuda-mps-control; the daemon is stopped at the end.
 set -euo pipefail
@@ -39,7 +39,7 @@ if [[ $device == cuda* ]]; then
   export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (docs/gpu.md)
 fi
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
-source benchmarks/gpu_motions.sh
+source benchmarks/gpu_archives.sh
 motions=${MOTIONS:-$(motions_folder "${MOTIONS_TGZ:-.gpu-work/motions.tgz}")}
 mkdir -p "$runs"
 source benchmarks/gpu_mps.sh  # MPS=1

@@ -26,14 +26,12 @@ stamp() { echo "gpu_runs: $(date +%T) $*"; }  # where a call's time goes: the pa
 stamp start
 [ "$part" = - ] || { bash "$part/take.sh"; stamp "dependencies unpacked"; }
 [[ ${DEVICE:-cuda:0} != cuda* ]] || [ -d /tmp/gpu-site/warp ] || { echo "gpu_runs: the dependency parts have not all arrived"; exit 1; }
-# the code in folders named by the archive's checksum: a src.tgz rebuilt within a visit is the one that runs
-code=$(cksum < .gpu-work/src.tgz | cut -d' ' -f1)
+# the code in a folder named by the archive's checksum: a src.tgz rebuilt within a visit is the one that runs
+source benchmarks/gpu_archives.sh
 scratch=${SCRATCH:-/tmp}  # where the code goes (a test's own folder)
-src=$scratch/src-$code
-if [ ! -d "$src/crossloco" ]; then
-  rm -rf "$src.part" && mkdir -p "$src.part/.gpu-work" && tar -xzf .gpu-work/src.tgz -C "$src.part" \
-    && cp -r .gpu-work/extra-site "$src.part/.gpu-work/" && mv "$src.part" "$src"
-fi
+src=$(archive_folder .gpu-work/src.tgz "$scratch" "code archive")
+code=${src##*-}
+[ -d "$src/.gpu-work/extra-site" ] || { mkdir -p "$src/.gpu-work" && cp -r .gpu-work/extra-site "$src/.gpu-work/"; }
 cd "$src"
 stamp "runs start (code $code)"
 MOTIONS_TGZ=$motions NUM_ENVS=${NUM_ENVS:-16384} KEEP_POLICIES=1 PROJ=$scratch/proj-$code CODE_ID=$code CHECKOUT=$repo \

@@ -15,7 +15,7 @@ bash benchmarks/gpu_setup.sh
 tb=""
 for d in /tmp/tb-site "$repo/.gpu-work/tb-site"; do if [ -d "$d/tensorboardX" ]; then tb=":$d"; break; fi; done
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site$tb PYTHONUNBUFFERED=1
-source benchmarks/gpu_motions.sh  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
+source benchmarks/gpu_archives.sh  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
 motions=${MOTIONS:-$(motions_folder .gpu-work/motions.tgz)}
 run=/tmp/run
 resume=()

@@ -122,7 +122,7 @@ def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
         with tarfile.open(archives[name], "w:gz") as tar:
             for c in clips:
                 tar.add(src / c, arcname=c)
-    helper = REPO / "benchmarks" / "gpu_motions.sh"
+    helper = REPO / "benchmarks" / "gpu_archives.sh"
     script = (f"set -euo pipefail; source {helper}; motions_folder {archives['table']}; motions_folder {archives['ship']}; "
               f"motions_folder {archives['table']}")
     r = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60,
