@@ -17,8 +17,9 @@ part=$1; minutes=$2; iterations=$3; shift 3
 # the call must outlive the runs by the setup and the packing (30-60 s), or nothing comes back: give the call's
 # limit (CALL_LIMIT_S, the device's 600 s by default) at least MINUTES x 60 + 60 s
 limit=${CALL_LIMIT_S:-600}
-awk -v m="$minutes" -v l="$limit" 'BEGIN { exit !(m * 60 + 60 <= l) }' || {
-  echo "gpu_runs: $minutes minutes of runs leave no time to pack them in a $limit s call (at most $(( (limit - 60) / 60 )).$(( ((limit - 60) % 60) * 10 / 60 )) minutes)"; exit 2; }
+awk -v m="$minutes" -v l="$limit" 'BEGIN { if (m * 60 + 60 <= l) exit 0
+  printf "gpu_runs: %s minutes of runs leave no time to pack them in a %d s call (at most %.1f minutes)\n", m, l, (l - 60) / 60
+  exit 1 }' || exit 2
 repo=$(pwd)
 motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}
 [[ $motions == /* ]] || motions=$repo/$motions

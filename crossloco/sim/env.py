@@ -411,7 +411,7 @@ class QuadrupedEnv:
         out["root_distance"] = int(self.root_distance_count.numpy()[0])
         return out
 
-    # ------------------------------------------------------------------ CUDA graphs
+    # ------------------------------------------------------------------ the step as a graph (CUDA, or Warp's CPU graphs)
     def _use_graphs(self) -> bool:
         if not (self.cfg.use_cuda_graph if self.device.is_cuda else self.cfg.cpu_graph):
             return False
