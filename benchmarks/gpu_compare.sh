@@ -23,8 +23,9 @@
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
 # into robust.tgz (without poses). Motions: MOTIONS (a folder), else MOTIONS_TGZ (default .gpu-work/motions.tgz,
 # carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
-# MPS=1 runs the processes under CUDA MPS (one server shares the GPU between them, instead of time slices), if the
-# machine has nvidia-cuda-mps-control; the daemon is stopped at the end.
+# On CUDA the processes share the GPU through CUDA MPS (one server, instead of time slices; MPS=0 turns it off), if the
+# machine has nvidia-cuda-mps-control; the daemon is stopped at the end. MPS is the default: it was the fastest
+# layout measured for 3, 6 and 15 runs (benchmarks/RESULTS.md, 2026-12-23).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
@@ -42,6 +43,7 @@ export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(
 source benchmarks/gpu_archives.sh
 motions=${MOTIONS:-$(motions_folder "${MOTIONS_TGZ:-.gpu-work/motions.tgz}")}
 mkdir -p "$runs"
+[[ $device != cuda* ]] || MPS=${MPS:-1}
 source benchmarks/gpu_mps.sh  # MPS=1
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()

@@ -174,10 +174,26 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
             (f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread}); most in {worst}: "
              f"{terms[worst][0]} (twins: {terms[worst][1]}); the largest stored difference {float(gap[t, n]):.4g} at "
              f"step {t}, env {n} (done there: eager {bool(st[eager].dones[t, n])}, graphed {bool(st[graphed].dones[t, n])}; "
-             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3)")
+             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3); {_first_flip(st, eager, twin, graphed)}")
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
+
+
+def _first_flip(st, eager, twin, graphed) -> str:
+    """Where the graphed and the eager rollout first disagree on an episode's end, and how far apart the env's
+    state was on the steps before (its stored observations, against the eager twins' for the same env): chaos after
+    a rounding difference shows a state difference that grows up to the flip, as large as the twins' can be; a buffer
+    read out of order in the graph shows identical states and an end all the same."""
+    flips = (st[graphed].dones != st[eager].dones).view(st[eager].dones.shape[:2]).nonzero()  # (T, N, 1) -> (k, 2)
+    if flips.numel() == 0:
+        return "the episode ends agree at every step"
+    t, n = (int(v) for v in flips[flips[:, 0].argmin()])
+    d = (st[graphed].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1)
+    d_twin = (st[twin].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1)
+    return (f"the first disagreeing end: step {t}, env {n} (graphed ended: {bool(st[graphed].dones[t, n])}), "
+            f"{len(flips)} cells in all; that env's largest observation difference over steps 0..{t}: "
+            f"{[round(float(v), 6) for v in d]} (eager twins: {[round(float(v), 6) for v in d_twin]})")
 
 
 @cuda
