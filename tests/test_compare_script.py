@@ -77,7 +77,7 @@ def test_every_robust_variant_is_a_run_train_accepts():
     valid config, each differs from `dr` in exactly what its name says, and ROBOT / VARIANT:SEED reach the specs."""
     from crossloco.config import config_to_dict, make_config, parse_sets
 
-    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all")
+    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all", "all_push15")
     specs = _specs("gpu_robust.sh", *names, "dr:2")
     assert set(specs) == {f"{n}_s1" for n in names} | {"dr_s2"}
 
@@ -104,6 +104,9 @@ def test_every_robust_variant_is_a_run_train_accepts():
     for name, keys in expect.items():
         assert changed(config(specs[f"{name}_s1"]), dr) == keys, name
     assert changed(config(specs["all_s1"]), dr) == set().union(*expect.values())
+    harder = config(specs["all_push15_s1"])
+    assert changed(harder, config(specs["all_s1"])) == {"env.randomization.push_velocity"}
+    assert list(harder["env"]["randomization"]["push_velocity"]) == [0.0, 1.5]
     assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
     go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
     assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"
