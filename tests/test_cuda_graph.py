@@ -174,7 +174,8 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
             (f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread}); most in {worst}: "
              f"{terms[worst][0]} (twins: {terms[worst][1]}); the largest stored difference {float(gap[t, n]):.4g} at "
              f"step {t}, env {n} (done there: eager {bool(st[eager].dones[t, n])}, graphed {bool(st[graphed].dones[t, n])}; "
-             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3); {_first_flip(st, eager, twin, graphed)}")
+             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3); {_first_flip(st, eager, twin, graphed)}; "
+             f"resets by reason (eager / twin / graphed): {_resets(rows, eager, twin, graphed)}")
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
@@ -194,6 +195,14 @@ def _first_flip(st, eager, twin, graphed) -> str:
     return (f"the first disagreeing end: step {t}, env {n} (graphed ended: {bool(st[graphed].dones[t, n])}), "
             f"{len(flips)} cells in all; that env's largest observation difference over steps 0..{t}: "
             f"{[round(float(v), 6) for v in d]} (eager twins: {[round(float(v), 6) for v in d_twin]})")
+
+
+def _resets(rows, *runners) -> dict:
+    """The iteration's resets by termination reason per runner (metrics.csv's ``resets_*``): which rule ended the
+    episodes that one path ended and the other did not (time-outs are not among them: a flip that no count shows
+    is a time-out)."""
+    keys = sorted(k for k in rows[runners[0]] if k.startswith("resets_"))
+    return {k.removeprefix("resets_"): tuple(rows[r][k] for r in runners) for k in keys}
 
 
 @cuda
