@@ -44,7 +44,7 @@ source benchmarks/gpu_archives.sh
 motions=${MOTIONS:-$(motions_folder "${MOTIONS_TGZ:-.gpu-work/motions.tgz}")}
 mkdir -p "$runs"
 [[ $device != cuda* ]] || MPS=${MPS:-1}
-source benchmarks/gpu_mps.sh  # MPS=1
+source benchmarks/gpu_mps.sh  # MPS: 1 by default on CUDA (above)
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
 for spec in "${specs[@]}"; do

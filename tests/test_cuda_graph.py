@@ -186,15 +186,17 @@ def _first_flip(st, eager, twin, graphed) -> str:
     state was on the steps before (its stored observations, against the eager twins' for the same env): chaos after
     a rounding difference shows a state difference that grows up to the flip, as large as the twins' can be; a buffer
     read out of order in the graph shows identical states and an end all the same."""
-    flips = (st[graphed].dones != st[eager].dones).view(st[eager].dones.shape[:2]).nonzero()  # (T, N, 1) -> (k, 2)
+    flips = (st[graphed].dones != st[eager].dones).view(st[eager].dones.shape[:2]).nonzero()  # (k, 2), in step order
     if flips.numel() == 0:
         return "the episode ends agree at every step"
-    t, n = (int(v) for v in flips[flips[:, 0].argmin()])
-    d = (st[graphed].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1)
-    d_twin = (st[twin].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1)
+    t, n = flips[0].tolist()
+
+    def gap(runner):  # the env's largest observation difference from the eager runner's, steps 0..t
+        return [round(v, 6) for v in (st[runner].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1).tolist()]
+
     return (f"the first disagreeing end: step {t}, env {n} (graphed ended: {bool(st[graphed].dones[t, n])}), "
             f"{len(flips)} cells in all; that env's largest observation difference over steps 0..{t}: "
-            f"{[round(float(v), 6) for v in d]} (eager twins: {[round(float(v), 6) for v in d_twin]})")
+            f"{gap(graphed)} (eager twins: {gap(twin)})")
 
 
 def _resets(rows, *runners) -> dict:
