@@ -16,6 +16,7 @@ SMOKE = {
     "bench_drive.py": ["--smoke"],
     "bench_update.py": ["--smoke"],
     "chart.py": "tests/test_benchmarks.py",  # its main() on merged iteration files, and the smoke run's chart
+    "rollout_ops.py": "tests/test_rollout_ops.py",  # its main() at 2 envs, the counts checked
 }
 
 
@@ -26,8 +27,10 @@ def _scripts() -> set[str]:
 def test_every_benchmark_script_has_a_smoke_run():
     assert _scripts() == set(SMOKE), "give each benchmarks/*.py script a smoke command here"
     for name, how in SMOKE.items():
-        if isinstance(how, str):
-            assert re.search(r'"-m", "benchmarks", "smoke"', (REPO / how).read_text()), (name, how)
+        if isinstance(how, str):  # that file runs `python -m benchmarks smoke`, or the script's own main()
+            text = (REPO / how).read_text()
+            runs_main = re.search(rf"from benchmarks(\.{name[:-3]} import main| import {name[:-3]})\b", text)
+            assert re.search(r'"-m", "benchmarks", "smoke"', text) or runs_main, (name, how)
 
 
 @pytest.mark.parametrize("script", [k for k, v in SMOKE.items() if isinstance(v, list)])
