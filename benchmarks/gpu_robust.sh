@@ -7,8 +7,9 @@
 #   bash benchmarks/gpu_robust.sh --list [VARIANT...]      # the runs' specs, nothing run
 #
 # VARIANT: a name of the table below (default: dr privileged history), at seed SEED, or at its own seed as
-# VARIANT:SEED (e.g. `dr:2 privileged:2`). ROBOT=go2 trains the Go2 instead of the Aliengo (its runs are named
-# go2_...). 16384 envs, 763 iterations (300.0M env steps) each unless ITERATIONS says otherwise, for at most MINUTES
+# VARIANT:SEED (e.g. `dr:2 privileged:2`), on the robot ROBOT (aliengo by default) or its own as ROBOT/VARIANT
+# (e.g. `go2/all:2`, so one call trains both robots side by side); a run of another robot than the Aliengo is named
+# ROBOT_VARIANT_sSEED. 16384 envs, 763 iterations (300.0M env steps) each unless ITERATIONS says otherwise, for at most MINUTES
 # in this call; the runs resume in /tmp/runs while the machine stays warm, so call again at once with the same
 # arguments. The policy files come back as policies.tgz: evaluate them here with `crossloco robustness POLICY
 # --motions HELDOUT --episodes 4` and compare with `crossloco robustness --compare`.
@@ -30,10 +31,11 @@ VARIANTS[all_push15]=${VARIANTS[all]}+env.randomization.push_velocity=[0.0,1.5] 
 list=0
 if [ "${1:-}" = --list ]; then list=1; shift; part=-; seed=1; minutes=0; else part=$1; seed=$2; minutes=$3; shift 3; fi
 chosen=("$@"); [ ${#chosen[@]} -gt 0 ] || chosen=(dr privileged history)
-robot=${ROBOT:-aliengo}; prefix=; robot_set=
-[ "$robot" = aliengo ] || { prefix=${robot}_; robot_set=+env.robot=$robot; }
 specs=()
 for entry in "${chosen[@]}"; do
+  robot=${ROBOT:-aliengo}; [[ $entry != */* ]] || { robot=${entry%%/*}; entry=${entry#*/}; }
+  prefix=; robot_set=
+  [ "$robot" = aliengo ] || { prefix=${robot}_; robot_set=+env.robot=$robot; }
   v=${entry%%:*}; s=$seed; [ "$v" = "$entry" ] || s=${entry#*:}
   [ -n "${VARIANTS[$v]:-}" ] || { echo "gpu_robust: no variant '$v' (one of: ${!VARIANTS[*]})"; exit 2; }
   specs+=("$prefix${v}_s$s=${VARIANTS[$v]}$robot_set+seed=$s")

@@ -74,7 +74,7 @@ def _specs(script, *args, env=None):
 
 def test_every_robust_variant_is_a_run_train_accepts():
     """benchmarks/gpu_robust.sh's table, read as `crossloco train --preset P --set ...` reads it: every variant is a
-    valid config, each differs from `dr` in exactly what its name says, and ROBOT / VARIANT:SEED reach the specs."""
+    valid config, each differs from `dr` in exactly what its name says, and ROBOT, ROBOT/VARIANT and VARIANT:SEED reach the specs."""
     from crossloco.config import config_to_dict, make_config, parse_sets
 
     names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all", "all_push15")
@@ -110,6 +110,10 @@ def test_every_robust_variant_is_a_run_train_accepts():
     assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
     go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
     assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"
+    both = _specs("gpu_robust.sh", "all:2", "go2/all:2", "aliengo/dr")  # ROBOT/VARIANT: both robots in one call
+    assert set(both) == {"all_s2", "go2_all_s2", "dr_s1"}
+    assert config(both["go2_all_s2"])["env"]["robot"] == "go2" and config(both["all_s2"])["env"]["robot"] == "aliengo"
+    assert changed(config(both["go2_all_s2"]), config(both["all_s2"])) == {"env.robot"}
 
 
 def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
