@@ -137,14 +137,19 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
     """One seed, three iterations, the rollout eager in one runner and a CUDA graph in the other (eager in the
     first iteration, captured in the second, replayed in the third). The reference is the eager runner: the action
     noise eps = (a - mu) / sigma and the motion library's generator come from the random streams alone, so they
-    must agree to rounding; the stored observations and the reward sums follow the physics, which a second eager
-    runner of the same seed shows the run-to-run spread of."""
+    must agree to rounding; the stored observations and rewards follow the physics, which a second eager runner of
+    the same seed shows the run-to-run spread of. Rounding grows chaotically, so now and then one env's episode
+    ends a step earlier in one runner than in another (seen on the H200, the graphed env's state as far from the
+    eager one's before it as the twin's): each env is compared up to its first end that the runners do not share,
+    and the graphed rollout may flip no more ends than the twins do (3 times theirs, or 10% of the envs)."""
     eager, twin, graphed = (_rollout_runner(tmp_path, n, g, preset, **extra)
                             for n, g in (("e", False), ("t", False), ("g", True)))
     assert graphed._rollout_graph.enabled and not eager._rollout_graph.enabled
     obs = {r: r.task.observations() for r in (eager, twin, graphed)}
     # torch's generators are global: each runner draws from its own copy of the seeded state, as if it ran alone
     rng = {r: (torch.get_rng_state(), torch.cuda.get_rng_state()) for r in (eager, twin, graphed)}
+    diverged = torch.zeros(64, dtype=torch.bool, device="cuda:0")  # envs whose ends have disagreed: not compared
+    flipped = {r: torch.zeros_like(diverged) for r in (twin, graphed)}
     for it in range(3):
         rows = {}
         for r in (eager, twin, graphed):
@@ -160,25 +165,65 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         noise = {r: (st[r].actions - st[r].mu) / st[r].sigma for r in st}
         torch.testing.assert_close(noise[graphed], noise[eager], rtol=0, atol=1e-4, msg=f"iteration {it + 1}: noise")
         assert torch.equal(graphed.task.motion.generator.get_state(), eager.task.motion.generator.get_state())
-        spread = float((st[twin].obs - st[eager].obs).abs().max())
-        diff = float((st[graphed].obs - st[eager].obs).abs().max())
-        assert diff <= max(10 * spread, 1e-3), f"iteration {it + 1}: obs differ by {diff} (eager twins: {spread})"
-        # the reward sum follows the physics too: within the twins' spread (randomised pushes amplify rounding)
-        r_spread = abs(rows[twin]["reward"] - rows[eager]["reward"])
-        r_diff = abs(rows[graphed]["reward"] - rows[eager]["reward"])
+        # the physics after a flipped episode end plays another episode: compare the states and rewards only up to
+        # each env's first end that the twin or the graphed rollout does not share with the eager one
+        ends = {r: st[r].dones.view(st[r].dones.shape[:2]) > 0 for r in st}
+        message = (f"{_first_flip(st, eager, twin, graphed)}; resets by reason (eager / twin / graphed): "
+                   f"{_resets(rows, eager, twin, graphed)}")
+        same = _until_ends_disagree(ends[eager], (ends[twin], ends[graphed]), diverged)
+        for r in (twin, graphed):
+            flipped[r] |= (ends[r] != ends[eager]).any(dim=0)
+        # chaos flips the twins' ends as often as the graphed rollout's; a graph that reads a stale buffer flips many
+        n_g, n_t = int(flipped[graphed].sum()), int(flipped[twin].sum())
+        assert n_g <= max(3 * n_t, len(diverged) // 10), \
+            f"iteration {it + 1}: episode ends differ in {n_g} envs (eager twins: {n_t}); {message}"
+        assert same.any(), f"iteration {it + 1}: no env left to compare; {message}"
+        spread = float((st[twin].obs - st[eager].obs).abs().amax(dim=-1)[same].max())
+        diff = float((st[graphed].obs - st[eager].obs).abs().amax(dim=-1)[same].max())
+        assert diff <= max(10 * spread, 1e-3), \
+            f"iteration {it + 1}: obs differ by {diff} (eager twins: {spread}) before the ends differ; {message}"
+        # the stored (scaled) rewards follow the physics too: within the twins' spread over the same steps
+        reward = {r: st[r].rewards.view(same.shape) for r in st}
+        gap = (reward[graphed] - reward[eager]).abs() * same
+        r_diff, r_spread = float(gap.sum()), float(((reward[twin] - reward[eager]).abs() * same).sum())
+        scale = float((reward[eager].abs() * same).sum())
         terms = {k: (abs(rows[graphed][k] - rows[eager][k]), abs(rows[twin][k] - rows[eager][k])) for k in reward_terms.NAMES}
         worst = max(terms, key=lambda k: terms[k][0] - 10 * terms[k][1])  # where the difference is, should it fail
-        gap = (st[graphed].rewards - st[eager].rewards).abs().squeeze(-1)  # (T, N), stored (scaled) rewards
         t, n = divmod(int(gap.argmax()), gap.shape[1])
-        assert r_diff <= max(10 * r_spread, 1e-3 * abs(rows[eager]["reward"]), 1e-4), \
-            (f"iteration {it + 1}: reward differs by {r_diff} (eager twins: {r_spread}); most in {worst}: "
-             f"{terms[worst][0]} (twins: {terms[worst][1]}); the largest stored difference {float(gap[t, n]):.4g} at "
-             f"step {t}, env {n} (done there: eager {bool(st[eager].dones[t, n])}, graphed {bool(st[graphed].dones[t, n])}; "
-             f"{int((gap > 1e-3).sum())} of {gap.numel()} steps differ by > 1e-3); {_first_flip(st, eager, twin, graphed)}; "
-             f"resets by reason (eager / twin / graphed): {_resets(rows, eager, twin, graphed)}")
+        assert r_diff <= max(10 * r_spread, 1e-3 * scale, 1e-4), \
+            (f"iteration {it + 1}: stored rewards differ by {r_diff} in all (eager twins: {r_spread}, of {scale}) over "
+             f"the {int(same.sum())} of {same.numel()} steps before the ends differ; the iteration's sums most in {worst}: "
+             f"{terms[worst][0]} (twins: {terms[worst][1]}); the largest difference {float(gap[t, n]):.4g} at step {t}, "
+             f"env {n}; {message}")
     assert graphed._rollout_graph.captured
     graphed.rollout(obs[graphed])  # a replay runs no Python: the rollout itself says the storage is full
     assert graphed.ppo.storage.step == graphed.cfg.ppo.num_steps_per_env
+
+
+def _until_ends_disagree(ends: torch.Tensor, others, diverged: torch.Tensor) -> torch.Tensor:
+    """(T, N) bool: the steps of each env before the first one where an episode end of ``others`` ((T, N) bool
+    each) differs from ``ends``' (that step left out: its reward holds the termination), in envs that agreed
+    in every earlier iteration. ``diverged`` (N,) bool marks those that did not; updated in place."""
+    flip = diverged[None].expand_as(ends).clone()
+    for other in others:
+        flip |= other != ends
+    diverged |= flip.any(dim=0)
+    return flip.cumsum(dim=0) == 0
+
+
+def test_the_rollout_check_compares_each_env_up_to_its_first_disagreeing_end():
+    ends = torch.zeros(4, 3, dtype=torch.bool)
+    ends[1, 0] = True  # env 0 ends at step 1 in every runner: nothing disagrees
+    graphed = ends.clone()
+    graphed[2, 1] = True  # env 1: the graphed rollout ends at step 2, the eager one does not
+    diverged = torch.tensor([False, False, True])  # env 2 disagreed in an earlier iteration
+    same = _until_ends_disagree(ends, (ends.clone(), graphed), diverged)
+    expect = torch.tensor([[1, 1, 0], [1, 1, 0], [1, 0, 0], [1, 0, 0]], dtype=torch.bool)
+    assert torch.equal(same, expect)
+    assert diverged.tolist() == [False, True, True]
+    twin = ends.clone()
+    twin[0, 0] = True  # a flip at the first step leaves nothing of the env to compare
+    assert not _until_ends_disagree(ends, (twin,), torch.zeros(3, dtype=torch.bool))[:, 0].any()
 
 
 def _first_flip(st, eager, twin, graphed) -> str:
