@@ -1,11 +1,17 @@
 """The torch ops the rollout runs around each env step: what the CUDA graph holds besides the env's own work.
 
     python -m benchmarks.rollout_ops [--num-envs 16] [--preset crossloco] [--hidden 64,64]
+    python -m benchmarks.rollout_ops --device cuda:0 --num-envs 16384      # + where the rollout's device time goes
 
 One iteration warms the runner up, then torch's CPU profiler records one rollout (``Runner._rollout_steps``,
 T policy steps) with the env step's Warp work left out of the count (it launches no torch ops). Prints the
 top-level ``aten::`` ops per policy step, most frequent first; views (``select``, ``view``, ``slice``) launch no
 kernel, the rest are one graph node each on CUDA.
+
+On CUDA it also times the rollout as training runs it (one CUDA graph) against T env steps alone (the env's own
+graph), and sums the device time of one eager rollout's kernels, Warp's (physics and the env's kernels) apart from
+torch's (policy, normalisers, sampling, storage, statistics), with torch's largest kernels: whether the rollout's
+time above its env steps is torch's kernels (then fusing them pays) or the card waiting between them.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="crossloco")
     ap.add_argument("--hidden", default=None, help="hidden widths of every network, e.g. 64,64 (default: the preset's)")
     ap.add_argument("--top", type=int, default=25, help="ops to list")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda:N (CUDA adds the device-time breakdown)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed rollouts on CUDA (the best is kept)")
     a = ap.parse_args(argv)
     from torch.profiler import ProfilerActivity, profile
 
@@ -31,7 +39,7 @@ def main(argv=None) -> int:
     if a.hidden:
         widths = tuple(int(w) for w in a.hidden.split(","))
         nets = {f"network__{k}_hidden": widths for k in ("actor", "critic", "mapper")}
-    cfg = make_config(a.preset, seed=1, env__num_envs=a.num_envs, env__device="cpu", **nets)
+    cfg = make_config(a.preset, seed=1, env__num_envs=a.num_envs, env__device=a.device, **nets)
     runner = Runner(cfg, Path(tempfile.mkdtemp()) / "run", log=lambda s: None)
     _, obs = runner.run_iteration(runner.task.observations())  # warm-up: compilation, allocation, normaliser
     runner.ppo.storage.clear()
@@ -42,7 +50,73 @@ def main(argv=None) -> int:
     print(f"{a.preset}, {a.num_envs} envs: {sum(ops.values()) / steps:.1f} top-level torch ops per policy step")
     for name, n in ops.most_common(a.top):
         print(f"{n / steps:7.1f}  {name}")
+    if runner.device.type == "cuda":
+        _device_time(runner, obs, a.repeats, a.top)
     return 0
+
+
+def is_warp_kernel(name: str) -> bool:
+    """Warp names every kernel it compiles ``<function>_<hash>_cuda_kernel_forward`` (or ``_backward``)."""
+    return "_cuda_kernel_" in name
+
+
+def split_device_time(kernels) -> tuple[float, float, dict[str, float]]:
+    """(Warp's device time, torch's, torch's by kernel name), in µs, of ``kernels``: (name, µs) pairs."""
+    warp = torch_total = 0.0
+    by_name: dict[str, float] = collections.defaultdict(float)
+    for name, us in kernels:
+        if is_warp_kernel(name):
+            warp += us
+        else:
+            torch_total += us
+            by_name[name] += us
+    return warp, torch_total, dict(by_name)
+
+
+def _device_time(runner, obs, repeats: int, top: int) -> None:
+    import time
+
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+
+    task, steps = runner.task, runner.cfg.ppo.num_steps_per_env
+
+    def best(fn) -> float:
+        times = []
+        for _ in range(repeats):
+            torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            fn()
+            torch.cuda.synchronize()
+            times.append(time.perf_counter() - t0)
+        return 1e3 * min(times)
+
+    def rollout():
+        runner.ppo.storage.clear()
+        runner.rollout(obs)
+
+    actions = torch.zeros(task.num_envs, 12, device=runner.device)
+
+    def env_steps():
+        for _ in range(steps):
+            task.env.step(actions)
+
+    t_rollout = best(rollout)  # a CUDA graph replay after the warm-up iteration (ppo.rollout_cuda_graph)
+    t_env = best(env_steps)
+    task.env.reset()
+    runner.ppo.storage.clear()
+    with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
+        runner._rollout_steps(obs)  # eagerly: the same kernels as the graph, each visible to the profiler
+        torch.cuda.synchronize()
+    kernels = [(e.name, e.device_time) for e in prof.events() if e.device_type.name == "CUDA"]
+    warp, torch_us, by_name = split_device_time(kernels)
+    graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
+    print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
+          f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms (+{t_rollout - t_env:.1f} ms)")
+    print(f"device time of one eager rollout's kernels: Warp {warp / 1e3:.1f} ms, torch {torch_us / 1e3:.1f} ms "
+          f"({len(kernels)} kernels); the rest of the graphed rollout's time is the card between kernels")
+    for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"{us / 1e3:8.2f} ms  {name[:100]}")
 
 
 if __name__ == "__main__":

@@ -13,3 +13,12 @@ def test_counts_one_linear_op_per_layer_of_the_actor_and_the_critic_each_step(ca
     # each step the policy acts (actor: 2 hidden layers + output) and the critic values the state (the same): 6
     assert counts["aten::linear"] == 6.0
     assert total + 0.05 >= sum(counts.values()) > 0  # the listed ops are some of all
+
+
+def test_device_time_is_split_into_warps_kernels_and_torchs_by_name():
+    kernels = [("integrate_bodies_a1b2c3_cuda_kernel_forward", 40.0), ("ampere_sgemm_128x64_tn", 12.5),
+               ("eval_rewards_d4e5_cuda_kernel_forward", 10.0), ("ampere_sgemm_128x64_tn", 7.5),
+               ("void at::native::vectorized_elementwise_kernel<4, ...>", 3.0)]
+    warp, torch_us, by_name = rollout_ops.split_device_time(kernels)
+    assert warp == 50.0 and torch_us == 23.0
+    assert by_name == {"ampere_sgemm_128x64_tn": 20.0, "void at::native::vectorized_elementwise_kernel<4, ...>": 3.0}
