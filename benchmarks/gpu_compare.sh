@@ -8,7 +8,9 @@
 # `crossloco_s2=crossloco+seed=2` (a second seed); `+motion.motions=FOLDER` gives one run its own clips (e.g. MOTIONS plus
 # the synthetic spins) instead of MOTIONS, and `+motion.motions=ARCHIVE.tgz` a carried archive of them (relative to the
 # checkout, CHECKOUT when the code runs from elsewhere), unpacked as MOTIONS_TGZ is. Below, "preset" means the run's NAME.
-# Each run trains in its own process with the same env count, for MINUTES or ITERATIONS; the policy files
+# Each run trains in its own process with the same env count, for ITERATIONS or until MINUTES after this script
+# started, whichever comes first (a run started later, after the first one's compilation, gets what is left, so the
+# call ends on time however many runs it starts); the policy files
 # are taken at the last checkpoint iteration that every preset reached (SAVE_INTERVAL, 25), so all get the same
 # budget. The GPU is shared between them. The first run starts alone until its first iteration is logged (it compiles
 # the Warp kernels into the shared cache), then the others start; STAGGER=0 starts them all at once (a warm cache).
@@ -28,6 +30,8 @@
 # layout measured for 3, 6 and 15 runs (benchmarks/RESULTS.md, 2026-12-23).
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
+started=$(date +%s)
+minutes_left() { awk -v m="$minutes" -v s="$started" -v now="$(date +%s)" 'BEGIN { l = m - (now - s) / 60; printf "%.3f", (l > 0.001 ? l : 0.001) }'; }
 specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
 presets=()  # the runs' names
 for spec in "${specs[@]}"; do presets+=("${spec%%=*}"); done
@@ -70,7 +74,7 @@ for spec in "${specs[@]}"; do
     [ "$(cat "$run/code_id")" = "$CODE_ID" ] || echo "gpu_compare: $p started with code $(cat "$run/code_id") and resumes with $CODE_ID"
   fi
   "$python" -m crossloco.cli.main train --preset "$preset" --device "$device" --num-envs "$num_envs" \
-    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" "${where[@]}" --out "$run" --max-minutes "$minutes" \
+    --iterations "$iterations" --save-interval "${SAVE_INTERVAL:-25}" "${where[@]}" --out "$run" --max-minutes "$(minutes_left)" \
     "${resume[@]}" "${sets[@]}" >> "$run/train.log" 2>&1 &
   pids+=($!)
   if [ "${STAGGER:-1}" = 1 ] && [ ${#pids[@]} -eq 1 ] && [ ${#specs[@]} -gt 1 ]; then  # the first run compiles the kernels alone

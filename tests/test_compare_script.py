@@ -187,3 +187,28 @@ def test_gpu_runs_runs_the_code_archive_it_is_given_and_says_when_a_resume_chang
     assert (two / "MARK").read_text() == "two" and "code mark: two" in second and "code mark: one" not in second
     assert f"gpu_compare: a started with code {one.name[4:]} and resumes with {two.name[4:]}" in second
     assert _iteration(runs / "a" / "checkpoints" / "last.pt") == 2
+
+
+def test_a_run_started_later_gets_what_is_left_of_the_calls_minutes(tmp_path):
+    """MINUTES bounds the whole call: the first run compiles alone (STAGGER), and the runs started after it stop at the
+    same deadline rather than MINUTES after their own start (a call of four runs ran past the device's limit that way
+    and returned nothing). A stand-in for `crossloco train` records the --max-minutes each run was given."""
+    fake = tmp_path / "python"
+    log = tmp_path / "max_minutes.txt"
+    fake.write_text(f"""#!/usr/bin/env bash
+if [ "$1 $2" = "-m crossloco.cli.main" ]; then
+  while [ $# -gt 0 ]; do [ "$1" = --max-minutes ] && echo "$2" >> {log}; shift; done
+  sleep 3; echo "it 1"; exit 0
+fi
+exec {sys.executable} "$@"
+""")
+    fake.chmod(0o755)
+    env = {**os.environ, "STAGGER": "1", "DEVICE": "cpu", "NUM_ENVS": "4", "PYTHON": str(fake),
+           "MOTIONS": str(REPO / "data" / "synthetic"), "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
+    (tmp_path / "out").mkdir()
+    r = subprocess.run(["bash", str(SCRIPT), "1", "10", "a=crossloco", "b=crossloco+seed=2"], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    first, second = (float(x) for x in log.read_text().split())
+    assert 0.95 <= first <= 1.0  # the setup before it took a second or two at most
+    assert second <= first - 2.5 / 60  # started after the first one's 3 s: that much less
