@@ -1,12 +1,14 @@
 """The torch ops the rollout runs around each env step: what the CUDA graph holds besides the env's own work.
 
     python -m benchmarks.rollout_ops [--num-envs 16] [--preset crossloco] [--hidden 64,64]
+    python -m benchmarks.rollout_ops --by-line                            # the kernels each line of the package launches
     python -m benchmarks.rollout_ops --device cuda:0 --num-envs 16384      # + where the rollout's device time goes
 
 One iteration warms the runner up, then torch's CPU profiler records one rollout (``Runner._rollout_steps``,
 T policy steps) with the env step's Warp work left out of the count (it launches no torch ops). Prints the
 top-level ``aten::`` ops per policy step, most frequent first; views (``select``, ``view``, ``slice``) launch no
-kernel, the rest are one graph node each on CUDA.
+kernel, the rest are one graph node each on CUDA. ``--by-line`` counts the kernel-launching ops (torch's dispatcher,
+views left out) by the line of ``crossloco/`` that called them: what a fusion would remove, where.
 
 On CUDA it also times the rollout as training runs it (one CUDA graph) against T env steps alone (the env's own
 graph), and sums the device time of one eager rollout's kernels, Warp's (physics and the env's kernels) apart from
@@ -30,6 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=25, help="ops to list")
     ap.add_argument("--device", default="cpu", help="cpu or cuda:N (CUDA adds the device-time breakdown)")
     ap.add_argument("--repeats", type=int, default=5, help="timed rollouts on CUDA (the best is kept)")
+    ap.add_argument("--by-line", action="store_true", help="also count the kernel-launching ops by the package line that called them")
     a = ap.parse_args(argv)
     from torch.profiler import ProfilerActivity, profile
 
@@ -50,9 +53,44 @@ def main(argv=None) -> int:
     print(f"{a.preset}, {a.num_envs} envs: {sum(ops.values()) / steps:.1f} top-level torch ops per policy step")
     for name, n in ops.most_common(a.top):
         print(f"{n / steps:7.1f}  {name}")
+    if a.by_line:
+        runner.ppo.storage.clear()
+        lines = ops_by_line(lambda: runner._rollout_steps(obs))
+        print(f"\n{sum(lines.values()) / steps:.1f} kernel-launching ops per policy step, by the line that called them:")
+        for (where, names), n in lines.most_common(a.top):
+            print(f"{n / steps:7.1f}  {where}  [{names}]")
     if runner.device.type == "cuda":
         _device_time(runner, obs, a.repeats, a.top)
     return 0
+
+
+# ops that only re-describe a tensor's memory: no kernel, no graph node
+VIEW_OPS = frozenset({"alias", "as_strided", "detach", "expand", "permute", "reshape", "select", "slice", "split", "squeeze",
+                      "t", "transpose", "unbind", "unsqueeze", "view", "_unsafe_view"})
+
+
+def ops_by_line(fn) -> collections.Counter:
+    """Run ``fn`` and count the ops torch's dispatcher runs, views left out, by the innermost line of the package
+    (``crossloco/...py:LINE``) on the Python stack when each ran: a Counter of (where, "op,op,...") -> count."""
+    import traceback
+
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    package = str(Path(__file__).resolve().parents[1] / "crossloco") + "/"
+    seen: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+
+    class Count(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name = func.overloadpacket.__name__
+            if name not in VIEW_OPS:
+                frames = [f for f in traceback.extract_stack() if f.filename.startswith(package)]
+                where = f"{frames[-1].filename[len(package):]}:{frames[-1].lineno}" if frames else "(outside crossloco/)"
+                seen[where][name] += 1
+            return func(*args, **(kwargs or {}))
+
+    with Count():
+        fn()
+    return collections.Counter({(where, ",".join(ops)): sum(ops.values()) for where, ops in seen.items()})
 
 
 def is_warp_kernel(name: str) -> bool:

@@ -22,3 +22,17 @@ def test_device_time_is_split_into_warps_kernels_and_torchs_by_name():
     warp, torch_us, by_name = rollout_ops.split_device_time(kernels)
     assert warp == 50.0 and torch_us == 23.0
     assert by_name == {"ampere_sgemm_128x64_tn": 20.0, "void at::native::vectorized_elementwise_kernel<4, ...>": 3.0}
+
+
+def test_ops_by_line_names_the_line_of_the_package_that_launched_them():
+    import torch
+
+    from crossloco.learn.networks import EmpiricalNormalization
+
+    norm, x = EmpiricalNormalization(3), torch.ones(4, 3)
+    counts = rollout_ops.ops_by_line(lambda: norm.update(x))
+    where = {w.split(":")[0] for w, _ in counts}
+    assert where == {"learn/networks.py"}  # every op of the update is that module's
+    names = {op for _, ops in counts for op in ops.split(",")}
+    assert {"mean", "var", "sqrt"} <= names and not names & rollout_ops.VIEW_OPS
+    assert sum(counts.values()) >= 8  # two reductions, the count, the rate, the mean and variance merges, the sqrt
