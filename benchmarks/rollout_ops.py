@@ -76,7 +76,9 @@ def ops_by_line(fn) -> collections.Counter:
 
     from torch.utils._python_dispatch import TorchDispatchMode
 
-    package = str(Path(__file__).resolve().parents[1] / "crossloco") + "/"
+    import crossloco
+
+    package = str(Path(crossloco.__file__).resolve().parent) + "/"  # the installed package, wherever this file is
     seen: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
 
     class Count(TorchDispatchMode):
