@@ -148,7 +148,7 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
     obs = {r: r.task.observations() for r in (eager, twin, graphed)}
     # torch's generators are global: each runner draws from its own copy of the seeded state, as if it ran alone
     rng = {r: (torch.get_rng_state(), torch.cuda.get_rng_state()) for r in (eager, twin, graphed)}
-    diverged = torch.zeros(64, dtype=torch.bool, device="cuda:0")  # envs whose ends have disagreed: not compared
+    diverged = torch.zeros(eager.task.num_envs, dtype=torch.bool, device=eager.device)  # ends disagreed: not compared
     flipped = {r: torch.zeros_like(diverged) for r in (twin, graphed)}
     for it in range(3):
         rows = {}
