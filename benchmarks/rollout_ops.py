@@ -114,22 +114,16 @@ def split_device_time(kernels) -> tuple[float, float, dict[str, float]]:
 
 
 def _device_time(runner, obs, repeats: int, top: int) -> None:
-    import time
-
     import torch
     from torch.profiler import ProfilerActivity, profile
 
-    task, steps = runner.task, runner.cfg.ppo.num_steps_per_env
+    from .common import syncs, time_call
 
-    def best(fn) -> float:
-        times = []
-        for _ in range(repeats):
-            torch.cuda.synchronize()
-            t0 = time.perf_counter()
-            fn()
-            torch.cuda.synchronize()
-            times.append(time.perf_counter() - t0)
-        return 1e3 * min(times)
+    task, steps = runner.task, runner.cfg.ppo.num_steps_per_env
+    _, sync = syncs(str(runner.device))
+
+    def best(fn) -> float:  # ms, the fastest of the repeats after time_call's warm-up call
+        return 1e3 * time_call(fn, sync, repeats, min_time=0.0)["time_min_s"]
 
     def rollout():
         runner.ppo.storage.clear()
@@ -141,7 +135,7 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
         for _ in range(steps):
             task.env.step(actions)
 
-    t_rollout = best(rollout)  # a CUDA graph replay after the warm-up iteration (ppo.rollout_cuda_graph)
+    t_rollout = best(rollout)  # a CUDA graph replay after the warm-up call captures it (ppo.rollout_cuda_graph)
     t_env = best(env_steps)
     task.env.reset()
     runner.ppo.storage.clear()
