@@ -168,7 +168,7 @@ def test_the_graphed_rollout_draws_the_eager_rollouts_numbers_and_stores_the_sam
         # the physics after a flipped episode end plays another episode: compare the states and rewards only up to
         # each env's first end that the twin or the graphed rollout does not share with the eager one
         ends = {r: st[r].dones.view(st[r].dones.shape[:2]) > 0 for r in st}
-        message = (f"{_first_flip(st, eager, twin, graphed)}; resets by reason (eager / twin / graphed): "
+        message = (f"{_first_flip(st, ends, eager, twin, graphed)}; resets by reason (eager / twin / graphed): "
                    f"{_resets(rows, eager, twin, graphed)}")
         same = _until_ends_disagree(ends[eager], (ends[twin], ends[graphed]), diverged)
         for r in (twin, graphed):
@@ -226,12 +226,13 @@ def test_the_rollout_check_compares_each_env_up_to_its_first_disagreeing_end():
     assert not _until_ends_disagree(ends, (twin,), torch.zeros(3, dtype=torch.bool))[:, 0].any()
 
 
-def _first_flip(st, eager, twin, graphed) -> str:
+def _first_flip(st, ends, eager, twin, graphed) -> str:
     """Where the graphed and the eager rollout first disagree on an episode's end, and how far apart the env's
     state was on the steps before (its stored observations, against the eager twins' for the same env): chaos after
     a rounding difference shows a state difference that grows up to the flip, as large as the twins' can be; a buffer
-    read out of order in the graph shows identical states and an end all the same."""
-    flips = (st[graphed].dones != st[eager].dones).view(st[eager].dones.shape[:2]).nonzero()  # (k, 2), in step order
+    read out of order in the graph shows identical states and an end all the same. ``ends``: each runner's (T, N)
+    episode ends."""
+    flips = (ends[graphed] != ends[eager]).nonzero()  # (k, 2), in step order
     if flips.numel() == 0:
         return "the episode ends agree at every step"
     t, n = flips[0].tolist()
@@ -239,7 +240,7 @@ def _first_flip(st, eager, twin, graphed) -> str:
     def gap(runner):  # the env's largest observation difference from the eager runner's, steps 0..t
         return [round(v, 6) for v in (st[runner].obs[: t + 1, n] - st[eager].obs[: t + 1, n]).abs().amax(dim=-1).tolist()]
 
-    return (f"the first disagreeing end: step {t}, env {n} (graphed ended: {bool(st[graphed].dones[t, n])}), "
+    return (f"the first disagreeing end: step {t}, env {n} (graphed ended: {bool(ends[graphed][t, n])}), "
             f"{len(flips)} cells in all; that env's largest observation difference over steps 0..{t}: "
             f"{gap(graphed)} (eager twins: {gap(twin)})")
 
