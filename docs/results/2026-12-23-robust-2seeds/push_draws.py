@@ -4,8 +4,9 @@ robustness --seed 0/1/2`): 72 episodes per policy instead of 24. Run from the re
     python docs/results/2026-12-23-robust-2seeds/push_draws.py > docs/results/2026-12-23-robust-2seeds/push_draws.md
 """
 
-import json
 from pathlib import Path
+
+from crossloco.evaluation.robustness import load_report
 
 HERE = Path(__file__).parent
 SEED0 = {"all_s1": HERE.parent / "2026-12-23-robust-157m" / "all_s1" / "heldout-perturbations"}
@@ -13,7 +14,7 @@ POLICIES = {"all": ["all_s1", "all_s2"], "all_push15": ["all_push15_s1", "all_pu
 
 
 def row(folder: Path) -> tuple[dict, dict]:
-    conditions = {c["name"]: c["splits"]["held-out"] for c in json.loads((folder / "robustness.json").read_text())["conditions"]}
+    conditions = {c["name"]: c["splits"]["held-out"] for c in load_report(folder)["conditions"]}
     return conditions["push-1.0"], conditions["nominal"]
 
 
