@@ -5,8 +5,9 @@
 #   [LAYOUTS="3x16384 6x8192 15x4096"] [ITERS=12] [MPS=0|1] bash benchmarks/gpu_sweep.sh
 #
 # A layout NxE starts N `crossloco train` processes of E envs each (seeds 1..N, the default preset, the shipped
-# synthetic clips) at once and waits for them; each run's env-steps/s is its mean over the iterations after the third
-# (metrics.csv, so start-up and graph capture are left out), and the layout's figure is their sum. The first run of
+# synthetic clips) at once and waits for them; the layout's figure is the env steps of all runs over the window in
+# which every run is past its third iteration and none has finished (benchmarks/sweep_rate.py: start-up, graph
+# capture and a run alone on the card at either end are left out). The first run of
 # the call compiles the kernels alone. MPS=1 runs every layout under CUDA MPS (benchmarks/gpu_mps.sh). Installs
 # the checkout into /tmp/proj-sweep; needs .gpu-work/extra-site carried. Prints one line per layout.
 set -uo pipefail
@@ -29,17 +30,5 @@ for layout in ${LAYOUTS:-3x16384 6x8192 15x4096}; do
   t0=$(date +%s)
   for k in $(seq "$n"); do train "$k" "$envs" "$base/run$k" & done
   wait
-  python3 - "$base" "$layout" "$(( $(date +%s) - t0 ))" <<'PY'
-import csv, statistics, sys
-from pathlib import Path
-base, layout, wall = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
-rates = []
-for f in sorted(base.glob("run*/metrics.csv")):
-    rows = list(csv.DictReader(open(f)))[3:]
-    if rows:
-        rates.append(statistics.mean(float(r["steps_per_s"]) for r in rows))
-n = int(layout.split("x")[0])
-print(f"{layout}: {len(rates)}/{n} runs, summed {sum(rates):,.0f} env-steps/s (per run {min(rates, default=0):,.0f}-"
-      f"{max(rates, default=0):,.0f}), wall {wall} s")
-PY
+  python3 -m benchmarks.sweep_rate "$layout" "$base"/run*/ && echo "  wall $(( $(date +%s) - t0 )) s"
 done
