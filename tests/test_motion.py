@@ -300,6 +300,13 @@ def test_library_sampling_and_episode_end():
     lengths = lib.clip_len_np[clip]
     assert np.all(start <= np.maximum(lengths - 1 - 50, 0))  # never in the last second
     assert np.all(start >= 0) and start[clip == 2].max() > 120  # spread over the allowed range
+    # the rule, drawn from the same seed: a clip uniformly, then a start uniformly over its allowed starts
+    g = torch.Generator().manual_seed(4)
+    clip_ref = torch.randint(0, 3, (3000,), generator=g).numpy()
+    high = np.maximum(lib.clip_len_np[clip_ref] - 1 - 50, 0)
+    u = torch.rand(3000, generator=g).numpy()
+    np.testing.assert_array_equal(clip, clip_ref)
+    np.testing.assert_array_equal(start, np.minimum(np.floor(u * (high + 1).astype(np.float32)).astype(int), high))
     steps = lib.episode_steps().numpy()
     np.testing.assert_array_equal(steps, lengths - 1 - start)
     assert steps.min() >= 24  # the 75-frame clip leaves at least its last 50 frames (or all of a short clip)

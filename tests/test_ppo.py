@@ -78,6 +78,22 @@ def test_actor_critic_shapes_and_log_prob():
     assert action_noise(False, "cpu") is None
 
 
+def test_sample_with_log_prob_is_rsample_and_the_gaussian_density():
+    ac = ActorCritic(6, 8, 3, override(SMALL, init_noise_std=0.7))
+    with torch.no_grad():
+        ac.log_std.copy_(torch.log(torch.tensor([0.3, 0.7, 1.9])))
+    ac.update_distribution(torch.randn(5, 6))
+    torch.manual_seed(11)
+    a, log_prob = ac.sample_with_log_prob()
+    torch.manual_seed(11)
+    torch.testing.assert_close(a, ac.distribution.rsample())  # the same draw from the same seed
+    mu, sigma = ac.action_mean.double(), ac.action_std.double()
+    ref = (-((a.double() - mu) ** 2) / (2 * sigma**2) - torch.log(sigma) - 0.5 * np.log(2 * np.pi)).sum(-1)
+    assert log_prob.shape == (5,)
+    torch.testing.assert_close(log_prob.double(), ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(log_prob, ac.get_actions_log_prob(a), rtol=1e-5, atol=1e-5)
+
+
 def test_actor_critic_normalizer_rule():
     """Rollouts (act, PPO.act) update the statistics; re-evaluation, inference and eval mode do not."""
     torch.manual_seed(0)

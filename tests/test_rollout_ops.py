@@ -34,5 +34,5 @@ def test_ops_by_line_names_the_line_of_the_package_that_launched_them():
     where = {w.split(":")[0] for w, _ in counts}
     assert where == {"learn/networks.py"}  # every op of the update is that module's
     names = {op for _, ops in counts for op in ops.split(",")}
-    assert {"mean", "var", "sqrt"} <= names and not names & rollout_ops.VIEW_OPS
-    assert sum(counts.values()) >= 8  # two reductions, the count, the rate, the mean and variance merges, the sqrt
+    assert {"var_mean", "lerp_", "sqrt"} <= names and not names & rollout_ops.VIEW_OPS
+    assert sum(counts.values()) >= 7  # the moments, the count, the rate, the delta, the two merges, the sqrt

@@ -94,14 +94,15 @@ class EmpiricalNormalization(nn.Module):
         n = x.shape[0]
         if n == 0:
             return
-        mean_b = x.mean(dim=0, keepdim=True)
-        var_b = x.var(dim=0, unbiased=False, keepdim=True)
+        var_b, mean_b = torch.var_mean(x, dim=0, unbiased=False, keepdim=True)  # one pass over the batch
         n, mean_b, var_b = global_moments(n, mean_b, var_b)  # every rank's batch (data-parallel training)
         self.count += n
         rate = n / self.count  # a device tensor: no host sync
         delta = mean_b - self.mean
-        self.mean += rate * delta
-        self.var += rate * (var_b - self.var + delta * (mean_b - self.mean))
+        # the merge above as lerps (m + rate (t - m)): each op is a kernel of the rollout's graph, and the graph's
+        # time goes with their number, so the merge is written in few of them
+        self.mean.lerp_(mean_b, rate)
+        self.var.lerp_(torch.addcmul(var_b, delta, mean_b - self.mean), rate)
         torch.sqrt(self.var, out=self.std)
 
 
@@ -188,6 +189,19 @@ class ActorCritic(nn.Module):
         # rsample (mu + sigma eps), not sample(): torch.normal(mu, sigma) checks sigma >= 0 on the host
         with torch.no_grad():
             return self.distribution.rsample()
+
+    def sample_with_log_prob(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(a, log pi(a | o)) for a ~ pi(. | o) of the last distribution, (N, num_actions) and (N,).
+
+        a = mu + sigma eps with eps ~ N(0, I), and log pi(a | o) = -|eps|^2 / 2 - sum_j log sigma_j - (d / 2) log 2 pi:
+        the Gaussian's log-density at a, from eps itself rather than from a (the same number as
+        ``get_actions_log_prob(a)`` in half the kernels, which is what a rollout step's graph pays for)."""
+        mu = self.distribution.mean
+        eps = torch.empty_like(mu).normal_()  # Normal.rsample's draw: a seed gives the same actions as rsample()
+        actions = torch.addcmul(mu, self.distribution.stddev, eps)
+        log_norm = 0.5 * mu.shape[-1] * math.log(2.0 * math.pi)
+        log_prob = torch.add(-log_norm - self.log_std.sum(), eps.square().sum(dim=-1), alpha=-0.5)
+        return actions, log_prob
 
     def act_inference(self, obs: torch.Tensor, noise: torch.Generator | None = None) -> torch.Tensor:
         """The policy mean mu(obs), (N, num_actions), for deployment; statistics untouched. With a ``noise``

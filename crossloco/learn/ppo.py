@@ -90,11 +90,11 @@ class PPO:
         critic_n = ac.normalize_critic_obs(critic_obs, update=True)
         ac.update_distribution(obs_n, normalized=True)
         mu, sigma = ac.action_mean, ac.action_std
-        actions = ac.distribution.rsample()  # mu + sigma eps: no host-side check of sigma (networks.py)
+        actions, log_prob = ac.sample_with_log_prob()  # mu + sigma eps: no host-side check of sigma (networks.py)
         values = ac.evaluate(critic_n, normalized=True)
         # the normalised tensors are new tensors, not views of the env's buffers (which its next step overwrites)
         self._pending = (obs_n if obs_n is not obs else obs.clone(), critic_n if critic_n is not critic_obs else critic_obs.clone(),
-                         actions, values, ac.get_actions_log_prob(actions), mu, sigma)
+                         actions, values, log_prob, mu, sigma)
         return actions
 
     def bootstrap_time_outs(self, rewards: torch.Tensor, values: torch.Tensor, time_outs: torch.Tensor) -> torch.Tensor:

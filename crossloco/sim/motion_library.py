@@ -161,6 +161,11 @@ class MotionLibrary:
         self.clip_t, self.frame_t, self.anchor_t = t(self.env_clip), t(self.env_frame), t(self.env_anchor)
         self.x_h, self.root_ref, self.p_h = t(self.x_h_wp), t(self.root_ref_wp), t(self.p_h_wp)
         self.clip_len_t = torch.as_tensor(self.clip_len_np, device=self.torch_device, dtype=torch.int32)
+        # per clip, once: the last allowed start frame and the number of allowed starts (a reset's draw then
+        # indexes them rather than computing them for every env at every step)
+        margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
+        self._start_high_t = torch.clamp(self.clip_len_t.long() - 1 - margin, min=0)
+        self._start_span_t = (self._start_high_t + 1).float()
         self.generator = torch.Generator(device=self.torch_device)
         self.generator.manual_seed(seed)
         self.reset(None)
@@ -176,15 +181,15 @@ class MotionLibrary:
             start = frame - self.clip_start_t[clip]
         else:
             clip = torch.randint(0, self.num_clips, (n,), device=dev, generator=g, dtype=torch.int64)
-            length = self.clip_len_t[clip]
-            margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
-            high = torch.clamp(length - 1 - margin, min=0)  # last allowed start frame
-            start = (torch.rand(n, device=dev, generator=g) * (high + 1).float()).long().clamp(max=high.long())
+            start = (torch.rand(n, device=dev, generator=g) * self._start_span_t[clip]).long()
+            start = torch.minimum(start, self._start_high_t[clip])  # u * span can round up to span itself
         if mask is None:
             mask = torch.ones(n, dtype=torch.bool, device=dev)
-        self.clip_t.copy_(torch.where(mask, clip.int(), self.clip_t))
-        self.anchor_t.copy_(torch.where(mask, start.int(), self.anchor_t))
-        self.frame_t.copy_(torch.where(mask, start.int(), self.frame_t))
+        clip, start = clip.int(), start.int()
+        # in place (where's out= is its own input): every env draws each step, so every op here is one per step
+        torch.where(mask, clip, self.clip_t, out=self.clip_t)
+        torch.where(mask, start, self.anchor_t, out=self.anchor_t)
+        torch.where(mask, start, self.frame_t, out=self.frame_t)
 
     def advance(self, dones: torch.Tensor) -> None:
         """One policy step passed: envs move one frame on, those that ended (``dones``) start anew."""
