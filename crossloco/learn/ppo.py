@@ -101,7 +101,7 @@ class PPO:
         """r + gamma V(s_t) 1[time-out], (N,): a time-out is not a terminal state of the MDP, so the return
         after it is estimated by the value. V(s_t) stands in for V(s_{t+1}) (rsl_rl's approximation:
         s_{t+1} was overwritten by the reset)."""
-        return rewards + self.cfg.gamma * values.view(-1) * time_outs.view(-1).to(values.dtype)
+        return torch.addcmul(rewards, values.view(-1), time_outs.view(-1).to(values.dtype), value=self.cfg.gamma)
 
     def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor, time_outs: torch.Tensor | None = None) -> None:
         """Complete the transition with ``rewards`` (N,), ``dones`` (N,) (terminal or time-out, the env
