@@ -94,6 +94,30 @@ def test_sample_with_log_prob_is_rsample_and_the_gaussian_density():
     torch.testing.assert_close(log_prob, ac.get_actions_log_prob(a), rtol=1e-5, atol=1e-5)
 
 
+def test_the_critic_shares_the_actors_normaliser_when_it_sees_the_actors_input():
+    torch.manual_seed(0)
+    ac = ActorCritic(3, 3, 2, SMALL)
+    assert ac.shares_normalizer and ac.critic_obs_normalizer is ac.obs_normalizer
+    assert not ActorCritic(3, 3, 2, override(SMALL, privileged_critic=True)).shares_normalizer
+    assert not ActorCritic(3, 4, 2, SMALL).shares_normalizer
+    ppo = PPO(ac, PPOConfig(num_steps_per_env=2), 10, 3, 3, 2)
+    batches = [torch.randn(10, 3) * torch.tensor([0.5, 2.0, 8.0]) + 3 for _ in range(2)]
+    for obs in batches:
+        ppo.act(obs, obs)
+        ppo.process_env_step(torch.randn(10), torch.zeros(10, dtype=torch.bool), torch.zeros(10, dtype=torch.bool))
+    allx = torch.cat(batches).numpy()
+    assert int(ac.obs_normalizer.count) == 20  # each batch merged once, not once per network
+    np.testing.assert_allclose(ac.obs_normalizer.mean.numpy()[0], allx.mean(0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(ac.obs_normalizer.var.numpy()[0], allx.var(0), rtol=1e-4)
+    torch.testing.assert_close(ppo.storage.critic_obs, ppo.storage.obs)  # the critic's input, normalised alike
+    # the file keeps both names, so files with two separate (identical) copies load, and so do these
+    state = ac.state_dict()
+    torch.testing.assert_close(state["critic_obs_normalizer.mean"], state["obs_normalizer.mean"])
+    fresh = ActorCritic(3, 3, 2, SMALL)
+    fresh.load_state_dict({k: v.clone() for k, v in state.items()})
+    torch.testing.assert_close(fresh.obs_normalizer.var, ac.obs_normalizer.var)
+
+
 def test_actor_critic_normalizer_rule():
     """Rollouts (act, PPO.act) update the statistics; re-evaluation, inference and eval mode do not."""
     torch.manual_seed(0)

@@ -151,7 +151,12 @@ class ActorCritic(nn.Module):
         self.critic = mlp(num_critic_obs, tuple(cfg.critic_hidden), 1, cfg.activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_noise_std)))
         self.obs_normalizer = _normalizer(num_obs, cfg.normalize_observations)
-        self.critic_obs_normalizer = _normalizer(num_critic_obs, cfg.normalize_observations)
+        # Without a privileged critic the critic's input is the actor's (Task.critic_observations), so both see the
+        # same statistics: one normaliser under both names (state_dict keeps both keys, as files written with two
+        # identical copies have), updated once per batch, not twice.
+        self.shares_normalizer = not cfg.privileged_critic and num_critic_obs == num_obs
+        self.critic_obs_normalizer = (self.obs_normalizer if self.shares_normalizer
+                                      else _normalizer(num_critic_obs, cfg.normalize_observations))
         self.distribution: Normal | None = None
 
     def _normalize(self, norm: EmpiricalNormalization | None, x: torch.Tensor, update: bool) -> torch.Tensor:
@@ -171,7 +176,9 @@ class ActorCritic(nn.Module):
         return self._normalize(self.obs_normalizer, obs, update)
 
     def normalize_critic_obs(self, critic_obs: torch.Tensor, update: bool = False) -> torch.Tensor:
-        return self._normalize(self.critic_obs_normalizer, critic_obs, update)
+        """The critic's input normalisation. A shared normaliser (:attr:`shares_normalizer`) is never updated here:
+        :meth:`normalize_obs` merged the same batch into it."""
+        return self._normalize(self.critic_obs_normalizer, critic_obs, update and not self.shares_normalizer)
 
     def update_distribution(self, obs: torch.Tensor, update_normalizer: bool = False, normalized: bool = False) -> None:
         """Set ``self.distribution`` = pi(. | obs) for ``obs`` (N, num_obs) (already normalised if ``normalized``)."""
@@ -215,7 +222,7 @@ class ActorCritic(nn.Module):
     def evaluate(self, critic_obs: torch.Tensor, update_normalizer: bool = False, normalized: bool = False) -> torch.Tensor:
         """V(critic_obs), (N, 1) (``critic_obs`` already normalised if ``normalized``)."""
         if not normalized:
-            critic_obs = self._normalize(self.critic_obs_normalizer, critic_obs, update_normalizer)
+            critic_obs = self.normalize_critic_obs(critic_obs, update_normalizer)
         return self.critic(critic_obs)
 
     def get_actions_log_prob(self, actions: torch.Tensor) -> torch.Tensor:

@@ -87,7 +87,7 @@ class PPO:
         # with the statistics of the end of the rollout would shift pi_old and inflate the KL (early on,
         # when the statistics move fast, past 1 in the first update).
         obs_n = ac.normalize_obs(obs, update=True)
-        critic_n = ac.normalize_critic_obs(critic_obs, update=True)
+        critic_n = obs_n if critic_obs is obs and ac.shares_normalizer else ac.normalize_critic_obs(critic_obs, update=True)
         ac.update_distribution(obs_n, normalized=True)
         mu, sigma = ac.action_mean, ac.action_std
         actions, log_prob = ac.sample_with_log_prob()  # mu + sigma eps: no host-side check of sigma (networks.py)
