@@ -6,7 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from benchmarks.sweep_rate import iteration_clock, main, own_mean_rate, summed_rate
+from benchmarks import sweep_rate
+from benchmarks.sweep_rate import iteration_clock, own_mean_rate, summed_rate
 
 
 def _run(t_end, steps_per_iteration):
@@ -56,7 +57,7 @@ def test_the_clock_comes_from_the_file_and_its_wall_column(tmp_path, capsys):
     t, s = iteration_clock(tmp_path / "run2" / "metrics.csv")
     np.testing.assert_allclose(t, 1001.5 + np.arange(1, 9))
     assert own_mean_rate(tmp_path / "run1" / "metrics.csv") == pytest.approx(100.0)
-    assert main(["2x8", str(tmp_path / "run1"), str(tmp_path / "run2"), str(tmp_path / "missing")]) == 0
+    assert sweep_rate.main(["2x8", str(tmp_path / "run1"), str(tmp_path / "run2"), str(tmp_path / "missing")]) == 0
     out = capsys.readouterr().out
     # window: run2's end of iteration 3 (1004.5) to run1's last end (1008): both at their rates throughout
     assert out.startswith("2x8: 2/3 runs, summed 300 env-steps/s over the 3.5 s all ran")
