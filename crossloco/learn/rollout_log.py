@@ -1,10 +1,12 @@
 """The rollout's per-step statistics, stored as they come and reduced once after the rollout.
 
 During a rollout each policy step writes one row of ``(channels, N)`` into a ``(T, channels, N)`` buffer with one
-``torch.stack`` (the reward, every logged reward term, whether the env's episode ended, whether it fell, and the
-planar distances of the base and of s̄_root over the locomotion steps), instead of a dozen small reductions per
-step. :meth:`RolloutLog.reduce` then gives the sums the logger needs in a few ops over the whole buffer, and the
-episode lengths from the done flags (a running maximum over time, no host sync):
+``torch.stack`` of what the step gave, as it came (the reward, every logged reward term, whether the env's episode
+ended, fell or timed out, and the planar speeds of the base and of s̄_root), instead of a dozen small reductions
+per step. :meth:`RolloutLog.reduce` then gives the sums the logger needs in a few ops over the whole buffer: the
+falls (ends that were not time-outs), the distances over the locomotion steps (s̄_root at ``locomotion_speed`` or
+faster, the episode not ended: an ended env's base is the reset one), and the episode lengths from the done flags
+(a running maximum over time, no host sync):
 
     len_t = t - s_t,  s_t = the last step u < t whose episode ended (-1 - L0 if none: L0 steps carried in),
 
@@ -15,17 +17,21 @@ from __future__ import annotations
 
 import torch
 
+from crossloco.config import LOCOMOTION_SPEED
+
 __all__ = ["RolloutLog"]
 
-EPISODE_CHANNELS = ("done", "fell", "base_distance", "reference_distance")
+EPISODE_CHANNELS = ("done", "falls", "time_outs", "v_base", "v_ref")
 
 
 class RolloutLog:
     """``RolloutLog(terms, steps, num_envs, device)``: ``terms`` the summed reward channels (e.g. "reward" and every
-    term name), then :data:`EPISODE_CHANNELS`."""
+    term name), then :data:`EPISODE_CHANNELS` (the bools done / falls / time_outs, the speeds v_base / v_ref in m/s
+    over one policy step, so that their sums are distances in units of policy steps)."""
 
-    def __init__(self, terms, steps: int, num_envs: int, device=None):
+    def __init__(self, terms, steps: int, num_envs: int, device=None, locomotion_speed: float = LOCOMOTION_SPEED):
         self.terms = tuple(terms)
+        self.locomotion_speed = locomotion_speed
         self.channels = (*self.terms, *EPISODE_CHANNELS)
         self.buffer = torch.zeros(steps, len(self.channels), num_envs, device=device)
         self._steps = torch.arange(steps, device=device, dtype=torch.float32)[:, None]
@@ -40,15 +46,16 @@ class RolloutLog:
         "base_distance", "reference_distance" — and each env's running episode length after the rollout), given
         ``ep_len`` (N,), the steps each env's episode had before it. All 0-dimensional tensors on the device."""
         n_terms = len(self.terms)
-        totals = self.buffer.sum(dim=(0, 2))
+        totals = self.buffer[:, :n_terms + 1].sum(dim=(0, 2))  # the reward channels and the ends
         sums = dict(zip(self.terms, totals[:n_terms]))
-        done = self.buffer[:, n_terms]
+        done, falls, time_outs, v_base, v_ref = self.buffer[:, n_terms:].unbind(dim=1)
+        moving = (v_ref >= self.locomotion_speed) & (done == 0)
         T = done.shape[0]
         before = -1.0 - ep_len[None]  # where each env's running episode "ended" before the rollout
         marks = torch.where(done > 0, self._steps.expand_as(done), before.expand_as(done))
         last_incl = torch.cummax(marks, dim=0).values  # the last ended step u <= t
         last_excl = torch.cat([before, last_incl[:-1]], dim=0)  # ... u < t
         lengths = self._steps - last_excl
-        ep = {"episodes": totals[n_terms], "episode_steps": (lengths * done).sum(), "falls": totals[n_terms + 1],
-              "base_distance": totals[n_terms + 2], "reference_distance": totals[n_terms + 3]}
+        ep = {"episodes": totals[n_terms], "episode_steps": (lengths * done).sum(), "falls": (falls * (1 - time_outs)).sum(),
+              "base_distance": (v_base * moving).sum(), "reference_distance": (v_ref * moving).sum()}
         return sums, ep, (T - 1) - last_incl[-1]

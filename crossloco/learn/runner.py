@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crossloco.config import LOCOMOTION_SPEED, PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
+from crossloco.config import PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
 from crossloco.core import distributed as dist
 from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.motion.clips import TRAIN, resolve_split
@@ -273,12 +273,9 @@ class Runner:
             self.pairs_h[t].copy_(extras["p_h"])
             self.pairs_r[t].copy_(extras["p_r"])
             terms = extras["terms"]
-            # locomotion: steps whose s̄_root moves >= LOCOMOTION_SPEED; an ended env's base is the reset one
             v_base, v_ref = task.planar_speeds()
-            m = (v_ref >= LOCOMOTION_SPEED) & ~dones
-            self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES},
-                                "done": dones, "fell": extras["falls"] & ~extras["time_outs"],  # not a time-out
-                                "base_distance": m * v_base, "reference_distance": m * v_ref})
+            self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES}, "done": dones,
+                                "falls": extras["falls"], "time_outs": extras["time_outs"], "v_base": v_base, "v_ref": v_ref})
         reward_sums, episode_sums, ep_len = self._log.reduce(self.ep_len)
         self.ep_len.copy_(ep_len)
         return (obs, torch.stack([reward_sums[k] for k in ("reward", *reward_terms.NAMES)]),
