@@ -11,7 +11,7 @@ TERM_NONFINITE = wp.constant(4)  # NaN/inf in the state or reward (counted, rese
 TERM_OVERFLOW = wp.constant(8)  # the solver ran out of contact/constraint rows (contacts were lost)
 TERM_TIMEOUT = wp.constant(16)  # episode length reached (a truncation, not a failure)
 TERM_ROOT_DISTANCE = wp.constant(32)  # the root is farther than allowed from s̄_root (a tracking failure, not a fall)
-FALL_BITS = TERM_CONTACT | TERM_LOW_BASE | TERM_NONFINITE | TERM_OVERFLOW  # the robot did not stay up
+FALL_BITS = wp.constant(TERM_CONTACT | TERM_LOW_BASE | TERM_NONFINITE | TERM_OVERFLOW)  # the robot did not stay up
 
 # Newton's GeoType values for the primitives the asset uses.
 GEO_SPHERE = wp.constant(3)
@@ -223,9 +223,21 @@ def reset_envs(
 
 
 @wp.kernel
-def mask_from_term(term: wp.array(dtype=wp.int32), reset: wp.array(dtype=wp.int32)):
+def flags_from_term(
+    term: wp.array(dtype=wp.int32),
+    reset: wp.array(dtype=wp.int32),
+    done: wp.array(dtype=wp.bool),
+    time_out: wp.array(dtype=wp.bool),
+    fall: wp.array(dtype=wp.bool),
+):
+    """From each env's termination bits (launch dim N): the reset mask (1 if any bit is set) and the step's flags
+    done (any bit), time_out (TERM_TIMEOUT) and fall (FALL_BITS), so the step hands them out without torch ops."""
     i = wp.tid()
-    reset[i] = wp.where(term[i] != 0, 1, 0)
+    bits = term[i]
+    reset[i] = wp.where(bits != 0, 1, 0)
+    done[i] = bits != 0
+    time_out[i] = (bits & TERM_TIMEOUT) != 0
+    fall[i] = (bits & FALL_BITS) != 0
 
 
 @wp.kernel

@@ -242,6 +242,23 @@ def test_root_distance_kernel_matches_numpy():
     assert count.numpy()[0] == flagged.sum() and 0.2 * n < flagged.sum() < 0.8 * n
 
 
+def test_flags_from_term_match_the_bits():
+    """done (any bit), time_out (TERM_TIMEOUT) and fall (any of FALL_BITS) per env, and the reset mask, against
+    NumPy's bit tests over every combination of the six termination bits."""
+    bits = np.arange(64, dtype=np.int32)  # all combinations of the 6 bits
+    n = len(bits)
+    out = [wp.zeros(n, dtype=wp.int32, device="cpu")] + [wp.zeros(n, dtype=wp.bool, device="cpu") for _ in range(3)]
+    wp.launch(term_k.flags_from_term, dim=n, inputs=[wp.array(bits, dtype=wp.int32, device="cpu")], outputs=out,
+              device="cpu")
+    reset, done, time_out, fall = (a.numpy() for a in out)
+    fall_bits = int(term_k.TERM_CONTACT) | int(term_k.TERM_LOW_BASE) | int(term_k.TERM_NONFINITE) | int(term_k.TERM_OVERFLOW)
+    np.testing.assert_array_equal(reset, (bits != 0).astype(np.int32))
+    np.testing.assert_array_equal(done, bits != 0)
+    np.testing.assert_array_equal(time_out, (bits & int(term_k.TERM_TIMEOUT)) != 0)
+    np.testing.assert_array_equal(fall, (bits & fall_bits) != 0)
+    assert not fall[int(term_k.TERM_ROOT_DISTANCE)] and not fall[int(term_k.TERM_TIMEOUT)]  # neither is a fall
+
+
 def test_root_distance_terminates_tracking_failures_not_falls():
     """With max_root_distance set, a standing robot whose s̄_root is 0.7 m away ends (and is reset and counted);
     one 0.3 m away goes on; neither is a fall. On by default at 1 m; 0 turns it off (the paper)."""

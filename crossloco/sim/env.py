@@ -52,7 +52,7 @@ class StepResult:
 
     obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5); after resets
     rewards: dict[str, torch.Tensor]  # "total" and each of reward_terms.ENV_TERMS ("r_root", "r_tor", "r_lim") (N,)
-    dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset
+    dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset (views, like the rest: the next step overwrites them)
     info: dict[str, torch.Tensor]  # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set) (N,) bool
     final_obs: dict[str, torch.Tensor]  # "s_r", "p_r", "root" at the step's end, before any reset
 
@@ -153,6 +153,7 @@ class QuadrupedEnv:
         self.overflow = z(n, dtype=wp.int32)
         self.term = z(n, dtype=wp.int32)
         self.reset_mask = z(n, dtype=wp.int32)
+        self.done, self.time_out, self.fall = (z(n, dtype=wp.bool) for _ in range(3))  # the step's flags, from term
         self.episode_step = z(n, dtype=wp.int32)
         # per-env time-out in policy steps: the episode length, lowered by the motion library to the steps
         # left in each env's clip (episodes end at the clip's end)
@@ -171,6 +172,9 @@ class QuadrupedEnv:
             "root_ref": t(self.root_ref),
             "e_root": t(self.e_root),
             "term": t(self.term),
+            "done": t(self.done),
+            "time_out": t(self.time_out),
+            "fall": t(self.fall),
         }
         s_r = self._torch["s_r"]
         self.obs = {"s_r": s_r, "p_r": s_r[:, : self.p_r_dim], "root": self._torch["root"]}
@@ -274,7 +278,8 @@ class QuadrupedEnv:
             outputs=[self.term, self.counts_array],
         )
         wp.launch(term_k.count_flags, dim=n, inputs=[self.bad_action], outputs=[self.bad_action_count])
-        wp.launch(term_k.mask_from_term, dim=n, inputs=[self.term], outputs=[self.reset_mask])
+        wp.launch(term_k.flags_from_term, dim=n, inputs=[self.term],
+                  outputs=[self.reset_mask, self.done, self.time_out, self.fall])
         self._reset_masked()
 
     def _reset_masked(self) -> None:
@@ -313,11 +318,9 @@ class QuadrupedEnv:
         else:
             with self._scope():
                 self._step()
-        term = self._torch["term"]
-        dones = term != 0
-        info = {"term_bits": term, "time_outs": (term & int(term_k.TERM_TIMEOUT)) != 0,
-                "falls": (term & int(term_k.FALL_BITS)) != 0}
-        return StepResult(self.obs, self.rewards, dones, info, self.final_obs)
+        tt = self._torch  # the flags are views that the next step overwrites, as the observations are
+        info = {"term_bits": tt["term"], "time_outs": tt["time_out"], "falls": tt["fall"]}
+        return StepResult(self.obs, self.rewards, tt["done"], info, self.final_obs)
 
     def pd_targets(self, actions: torch.Tensor) -> torch.Tensor:
         """The PD position targets (N, 12) [rad] that ``actions`` (N, 12) command, joint order: default_pose +
