@@ -26,8 +26,8 @@ EPISODE_CHANNELS = ("done", "falls", "time_outs", "v_base", "v_ref")
 
 class RolloutLog:
     """``RolloutLog(terms, steps, num_envs, device)``: ``terms`` the summed reward channels (e.g. "reward" and every
-    term name), then :data:`EPISODE_CHANNELS` (the bools done / falls / time_outs, the speeds v_base / v_ref in m/s
-    over one policy step, so that their sums are distances in units of policy steps)."""
+    term name), then :data:`EPISODE_CHANNELS` (the bools done / falls / time_outs and the planar speeds v_base / v_ref
+    [m/s], whose sums over the locomotion steps are the two distances over the policy step dt)."""
 
     def __init__(self, terms, steps: int, num_envs: int, device=None, locomotion_speed: float = LOCOMOTION_SPEED):
         self.terms = tuple(terms)
