@@ -97,9 +97,9 @@ def test_sample_with_log_prob_is_rsample_and_the_gaussian_density():
 def test_the_critic_shares_the_actors_normaliser_when_it_sees_the_actors_input():
     torch.manual_seed(0)
     ac = ActorCritic(3, 3, 2, SMALL)
-    assert ac.shares_normalizer and ac.critic_obs_normalizer is ac.obs_normalizer
-    assert not ActorCritic(3, 3, 2, override(SMALL, privileged_critic=True)).shares_normalizer
-    assert not ActorCritic(3, 4, 2, SMALL).shares_normalizer
+    assert ac.critic_sees_actor_input and ac.critic_obs_normalizer is ac.obs_normalizer
+    assert not ActorCritic(3, 3, 2, override(SMALL, privileged_critic=True)).critic_sees_actor_input
+    assert not ActorCritic(3, 4, 2, SMALL).critic_sees_actor_input
     ppo = PPO(ac, PPOConfig(num_steps_per_env=2), 10, 3, 3, 2)
     batches = [torch.randn(10, 3) * torch.tensor([0.5, 2.0, 8.0]) + 3 for _ in range(2)]
     for obs in batches:
@@ -109,7 +109,10 @@ def test_the_critic_shares_the_actors_normaliser_when_it_sees_the_actors_input()
     assert int(ac.obs_normalizer.count) == 20  # each batch merged once, not once per network
     np.testing.assert_allclose(ac.obs_normalizer.mean.numpy()[0], allx.mean(0), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(ac.obs_normalizer.var.numpy()[0], allx.var(0), rtol=1e-4)
-    torch.testing.assert_close(ppo.storage.critic_obs, ppo.storage.obs)  # the critic's input, normalised alike
+    assert ppo.storage.critic_obs is ppo.storage.obs  # the critic's input, stored once
+    mb = ppo.storage.mini_batch(torch.arange(10, 20))  # the second step: normalised with the final statistics
+    assert mb.critic_obs is mb.obs
+    torch.testing.assert_close(mb.obs, ac.normalize_obs(batches[1]))
     # the file keeps both names, so files with two separate (identical) copies load, and so do these
     state = ac.state_dict()
     torch.testing.assert_close(state["critic_obs_normalizer.mean"], state["obs_normalizer.mean"])

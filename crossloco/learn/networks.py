@@ -154,8 +154,8 @@ class ActorCritic(nn.Module):
         # Without a privileged critic the critic's input is the actor's (Task.critic_observations), so both see the
         # same statistics: one normaliser under both names (state_dict keeps both keys, as files written with two
         # identical copies have), updated once per batch, not twice.
-        self.shares_normalizer = not cfg.privileged_critic and num_critic_obs == num_obs
-        self.critic_obs_normalizer = (self.obs_normalizer if self.shares_normalizer
+        self.critic_sees_actor_input = not cfg.privileged_critic and num_critic_obs == num_obs
+        self.critic_obs_normalizer = (self.obs_normalizer if self.critic_sees_actor_input
                                       else _normalizer(num_critic_obs, cfg.normalize_observations))
         self.distribution: Normal | None = None
 
@@ -176,9 +176,9 @@ class ActorCritic(nn.Module):
         return self._normalize(self.obs_normalizer, obs, update)
 
     def normalize_critic_obs(self, critic_obs: torch.Tensor, update: bool = False) -> torch.Tensor:
-        """The critic's input normalisation. A shared normaliser (:attr:`shares_normalizer`) is never updated here:
+        """The critic's input normalisation. A shared normaliser (:attr:`critic_sees_actor_input`) is never updated here:
         :meth:`normalize_obs` merged the same batch into it."""
-        return self._normalize(self.critic_obs_normalizer, critic_obs, update and not self.shares_normalizer)
+        return self._normalize(self.critic_obs_normalizer, critic_obs, update and not self.critic_sees_actor_input)
 
     def update_distribution(self, obs: torch.Tensor, update_normalizer: bool = False, normalized: bool = False) -> None:
         """Set ``self.distribution`` = pi(. | obs) for ``obs`` (N, num_obs) (already normalised if ``normalized``)."""

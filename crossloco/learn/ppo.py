@@ -70,7 +70,9 @@ class PPO:
         self._critic_params = list(self.actor_critic.critic.parameters())
         ids = {id(p) for p in self._critic_params}
         self._actor_params = [p for p in self.actor_critic.parameters() if id(p) not in ids]
-        self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim, self.device)
+        shared = self.actor_critic.critic_sees_actor_input  # then the critic's stored input is the actor's
+        self.storage = RolloutStorage(num_envs, cfg.num_steps_per_env, obs_dim, None if shared else critic_obs_dim,
+                                      action_dim, self.device)
         self._pending: tuple | None = None  # the half transition between act() and process_env_step()
         self._step = GraphedStep(self._mini_batch_step, graphs_usable(cfg.use_cuda_graph, self.device),
                                  name="PPO mini-batch step", config_key="ppo.use_cuda_graph")
@@ -87,7 +89,8 @@ class PPO:
         # with the statistics of the end of the rollout would shift pi_old and inflate the KL (early on,
         # when the statistics move fast, past 1 in the first update).
         obs_n = ac.normalize_obs(obs, update=True)
-        critic_n = obs_n if critic_obs is obs and ac.shares_normalizer else ac.normalize_critic_obs(critic_obs, update=True)
+        # the critic's input is the actor's (ActorCritic.critic_sees_actor_input): its normalised copy too
+        critic_n = obs_n if ac.critic_sees_actor_input else ac.normalize_critic_obs(critic_obs, update=True)
         ac.update_distribution(obs_n, normalized=True)
         mu, sigma = ac.action_mean, ac.action_std
         actions, log_prob = ac.sample_with_log_prob()  # mu + sigma eps: no host-side check of sigma (networks.py)

@@ -29,16 +29,19 @@ class MiniBatch(NamedTuple):
 
 
 class RolloutStorage:
-    """``RolloutStorage(num_envs, num_steps, obs_dim, critic_obs_dim, action_dim, device)``."""
+    """``RolloutStorage(num_envs, num_steps, obs_dim, critic_obs_dim, action_dim, device)``. ``critic_obs_dim=None``:
+    the critic's input is the actor's (:attr:`ActorCritic.critic_sees_actor_input`), so ``critic_obs`` is ``obs``
+    itself, stored and gathered once."""
 
-    def __init__(self, num_envs: int, num_steps: int, obs_dim: int, critic_obs_dim: int, action_dim: int, device="cpu"):
+    def __init__(self, num_envs: int, num_steps: int, obs_dim: int, critic_obs_dim: int | None, action_dim: int,
+                 device="cpu"):
         self.num_envs, self.num_steps, self.device = num_envs, num_steps, torch.device(device)
 
         def buf(*shape):
             return torch.zeros(num_steps, num_envs, *shape, device=self.device)
 
         self.obs = buf(obs_dim)
-        self.critic_obs = buf(critic_obs_dim)
+        self.critic_obs = self.obs if critic_obs_dim is None else buf(critic_obs_dim)
         self.actions = buf(action_dim)
         self.rewards = buf(1)
         self.dones = buf(1)  # 1.0 where the episode ended after this step (terminal or time-out)
@@ -51,12 +54,14 @@ class RolloutStorage:
         self.step = 0
 
     def add(self, obs, critic_obs, actions, rewards, dones, values, actions_log_prob, mu, sigma) -> None:
-        """Store one transition of every env: (N, dim) tensors, scalars as (N,) or (N, 1)."""
+        """Store one transition of every env: (N, dim) tensors, scalars as (N,) or (N, 1). With ``critic_obs`` stored
+        as ``obs`` (``critic_obs_dim=None``) the ``critic_obs`` given is not stored: it is the same input."""
         if self.step >= self.num_steps:
             raise RuntimeError(f"rollout storage is full ({self.num_steps} steps); call clear() first")
         t = self.step
         self.obs[t].copy_(obs)
-        self.critic_obs[t].copy_(critic_obs)
+        if self.critic_obs is not self.obs:
+            self.critic_obs[t].copy_(critic_obs)
         self.actions[t].copy_(actions)
         self.rewards[t].copy_(rewards.view(-1, 1))
         self.dones[t].copy_(dones.view(-1, 1))  # bool -> float by copy_
@@ -104,9 +109,10 @@ class RolloutStorage:
 
     def mini_batch(self, idx: torch.Tensor) -> MiniBatch:
         """The transitions at flat indices ``idx`` (B,) into the T*N of the rollout (t * N + env)."""
-        fields = (self.obs, self.critic_obs, self.actions, self.values, self.advantages, self.returns,
-                  self.actions_log_prob, self.mu, self.sigma)
-        return MiniBatch(*(x.flatten(0, 1)[idx] for x in fields))
+        obs = self.obs.flatten(0, 1)[idx]
+        critic_obs = obs if self.critic_obs is self.obs else self.critic_obs.flatten(0, 1)[idx]
+        fields = (self.actions, self.values, self.advantages, self.returns, self.actions_log_prob, self.mu, self.sigma)
+        return MiniBatch(obs, critic_obs, *(x.flatten(0, 1)[idx] for x in fields))
 
     def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
         """The mini-batches of :meth:`mini_batch_indices`."""
