@@ -166,6 +166,7 @@ class MotionLibrary:
         margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
         self._start_high_t = torch.clamp(self.clip_len_t.long() - 1 - margin, min=0)
         self._start_span_t = (self._start_high_t + 1).float()
+        self._last_frame_t = self.clip_len_t - 1  # int32, each clip's last frame
         self.generator = torch.Generator(device=self.torch_device)
         self.generator.manual_seed(seed)
         self.reset(None)
@@ -198,7 +199,7 @@ class MotionLibrary:
 
     def episode_steps(self) -> torch.Tensor:
         """(N,) int32: policy steps from each env's first frame to its clip's last frame."""
-        return (self.clip_len_t[self.clip_t.long()] - 1 - self.anchor_t).int()
+        return self._last_frame_t[self.clip_t.long()] - self.anchor_t
 
     def features(self) -> torch.Tensor:
         """``x_h`` (N, 188) at each env's current frame (a view, overwritten by the next call)."""

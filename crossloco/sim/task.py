@@ -127,9 +127,12 @@ class CrossLocoTask:
 
     def _sync_episode_limits(self, mask: torch.Tensor | None) -> None:
         """Episodes end at the clip's last frame, or at the episode length if that comes first."""
-        steps = torch.clamp(self.motion.episode_steps(), min=1, max=self.cfg.env.max_episode_steps).int()
+        steps = torch.clamp(self.motion.episode_steps(), min=1, max=self.cfg.env.max_episode_steps)
         lim = self.env.episode_limit_t
-        lim.copy_(steps if mask is None else torch.where(mask, steps, lim))
+        if mask is None:
+            lim.copy_(steps)
+        else:
+            torch.where(mask, steps, lim, out=lim)  # in place: one op per step
 
     # ------------------------------------------------------------------ the step
     def observations(self) -> torch.Tensor:
