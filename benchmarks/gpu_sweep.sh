@@ -2,7 +2,7 @@
 # Several training runs on one GPU at once: their env-steps/s summed, for the layouts of a sweep (after the gpu-deps
 # calls, docs/gpu.md):
 #
-#   [LAYOUTS="3x16384 6x8192 15x4096"] [ITERS=12] [MPS=0|1] bash benchmarks/gpu_sweep.sh
+#   [LAYOUTS="3x16384 6x8192 15x4096"] [ITERS=20] [MPS=0|1] bash benchmarks/gpu_sweep.sh
 #
 # A layout NxE starts N `crossloco train` processes of E envs each (seeds 1..N, the default preset, the shipped
 # synthetic clips) at once and waits for them; the layout's figure is the env steps of all runs over the window in
@@ -17,7 +17,7 @@ export PYTHONUNBUFFERED=1
 bash benchmarks/gpu_setup.sh $proj || exit 1
 export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
 source benchmarks/gpu_mps.sh  # MPS=1
-ITERS=${ITERS:-12}
+ITERS=${ITERS:-20}  # enough that the window all runs share is long against their start-ups
 train() {  # seed envs folder
   (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$2" --device "${DEVICE:-cuda:0}" --iterations "$ITERS" --seed "$1" \
     --motions $proj/data/synthetic --out "$3" --quiet --overwrite) > "$3.log" 2>&1
