@@ -147,8 +147,12 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
     graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
     print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
           f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms (+{t_rollout - t_env:.1f} ms)")
+    n_torch = sum(1 for name, _ in kernels if not is_warp_kernel(name))
     print(f"device time of one eager rollout's kernels: Warp {warp / 1e3:.1f} ms, torch {torch_us / 1e3:.1f} ms "
           f"({len(kernels)} kernels); the rest of the graphed rollout's time is the card between kernels")
+    # what each of torch's kernels costs the graph, work and gap: the figure fusing them is weighed by
+    print(f"the rollout's time above its env steps per torch kernel: {1e3 * (t_rollout - t_env) / max(n_torch, 1):.1f} µs "
+          f"({n_torch} torch kernels per rollout, {n_torch / steps:.1f} per step; {torch_us / max(n_torch, 1):.1f} µs of work each)")
     for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]:
         print(f"{us / 1e3:8.2f} ms  {name[:100]}")
 
