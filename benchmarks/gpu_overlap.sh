@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The training iteration before and after a change, on one GPU (after the three gpu-deps calls, docs/gpu.md):
-#   [ENVS=16384] [ITERS=30] [WHAT="bench train"] bash benchmarks/gpu_overlap.sh NAME=TGZ[,SET=VALUE] ...
+#   [ENVS=16384] [ITERS=30] [WHAT="bench train" | "ops train" | ...] bash benchmarks/gpu_overlap.sh NAME=TGZ[,SET=VALUE] ...
 # e.g. old=.gpu-work/old.tgz new=.gpu-work/new.tgz new:seq=.gpu-work/new.tgz,mapper.overlap_rollout=False
 # TGZ is a `git archive` of the code to run (crossloco kernels cli assets benchmarks data pyproject.toml README.md
-# tests). Per version: the iteration benchmark at ENVS envs, then a training run of ITERS iterations at ENVS envs
+# tests). Per version: the iteration benchmark at ENVS envs, with WHAT=ops the graphed rollout's device time
+# (benchmarks/rollout_ops.py --device), then a training run of ITERS iterations at ENVS envs
 # on the shipped synthetic clips, seed 1 (its metrics.csv is the learning curve to compare). A variant BASE:TAG
 # reuses BASE's install, skips the benchmark and passes `--set SET=VALUE` to its training run.
 # -> $OUT/overlap.tgz (bench_*/ and run_*/metrics.csv, logs) and a table of steps/s per version.
@@ -31,6 +32,9 @@ for spec in "$@"; do
     if [ "$what" = bench ] && [ "$name" = "$base" ]; then
       (cd "$proj" && python3 -m benchmarks iteration --device "${DEVICE:-cuda:0}" --step-sizes "$ENVS" --out "/tmp/overlap/bench_$name" --quiet) 2>&1 \
         | grep -v "iterations limit\|disable the print" | tail -15 | tee "/tmp/overlap/bench_$name.log"
+    elif [ "$what" = ops ] && [ "$name" = "$base" ]; then  # the graphed rollout against its env steps, kernel by kernel
+      (cd "$proj" && python3 -m benchmarks.rollout_ops --device "${DEVICE:-cuda:0}" --num-envs "$ENVS" --top 8) 2>&1 \
+        | grep -v "UserWarning\|_warn_once" | tail -14 | tee "/tmp/overlap/ops_$name.log"
     elif [ "$what" = train ]; then
       tag=${name//:/_}
       (cd /tmp && python3 -m crossloco.cli.main train --num-envs "$ENVS" --device "${DEVICE:-cuda:0}" --iterations "$ITERS" --seed 1 \
