@@ -43,7 +43,7 @@ for spec in "$@"; do
     fi
   done
 done
-tar czf "$OUT/overlap.tgz" -C /tmp overlap
+tar czf "$OUT/overlap.tgz" -C /tmp --exclude=checkpoints overlap  # the checkpoints are over the return limit
 echo "version | mean steps/s over iterations 6..$ITERS | t_rollout_s | t_ppo_s | t_mapper_s"
 for f in /tmp/overlap/run_*/metrics.csv; do
   python3 - "$f" <<'EOF'
