@@ -143,18 +143,25 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
         runner._rollout_steps(obs)  # eagerly: the same kernels as the graph, each visible to the profiler
         torch.cuda.synchronize()
     kernels = [(e.name, e.device_time) for e in prof.events() if e.device_type.name == "CUDA"]
-    warp, torch_us, by_name = split_device_time(kernels)
     graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
     print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
           f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms (+{t_rollout - t_env:.1f} ms)")
+    print(kernel_summary(kernels, t_rollout, t_env, steps, top))
+
+
+def kernel_summary(kernels, t_rollout_ms: float, t_env_ms: float, steps: int, top: int) -> str:
+    """The device-time lines of ``--device cuda``: Warp's and torch's kernel time in one eager rollout (``kernels``:
+    (name, µs) pairs), the graphed rollout's time above its env steps per torch kernel (work and the gap after
+    it: the figure a fusion is weighed by), and torch's ``top`` kernels by time."""
+    warp, torch_us, by_name = split_device_time(kernels)
     n_torch = sum(1 for name, _ in kernels if not is_warp_kernel(name))
-    print(f"device time of one eager rollout's kernels: Warp {warp / 1e3:.1f} ms, torch {torch_us / 1e3:.1f} ms "
-          f"({len(kernels)} kernels); the rest of the graphed rollout's time is the card between kernels")
-    # what each of torch's kernels costs the graph, work and gap: the figure fusing them is weighed by
-    print(f"the rollout's time above its env steps per torch kernel: {1e3 * (t_rollout - t_env) / max(n_torch, 1):.1f} µs "
-          f"({n_torch} torch kernels per rollout, {n_torch / steps:.1f} per step; {torch_us / max(n_torch, 1):.1f} µs of work each)")
-    for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]:
-        print(f"{us / 1e3:8.2f} ms  {name[:100]}")
+    per = max(n_torch, 1)
+    lines = [f"device time of one eager rollout's kernels: Warp {warp / 1e3:.1f} ms, torch {torch_us / 1e3:.1f} ms "
+             f"({len(kernels)} kernels); the rest of the graphed rollout's time is the card between kernels",
+             f"the rollout's time above its env steps per torch kernel: {1e3 * (t_rollout_ms - t_env_ms) / per:.1f} µs "
+             f"({n_torch} torch kernels per rollout, {n_torch / steps:.1f} per step; {torch_us / per:.1f} µs of work each)"]
+    lines += [f"{us / 1e3:8.2f} ms  {name[:100]}" for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
