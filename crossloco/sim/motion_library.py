@@ -161,12 +161,12 @@ class MotionLibrary:
         self.clip_t, self.frame_t, self.anchor_t = t(self.env_clip), t(self.env_frame), t(self.env_anchor)
         self.x_h, self.root_ref, self.p_h = t(self.x_h_wp), t(self.root_ref_wp), t(self.p_h_wp)
         self.clip_len_t = torch.as_tensor(self.clip_len_np, device=self.torch_device, dtype=torch.int32)
-        # per clip, once: the last allowed start frame and the number of allowed starts (a reset's draw then
-        # indexes them rather than computing them for every env at every step)
+        # per clip, once: the last frame, the last allowed start frame and the number of allowed starts (the
+        # per-step lookups index them rather than computing them for every env at every step)
+        self._last_frame_t = self.clip_len_t - 1  # int32
         margin = int(round(self.cfg.min_remaining_s * self.cfg.rate_hz))
-        self._start_high_t = torch.clamp(self.clip_len_t.long() - 1 - margin, min=0)
+        self._start_high_t = torch.clamp(self._last_frame_t.long() - margin, min=0)
         self._start_span_t = (self._start_high_t + 1).float()
-        self._last_frame_t = self.clip_len_t - 1  # int32, each clip's last frame
         self.generator = torch.Generator(device=self.torch_device)
         self.generator.manual_seed(seed)
         self.reset(None)
@@ -227,7 +227,7 @@ class MotionLibrary:
         if self.ref_table is None:
             raise RuntimeError("the motion library was built without retarget=True (MotionConfig.retarget)")
         clip = self.clip_t.long()
-        frame = torch.minimum(self.frame_t.long() + frames_ahead, self.clip_len_t[clip].long() - 1)
+        frame = torch.minimum(self.frame_t.long() + frames_ahead, self._last_frame_t[clip].long())
         rows = self.clip_start_t[clip] + frame
         return torch.index_select(self.ref_table, 0, rows, out=out) if out is not None else self.ref_table[rows]
 
