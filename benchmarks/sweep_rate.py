@@ -12,21 +12,20 @@ iteration ``skip`` to the earliest run's last end, and the figure is the env ste
 
 from __future__ import annotations
 
-import csv
+import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from crossloco.learn.plots import read_metrics
+
 
 def iteration_clock(metrics_csv: Path) -> tuple[np.ndarray, np.ndarray]:
     """(t_end, env_steps) per iteration of one run, on the file system's clock: the file's last write is the last
     iteration's end, and ``wall_s`` (seconds since the run started) places the others before it."""
-    rows = list(csv.DictReader(open(metrics_csv)))
-    if not rows:
-        raise ValueError(f"{metrics_csv}: no iterations")
-    wall = np.array([float(r["wall_s"]) for r in rows])
-    steps = np.array([float(r["env_steps"]) for r in rows])
+    cols = read_metrics(metrics_csv.parent)
+    wall, steps = np.array(cols["wall_s"]), np.array(cols["env_steps"])
     return metrics_csv.stat().st_mtime - (wall[-1] - wall), steps
 
 
@@ -37,7 +36,7 @@ def summed_rate(runs: list[tuple[np.ndarray, np.ndarray]], skip: int = 3) -> tup
     (0.0, 0.0) when the runs share no such window."""
     if not runs or any(len(t) <= skip for t, _ in runs):
         return 0.0, 0.0
-    t0 = max(t[skip - 1] if skip > 0 else t[0] for t, _ in runs)
+    t0 = max(t[max(skip, 1) - 1] for t, _ in runs)
     t1 = min(t[-1] for t, _ in runs)
     if t1 <= t0:
         return 0.0, 0.0
@@ -47,15 +46,16 @@ def summed_rate(runs: list[tuple[np.ndarray, np.ndarray]], skip: int = 3) -> tup
 
 def own_mean_rate(metrics_csv: Path, skip: int = 3) -> float | None:
     """A run's mean ``steps_per_s`` over its iterations after the first ``skip`` (None if it has no more)."""
-    rows = list(csv.DictReader(open(metrics_csv)))[skip:]
-    return float(np.mean([float(r["steps_per_s"]) for r in rows])) if rows else None
+    rates = read_metrics(metrics_csv.parent)["steps_per_s"][skip:]
+    return float(np.mean(rates)) if rates else None
 
 
-def main(argv: list[str]) -> int:
-    if len(argv) < 2:
-        print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
-        return 2
-    layout, dirs = argv[0], [Path(d) for d in argv[1:]]
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.sweep_rate", description=__doc__.splitlines()[0])
+    ap.add_argument("layout", help="the layout's name, e.g. 15x4096")
+    ap.add_argument("runs", nargs="+", type=Path, help="the runs' folders (each with its metrics.csv)")
+    a = ap.parse_args(argv)
+    layout, dirs = a.layout, a.runs
     found = [d / "metrics.csv" for d in dirs if (d / "metrics.csv").is_file()]
     rate, window = summed_rate([iteration_clock(f) for f in found])
     means = [m for m in map(own_mean_rate, found) if m is not None]
