@@ -12,8 +12,9 @@ views left out) by the line of ``crossloco/`` that called them: what a fusion wo
 
 On CUDA it also times the rollout as training runs it (one CUDA graph) against T env steps alone (the env's own
 graph), and sums the device time of one eager rollout's kernels, Warp's (physics and the env's kernels) apart from
-torch's (policy, normalisers, sampling, storage, statistics), with torch's largest kernels: whether the rollout's
-time above its env steps is torch's kernels (then fusing them pays) or the card waiting between them.
+torch's (policy, normalisers, sampling, storage, statistics), with torch's largest kernels. The rollout's time
+above its env steps is given per torch kernel and per env: run two sizes to tell a cost per kernel (launch gaps:
+fewer kernels pay) from a cost per env (memory traffic: less data per env pays).
 """
 
 from __future__ import annotations
@@ -146,23 +147,24 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
     graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
     print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
           f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms (+{t_rollout - t_env:.1f} ms)")
-    print(kernel_summary(kernels, t_rollout, t_env, steps, top))
+    print(kernel_summary(kernels, t_rollout, t_env, steps, top, task.num_envs))
 
 
-def kernel_summary(kernels, t_rollout_ms: float, t_env_ms: float, steps: int, top: int) -> str:
+def kernel_summary(kernels, t_rollout_ms: float, t_env_ms: float, steps: int, top: int, num_envs: int) -> str:
     """The device-time lines of ``--device cuda``: Warp's and torch's kernel time in one eager rollout (``kernels``:
-    (name, µs) pairs), the graphed rollout's time above its env steps per torch kernel (work and the gap after
-    it: the figure a fusion is weighed by), and torch's ``top`` kernels by time."""
+    (name, µs) pairs), the graphed rollout's time above its env steps per torch kernel and per env (run it at two
+    sizes: a cost per kernel stays put as envs grow, a cost per env grows with them), and torch's ``top`` kernels by
+    time."""
     warp, torch_us, by_name = split_device_time(kernels)
     n_torch = sum(1 for name, _ in kernels if not is_warp_kernel(name))
-    per = max(n_torch, 1)
+    extra_us = 1e3 * (t_rollout_ms - t_env_ms)
     lines = [f"device time of one eager rollout's kernels: Warp {warp / 1e3:.1f} ms, torch {torch_us / 1e3:.1f} ms "
-             f"({len(kernels)} kernels); the rest of the graphed rollout's time is the card between kernels",
-             f"the rollout's time above its env steps per torch kernel: {1e3 * (t_rollout_ms - t_env_ms) / per:.1f} µs "
-             f"({n_torch} torch kernels per rollout, {n_torch / steps:.1f} per step; {torch_us / per:.1f} µs of work each)"]
+             f"({len(kernels)} kernels)",
+             f"the rollout's time above its env steps per torch kernel: {extra_us / max(n_torch, 1):.1f} µs "
+             f"({n_torch} torch kernels per rollout, {n_torch / steps:.1f} per step; "
+             f"{torch_us / max(n_torch, 1):.1f} µs of work each); per env: {extra_us / num_envs:.2f} µs"]
     lines += [f"{us / 1e3:8.2f} ms  {name[:100]}" for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]]
     return "\n".join(lines)
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -24,14 +24,16 @@ def test_device_time_is_split_into_warps_kernels_and_torchs_by_name():
     assert by_name == {"ampere_sgemm_128x64_tn": 20.0, "void at::native::vectorized_elementwise_kernel<4, ...>": 3.0}
 
 
-def test_the_kernel_summary_weighs_each_torch_kernel_by_the_rollouts_extra_time():
+def test_the_kernel_summary_weighs_the_rollouts_extra_time_by_torch_kernel_and_by_env():
     kernels = [("integrate_bodies_a1b2c3_cuda_kernel_forward", 40.0), ("ampere_sgemm_128x64_tn", 12.5),
                ("ampere_sgemm_128x64_tn", 7.5), ("void at::native::vectorized_elementwise_kernel<4, ...>", 4.0)]
-    text = rollout_ops.kernel_summary(kernels, t_rollout_ms=1.3, t_env_ms=1.0, steps=2, top=1)
+    text = rollout_ops.kernel_summary(kernels, t_rollout_ms=1.3, t_env_ms=1.0, steps=2, top=1, num_envs=4)
     lines = text.splitlines()
     assert "Warp 0.0 ms, torch 0.0 ms (4 kernels)" in lines[0]
     # 0.3 ms above the env steps over 3 torch kernels: 100 µs each, against 8 µs of work each
-    assert "per torch kernel: 100.0 µs (3 torch kernels per rollout, 1.5 per step; 8.0 µs of work each)" in lines[1]
+    # and over 4 envs: 75 µs each
+    assert ("per torch kernel: 100.0 µs (3 torch kernels per rollout, 1.5 per step; 8.0 µs of work each); "
+            "per env: 75.00 µs") in lines[1]
     assert len(lines) == 3 and lines[2].endswith("ampere_sgemm_128x64_tn") and "0.02 ms" in lines[2]
 
 
