@@ -24,10 +24,12 @@
 # keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
 # into robust.tgz (without poses). Motions: MOTIONS (a folder), else MOTIONS_TGZ (default .gpu-work/motions.tgz,
-# carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (4096), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
+# carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (16384), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 # On CUDA the processes share the GPU through CUDA MPS (one server, instead of time slices; MPS=0 turns it off), if the
 # machine has nvidia-cuda-mps-control; the daemon is stopped at the end. MPS is the default: it was the fastest
-# layout measured for 3, 6 and 15 runs (benchmarks/RESULTS.md, 2026-12-23).
+# layout measured for 3, 6 and 15 runs, and few large runs share a card best (measured over the window all runs
+# share on an H100: 3 x 16,384 envs 1.16M env-steps/s together, 6 x 8,192 1.11M, 15 x 4,096 0.95M; benchmarks/RESULTS.md,
+# 2026-12-23), hence 16,384 envs a run.
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 started=$(date +%s)
@@ -35,7 +37,7 @@ minutes_left() { awk -v m="$minutes" -v s="$started" -v now="$(date +%s)" 'BEGIN
 specs=("$@"); [ ${#specs[@]} -gt 0 ] || specs=(crossloco r2h-only task-only deepmimic)
 presets=()  # the runs' names
 for spec in "${specs[@]}"; do presets+=("${spec%%=*}"); done
-device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-4096}; runs=${RUNS:-/tmp/runs}; out=${OUT:?OUT must name the output folder}
+device=${DEVICE:-cuda:0}; num_envs=${NUM_ENVS:-16384}; runs=${RUNS:-/tmp/runs}; out=${OUT:?OUT must name the output folder}
 python=${PYTHON:-python3}
 repo=$(pwd)
 if [[ $device == cuda* ]]; then
