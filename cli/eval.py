@@ -39,8 +39,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
     counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
     completion, mean torque ‖τ‖ (the norm over the joints) and joint-limit violations per second; over all clips and per split (the clips the
-    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py. With any fall,
-    falls.csv says why each episode fell: the cause and the colliders on the ground, the base's height, tilt and
+    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py.
+    falls.csv (one row per fallen episode, the header alone when none fell) says why each episode fell: the cause and the colliders on the ground, the base's height, tilt and
     distance from s̄_root, torques and joint limits over the last second, and the human's speed, turn rate and
     pelvis height then, against what the training clips cover (crossloco/evaluation/falls.py).
 
@@ -145,5 +145,5 @@ def _evaluate_one(path: Path, motions, episodes, seconds, device, out, name, sto
                         stochastic=stochastic, ranges=trained.motion_ranges)
     out = out or (path / "eval" if path.is_dir() else Path("eval") / path.stem)  # a run folder keeps its own
     summary = R.write_report(ev, out)
-    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz" + (", falls.csv" if ev.falls else ""))
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz, falls.csv ({count(len(ev.falls), 'fall')})")
     return ev, summary

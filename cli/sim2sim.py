@@ -55,7 +55,7 @@ def sim2sim(policy, motions, clips, episodes, seconds, physics_dt, solver, itera
     click.echo(summary_line(summary))
     if info["falls"]:
         click.echo("fell: " + ", ".join(f"{name} ({why})" for name, why in info["falls"].items()))
-    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, poses.npz, sim2sim.json, model.xml")
+    click.echo(f"wrote {out}/metrics.json, metrics.md, per_clip.csv, falls.csv, poses.npz, sim2sim.json, model.xml")
 
 
 def play_in_mujoco(policy: Path, out: Path, motions, episodes: int, seconds, robot, quiet: bool, **settings):

@@ -1,15 +1,18 @@
 """The words the commands print: counts in the singular for one, help that names its own arguments, examples with
 run folders as `crossloco train` names them, and the evaluation report's definition of torque."""
 
+import csv
 import re
 
 import click
+import numpy as np
 from click.testing import CliRunner
 
 from crossloco.cli.main import cli
 from crossloco.config import PRESETS
 from crossloco.core.words import count
 from crossloco.evaluation.evaluate import EpisodeResult, Evaluation
+from crossloco.evaluation.falls import FALL_COLUMNS
 from crossloco.evaluation.report import summary_line, write_report
 
 
@@ -83,3 +86,19 @@ def test_help_examples_use_run_folders_as_train_names_them():
     assert examples, "no example names a run folder"
     bad = {f: c for f, c in examples.items() if not named.match(f)}
     assert not bad, bad
+
+
+def test_a_folder_evaluated_again_keeps_nothing_of_the_earlier_run(tmp_path):
+    fallen = _evaluation()
+    fallen.falls = [{k: 0.0 for k in FALL_COLUMNS} | {"clip": "clip0", "split": "train", "cause": "contact",
+                                                       "bodies": "trunk", "outside_training": "", "pose_dims_outside": ""}]
+    fallen.poses = [(np.zeros((50, 17)), np.zeros((50, 23)))]
+    write_report(fallen, tmp_path)
+    with open(tmp_path / "falls.csv", newline="") as f:
+        assert [r["clip"] for r in csv.DictReader(f)] == ["clip0"]
+    assert (tmp_path / "poses.npz").exists()
+    write_report(_evaluation(), tmp_path)  # nothing fell, no poses
+    with open(tmp_path / "falls.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        assert list(reader) == [] and tuple(reader.fieldnames) == FALL_COLUMNS
+    assert not (tmp_path / "poses.npz").exists()

@@ -62,8 +62,9 @@ def repeated_starts(episodes) -> tuple[int, list[str]]:
 
 
 def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
-    """``metrics.json``, ``metrics.md``, ``per_clip.csv`` and, if any episode fell, ``falls.csv`` in ``out_dir`` (each
-    written atomically)."""
+    """``metrics.json``, ``metrics.md``, ``per_clip.csv``, ``falls.csv`` (its header alone when no episode fell) and,
+    with poses, ``poses.npz`` in ``out_dir``, each written atomically. Every file is rewritten, or removed where this
+    evaluation has none, so that a folder evaluated again holds nothing of the earlier run."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = ev.summary()
@@ -108,7 +109,9 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     if ev.falls:
         lines += ["", *falls_lines(ev.falls, len(ev.episodes))]
     write_text_atomic(out / "metrics.md", "\n".join(lines) + "\n")
-    if ev.poses:
+    if not ev.poses:
+        (out / "poses.npz").unlink(missing_ok=True)
+    else:
         with atomic_output(out / "poses.npz") as tmp:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, p_r=np.concatenate([p for p, _ in ev.poses]), p_h=np.concatenate([h for _, h in ev.poses]),
@@ -123,12 +126,11 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
                             f"{e.rtr:.5f}", f"{e.acr_played:.5f}", f"{e.rtr_played:.5f}", int(e.upright),
                             f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
                             f"{e.ref_speed_mps:.4f}"])
-    if ev.falls:
-        with atomic_output(out / "falls.csv") as tmp:
-            with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=FALL_COLUMNS)
-                w.writeheader()
-                w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()} for r in ev.falls)
+    with atomic_output(out / "falls.csv") as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=FALL_COLUMNS)
+            w.writeheader()
+            w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()} for r in ev.falls)
     return summary
 
 
