@@ -96,6 +96,28 @@ def ops_by_line(fn) -> collections.Counter:
     return collections.Counter({(where, ",".join(ops)): sum(ops.values()) for where, ops in seen.items()})
 
 
+def env_step_times(task, rollout_actions, best) -> tuple[float, float]:
+    """T env steps alone, timed by ``best``, with zero actions and with the actions of the last rollout
+    (``rollout_actions``: (T, N, A), the storage's): the solver's work depends on what the robot does (a robot
+    standing still converges in fewer iterations than one that moves, falls and resets), so the policy's own
+    actions are the physics a rollout is to be compared with. The env is reset before each, for equal starts."""
+    import torch
+
+    zeros = torch.zeros_like(rollout_actions[0])
+
+    def steps_with(actions):
+        def run():
+            for a in actions:
+                task.env.step(a)
+        return run
+
+    task.env.reset()
+    t_still = best(steps_with([zeros] * len(rollout_actions)))
+    task.env.reset()
+    t_moving = best(steps_with(list(rollout_actions.clone())))
+    return t_still, t_moving
+
+
 def is_warp_kernel(name: str) -> bool:
     """Warp names every kernel it compiles ``<function>_<hash>_cuda_kernel_forward`` (or ``_backward``)."""
     return "_cuda_kernel_" in name
@@ -130,14 +152,8 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
         runner.ppo.storage.clear()
         runner.rollout(obs)
 
-    actions = torch.zeros(task.num_envs, 12, device=runner.device)
-
-    def env_steps():
-        for _ in range(steps):
-            task.env.step(actions)
-
     t_rollout = best(rollout)  # a CUDA graph replay after the warm-up call captures it (ppo.rollout_cuda_graph)
-    t_env = best(env_steps)
+    t_still, t_env = env_step_times(task, runner.ppo.storage.actions, best)
     task.env.reset()
     runner.ppo.storage.clear()
     with profile(activities=[ProfilerActivity.CPU, ProfilerActivity.CUDA]) as prof:
@@ -146,7 +162,8 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
     kernels = [(e.name, e.device_time) for e in prof.events() if e.device_type.name == "CUDA"]
     graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
     print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
-          f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms (+{t_rollout - t_env:.1f} ms)")
+          f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms with the rollout's actions "
+          f"(+{t_rollout - t_env:.1f} ms), {t_still:.1f} ms with zero actions")
     print(kernel_summary(kernels, t_rollout, t_env, steps, top, task.num_envs))
 
 

@@ -49,3 +49,33 @@ def test_ops_by_line_names_the_line_of_the_package_that_launched_them():
     names = {op for _, ops in counts for op in ops.split(",")}
     assert {"var_mean", "lerp_", "sqrt"} <= names and not names & rollout_ops.VIEW_OPS
     assert sum(counts.values()) >= 7  # the moments, the count, the rate, the delta, the two merges, the sqrt
+
+
+def test_env_step_times_steps_from_a_reset_with_zero_actions_then_with_the_rollouts_own():
+    import torch
+
+    class Env:
+        def __init__(self):
+            self.calls = []
+
+        def reset(self):
+            self.calls.append("reset")
+
+        def step(self, actions):
+            self.calls.append(actions.clone())
+
+    task = type("Task", (), {"env": Env()})()
+    rollout_actions = torch.arange(3 * 2 * 4, dtype=torch.float32).view(3, 2, 4)  # (T, N, A)
+    timed = []
+
+    def best(fn):  # one call, and the number of env steps it made as its "time"
+        before = len(task.env.calls)
+        fn()
+        timed.append(len(task.env.calls) - before)
+        return float(len(timed))
+
+    assert rollout_ops.env_step_times(task, rollout_actions, best) == (1.0, 2.0)
+    calls = task.env.calls
+    assert timed == [3, 3] and calls[0] == "reset" and calls[4] == "reset" and len(calls) == 8
+    assert all(torch.equal(a, torch.zeros(2, 4)) for a in calls[1:4])
+    assert all(torch.equal(a, rollout_actions[t]) for t, a in enumerate(calls[5:8]))
