@@ -137,6 +137,18 @@ def copy_bandwidth(device: str, nbytes: int, repeats: int = 5) -> dict:
     return {"bytes": 4 * n, "warp_copy_gbps": bw_w / 1e9, "torch_copy_gbps": bw_t / 1e9, "copy_gbps": max(bw_w, bw_t) / 1e9}
 
 
+def env_steps(env, actions) -> Callable[[], None]:
+    """A call that steps ``env`` once per row of ``actions`` ((T, N, A), e.g. the rollout storage's): the physics
+    under the policy's own actions. A benchmark of the physics should use these rather than zeros: the solver stops
+    early in robots standing still, so zero actions time the solver at rest (benchmarks/RESULTS.md, 2026-12-23)."""
+    steps = list(actions.clone())
+
+    def run() -> None:
+        for a in steps:
+            env.step(a)
+    return run
+
+
 def _cpu_name() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -4,7 +4,8 @@ PPO update, mapper update; ms, % of the iteration, and peak GPU memory per env.
 The iteration itself (``Runner.run_iteration``: 24 policy steps per env, r_cpd, then both updates) is timed
 whole, as the mean of ``CONSECUTIVE`` iterations run back to back (on one GPU each mapper update overlaps the
 next rollout, as in training); each piece is then timed alone on the same runner, the same number of times it runs in an iteration, so
-the pieces add up to about the whole ("other" is the rest: rollout bookkeeping, storage, statistics).
+the pieces add up to about the whole ("other" is the rest: rollout bookkeeping, storage, statistics). The env
+step is timed with the actions of the last rollout (zero actions would time the solver at rest).
 One more row, not part of that sum, times the env step's own Warp kernels with the physics substeps removed.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .common import machine_info, markdown_table, syncs, write_outputs
+from .common import env_steps, machine_info, markdown_table, syncs, write_outputs
 
 CONSECUTIVE = 4
 # the pieces' names, as the .md and .json files hold them (benchmarks/chart.py groups them)
@@ -69,12 +70,8 @@ def bench_iteration(device: str, sizes: list[int], out_dir, name: str = "iterati
         if cuda:
             peak = torch.cuda.max_memory_allocated() + int(getattr(wp, "get_mempool_used_mem_high", lambda d: 0)(device))
         env, motion, ppo, mappers = task.env, task.motion, runner.ppo, runner.mappers
-        actions = torch.zeros(n, 12, device=runner.device)
+        env_only = env_steps(env, ppo.storage.actions)  # the last rollout's actions: the physics as training asks it
         p_r, p_h = env.obs["p_r"].clone(), motion.reference(1)[1].clone()
-
-        def env_only():
-            for _ in range(T):
-                env.step(actions)
 
         def inference():
             with torch.no_grad():

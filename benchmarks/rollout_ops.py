@@ -103,18 +103,12 @@ def env_step_times(task, rollout_actions, best) -> tuple[float, float]:
     actions are the physics a rollout is to be compared with. The env is reset before each, for equal starts."""
     import torch
 
-    zeros = torch.zeros_like(rollout_actions[0])
-
-    def steps_with(actions):
-        def run():
-            for a in actions:
-                task.env.step(a)
-        return run
+    from .common import env_steps
 
     task.env.reset()
-    t_still = best(steps_with([zeros] * len(rollout_actions)))
+    t_still = best(env_steps(task.env, torch.zeros_like(rollout_actions)))
     task.env.reset()
-    t_moving = best(steps_with(list(rollout_actions.clone())))
+    t_moving = best(env_steps(task.env, rollout_actions))
     return t_still, t_moving
 
 
