@@ -77,7 +77,8 @@ def test_every_robust_variant_is_a_run_train_accepts():
     valid config, each differs from `dr` in exactly what its name says, and ROBOT, ROBOT/VARIANT and VARIANT:SEED reach the specs."""
     from crossloco.config import config_to_dict, make_config, parse_sets
 
-    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all", "all_push15")
+    names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all", "all_push15",
+             "history_push15")
     specs = _specs("gpu_robust.sh", *names, "dr:2")
     assert set(specs) == {f"{n}_s1" for n in names} | {"dr_s2"}
 
@@ -107,6 +108,8 @@ def test_every_robust_variant_is_a_run_train_accepts():
     harder = config(specs["all_push15_s1"])
     assert changed(harder, config(specs["all_s1"])) == {"env.randomization.push_velocity"}
     assert list(harder["env"]["randomization"]["push_velocity"]) == [0.0, 1.5]
+    assert changed(config(specs["history_push15_s1"]), dr) == (expect["history"] | expect["pushes"] | expect["curriculum"]
+                                                              | {"env.randomization.push_velocity"})
     assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
     go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
     assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"
