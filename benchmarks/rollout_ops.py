@@ -177,5 +177,6 @@ def kernel_summary(kernels, t_rollout_ms: float, t_env_ms: float, steps: int, to
     lines += [f"{us / 1e3:8.2f} ms  {name[:100]}" for name, us in sorted(by_name.items(), key=lambda kv: -kv[1])[:top]]
     return "\n".join(lines)
 
+
 if __name__ == "__main__":
     raise SystemExit(main())

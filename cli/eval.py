@@ -39,10 +39,11 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
     counting 0 (and over the played steps only), DIV (diversity of the robot motions, raw units), upright rate,
     completion, mean torque ‖τ‖ (the norm over the joints) and joint-limit violations per second; over all clips and per split (the clips the
-    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py.
-    falls.csv (one row per fallen episode, the header alone when none fell) says why each episode fell: the cause and the colliders on the ground, the base's height, tilt and
-    distance from s̄_root, torques and joint limits over the last second, and the human's speed, turn rate and
-    pelvis height then, against what the training clips cover (crossloco/evaluation/falls.py).
+    policy trained on, and the held-out ones). Definitions: crossloco/evaluation/evaluate.py. falls.csv (one row
+    per fallen episode, the header alone when none fell) says why each episode fell: the cause and the colliders on
+    the ground, the base's height, tilt and distance from s̄_root, torques and joint limits over the last second, and
+    the human's speed, turn rate and pelvis height then, against what the training clips cover
+    (crossloco/evaluation/falls.py).
 
     Each RUN_OR_CHECKPOINT is a run folder, a checkpoint or a policy file (data/checkpoints/crossloco_aliengo.pt and
     crossloco_go2.pt ship with the project); with --compare it may also be a folder written by an earlier

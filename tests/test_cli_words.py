@@ -1,5 +1,5 @@
 """The words the commands print: counts in the singular for one, help that names its own arguments, examples with
-run folders as `crossloco train` names them, and the evaluation report's definition of torque."""
+run folders as `crossloco train` names them, the evaluation report's definition of torque, and its files."""
 
 import csv
 import re
