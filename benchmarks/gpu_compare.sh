@@ -27,9 +27,8 @@
 # carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (16384), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 # On CUDA the processes share the GPU through CUDA MPS (one server, instead of time slices; MPS=0 turns it off), if the
 # machine has nvidia-cuda-mps-control; the daemon is stopped at the end. MPS is the default: it was the fastest
-# layout measured for 3, 6 and 15 runs, and few large runs share a card best (measured over the window all runs
-# share on an H100: 3 x 16,384 envs 1.16M env-steps/s together, 6 x 8,192 1.11M, 15 x 4,096 0.95M; benchmarks/RESULTS.md,
-# 2026-12-23), hence 16,384 envs a run.
+# layout measured for 3, 6 and 15 runs, and few large runs share a card better than many small ones
+# (benchmarks/RESULTS.md, 2026-12-23), hence 16,384 envs a run.
 set -euo pipefail
 minutes=$1; iterations=$2; shift 2
 started=$(date +%s)

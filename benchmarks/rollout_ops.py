@@ -98,9 +98,8 @@ def ops_by_line(fn) -> collections.Counter:
 
 def env_step_times(task, rollout_actions, best) -> tuple[float, float]:
     """T env steps alone, timed by ``best``, with zero actions and with the actions of the last rollout
-    (``rollout_actions``: (T, N, A), the storage's): the solver's work depends on what the robot does (a robot
-    standing still converges in fewer iterations than one that moves, falls and resets), so the policy's own
-    actions are the physics a rollout is to be compared with. The env is reset before each, for equal starts."""
+    (``rollout_actions``: (T, N, A), the storage's; the latter is the physics a rollout compares with,
+    :func:`benchmarks.common.env_steps`). The env is reset before each, for equal starts."""
     import torch
 
     from .common import env_steps

@@ -31,7 +31,7 @@ every evaluated step, in raw units, form the pool of generated motion; two rando
 repeated ``div_repeats`` times, reported as mean +- std. S_d defaults to 300 (Guo et al. use 200-300) or half
 the pool if smaller. A pool of one repeated state scores 0, and DIV has the units of its features.
 
-The reports (metrics.json, metrics.md, per_clip.csv, poses.npz) are written and read back by
+The reports (metrics.json, metrics.md, per_clip.csv, falls.csv, poses.npz) are written and read back by
 :mod:`crossloco.evaluation.report`. Methods are compared over seeds, with the correct-rate stand-in, in
 :mod:`crossloco.evaluation.compare`; the intervals come from :mod:`crossloco.evaluation.stats`.
 """

@@ -99,8 +99,8 @@ class EmpiricalNormalization(nn.Module):
         self.count += n
         rate = n / self.count  # a device tensor: no host sync
         delta = mean_b - self.mean
-        # the merge above as lerps (m + rate (t - m)): each op is a kernel of the rollout's graph, and the graph's
-        # time goes with their number, so the merge is written in few of them
+        # the merge above as lerps (m + rate (t - m)): each op is a kernel of the rollout's graph, so the merge is
+        # written in few of them
         self.mean.lerp_(mean_b, rate)
         self.var.lerp_(torch.addcmul(var_b, delta, mean_b - self.mean), rate)
         torch.sqrt(self.var, out=self.std)
@@ -202,7 +202,7 @@ class ActorCritic(nn.Module):
 
         a = mu + sigma eps with eps ~ N(0, I), and log pi(a | o) = -|eps|^2 / 2 - sum_j log sigma_j - (d / 2) log 2 pi:
         the Gaussian's log-density at a, from eps itself rather than from a (the same number as
-        ``get_actions_log_prob(a)`` in half the kernels, which is what a rollout step's graph pays for)."""
+        ``get_actions_log_prob(a)`` in half the kernels of a rollout step)."""
         mu = self.distribution.mean
         eps = torch.empty_like(mu).normal_()  # Normal.rsample's draw: a seed gives the same actions as rsample()
         actions = torch.addcmul(mu, self.distribution.stddev, eps)
