@@ -28,8 +28,11 @@ declare -A VARIANTS=(
 VARIANTS[all]=crossloco-dr  # every variant's settings together, `augment`'s speeds rather than `fast`'s
 for v in privileged history curriculum augment boost pushes; do VARIANTS[all]+=${VARIANTS[$v]#crossloco-dr}; done
 VARIANTS[all_push15]=${VARIANTS[all]}+env.randomization.push_velocity=[0.0,1.5]  # pushes past the table's 1 m/s
-# the s_r history (alone the best root tracking and nominal rows) with only the additions about pushes
-VARIANTS[history_push15]=${VARIANTS[history]}${VARIANTS[pushes]#crossloco-dr}${VARIANTS[curriculum]#crossloco-dr}+env.randomization.push_velocity=[0.0,1.5]
+# one addition with only the additions about pushes: the push schedule, the curriculum, pushes to 1.5 m/s;
+# the s_r history (alone the best root tracking), the clip augmentations (alone the best held-out and unseen-motion rows)
+push_side=${VARIANTS[pushes]#crossloco-dr}${VARIANTS[curriculum]#crossloco-dr}+env.randomization.push_velocity=[0.0,1.5]
+VARIANTS[history_push15]=${VARIANTS[history]}$push_side
+VARIANTS[augment_push15]=${VARIANTS[augment]}$push_side
 list=0
 if [ "${1:-}" = --list ]; then list=1; shift; part=-; seed=1; minutes=0; else part=$1; seed=$2; minutes=$3; shift 3; fi
 chosen=("$@"); [ ${#chosen[@]} -gt 0 ] || chosen=(dr privileged history)

@@ -78,7 +78,7 @@ def test_every_robust_variant_is_a_run_train_accepts():
     from crossloco.config import config_to_dict, make_config, parse_sets
 
     names = ("plain", "dr", "privileged", "history", "curriculum", "augment", "fast", "boost", "pushes", "all", "all_push15",
-             "history_push15")
+             "history_push15", "augment_push15")
     specs = _specs("gpu_robust.sh", *names, "dr:2")
     assert set(specs) == {f"{n}_s1" for n in names} | {"dr_s2"}
 
@@ -108,8 +108,10 @@ def test_every_robust_variant_is_a_run_train_accepts():
     harder = config(specs["all_push15_s1"])
     assert changed(harder, config(specs["all_s1"])) == {"env.randomization.push_velocity"}
     assert list(harder["env"]["randomization"]["push_velocity"]) == [0.0, 1.5]
-    assert changed(config(specs["history_push15_s1"]), dr) == (expect["history"] | expect["pushes"] | expect["curriculum"]
-                                                              | {"env.randomization.push_velocity"})
+    push_side = expect["pushes"] | expect["curriculum"] | {"env.randomization.push_velocity"}
+    assert changed(config(specs["history_push15_s1"]), dr) == expect["history"] | push_side
+    assert changed(config(specs["augment_push15_s1"]), dr) == expect["augment"] | push_side
+    assert list(config(specs["augment_push15_s1"])["env"]["randomization"]["push_velocity"]) == [0.0, 1.5]
     assert not config(specs["plain_s1"])["env"]["randomization"]["enabled"]
     go2 = _specs("gpu_robust.sh", "dr", env={"ROBOT": "go2"})
     assert list(go2) == ["go2_dr_s1"] and config(go2["go2_dr_s1"])["env"]["robot"] == "go2"
