@@ -6,7 +6,8 @@
 #
 # PART: the last dependency part's folder (e.g. .gpu/s40/part4; its take.sh unpacks all parts), or "-" when they are
 # unpacked already. The code that trains is .gpu-work/src.tgz (a `git archive` of a commit, so the run is that
-# commit's), unpacked to /tmp/src-<its checksum>; the motions are .gpu-work/motions_table.tgz (the training clips of ../shared/data).
+# commit's), unpacked to /tmp/src-<its checksum>; the motions are .gpu-work/motions_table.tgz (the training clips of ../shared/data),
+# or MOTIONS_TGZ.
 # METHOD: crossloco, crossloco-joint, r2h-only, task-only, deepmimic (default: all five), each at seed SEED, or at its
 # own seed as METHOD:SEED (e.g. `task-only r2h-only:2` mixes one seed's missing method with the next seed), 16384
 # envs, 382 iterations (150.2M env steps), for at most MINUTES in this call. The runs resume in /tmp/runs while the
@@ -23,4 +24,4 @@ for entry in "${methods[@]}"; do
   m=${entry%%:*}; s=$seed; [ "$m" = "$entry" ] || s=${entry#*:}
   specs+=("${m//-/_}_s$s=$m+seed=$s${SETS:-}")
 done
-MOTIONS_TGZ=.gpu-work/motions_table.tgz bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-382}" "${specs[@]}"
+MOTIONS_TGZ=${MOTIONS_TGZ:-.gpu-work/motions_table.tgz} bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-382}" "${specs[@]}"

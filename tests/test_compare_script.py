@@ -121,6 +121,27 @@ def test_every_robust_variant_is_a_run_train_accepts():
     assert changed(config(both["go2_all_s2"]), config(both["all_s2"])) == {"env.robot"}
 
 
+def test_the_run_scripts_take_their_motion_archive_from_motions_tgz(tmp_path):
+    """gpu_robust.sh and gpu_table1.sh hand gpu_runs.sh their own archive unless MOTIONS_TGZ names another one (a
+    copy an earlier call left on the machine when the tree leaves no room to carry it beside the code)."""
+    bench = tmp_path / "benchmarks"
+    bench.mkdir()
+    for script in ("gpu_robust.sh", "gpu_table1.sh"):
+        shutil.copy(REPO / "benchmarks" / script, bench / script)
+    (bench / "gpu_runs.sh").write_text('echo "motions=$MOTIONS_TGZ iterations=$3"\n')  # stands in for the runs
+
+    def motions(script, method, env=None):
+        r = subprocess.run(["bash", f"benchmarks/{script}", "-", "1", "1", method], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=60, env={**os.environ, **(env or {})})
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout.split()[0]
+
+    assert motions("gpu_robust.sh", "dr") == "motions=.gpu-work/motions_ship.tgz"
+    assert motions("gpu_table1.sh", "crossloco") == "motions=.gpu-work/motions_table.tgz"
+    for script, method in (("gpu_robust.sh", "dr"), ("gpu_table1.sh", "crossloco")):
+        assert motions(script, method, {"MOTIONS_TGZ": "/tmp/m.tgz"}) == "motions=/tmp/m.tgz"
+
+
 def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
     """Two archives in one visit (the table's clips, then the shipped ones) must not mix: the runs of the second
     would train on the first one's clips too. The same archive again gives the same folder, unpacked once."""
