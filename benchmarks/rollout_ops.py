@@ -156,7 +156,7 @@ def _device_time(runner, obs, repeats: int, top: int) -> None:
     graphed = "a CUDA graph" if runner._rollout_graph.captured else "eager"
     print(f"\n{task.num_envs} envs on {torch.cuda.get_device_name(runner.device)}: the rollout ({steps} steps, {graphed}) "
           f"{t_rollout:.1f} ms; {steps} env steps alone {t_env:.1f} ms with the rollout's actions "
-          f"(+{t_rollout - t_env:.1f} ms), {t_still:.1f} ms with zero actions")
+          f"(+{t_rollout - t_env:.1f} ms, {t_rollout / t_env - 1:+.1%}), {t_still:.1f} ms with zero actions")
     print(kernel_summary(kernels, t_rollout, t_env, steps, top, task.num_envs))
 
 
