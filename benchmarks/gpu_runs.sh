@@ -15,10 +15,13 @@ set -euo pipefail
 part=$1; minutes=$2; iterations=$3; shift 3
 [ $# -gt 0 ] || { echo "gpu_runs: name at least one RUN"; exit 2; }
 # the call must outlive the runs by the setup and the packing (30-60 s), or nothing comes back: give the call's
-# limit (CALL_LIMIT_S, the device's 600 s by default) at least MINUTES x 60 + 60 s
+# limit (CALL_LIMIT_S, the device's 600 s by default) at least MINUTES x 60 + 60 s, and UNPACK_S (90 s) more when
+# this call also takes the last dependency part: unpacking the whole archive comes before the runs' clock starts
 limit=${CALL_LIMIT_S:-600}
-awk -v m="$minutes" -v l="$limit" 'BEGIN { if (m * 60 + 60 <= l) exit 0
-  printf "gpu_runs: %s minutes of runs leave no time to pack them in a %d s call (at most %.1f minutes)\n", m, l, (l - 60) / 60
+unpack=0; [ "$part" = - ] || unpack=${UNPACK_S:-90}
+awk -v m="$minutes" -v l="$limit" -v u="$unpack" 'BEGIN { if (m * 60 + 60 + u <= l) exit 0
+  printf "gpu_runs: %s minutes of runs leave no time to pack them in a %d s call (at most %.1f minutes%s)\n", m, l,
+    (l - 60 - u) / 60, u ? sprintf(" after %d s to unpack the last dependency part", u) : ""
   exit 1 }' || exit 2
 repo=$(pwd)
 motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}

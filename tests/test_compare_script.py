@@ -238,3 +238,25 @@ exec {sys.executable} "$@"
     first, second = (float(x) for x in log.read_text().split())
     assert 0.95 <= first <= 1.0  # the setup before it took a second or two at most
     assert second <= first - 2.5 / 60  # started after the first one's 3 s: that much less
+
+
+def test_gpu_runs_refuses_minutes_that_leave_no_time_to_unpack_the_last_part_and_pack(tmp_path):
+    """A call that takes the last dependency part unpacks the whole archive before the runs start: MINUTES x 60 + 60 s
+    fitted a 595 s call without it and was cut before it packed anything. The check refuses at once (exit 2, nothing
+    run) and counts the unpacking only when a part is given."""
+    def run(part, minutes, limit):
+        env = {**os.environ, "CALL_LIMIT_S": str(limit)}
+        env.pop("MOTIONS_TGZ", None)  # a call past the check stops at once for want of motions
+        return subprocess.run(["bash", "benchmarks/gpu_runs.sh", part, str(minutes), "400", "a=crossloco"], cwd=REPO,
+                              env=env, capture_output=True, text=True, timeout=60)
+
+    refused = run(str(tmp_path / "part4"), 5, 400)  # 5 x 60 + 60 = 360 s fits 400 s, + 90 s to unpack does not
+    assert refused.returncode == 2 and "no time to pack" in refused.stdout
+    assert "at most 4.2 minutes after 90 s to unpack the last dependency part" in refused.stdout
+    assert not (tmp_path / "part4").exists()
+    for part, minutes, limit in (("-", 5, 400), (str(tmp_path / "part4"), 5, 450)):
+        passed = run(part, minutes, limit)
+        assert "no time to pack" not in passed.stdout + passed.stderr
+        assert "MOTIONS_TGZ must name" in passed.stderr  # past the check, at the next one
+    plain = run("-", 6, 400)  # 6 x 60 + 60 = 420 s: refused without a part too
+    assert plain.returncode == 2 and "at most 5.7 minutes)" in plain.stdout
