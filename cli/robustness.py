@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from crossloco.evaluation.robustness import CONDITIONS, SIM2SIM, describe, idle_reason
+from crossloco.evaluation.robustness import CONDITIONS, SIM2SIM, describe, idle_reason, is_push
 
 from .options import (check_sources, compare_options, device_option, positive_float, positive_int, quiet_option,
                       robot_option, training_motions_option)
@@ -23,6 +23,10 @@ from .options import (check_sources, compare_options, device_option, positive_fl
 @click.option("--push-interval", type=positive_float, default=2.0, show_default=True,
               help="Seconds between pushes in the push conditions (the first one interval after each start).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the push directions.")
+@click.option("--push-draws", type=positive_int, default=1, show_default=True,
+              help="Play each push condition this many times, with the push directions of seeds --seed, --seed+1, ... "
+                   "on the same clips and starts (one folder each); its row pools them. With 24 episodes one fall "
+                   "moves a push row by 4 points.")
 @device_option()
 @click.option("--sim2sim/--no-sim2sim", "sim2sim", default=None,
               help="Also play the nominal episodes in C MuJoCo (`crossloco sim2sim`, the same clips and starts) into "
@@ -36,8 +40,8 @@ from .options import (check_sources, compare_options, device_option, positive_fl
 @robot_option(policy=True)
 @training_motions_option
 @quiet_option
-def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, compare, names,
-               robot, training_motions, quiet):
+def robustness(sources, motions, episodes, seconds, conditions, push_interval, seed, push_draws, device, sim2sim, out,
+               compare, names, robot, training_motions, quiet):
     """Evaluate a trained policy once per condition, the nominal one and fixed perturbations: pushes of 0.5 and
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
@@ -52,6 +56,7 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
     \b
     Examples:
       crossloco robustness data/checkpoints/crossloco_aliengo.pt --episodes 4
+      crossloco robustness data/checkpoints/crossloco_aliengo.pt --episodes 4 --push-draws 3
       crossloco robustness --compare a_s1/ a_s2/ b_s1/ b_s2/ --name A --name A --name B --name B
     """
     check_sources(sources, compare, names)
@@ -66,8 +71,8 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
             path, name = Path(src), names[k] if names else Path(src).stem
             if not (path / "robustness.json").is_file():
                 own = out / f"{k + 1:02d}_{path.stem}"
-                _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, own, robot,
-                         training_motions, quiet)
+                _run_one(path, motions, episodes, seconds, conditions, push_interval, seed, push_draws, device, sim2sim,
+                         own, robot, training_motions, quiet)
                 path = own
             try:
                 entries.append((name, load_report(path)))
@@ -76,17 +81,19 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
         click.echo(write_compare(compare_rows(entries), out))
         click.echo(f"wrote {out}/robustness_compare.md and robustness_compare.json")
         return
-    _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
-             training_motions, quiet)
+    _run_one(Path(sources[0]), motions, episodes, seconds, conditions, push_interval, seed, push_draws, device, sim2sim,
+             out, robot, training_motions, quiet)
 
 
-def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, device, sim2sim, out, robot,
-             training_motions, quiet) -> None:
-    """One policy under every condition: one eval folder per condition, robustness.md and robustness.json in ``out``,
-    and with ``sim2sim`` (None: if its packages are installed) the nominal episodes in C MuJoCo in ``out``/sim2sim."""
+def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, seed, push_draws, device, sim2sim, out,
+             robot, training_motions, quiet) -> None:
+    """One policy under every condition: one eval folder per condition (per push-direction seed under
+    ``out``/<condition>/seed-S for a push condition when ``push_draws`` > 1, the row pooling them), robustness.md and
+    robustness.json in ``out``, and with ``sim2sim`` (None: if its packages are installed) the nominal episodes in C
+    MuJoCo in ``out``/sim2sim."""
     from crossloco.core.progress import first_run_note, follow, progress
     from crossloco.evaluation.report import summary_line
-    from crossloco.evaluation.robustness import load_condition, run_condition, write_table
+    from crossloco.evaluation.robustness import load_condition, pool_draws, run_condition, write_table
     from crossloco.learn.checkpoint import CheckpointError, load_policy
     from crossloco.motion.clips import default_motions, find_clips
 
@@ -102,25 +109,37 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
                                "or --condition without the push conditions")
     out = out or (path / "robustness" if path.is_dir() else Path("robustness") / path.stem)
     sim2sim = _sim2sim_available(sim2sim)
-    rows = []
-    for k, name in enumerate(names, 1):
-        click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
+    def play(name: str, draw_seed: int, folder: Path) -> dict:
         try:
             with first_run_note(quiet=quiet):
-                trained = load_condition(path, name, clips, motions, episodes, seconds, push_interval, seed, device,
+                trained = load_condition(path, name, clips, motions, episodes, seconds, push_interval, draw_seed, device,
                                          training_motions)
         except (FileNotFoundError, CheckpointError, ValueError) as exc:
             raise click.ClickException(str(exc)) from None
         with progress(None, desc=name, unit="step", quiet=quiet) as bar:
-            row, summary = run_condition(trained, name, out / name, episodes, push_interval, progress=follow(bar))
+            row, summary = run_condition(trained, name, folder, episodes, push_interval, progress=follow(bar))
         click.echo("  " + summary_line(summary).replace("\n", "\n  "))
-        rows.append(row)
+        return row
+
+    rows = []
+    for k, name in enumerate(names, 1):
+        click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
+        if is_push(name) and push_draws > 1:
+            seeds = range(seed, seed + push_draws)
+            draws = []
+            for d, s in enumerate(seeds, 1):
+                click.echo(f"  draw {d}/{push_draws}: push directions from seed {s}")
+                draws.append((s, play(name, s, out / name / f"seed-{s}")))
+            rows.append(pool_draws(draws, name))
+        else:
+            rows.append(play(name, seed, out / name))
     if sim2sim:
         _run_sim2sim(path, motions, episodes, seconds, out / SIM2SIM, robot, quiet)
     elif (out / SIM2SIM / "metrics.json").is_file():
         click.echo(f"note: the table keeps the C MuJoCo row of the report already in {out / SIM2SIM}")
     report = {"policy": str(path), "motions": str(motions or "synthetic"), "episodes": episodes, "seconds": seconds,
-              "push_interval_s": push_interval, "seed": seed, "device": device, "conditions": rows}
+              "push_interval_s": push_interval, "seed": seed, "push_draws": push_draws, "device": device,
+              "conditions": rows}
     click.echo(write_table(report, out))
     click.echo(f"wrote {out}/robustness.md, robustness.json and one eval folder per condition"
                f"{' (sim2sim/: C MuJoCo)' if sim2sim else ''}")

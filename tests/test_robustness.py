@@ -1,6 +1,7 @@
 """``crossloco robustness`` on the CPU with the shipped policy: the nominal run and one perturbation, very short
 episodes; the files, a perturbation that measurably changes the run, and one-line errors."""
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -144,3 +145,43 @@ def test_compare_pools_seeds_into_t_intervals_and_adds_the_sim2sim_row(pushed, t
     assert r.exit_code != 0 and len(r.output.strip().splitlines()) == 1, r.output
     r = CliRunner().invoke(cli, ["robustness", str(a1), str(a2)])
     assert r.exit_code != 0 and "--compare" in r.output
+
+
+def test_push_draws_pool_the_same_episodes_under_other_push_directions(pushed, tmp_path):
+    """--push-draws 2 plays the push condition with the directions of seeds 0 and 1, each in its own folder: the
+    seed-0 draw is the single run of the fixture (same seed, clips and starts), the seed-1 draw pushes otherwise,
+    and the row holds the episodes of both with figures pooled over them (reference: the two reports' own summaries,
+    averaged with NumPy, since every draw has the same episodes and planned steps)."""
+    single, _ = pushed
+    out = tmp_path / "draws"
+    r = CliRunner().invoke(cli, ["robustness", str(SHIPPED), "--seconds", "0.3", "--condition", "push-1.0",
+                                 "--push-interval", "0.1", "--push-draws", "2", "--out", str(out), "--quiet",
+                                 "--no-sim2sim"])
+    assert r.exit_code == 0, r.output
+    assert "draw 1/2: push directions from seed 0" in r.output and "draw 2/2: push directions from seed 1" in r.output
+    assert not (out / "push-1.0" / "metrics.json").exists()
+    summaries = [json.loads((out / "push-1.0" / f"seed-{s}" / "metrics.json").read_text())["summary"] for s in (0, 1)]
+    alone = json.loads((single / "push-1.0" / "metrics.json").read_text())["summary"]
+    assert summaries[0]["RTR"] == pytest.approx(alone["RTR"], abs=1e-9)  # draw 0 is the plain run
+    assert summaries[1]["RTR"] != pytest.approx(alone["RTR"], abs=1e-6)  # other directions, other episodes
+    nominal = json.loads((single / "nominal" / "metrics.json").read_text())["summary"]
+    assert json.loads((out / "nominal" / "metrics.json").read_text())["summary"]["RTR"] == pytest.approx(nominal["RTR"])
+    report = json.loads((out / "robustness.json").read_text())
+    assert report["push_draws"] == 2
+    row = report["conditions"][1]
+    assert row["name"] == "push-1.0" and row["folder"] == "push-1.0" and len(row["draws"]) == 2
+    assert [d["seed"] for d in row["draws"]] == [0, 1] and row["draws"][1]["folder"] == "push-1.0/seed-1"
+    assert row["all"]["episodes"] == 16 and report["conditions"][0]["all"]["episodes"] == 8
+    for k in ("upright", "completion", "RTR", "ACR"):
+        assert row["all"][k] == pytest.approx(np.mean([s[k] for s in summaries]), abs=1e-12), k
+    clips = [r for s in (0, 1) for r in csv.DictReader(open(out / "push-1.0" / f"seed-{s}" / "per_clip.csv"))]
+    planned = np.array([int(c["planned_steps"]) for c in clips])  # RTR over the planned steps of all 16 episodes
+    assert row["all"]["RTR"] == pytest.approx((np.array([float(c["rtr"]) for c in clips]) * planned).sum() / planned.sum(),
+                                              abs=1e-4)  # per_clip.csv rounds to 5 digits
+    for split, part in row["splits"].items():
+        assert part["RTR"] == pytest.approx(np.mean([s["splits"][split]["RTR"] for s in summaries]), abs=1e-12)
+        assert part["episodes"] == sum(s["splits"][split]["episodes"] for s in summaries)
+    md = (out / "robustness.md").read_text()
+    assert "over 2 draws of the push directions (seeds 0-1" in md
+    assert "| push-1.0 | base kicked by 1.0 m/s every 0.1 s, 2 draws of the directions |" in md
+    assert load_report(out)["conditions"][1]["all"]["episodes"] == 16  # --compare reads the pooled row

@@ -24,8 +24,8 @@ from pathlib import Path
 from crossloco.core.io import write_text_atomic
 from crossloco.core.words import count
 
-__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "load_condition", "run_condition", "table", "write_table",
-           "load_report", "compare_rows", "compare_table", "write_compare"]
+__all__ = ["DESCRIPTIONS", "CONDITIONS", "describe", "idle_reason", "is_push", "load_condition", "run_condition", "pool_draws",
+           "table", "write_table", "load_report", "compare_rows", "compare_table", "write_compare"]
 
 # what each condition does ({interval}: the seconds between pushes); the keys after "nominal" are those of
 # crossloco.sim.randomization.PERTURBATIONS
@@ -47,11 +47,16 @@ def describe(name: str, push_interval: float) -> str:
     return DESCRIPTIONS[name].format(interval=push_interval)
 
 
+def is_push(name: str) -> bool:
+    """Whether condition ``name`` pushes the base (its outcome depends on the seed's push directions)."""
+    return name.startswith("push-")
+
+
 def idle_reason(name: str, push_interval: float, episode_s: float) -> str | None:
     """Why condition ``name`` would change nothing in episodes of ``episode_s`` seconds (its row would equal the
     nominal one), or None if it acts: a push comes one ``push_interval`` after each start, so none falls inside an
     episode that ends first."""
-    if name.startswith("push-") and push_interval >= episode_s:
+    if is_push(name) and push_interval >= episode_s:
         return (f"{name} pushes first {push_interval:g} s after each start, and the episodes end at {episode_s:g} s: "
                 "no push would land")
     return None
@@ -90,6 +95,31 @@ def run_condition(trained, name: str, out: str | Path, episodes: int = 1, push_i
     return row, summary
 
 
+def pool_draws(draws: list[tuple[int, dict]], folder: str) -> dict:
+    """One row from the rows of one push condition played with several push-direction seeds (``(seed, row)`` pairs
+    from :func:`run_condition`, each in its own sub-folder of ``folder``). Every draw plays the same clips and starts
+    with the same planned steps, so the pooled upright rate, completion, RTR and ACR over all their episodes are the
+    means of the draws' figures, and the episodes add up. The draws' own figures stay in the row's "draws"."""
+    first = draws[0][1]
+
+    def pooled(parts: list[dict | None]) -> dict | None:
+        if any(p is None for p in parts):
+            return None
+        figures = {"episodes": int(sum(p["episodes"] for p in parts))}
+        for k in ("upright", "completion", "RTR", "ACR"):
+            values = [p[k] for p in parts]
+            figures[k] = None if any(v is None for v in values) else sum(values) / len(values)
+        return figures
+
+    rows = [row for _, row in draws]
+    splits = {s: pooled([r["splits"].get(s) for r in rows]) for s in first["splits"]}
+    return {**first, "description": f"{first['description']}, {count(len(draws), 'draw')} of the directions",
+            "folder": folder, "all": pooled([r["all"] for r in rows]),
+            "splits": {s: p for s, p in splits.items() if p is not None},
+            "draws": [{"seed": seed, "folder": f"{folder}/{row['folder']}", "all": row["all"], "splits": row["splits"]}
+                      for seed, row in draws]}
+
+
 def _figures(p: dict) -> dict:
     return {"episodes": p["episodes"], "upright": p["upright"], "completion": p["completion"], "RTR": p["RTR"],
             "ACR": p["ACR"]}
@@ -109,7 +139,7 @@ def table(report: dict) -> str:
     lines = [f"# Robustness: {report['policy']}", "",
              f"Motions: {report['motions']}; {count(report['episodes'], 'episode')} per clip"
              f"{', ' + format(report['seconds'], 'g') + ' s each' if report['seconds'] else ''}; deterministic policy; "
-             f"push directions from seed {report['seed']}. RTR and ACR are over the planned steps, the steps after a fall "
+             f"{_draws_note(report)}. RTR and ACR are over the planned steps, the steps after a fall "
              "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. Each condition's full "
              "report is in its sub-folder.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -126,6 +156,14 @@ def table(report: dict) -> str:
                       "" if r is nominal else number_cell(delta, "+.3f"), number_cell(p["ACR"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _draws_note(report: dict) -> str:
+    draws, seed = report.get("push_draws", 1), report["seed"]
+    if draws == 1:
+        return f"push directions from seed {seed}"
+    return (f"each push condition over {draws} draws of the push directions (seeds {seed}-{seed + draws - 1}, the same "
+            "clips and starts), pooled")
 
 
 def write_table(report: dict, out: str | Path) -> str:
