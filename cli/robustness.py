@@ -109,6 +109,7 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
                                "or --condition without the push conditions")
     out = out or (path / "robustness" if path.is_dir() else Path("robustness") / path.stem)
     sim2sim = _sim2sim_available(sim2sim)
+
     def play(name: str, draw_seed: int, folder: Path) -> dict:
         try:
             with first_run_note(quiet=quiet):
@@ -125,9 +126,8 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
     for k, name in enumerate(names, 1):
         click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
         if is_push(name) and push_draws > 1:
-            seeds = range(seed, seed + push_draws)
             draws = []
-            for d, s in enumerate(seeds, 1):
+            for d, s in enumerate(range(seed, seed + push_draws), 1):
                 click.echo(f"  draw {d}/{push_draws}: push directions from seed {s}")
                 draws.append((s, play(name, s, out / name / f"seed-{s}")))
             rows.append(pool_draws(draws, name))
