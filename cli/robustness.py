@@ -126,11 +126,11 @@ def _run_one(path: Path, motions, episodes, seconds, conditions, push_interval, 
     for k, name in enumerate(names, 1):
         click.echo(f"[{k}/{len(names)}] {name}: {describe(name, push_interval)}")
         if is_push(name) and push_draws > 1:
-            draws = []
-            for d, s in enumerate(range(seed, seed + push_draws), 1):
+            seeds = range(seed, seed + push_draws)
+            for d, s in enumerate(seeds, 1):
                 click.echo(f"  draw {d}/{push_draws}: push directions from seed {s}")
-                draws.append((s, play(name, s, out / name / f"seed-{s}")))
-            rows.append(pool_draws(draws, name))
+                play(name, s, out / name / f"seed-{s}")
+            rows.append(pool_draws(name, out / name, seeds, push_interval))
         else:
             rows.append(play(name, seed, out / name))
     if sim2sim:

@@ -81,43 +81,43 @@ def run_condition(trained, name: str, out: str | Path, episodes: int = 1, push_i
     """Evaluate ``trained`` (from :func:`load_condition`) as condition ``name``, write the evaluation report to
     ``out`` and return ``(row, summary)``: the table's row and the report's summary. ``progress(t, T)`` as
     :func:`crossloco.evaluation.evaluate.evaluate`."""
-    from crossloco.sim.randomization import perturbation_overrides
-
     from .evaluate import evaluate
     from .report import write_report
 
     ev = evaluate(trained.task, trained.policy, trained.mappers, episodes, method=name, progress=progress,
                   ranges=trained.motion_ranges)
     summary = write_report(ev, out)
-    row = {"name": name, "description": describe(name, push_interval),
-           "overrides": perturbation_overrides(name, push_interval), "folder": Path(out).name,
-           "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
-    return row, summary
+    return _row(name, push_interval, Path(out).name, summary), summary
 
 
-def pool_draws(draws: list[tuple[int, dict]], folder: str) -> dict:
-    """One row from the rows of one push condition played with several push-direction seeds (``(seed, row)`` pairs
-    from :func:`run_condition`, each in its own sub-folder of ``folder``). Every draw plays the same clips and starts
-    with the same planned steps, so the pooled upright rate, completion, RTR and ACR over all their episodes are the
-    means of the draws' figures, and the episodes add up. The draws' own figures stay in the row's "draws"."""
-    first = draws[0][1]
+def pool_draws(name: str, folder: str | Path, seeds, push_interval: float = 2.0) -> dict:
+    """The row of push condition ``name`` played once per push-direction seed of ``seeds``, each draw's report in
+    ``folder``/seed-S (:func:`run_condition`): its figures over all the draws' episodes together
+    (:meth:`crossloco.evaluation.evaluate.Evaluation.summary`), the draws' own rows under "draws"."""
+    from dataclasses import replace
 
-    def pooled(parts: list[dict | None]) -> dict | None:
-        if any(p is None for p in parts):
-            return None
-        figures = {"episodes": int(sum(p["episodes"] for p in parts))}
-        for k in ("upright", "completion", "RTR", "ACR"):
-            values = [p[k] for p in parts]
-            figures[k] = None if any(v is None for v in values) else sum(values) / len(values)
-        return figures
+    from .report import load_evaluation
 
-    rows = [row for _, row in draws]
-    splits = {s: pooled([r["splits"].get(s) for r in rows]) for s in first["splits"]}
-    return {**first, "description": f"{first['description']}, {count(len(draws), 'draw')} of the directions",
-            "folder": folder, "all": pooled([r["all"] for r in rows]),
-            "splits": {s: p for s, p in splits.items() if p is not None},
-            "draws": [{"seed": seed, "folder": f"{folder}/{row['folder']}", "all": row["all"], "splits": row["splits"]}
-                      for seed, row in draws]}
+    folder = Path(folder)
+    evaluations = {seed: load_evaluation(folder / f"seed-{seed}") for seed in seeds}
+    draws = [{"seed": seed, **_row(name, push_interval, f"{folder.name}/seed-{seed}", ev.summary())}
+             for seed, ev in evaluations.items()]
+    first = next(iter(evaluations.values()))
+    together = replace(first, episodes=[e for ev in evaluations.values() for e in ev.episodes], div_by_split={},
+                       div_mean=float("nan"), div_std=float("nan"), poses=[], falls=[])
+    row = _row(name, push_interval, folder.name, together.summary())
+    row["description"] += f", {count(len(draws), 'draw')} of the directions"
+    row["draws"] = [{k: d[k] for k in ("seed", "folder", "all", "splits")} for d in draws]
+    return row
+
+
+def _row(name: str, push_interval: float, folder: str, summary: dict) -> dict:
+    """The table's row of condition ``name`` from its report's ``summary``, its report in ``folder``."""
+    from crossloco.sim.randomization import perturbation_overrides
+
+    return {"name": name, "description": describe(name, push_interval),
+            "overrides": perturbation_overrides(name, push_interval), "folder": folder,
+            "all": _figures(summary), "splits": {s: _figures(p) for s, p in summary["splits"].items()}}
 
 
 def _figures(p: dict) -> dict:
