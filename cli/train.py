@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shlex
+import time
 from pathlib import Path
 
 import click
@@ -85,7 +86,8 @@ def _parse_set(values: tuple[str, ...]) -> dict:
               help="Data-parallel processes, one per GPU (cuda:0 .. cuda:N-1; NCCL), each with num-envs / N envs. "
                    "With --device cpu: N CPU processes over gloo (for testing).")
 @click.option("--max-minutes", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Stop (with a checkpoint) after the first iteration that ends past this wall time.")
+              help="Stop (with a checkpoint) after the first iteration that ends past this many minutes from the "
+                   "command's start (loading the clips and building the envs included).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override any config field, e.g. --set ppo.entropy_coef=0.005 --set env.reward.w_root=2 "
                    "(see crossloco/config.py). With --resume: change that field of the checkpoint's config.")
@@ -105,6 +107,8 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     with --resume and repeats exactly what an uninterrupted run would have done. One run at a time writes a
     folder: it holds RUN/run.lock while it runs.
     """
+    # the clock starts here, so that a caller's time limit also covers the setup (envs, compilation)
+    deadline = time.monotonic() + max_minutes * 60 if max_minutes else None
     from crossloco.learn.run_folder import RunFolderBusy, RunLock
 
     if resume and (overwrite or init_from):
@@ -127,7 +131,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
                 holdout=holdout, num_envs=num_envs, iterations=iterations, robot=robot, device=device, seed=seed,
                 resume=resume, overwrite=overwrite, init_from=init_from, keep_last=keep_last,
                 preview_interval=preview_interval, logger=logger,
-                save_interval=save_interval, gpus=gpus, max_minutes=max_minutes, sets=sets, config=config, quiet=quiet)
+                save_interval=save_interval, gpus=gpus, deadline=deadline, sets=sets, config=config, quiet=quiet)
     cfg = None if resume else _new_config(**args)
     if out is None:
         from crossloco.learn.run_folder import default_run_dir
@@ -187,7 +191,7 @@ def _check_clips(motion) -> None:
 
 
 def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, keep_last, preview_interval, logger,
-           save_interval, gpus, max_minutes, sets, quiet, **_):
+           save_interval, gpus, deadline, sets, quiet, **_):
     """The run in ``out``, whose lock the caller holds: ``cfg`` for a new run, None to resume."""
     from crossloco.config import changed_keys, override
     from crossloco.learn import runner as R
@@ -263,7 +267,7 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
         options["preview"] = (preview_interval, TrainingPreviews())
     if gpus > 1:
         clear_earlier()
-        _train_parallel(cfg, out, resume, save_interval, max_minutes, gpus, init, options)
+        _train_parallel(cfg, out, resume, save_interval, deadline, gpus, init, options)
         return
     try:
         runner = R.Runner(cfg, out, log=click.echo)
@@ -285,7 +289,7 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
 
     bar = progress(cfg.num_iterations, desc="train", unit="it", quiet=quiet, initial=runner.iteration)
     try:
-        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None,
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, _seconds_left(deadline),
                      bar=bar, **options)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
@@ -344,7 +348,12 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
         raise click.ClickException(str(exc)) from None
 
 
-def _train_parallel(cfg, out, resume, save_interval, max_minutes, gpus, init, options):
+def _seconds_left(deadline: float | None) -> float | None:
+    """The training loop's time limit: what is left of --max-minutes (at least one iteration runs)."""
+    return None if deadline is None else max(deadline - time.monotonic(), 1e-3)
+
+
+def _train_parallel(cfg, out, resume, save_interval, deadline, gpus, init, options):
     from crossloco.learn.launch import WorkerFailed, launch
 
     if cfg.env.num_envs % gpus:
@@ -352,7 +361,7 @@ def _train_parallel(cfg, out, resume, save_interval, max_minutes, gpus, init, op
     if cfg.env.device.startswith("cuda"):
         check_device(f"cuda:{gpus - 1}", param_hint="'--gpus'")
     try:  # this process holds the folder's lock for the run: the workers (rank 0 among them) do not take it again
-        launch(cfg, out, gpus, resume, save_interval or cfg.save_interval, max_minutes * 60 if max_minutes else None,
+        launch(cfg, out, gpus, resume, save_interval or cfg.save_interval, _seconds_left(deadline),
                init, options)
     except WorkerFailed as exc:
         raise click.ClickException(f"a training process failed: {exc}") from None

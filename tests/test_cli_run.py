@@ -72,6 +72,26 @@ def test_ctrl_c_in_training_exits_130_and_says_how_to_continue(run, monkeypatch)
     assert f"interrupted at iteration 1; continue with --resume --out {out}" in r.output
 
 
+def test_max_minutes_counts_the_setup(run, tmp_path, monkeypatch):
+    """--max-minutes runs from the command's start: a setup that took 2 of 1 minutes leaves time for one iteration
+    only (a caller's time limit would otherwise be overrun by the setup)."""
+    import shutil
+    import types
+
+    from crossloco.cli import train as train_cmd
+
+    out = tmp_path / "run"
+    shutil.copytree(run[0], out)
+    calls = []
+    clock = types.SimpleNamespace(monotonic=lambda: calls.append(None) or (0.0 if len(calls) == 1 else 120.0))
+    monkeypatch.setattr(train_cmd, "time", clock, raising=False)
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(out), "--iterations", "4", "--max-minutes", "1",
+                                 "--device", "cpu", "--quiet"])
+    assert r.exit_code == 0, r.output
+    rows = (out / "metrics.csv").read_text().splitlines()[1:]
+    assert [int(row.split(",")[0]) for row in rows] == [1, 2], rows
+
+
 def test_resume_names_only_the_settings_a_set_changes(run, monkeypatch):
     """A resumed run's --set that repeats the run's own value (a script that passes the seed every call) changes
     nothing and is not reported as a change; one that differs is named with its new value."""
