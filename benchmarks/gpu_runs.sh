@@ -23,6 +23,8 @@ awk -v m="$minutes" -v l="$limit" -v u="$unpack" 'BEGIN { if (m * 60 + 60 + u <=
   printf "gpu_runs: %s minutes of runs leave no time to pack them in a %d s call (at most %.1f minutes%s)\n", m, l,
     (l - 60 - u) / 60, u ? sprintf(" after %d s to unpack the last dependency part", u) : ""
   exit 1 }' || exit 2
+# the call's output also goes to $OUT as it comes: a call cut at its limit returns $OUT, not what a pipe held
+exec > >(tee -a "${OUT:?OUT must name the output folder}/gpu_runs.log") 2>&1
 repo=$(pwd)
 motions=${MOTIONS_TGZ:?MOTIONS_TGZ must name the carried motion archive}
 [[ $motions == /* ]] || motions=$repo/$motions

@@ -213,6 +213,8 @@ def test_gpu_runs_runs_the_code_archive_it_is_given_and_says_when_a_resume_chang
     assert (two / "MARK").read_text() == "two" and "code mark: two" in second and "code mark: one" not in second
     assert f"gpu_compare: a started with code {one.name[4:]} and resumes with {two.name[4:]}" in second
     assert _iteration(runs / "a" / "checkpoints" / "last.pt") == 2
+    log = (tmp_path / "out" / "gpu_runs.log").read_text()  # both calls' output, there even if a call is cut
+    assert log.count("runs start") == 2 and "code mark: one" in log and "code mark: two" in log
 
 
 def test_a_run_started_later_gets_what_is_left_of_the_calls_minutes(tmp_path):
@@ -245,7 +247,7 @@ def test_gpu_runs_refuses_minutes_that_leave_no_time_to_unpack_the_last_part_and
     fitted a 595 s call without it and was cut before it packed anything. The check refuses at once (exit 2, nothing
     run) and counts the unpacking only when a part is given."""
     def run(part, minutes, limit):
-        env = {**os.environ, "CALL_LIMIT_S": str(limit)}
+        env = {**os.environ, "CALL_LIMIT_S": str(limit), "OUT": str(tmp_path)}
         env.pop("MOTIONS_TGZ", None)  # a call past the check stops at once for want of motions
         return subprocess.run(["bash", "benchmarks/gpu_runs.sh", part, str(minutes), "400", "a=crossloco"], cwd=REPO,
                               env=env, capture_output=True, text=True, timeout=60)
@@ -257,6 +259,6 @@ def test_gpu_runs_refuses_minutes_that_leave_no_time_to_unpack_the_last_part_and
     for part, minutes, limit in (("-", 5, 400), (str(tmp_path / "part4"), 5, 450)):
         passed = run(part, minutes, limit)
         assert "no time to pack" not in passed.stdout + passed.stderr
-        assert "MOTIONS_TGZ must name" in passed.stderr  # past the check, at the next one
+        assert "MOTIONS_TGZ must name" in passed.stdout + passed.stderr  # past the check, at the next one
     plain = run("-", 6, 400)  # 6 x 60 + 60 = 420 s: refused without a part too
     assert plain.returncode == 2 and "at most 5.7 minutes)" in plain.stdout
