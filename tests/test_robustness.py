@@ -39,8 +39,15 @@ def test_push_condition_beside_the_nominal_run(pushed):
     assert push["overrides"]["env__randomization__push_velocity"] == [1.0, 1.0]
     assert nominal["overrides"] == {"env__randomization__enabled": False}
     for row in (nominal, push):
-        assert set(row["all"]) == {"episodes", "upright", "completion", "RTR", "ACR"} and row["all"]["episodes"] == 8
-        assert row["splits"]
+        assert set(row["all"]) == {"episodes", "upright", "completion", "RTR", "ACR", "pushed", "upright_pushed"}
+        assert row["all"]["episodes"] == 8 and row["splits"]
+    # the schedule: 15 steps of 20 ms, a push due every 5 steps from step 5 on, so every played-out episode gets two
+    for condition, pushes in (("nominal", 0), ("push-1.0", 2)):
+        for e in csv.DictReader(open(out / condition / "per_clip.csv")):
+            if int(e["steps"]) == 15:
+                assert int(e["pushes"]) == pushes, (condition, e)
+    assert (nominal["all"]["pushed"], nominal["all"]["upright_pushed"]) == (0, None)
+    assert push["all"]["pushed"] == 8 and push["all"]["upright_pushed"] == pytest.approx(push["all"]["upright"])
     # two 1 m/s kicks in 0.3 s push the robots off the reference: RTR drops, and the poses differ from nominal
     assert push["all"]["RTR"] < nominal["all"]["RTR"] - 0.05
     a, b = np.load(out / "nominal" / "poses.npz"), np.load(out / "push-1.0" / "poses.npz")
@@ -65,8 +72,8 @@ def test_the_c_mujoco_row_is_sim2sims_own_report(pushed, tmp_path):
     row = next(line for line in (out / "robustness.md").read_text().splitlines() if line.startswith("| sim2sim |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert alone["episodes"] == 16
-    assert cells[2] == f"{alone['upright']:.0%}"
-    assert cells[4] == f"{alone['RTR']:.3f}" and cells[6] == f"{alone['ACR']:.3f}"
+    assert cells[2] == f"{alone['upright']:.0%}" and cells[3] == "–"  # no pushes in C MuJoCo
+    assert cells[5] == f"{alone['RTR']:.3f}" and cells[7] == f"{alone['ACR']:.3f}"
     assert list(json.loads((out / "robustness.json").read_text())["conditions"][k]["name"] for k in (0, 1)) == [
         "nominal", "friction-1.2"]  # the json keeps Newton's conditions; the row is read from sim2sim/
     nominal, mujoco_row = load_report(out)["conditions"][:2]
@@ -185,3 +192,42 @@ def test_push_draws_pool_the_same_episodes_under_other_push_directions(pushed, t
     assert "over 2 draws of the push directions (seeds 0-1" in md
     assert "| push-1.0 | base kicked by 1.0 m/s every 0.1 s, 2 draws of the directions |" in md
     assert load_report(out)["conditions"][1]["all"]["episodes"] == 16  # --compare reads the pooled row
+
+
+def test_the_push_rows_count_the_episodes_no_push_reached():
+    """An episode shorter than the push interval receives no push: its upright counts in the push row, and the
+    upright rate over the pushed episodes leaves it out (reference: counted by hand). Reports and episodes from
+    before the pushes were counted show no such figure."""
+    from crossloco.evaluation.evaluate import Evaluation, EpisodeResult
+    from crossloco.evaluation.robustness import compare_rows, compare_table, table
+
+    def ep(clip, upright, pushes):
+        return EpisodeResult(clip, 0.0, 50, 50, 0.5, 0.5, upright, 20.0, 0.0, split="held-out", pushes=pushes)
+
+    pushed = [ep("long", True, 3), ep("long", False, 1), ep("long", True, 2), ep("short", True, 0)]
+    summary = Evaluation("x", "y", pushed, 0, 0, 1, 1).summary()
+    assert summary["upright"] == 0.75 and (summary["pushed"], summary["upright_pushed"]) == (3, pytest.approx(2 / 3))
+    assert summary["splits"]["held-out"]["pushed"] == 3
+    nominal = Evaluation("x", "y", [ep("long", True, 0)] * 3 + [ep("short", True, 0)], 0, 0, 1, 1).summary()
+    assert (nominal["pushed"], nominal["upright_pushed"]) == (0, None)
+    old = Evaluation("x", "y", [ep("long", True, None)], 0, 0, 1, 1).summary()
+    assert (old["pushed"], old["upright_pushed"]) == (None, None)
+
+    def row(name, s):
+        part = {k: s[k] for k in ("episodes", "upright", "completion", "RTR", "ACR", "pushed", "upright_pushed")}
+        return {"name": name, "description": name, "all": part, "splits": {"held-out": part}}
+
+    report = {"policy": "p", "motions": "m", "episodes": 1, "seconds": None, "seed": 0,
+              "conditions": [row("nominal", nominal), row("push-1.0", summary)]}
+    md = table(report).splitlines()
+    assert md[-1].startswith("| push-1.0 | push-1.0 | 75% | 67% of 3 |") and md[-2].startswith("| nominal | nominal | 100% | – |")
+    compared = compare_rows([("A", report), ("A", report)])
+    cell = compared["conditions"][1]["methods"]["A"]["held-out"]
+    assert cell["pushed"] == 6 and cell["episodes"] == 8 and cell["upright_pushed"]["mean"] == pytest.approx(2 / 3)
+    assert "| push-1.0 | 67% ± 0% (6 of 8) |" in compare_table(compared)
+    older = json.loads(json.dumps(report))
+    for r in older["conditions"]:
+        for k in ("pushed", "upright_pushed"):
+            del r["all"][k], r["splits"]["held-out"][k]
+    assert "| push-1.0 | push-1.0 | 75% | – |" in table(older)
+    assert "Over the episodes that at least one push reached" not in compare_table(compare_rows([("A", older)]))

@@ -60,8 +60,8 @@ __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS
 
 # evaluate's per-episode sums over the played steps: r_cpd (scored after the rollout), r_root, ||tau||, joints outside
 # their limits; over the played steps that did not end the episode, the planar speed of the base and of s̄_root, and
-# how many such steps
-EPISODE_SUMS = ("r_cpd", "r_root", "torque", "limit_count", "base_speed", "reference_speed", "moving_steps")
+# how many such steps; the pushes the base received while the episode played
+EPISODE_SUMS = ("r_cpd", "r_root", "torque", "limit_count", "base_speed", "reference_speed", "moving_steps", "pushes")
 
 FALL_WINDOW_S = 1.0  # how far back a fall's diagnosis looks (torques, joint limits, the human's speed and turns)
 
@@ -84,6 +84,9 @@ class EpisodeResult:
     speed_mps: float = float("nan")
     ref_speed_mps: float = float("nan")
     split: str = "train"  # the clip's part of the motion set ("train" for files written before the split)
+    # pushes the base received while the episode played (None: not counted, e.g. a file written before they were);
+    # an episode that ends before the first push is due (a clip shorter than the push interval) receives none
+    pushes: int | None = None
 
     @property
     def start_key(self) -> tuple[str, float]:
@@ -128,7 +131,17 @@ def _step_means(episodes: list[EpisodeResult], resamples: int = BOOTSTRAP_RESAMP
         "RTR_bootstrap95": list(bootstrap_interval([episodes], "rtr_played", resamples)),
         "upright": float(np.mean([e.upright for e in episodes])),
         "completion": float(np.mean([e.completion for e in episodes])),
+        **_pushed(episodes),
     }  # fmt: skip
+
+
+def _pushed(episodes: list[EpisodeResult]) -> dict:
+    """How many episodes a push reached, and the upright rate over those alone (a push condition's row otherwise
+    counts episodes that no push reached); None where the pushes were not counted or reached none."""
+    if any(e.pushes is None for e in episodes):
+        return {"pushed": None, "upright_pushed": None}
+    hit = [e.upright for e in episodes if e.pushes > 0]
+    return {"pushed": len(hit), "upright_pushed": float(np.mean(hit)) if hit else None}
 
 
 @dataclass
@@ -269,6 +282,8 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     t_end = T
     noise = action_noise(stochastic, dev, seed)
     recorder = FallRecorder(env, round(FALL_WINDOW_S / cfg.env.policy_dt)) if falls else None
+    dr = env.randomization
+    kick = dr.kick if dr is not None and dr.pushes else None  # (N, 2) this step's push [m/s], 0 where none
     with torch.no_grad():
         for t in range(T):
             s_r = env.obs["s_r"]
@@ -293,6 +308,8 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             sums["base_speed"] += m * v_base
             sums["reference_speed"] += m * v_ref
             sums["moving_steps"] += m * torch.ones_like(a)
+            if kick is not None:
+                sums["pushes"] += a * (kick.abs().sum(1) > 0).float()
             steps += a
             upright |= alive & dones & info["time_outs"]
             alive &= ~dones
@@ -317,7 +334,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             limit_violations_per_s=float(sums_np["limit_count"][i] / (s * dt)),
             speed_mps=float(sums_np["base_speed"][i] / max(sums_np["moving_steps"][i], 1.0)),
             ref_speed_mps=float(sums_np["reference_speed"][i] / max(sums_np["moving_steps"][i], 1.0)),
-            split=splits[int(clip[i])],
+            split=splits[int(clip[i])], pushes=int(sums_np["pushes"][i]),
         ))  # fmt: skip
     live = alive_log[:t_end].cpu()
     f_all = feats[:t_end].cpu()

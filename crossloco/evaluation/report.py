@@ -120,12 +120,13 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["clip", "split", "start_s", "steps", "planned_steps", "completion", "acr", "rtr", "acr_played",
-                        "rtr_played", "upright", "torque_nm", "limit_violations_per_s", "speed_mps", "ref_speed_mps"])
+                        "rtr_played", "upright", "torque_nm", "limit_violations_per_s", "speed_mps", "ref_speed_mps",
+                        "pushes"])
             for e in ev.episodes:
                 w.writerow([e.clip, e.split, e.start_s, e.steps, e.planned_steps, f"{e.completion:.4f}", f"{e.acr:.5f}",
                             f"{e.rtr:.5f}", f"{e.acr_played:.5f}", f"{e.rtr_played:.5f}", int(e.upright),
                             f"{e.torque_nm:.3f}", f"{e.limit_violations_per_s:.4f}", f"{e.speed_mps:.4f}",
-                            f"{e.ref_speed_mps:.4f}"])
+                            f"{e.ref_speed_mps:.4f}", "" if e.pushes is None else e.pushes])
     with atomic_output(out / "falls.csv") as tmp:
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=FALL_COLUMNS)

@@ -121,13 +121,23 @@ def _row(name: str, push_interval: float, folder: str, summary: dict) -> dict:
 
 
 def _figures(p: dict) -> dict:
+    """A row's figures of one split; ``pushed`` / ``upright_pushed``: how many episodes a push reached and the upright
+    rate over those (None in reports written before the pushes were counted)."""
     return {"episodes": p["episodes"], "upright": p["upright"], "completion": p["completion"], "RTR": p["RTR"],
-            "ACR": p["ACR"]}
+            "ACR": p["ACR"], "pushed": p.get("pushed"), "upright_pushed": p.get("upright_pushed")}
+
+
+def _pushed_cell(p: dict, push: bool) -> str:
+    """The upright rate over the episodes a push reached, with how many those were: "90% of 20"."""
+    if not push or p.get("upright_pushed") is None:
+        return "–" if not push or p.get("pushed") is None else f"none of {p['episodes']}"
+    return f"{p['upright_pushed']:.0%} of {p['pushed']}"
 
 
 def table(report: dict) -> str:
     """robustness.md: one row per condition (the first is the nominal run), upright / completion / RTR / ACR for
-    each split (all clips when the policy's clips have no split), and RTR's change from the nominal run."""
+    each split (all clips when the policy's clips have no split), RTR's change from the nominal run and, in the push
+    rows, the upright rate over the episodes a push reached."""
     from .report import number_cell  # here, not at the top: the report loads Warp, and the CLI imports CONDITIONS
 
     rows = report["conditions"]
@@ -135,13 +145,14 @@ def table(report: dict) -> str:
     get = lambda r, s: r["all"] if s == "all" else r["splits"].get(s)  # noqa: E731
     head = ["condition", "what"]
     for s in splits:
-        head += [f"{s}: upright", "completion", "RTR", "ΔRTR", "ACR"]
+        head += [f"{s}: upright", "upright, pushed", "completion", "RTR", "ΔRTR", "ACR"]
     lines = [f"# Robustness: {report['policy']}", "",
              f"Motions: {report['motions']}; {count(report['episodes'], 'episode')} per clip"
              f"{', ' + format(report['seconds'], 'g') + ' s each' if report['seconds'] else ''}; deterministic policy; "
              f"{_draws_note(report)}. RTR and ACR are over the planned steps, the steps after a fall "
-             "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. Each condition's full "
-             "report is in its sub-folder.", "",
+             "counting 0 (crossloco/evaluation/evaluate.py); ΔRTR is the change from the nominal run. \"Upright, "
+             "pushed\": over the episodes that at least one push reached (an episode shorter than the push interval "
+             "receives none). Each condition's full report is in its sub-folder.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     nominal = rows[0]
     for r in rows:
@@ -149,10 +160,10 @@ def table(report: dict) -> str:
         for s in splits:
             p, p0 = get(r, s), get(nominal, s)
             if p is None:
-                cells += ["–"] * 5
+                cells += ["–"] * 6
                 continue
             delta = p["RTR"] - p0["RTR"] if p0 is not None and p["RTR"] is not None and p0["RTR"] is not None else None
-            cells += [f"{p['upright']:.0%}", f"{p['completion']:.0%}", number_cell(p["RTR"]),
+            cells += [f"{p['upright']:.0%}", _pushed_cell(p, is_push(r["name"])), f"{p['completion']:.0%}", number_cell(p["RTR"]),
                       "" if r is nominal else number_cell(delta, "+.3f"), number_cell(p["ACR"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -253,6 +264,9 @@ def compare_rows(entries: list[tuple[str, dict]]) -> dict:
                 for k in ("ACR", "RTR"):
                     figures[f"Δ{k}"] = cell([nan_if_none(p[k]) - nan_if_none(p0[k]) for p, p0 in got if p0 is not None])
                 figures["episodes"] = int(sum(p["episodes"] for p, _ in got))
+                figures["upright_pushed"] = cell([nan_if_none(p.get("upright_pushed")) for p, _ in got])
+                pushed = [p.get("pushed") for p, _ in got]
+                figures["pushed"] = None if None in pushed else int(sum(pushed))
                 per_split[split] = figures
             row["methods"][method] = per_split
         out.append(row)
@@ -293,7 +307,28 @@ def compare_table(compared: dict) -> str:
                           "" if nominal else fmt(f["ΔACR"], "+.3f"), fmt(f["RTR"], ".3f"),
                           "" if nominal else fmt(f["ΔRTR"], "+.3f")]
             lines.append("| " + " | ".join(cells) + " |")
+        lines += _pushed_lines(compared, split, fmt)
     return "\n".join(lines) + "\n"
+
+
+def _pushed_lines(compared: dict, split: str, fmt) -> list[str]:
+    """The push rows' upright rate over the episodes a push reached (and how many those were, over all seeds)."""
+    rows = [r for r in compared["conditions"] if is_push(r["condition"])
+            and any(r["methods"][m][split]["upright_pushed"]["mean"] is not None for m in compared["methods"])]
+    if not rows:
+        return []
+    head = ["condition"] + [f"{m}: upright, pushed" for m in compared["methods"]]
+    lines = ["", "Over the episodes that at least one push reached (an episode shorter than the push interval "
+             "receives none), with how many those were over all seeds:", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["condition"]]
+        for m in compared["methods"]:
+            f = r["methods"][m][split]
+            cells.append(fmt(f["upright_pushed"], ".0%", pct=True) + (f" ({f['pushed']} of {f['episodes']})"
+                                                                        if f["pushed"] is not None else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_compare(compared: dict, out: str | Path) -> str:
