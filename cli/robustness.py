@@ -46,7 +46,9 @@ def robustness(sources, motions, episodes, seconds, conditions, push_interval, s
     1.0 m/s in a random planar direction every --push-interval seconds, ground friction 0.4 and 1.2, PD targets
     10 and 20 ms late, the trunk 3 kg heavier and lighter (crossloco/sim/randomization.py, PERTURBATIONS). Every
     condition gets its own `crossloco eval` report in a sub-folder; robustness.md and robustness.json hold the
-    table: upright rate, completion, RTR and ACR per split (the clips the policy trained on, and the held-out ones).
+    table: upright rate, completion, RTR and ACR per split (the clips the policy trained on, and the held-out ones),
+    and in the push rows the upright rate over the episodes a push reached (an episode that ends before the first
+    push, e.g. a clip shorter than --push-interval, gets none; per_clip.csv counts each episode's pushes).
 
     With --compare, every RUN_OR_CHECKPOINT is a policy (run as above, into a sub-folder of --out) or a folder an
     earlier `crossloco robustness` wrote; robustness_compare.md puts them side by side, those under one --name as the
