@@ -269,3 +269,49 @@ def test_clearance_rises_with_the_robot_and_goes_negative_through_the_ground():
     trunk = [k for k, b in enumerate(env.watched_bodies) if b == env.robot.trunk]
     assert trunk and (clearance_with_base_at(-1.0)[:, trunk] < 0).all()
     wp.synchronize()
+
+
+def test_a_fall_under_pushes_names_the_last_push(tmp_path):
+    """Under pushes every 0.1 s, each fall's row counts the pushes of its episode and gives the last one's time to the
+    fall, speed and direction in the base's heading frame, against the kicks and headings recorded beside the
+    evaluation at every step (NumPy)."""
+    from crossloco.sim.randomization import perturbation_overrides
+
+    runner = load_trained(SHIPPED, num_envs=8, env__episode_length_s=1.5, env__min_base_height=0.4,
+                          **perturbation_overrides("push-1.0", 0.1))
+    task, env = runner.task, runner.task.env
+    task.motion.splits = list(SPLITS)
+    stream, step = [], task.step
+
+    def spy(actions):
+        out = step(actions)
+        stream.append({"kick": env.randomization.kick.clone().numpy(), "psi": env.final_obs["root"][:, 4].clone().numpy(),
+                       "done": out[2].clone().numpy()})
+        return out
+
+    task.step = spy
+    ev = evaluate(task, runner.policy, runner.mappers, episodes=1)
+    kicks = np.stack([s["kick"] for s in stream])
+    done = np.stack([s["done"] for s in stream])
+    first = done.argmax(0)
+    rows = {r["clip"]: r for r in ev.falls}
+    assert len(rows) >= 2
+    for i, e in enumerate(ev.episodes):
+        assert e.pushes == int((np.abs(kicks[: (first[i] + 1) if done[:, i].any() else len(stream), i]).sum(1) > 0).sum())
+        if e.upright:
+            continue
+        r, t = rows[e.clip], int(first[i])
+        hits = np.flatnonzero(np.abs(kicks[: t + 1, i]).sum(1) > 0)
+        assert r["pushes"] == len(hits) == e.pushes and len(hits) >= 1
+        last = int(hits[-1])
+        assert r["since_push_s"] == pytest.approx((t - last + 1) * 0.02)
+        kx, ky = kicks[last, i]
+        assert r["push_speed_mps"] == pytest.approx(1.0, rel=1e-5)  # push-1.0 kicks at 1 m/s, curriculum off
+        rel = math.degrees(math.atan2(ky, kx) - stream[last]["psi"][i])
+        assert r["push_heading_deg"] == pytest.approx((rel + 180) % 360 - 180, abs=1e-3)
+    write_report(ev, tmp_path)
+    md = (tmp_path / "metrics.md").read_text()
+    soon = sum(1 for r in ev.falls if r["since_push_s"] <= 1.0)
+    assert f" {soon} of the falls came within 1 s of a push" in md
+    with open(tmp_path / "falls.csv", newline="") as f:
+        assert [int(r["pushes"]) for r in csv.DictReader(f)] == [r["pushes"] for r in ev.falls]

@@ -14,6 +14,10 @@ them into one row per fallen episode (``falls.csv``):
   ``heading_error_deg`` (the base against s̄_root: e_root as a distance and an angle);
 * over the last ``window_s``: ``torque_mean_nm`` (mean ||tau||), ``torque_peak_ratio`` (max |tau_j| over the
   joint's effort limit; 1 is saturation), ``limit_steps`` (joint-steps beyond the joint limits);
+* the pushes (domain randomisation's base kicks, e.g. `crossloco robustness`'s push conditions): ``pushes`` (how
+  many the episode received up to its fall), and of the last one ``since_push_s`` (from the push to the fall),
+  ``push_speed_mps`` and ``push_heading_deg`` (its direction against the base's heading as it landed: 0 forwards,
+  90 to the left, ±180 backwards); empty without a push;
 * the human at the fall's clip frame: ``human_speed_mps`` (planar root speed), ``human_turn_dps`` (yaw rate),
   ``human_root_height_m`` (pelvis height, the clip's own metres) and the largest speed and |yaw rate| over the last
   ``window_s`` (``human_speed_max_mps``, ``human_turn_max_dps``);
@@ -44,18 +48,19 @@ from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NON
 from crossloco.motion.coverage import frame_motion, share_at_least, share_at_most, training_ranges
 from crossloco.sim.layout import S_R_JOINT_POS
 
-__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "RARE", "UNKNOWN", "summarize_falls"]
+__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "PUSHED_S", "RARE", "UNKNOWN", "summarize_falls"]
 
 FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)), ("non-finite", int(TERM_NONFINITE)),
                ("solver overflow", int(TERM_OVERFLOW)))
 FALL_COLUMNS = ("clip", "split", "start_s", "fall_s", "clip_time_s", "cause", "bodies", "base_height_m", "roll_deg",
                 "pitch_deg", "root_distance_m", "heading_error_deg", "torque_mean_nm", "torque_peak_ratio",
-                "limit_steps", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
+                "limit_steps", "pushes", "since_push_s", "push_speed_mps", "push_heading_deg", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
                 "human_root_height_m", "outside_training", "pose_dims_outside", "train_share_faster",
                 "train_share_turning_faster", "train_share_as_low")
 DEG = 180.0 / math.pi
 UNKNOWN = "unknown"  # outside_training, pose_dims_outside and the shares when no training range is known
 RARE = 0.01  # a fall's motion is rare in training when fewer than this share of the training frames are like it
+PUSHED_S = 1.0  # a fall this soon after a push is counted as following it (summarize_falls)
 SHARES = FALL_COLUMNS[-3:]
 
 
@@ -79,6 +84,12 @@ class FallRecorder:
         self.s_r = z(n, env.s_r_dim)
         self.root, self.root_ref = z(n, 5), z(n, 5)
         self.clearance = z(n, len(env.watched_bodies))
+        dr = env.randomization
+        self.kick = dr.kick if dr is not None and dr.pushes else None  # (N, 2) this step's push [m/s], 0 where none
+        # the pushes while the env is in its first episode: how many, the last one's step, kick and the base heading
+        self.pushes = torch.zeros(n, dtype=torch.long, device=dev)
+        self.push_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+        self.push_kick, self.push_psi = z(n, 2), z(n)
 
     def record(self, t: int, alive: torch.Tensor, result_info: dict, final_obs: dict) -> None:
         """Step ``t`` (0-based) ended; ``alive``: the envs still in their first episode before it."""
@@ -88,6 +99,12 @@ class FallRecorder:
                             ((q < self.lower) | (q > self.upper)).float().sum(dim=1)])
         self.hist[:, w] = torch.where(alive, step, self.hist[:, w])
         self.valid[w] |= alive
+        if self.kick is not None:
+            hit = alive & (self.kick.abs().sum(dim=1) > 0)
+            self.pushes += hit.long()
+            self.push_step = torch.where(hit, torch.full_like(self.push_step, t), self.push_step)
+            self.push_kick = torch.where(hit[:, None], self.kick, self.push_kick)
+            self.push_psi = torch.where(hit, final_obs["root"][:, 4], self.push_psi)
         new = alive & result_info["falls"]
         self.fall_step = torch.where(new, torch.full_like(self.fall_step, t), self.fall_step)
         self.bits = torch.where(new, result_info["term_bits"].to(self.bits.dtype), self.bits)
@@ -109,6 +126,8 @@ class FallRecorder:
         bits, s_r = self.bits.cpu().numpy(), self.s_r.cpu().numpy()
         root, ref, clear = self.root.cpu().numpy(), self.root_ref.cpu().numpy(), self.clearance.cpu().numpy()
         hist, valid = self.hist.cpu().numpy(), self.valid.cpu().numpy()
+        pushes, push_step = self.pushes.cpu().numpy(), self.push_step.cpu().numpy()
+        push_kick, push_psi = self.push_kick.cpu().numpy(), self.push_psi.cpu().numpy()
         ranges = ranges if ranges is not None else training_ranges(motion.clips, splits)
         rate = motion.cfg.rate_hz
         rows = []
@@ -138,12 +157,23 @@ class FallRecorder:
                 "root_distance_m": float(np.hypot(*(ref[i, :2] - root[i, :2]))), "heading_error_deg": float(dpsi) * DEG,
                 "torque_mean_nm": float(h[0].mean()), "torque_peak_ratio": float(h[1].max()),
                 "limit_steps": int(h[2].sum()),
+                **_last_push(int(pushes[i]), int(push_step[i]), push_kick[i], float(push_psi[i]), int(fall[i]), policy_dt),
                 "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": speed_max,
                 "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": turn_max * DEG,
                 "human_root_height_m": root_h, "outside_training": outside, "pose_dims_outside": pose_out,
                 **_shares(ranges, speed_max, turn_max, root_h),
             })  # fmt: skip
         return rows
+
+
+def _last_push(pushes: int, step: int, kick, psi: float, fall_step: int, policy_dt: float) -> dict:
+    """The push columns of one fall: the count and, of the last push (landed before step ``step``'s physics), the
+    time to the fall's step end, its speed and its direction in the base's heading frame (empty without a push)."""
+    if step < 0:
+        return {"pushes": pushes, "since_push_s": "", "push_speed_mps": "", "push_heading_deg": ""}
+    heading = (math.atan2(float(kick[1]), float(kick[0])) - psi + math.pi) % (2 * math.pi) - math.pi
+    return {"pushes": pushes, "since_push_s": (fall_step - step + 1) * policy_dt,
+            "push_speed_mps": float(np.hypot(*kick)), "push_heading_deg": heading * DEG}
 
 
 def _outside(ranges: dict | None, speed_max: float, turn_max: float, root_h: float, p_h) -> tuple[str, object]:
@@ -175,7 +205,8 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
     """Counts over ``rows`` (:meth:`FallRecorder.reports`) of ``episodes`` evaluated episodes: falls, per cause, per
     body touching, how many fell while the human left the training range (any of speed, turn, root height;
     ``outside_unknown``: those without a known range), and how many fell in motion that fewer than :data:`RARE` of
-    the training frames match in one of the three shares (``rare_in_training``; None where no share is known)."""
+    the training frames match in one of the three shares (``rare_in_training``; None where no share is known),
+    and how many came within :data:`PUSHED_S` of a push (``after_push``; None where no episode was pushed)."""
     by_cause, by_body = {}, {}
     for r in rows:
         for c in r["cause"].split("+"):
@@ -185,7 +216,13 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
     return {"episodes": episodes, "falls": len(rows), "by_cause": by_cause, "by_body": by_body,
             "outside_training": sum(1 for r in rows if r["outside_training"] not in ("", UNKNOWN)),
             "outside_unknown": sum(1 for r in rows if r["outside_training"] == UNKNOWN),
-            "rare_in_training": _rare(rows)}
+            "rare_in_training": _rare(rows), "after_push": _after_push(rows)}
+
+
+def _after_push(rows: list[dict]) -> int | None:
+    if not any(r.get("pushes") for r in rows):
+        return None
+    return sum(1 for r in rows if r.get("since_push_s") not in (None, "") and float(r["since_push_s"]) <= PUSHED_S)
 
 
 def _rare(rows: list[dict]) -> int | None:

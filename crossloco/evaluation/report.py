@@ -20,7 +20,7 @@ from crossloco.core.io import atomic_output, write_text_atomic
 from crossloco.core.words import count
 
 from .evaluate import DIV_FEATURES, EpisodeResult, Evaluation, nan_if_none
-from .falls import FALL_COLUMNS, RARE, summarize_falls
+from .falls import FALL_COLUMNS, PUSHED_S, RARE, summarize_falls
 from .stats import BOOTSTRAP_RESAMPLES
 
 __all__ = ["write_report", "falls_lines", "load_evaluation", "summary_line", "format_interval", "number_cell"]
@@ -142,7 +142,15 @@ def falls_lines(rows: list[dict], episodes: int) -> list[str]:
     fmt = lambda d: ", ".join(f"{k} {v}" for k, v in sorted(d.items(), key=lambda kv: -kv[1])) or "none"  # noqa: E731
     return [f"Falls: {s['falls']} of {count(episodes, 'episode')} (falls.csv: each one's cause, the robot's state as it "
             "fell and over the second before, and the human motion then). Causes: " + fmt(s["by_cause"]) +
-            "; colliders on the ground: " + fmt(s["by_body"]) + "; " + _outside_line(s)]
+            "; colliders on the ground: " + fmt(s["by_body"]) + "; " + _outside_line(s) + _push_line(s)]
+
+
+def _push_line(s: dict) -> str:
+    """How many falls followed a push closely (nothing where no episode was pushed)."""
+    if s["after_push"] is None:
+        return ""
+    return (f" {s['after_push']} of the falls came within {PUSHED_S:g} s of a push (falls.csv's since_push_s, "
+            "push_heading_deg).")
 
 
 def _outside_line(s: dict) -> str:
