@@ -54,9 +54,10 @@ FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)),
                ("solver overflow", int(TERM_OVERFLOW)))
 FALL_COLUMNS = ("clip", "split", "start_s", "fall_s", "clip_time_s", "cause", "bodies", "base_height_m", "roll_deg",
                 "pitch_deg", "root_distance_m", "heading_error_deg", "torque_mean_nm", "torque_peak_ratio",
-                "limit_steps", "pushes", "since_push_s", "push_speed_mps", "push_heading_deg", "human_speed_mps", "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps",
-                "human_root_height_m", "outside_training", "pose_dims_outside", "train_share_faster",
-                "train_share_turning_faster", "train_share_as_low")
+                "limit_steps", "pushes", "since_push_s", "push_speed_mps", "push_heading_deg", "human_speed_mps",
+                "human_speed_max_mps", "human_turn_dps", "human_turn_max_dps", "human_root_height_m",
+                "outside_training", "pose_dims_outside", "train_share_faster", "train_share_turning_faster",
+                "train_share_as_low")
 DEG = 180.0 / math.pi
 UNKNOWN = "unknown"  # outside_training, pose_dims_outside and the shares when no training range is known
 RARE = 0.01  # a fall's motion is rare in training when fewer than this share of the training frames are like it
@@ -157,7 +158,8 @@ class FallRecorder:
                 "root_distance_m": float(np.hypot(*(ref[i, :2] - root[i, :2]))), "heading_error_deg": float(dpsi) * DEG,
                 "torque_mean_nm": float(h[0].mean()), "torque_peak_ratio": float(h[1].max()),
                 "limit_steps": int(h[2].sum()),
-                **_last_push(int(pushes[i]), int(push_step[i]), push_kick[i], float(push_psi[i]), int(fall[i]), policy_dt),
+                **_last_push(int(pushes[i]), int(push_step[i]), push_kick[i], float(push_psi[i]), int(fall[i]),
+                             policy_dt),
                 "human_speed_mps": float(speed[f_end]), "human_speed_max_mps": speed_max,
                 "human_turn_dps": float(turn[f_end]) * DEG, "human_turn_max_dps": turn_max * DEG,
                 "human_root_height_m": root_h, "outside_training": outside, "pose_dims_outside": pose_out,

@@ -128,9 +128,12 @@ def _figures(p: dict) -> dict:
 
 
 def _pushed_cell(p: dict, push: bool) -> str:
-    """The upright rate over the episodes a push reached, with how many those were: "90% of 20"."""
-    if not push or p.get("upright_pushed") is None:
-        return "–" if not push or p.get("pushed") is None else f"none of {p['episodes']}"
+    """The upright rate over the episodes a push reached, with how many those were ("90% of 20"); "–" outside the
+    push rows and where the pushes were not counted."""
+    if not push or p.get("pushed") is None:
+        return "–"
+    if not p["pushed"]:
+        return f"none of {p['episodes']}"
     return f"{p['upright_pushed']:.0%} of {p['pushed']}"
 
 
