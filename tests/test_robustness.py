@@ -230,4 +230,8 @@ def test_the_push_rows_count_the_episodes_no_push_reached():
         for k in ("pushed", "upright_pushed"):
             del r["all"][k], r["splits"]["held-out"][k]
     assert "| push-1.0 | push-1.0 | 75% | – |" in table(older)
+    unreached = json.loads(json.dumps(report))  # every clip shorter than the interval: no push reached any episode
+    for part in (unreached["conditions"][1]["all"], unreached["conditions"][1]["splits"]["held-out"]):
+        part.update(pushed=0, upright_pushed=None)
+    assert "| push-1.0 | push-1.0 | 75% | none of 4 |" in table(unreached)
     assert "Over the episodes that at least one push reached" not in compare_table(compare_rows([("A", older)]))
