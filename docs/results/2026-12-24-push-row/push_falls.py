@@ -1,6 +1,8 @@
-"""The falls under the held-out push row against the push that came last before each: how soon after it, and from
-which side of the base (falls.csv's since_push_s and push_heading_deg; directions are drawn uniformly, so a quarter
-of the pushes come from each side). Over the three draws of each run in this folder. Run from the repository root:
+"""The falls under 1 m/s pushes every 2 s against the push that came last before each: how soon after it, and to
+which side of the base it kicked (falls.csv's since_push_s and push_heading_deg; directions are drawn uniformly, so
+a quarter of the kicks go to each side). On the held-out clips over the three draws of each run in this folder, and
+on the unseen LaFAN1 clips (one draw, `unseen-lafan1/`), where the nominal run's falls say how many the motion alone
+causes. Run from the repository root:
 
     python docs/results/2026-12-24-push-row/push_falls.py > docs/results/2026-12-24-push-row/push_falls.md
 """
@@ -18,19 +20,36 @@ def side(heading: float) -> str:
     return next((name for name, lo, hi in SIDES if lo <= heading < hi), "backwards")
 
 
+def rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def main() -> None:
-    print("| method | run | falls (of 72) | within 0.5 s of a push | 0.5-1 s | later | push forwards | to the left "
-          "| to the right | backwards | roll at the fall, median |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for method, runs in RUNS.items():
-        for run in runs:
-            falls = [r for s in range(3) for r in csv.DictReader(open(HERE / run / "push-1.0" / f"seed-{s}" / "falls.csv"))]
-            since = [float(r["since_push_s"]) for r in falls]
-            sides = [side(float(r["push_heading_deg"])) for r in falls]
-            rolls = sorted(abs(float(r["roll_deg"])) for r in falls)
-            cells = [sum(t <= 0.5 for t in since), sum(0.5 < t <= 1.0 for t in since), sum(t > 1.0 for t in since)]
-            cells += [sides.count(name) for name in ("forwards", "to the left", "to the right", "backwards")]
-            print(f"| {method} | {run} | {len(falls)} | " + " | ".join(map(str, cells)) + f" | {rolls[len(rolls) // 2]:.0f}° |")
+    print("| clips | method | run | episodes | falls, nominal | falls under pushes | within 0.5 s of a push | 0.5-1 s "
+          "| later, or no push | kick forwards | to the left | to the right | backwards | |roll| at the fall, median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for clips in ("held-out, 3 draws", "LaFAN1, unseen"):
+        for method, runs in RUNS.items():
+            for run in runs:
+                if clips.startswith("held-out"):
+                    folder = HERE / run
+                    falls = [r for s in range(3) for r in rows(folder / "push-1.0" / f"seed-{s}" / "falls.csv")]
+                    episodes = 3 * len(rows(folder / "nominal" / "per_clip.csv"))
+                    nominal = 3 * len(rows(folder / "nominal" / "falls.csv"))  # the same episodes each draw
+                else:
+                    folder = HERE / "unseen-lafan1" / run
+                    falls = rows(folder / "push-1.0" / "falls.csv")
+                    episodes, nominal = len(rows(folder / "nominal" / "per_clip.csv")), len(rows(folder / "nominal" / "falls.csv"))
+                since = [float(r["since_push_s"]) if r["since_push_s"] else None for r in falls]
+                sides = [side(float(r["push_heading_deg"])) for r in falls if r["push_heading_deg"]]
+                rolls = sorted(abs(float(r["roll_deg"])) for r in falls)
+                cells = [episodes, nominal, len(falls), sum(t is not None and t <= 0.5 for t in since),
+                         sum(t is not None and 0.5 < t <= 1.0 for t in since),
+                         sum(t is None or t > 1.0 for t in since)]
+                cells += [sides.count(name) for name in ("forwards", "to the left", "to the right", "backwards")]
+                print(f"| {clips} | {method} | {run} | " + " | ".join(map(str, cells))
+                      + f" | {rolls[len(rolls) // 2]:.0f}° |")
 
 
 if __name__ == "__main__":
