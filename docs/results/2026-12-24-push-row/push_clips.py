@@ -2,7 +2,9 @@
 recipes of both robots: for each run and held-out clip, over the three draws of the push directions (draw 0 in
 `heldout-perturbations/`, draws 1-2 in `heldout-push-seed1|2/`, each against its own nominal run), the episodes, the
 falls, the change from nominal (weighted by planned steps, as the reports' means are) and the clip's share of the
-run's whole change (its planned steps times its change, over the run's). Run from the repository root:
+run's whole change (its planned steps times its change, over the run's); then, from this folder's evaluations (which
+count each episode's pushes), each run's change over all episodes and over the episodes a push reached. Run from the
+repository root:
 
     python docs/results/2026-12-24-push-row/push_clips.py > docs/results/2026-12-24-push-row/push_clips.md
 """
@@ -67,6 +69,19 @@ def main() -> None:
             fallen = sum(p["upright"] != "1" for _, p in episodes)
             print(f"| {method} | {Path(name).name} | **all** | {len(episodes)} | {fallen} | {summed[0]:+.3f} | 100% "
                   f"| {summed[1]:+.3f} | 100% | {d_up} |")
+
+    print("\n| run | ΔACR / ΔRTR, all 72 episodes | the same, the 60 a push reached |")
+    print("|---|---|---|")
+    here = Path(__file__).resolve().parent
+    for runs in RUNS.values():
+        for name in runs:
+            run = here / Path(name).name
+            nominal = held_out(run / "nominal")
+            episodes = [(nominal[k], p) for s in range(3) for k, p in held_out(run / "push-1.0" / f"seed-{s}").items()]
+            pushed = [(n, p) for n, p in episodes if int(p["pushes"]) > 0]
+            cells = [" / ".join(f"{change(eps, m)[0] / change(eps, m)[1]:+.3f}" for m in ("acr", "rtr"))
+                     for eps in (episodes, pushed)]
+            print(f"| {run.name} | {cells[0]} | {cells[1]} ({len(pushed)}) |")
 
 
 if __name__ == "__main__":
