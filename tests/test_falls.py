@@ -311,7 +311,14 @@ def test_a_fall_under_pushes_names_the_last_push(tmp_path):
         assert r["push_heading_deg"] == pytest.approx((rel + 180) % 360 - 180, abs=1e-3)
     write_report(ev, tmp_path)
     md = (tmp_path / "metrics.md").read_text()
-    soon = sum(1 for r in ev.falls if r["since_push_s"] <= 1.0)
-    assert f" {soon} of the falls came within 1 s of a push" in md
+    soon = [r for r in ev.falls if r["since_push_s"] <= 1.0]
+    sides = {"forwards": 0, "to the left": 0, "to the right": 0, "backwards": 0}
+    for r in soon:  # the quadrants of the kick's direction in the heading frame, by hand
+        h = r["push_heading_deg"]
+        sides["forwards" if -45 <= h < 45 else "to the left" if 45 <= h < 135 else "to the right" if -135 <= h < -45
+              else "backwards"] += 1
+    by_side = ", ".join(f"{k} {v}" for k, v in sides.items())
+    assert f" {len(soon)} of the falls came within 1 s of a push" in md
+    assert f"by the side the push kicked towards: {by_side}." in md
     with open(tmp_path / "falls.csv", newline="") as f:
         assert [int(r["pushes"]) for r in csv.DictReader(f)] == [r["pushes"] for r in ev.falls]

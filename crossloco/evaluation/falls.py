@@ -48,7 +48,8 @@ from crossloco.kernels.terminations import TERM_CONTACT, TERM_LOW_BASE, TERM_NON
 from crossloco.motion.coverage import frame_motion, share_at_least, share_at_most, training_ranges
 from crossloco.sim.layout import S_R_JOINT_POS
 
-__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "PUSHED_S", "RARE", "UNKNOWN", "summarize_falls"]
+__all__ = ["FallRecorder", "FALL_CAUSES", "FALL_COLUMNS", "PUSH_SIDES", "PUSHED_S", "RARE", "UNKNOWN", "push_side",
+           "summarize_falls"]
 
 FALL_CAUSES = (("contact", int(TERM_CONTACT)), ("low base", int(TERM_LOW_BASE)), ("non-finite", int(TERM_NONFINITE)),
                ("solver overflow", int(TERM_OVERFLOW)))
@@ -62,6 +63,8 @@ DEG = 180.0 / math.pi
 UNKNOWN = "unknown"  # outside_training, pose_dims_outside and the shares when no training range is known
 RARE = 0.01  # a fall's motion is rare in training when fewer than this share of the training frames are like it
 PUSHED_S = 1.0  # a fall this soon after a push is counted as following it (summarize_falls)
+# the side a push kicked towards, by push_heading_deg: [low, high) in degrees, the rest backwards
+PUSH_SIDES = (("forwards", -45.0, 45.0), ("to the left", 45.0, 135.0), ("to the right", -135.0, -45.0))
 SHARES = FALL_COLUMNS[-3:]
 
 
@@ -208,7 +211,8 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
     body touching, how many fell while the human left the training range (any of speed, turn, root height;
     ``outside_unknown``: those without a known range), and how many fell in motion that fewer than :data:`RARE` of
     the training frames match in one of the three shares (``rare_in_training``; None where no share is known),
-    and how many came within :data:`PUSHED_S` of a push (``after_push``; None where no episode was pushed)."""
+    and how many came within :data:`PUSHED_S` of a push (``after_push``; None where no episode was pushed) with
+    those counted by the side the push kicked towards (``after_push_by_side``, :data:`PUSH_SIDES`)."""
     by_cause, by_body = {}, {}
     for r in rows:
         for c in r["cause"].split("+"):
@@ -218,13 +222,21 @@ def summarize_falls(rows: list[dict], episodes: int) -> dict:
     return {"episodes": episodes, "falls": len(rows), "by_cause": by_cause, "by_body": by_body,
             "outside_training": sum(1 for r in rows if r["outside_training"] not in ("", UNKNOWN)),
             "outside_unknown": sum(1 for r in rows if r["outside_training"] == UNKNOWN),
-            "rare_in_training": _rare(rows), "after_push": _after_push(rows)}
+            "rare_in_training": _rare(rows), **_after_push(rows)}
 
 
-def _after_push(rows: list[dict]) -> int | None:
+def push_side(heading_deg: float) -> str:
+    """The side of the base a push kicked towards (:data:`PUSH_SIDES`, else "backwards")."""
+    return next((name for name, low, high in PUSH_SIDES if low <= heading_deg < high), "backwards")
+
+
+def _after_push(rows: list[dict]) -> dict:
     if not any(r.get("pushes") for r in rows):
-        return None
-    return sum(1 for r in rows if r.get("since_push_s") not in (None, "") and float(r["since_push_s"]) <= PUSHED_S)
+        return {"after_push": None, "after_push_by_side": None}
+    soon = [r for r in rows if r.get("since_push_s") not in (None, "") and float(r["since_push_s"]) <= PUSHED_S]
+    sides = [push_side(float(r["push_heading_deg"])) for r in soon]
+    return {"after_push": len(soon),
+            "after_push_by_side": {name: sides.count(name) for name in (*(n for n, _, _ in PUSH_SIDES), "backwards")}}
 
 
 def _rare(rows: list[dict]) -> int | None:

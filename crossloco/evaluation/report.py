@@ -149,8 +149,9 @@ def _push_line(s: dict) -> str:
     """How many falls followed a push closely (nothing where no episode was pushed)."""
     if s["after_push"] is None:
         return ""
+    by_side = ", ".join(f"{side} {n}" for side, n in s["after_push_by_side"].items())
     return (f" {s['after_push']} of the falls came within {PUSHED_S:g} s of a push (falls.csv's since_push_s, "
-            "push_heading_deg).")
+            f"push_heading_deg); by the side the push kicked towards: {by_side}.")
 
 
 def _outside_line(s: dict) -> str:

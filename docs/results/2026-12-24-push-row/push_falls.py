@@ -10,14 +10,11 @@ causes. Run from the repository root:
 import csv
 from pathlib import Path
 
+from crossloco.evaluation.falls import push_side
+
 HERE = Path(__file__).resolve().parent
 RUNS = {"augment_push15 (Aliengo shipped)": ["augment_push15_s1", "augment_push15_s2"],
         "go2_all (Go2 shipped)": ["go2_all_s1", "go2_all_s2"]}
-SIDES = (("forwards", -45, 45), ("to the left", 45, 135), ("to the right", -135, -45))  # the rest: backwards
-
-
-def side(heading: float) -> str:
-    return next((name for name, lo, hi in SIDES if lo <= heading < hi), "backwards")
 
 
 def rows(path: Path) -> list[dict]:
@@ -42,7 +39,7 @@ def main() -> None:
                     falls = rows(folder / "push-1.0" / "falls.csv")
                     episodes, nominal = len(rows(folder / "nominal" / "per_clip.csv")), len(rows(folder / "nominal" / "falls.csv"))
                 since = [float(r["since_push_s"]) if r["since_push_s"] else None for r in falls]
-                sides = [side(float(r["push_heading_deg"])) for r in falls if r["push_heading_deg"]]
+                sides = [push_side(float(r["push_heading_deg"])) for r in falls if r["push_heading_deg"]]
                 rolls = sorted(abs(float(r["roll_deg"])) for r in falls)
                 cells = [episodes, nominal, len(falls), sum(t is not None and t <= 0.5 for t in since),
                          sum(t is not None and 0.5 < t <= 1.0 for t in since),
