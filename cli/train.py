@@ -289,7 +289,7 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
 
     bar = progress(cfg.num_iterations, desc="train", unit="it", quiet=quiet, initial=runner.iteration)
     try:
-        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, _seconds_left(deadline),
+        runner.learn(cfg.num_iterations, save_interval or cfg.save_interval, R.seconds_left(deadline),
                      bar=bar, **options)
     except R.TrainingError as exc:
         raise click.ClickException(str(exc)) from None
@@ -348,11 +348,6 @@ def plot(runs: tuple[Path, ...], out: Path | None, labels: tuple[str, ...]):
         raise click.ClickException(str(exc)) from None
 
 
-def _seconds_left(deadline: float | None) -> float | None:
-    """The training loop's time limit: what is left of --max-minutes (at least one iteration runs)."""
-    return None if deadline is None else max(deadline - time.monotonic(), 1e-3)
-
-
 def _train_parallel(cfg, out, resume, save_interval, deadline, gpus, init, options):
     from crossloco.learn.launch import WorkerFailed, launch
 
@@ -361,8 +356,7 @@ def _train_parallel(cfg, out, resume, save_interval, deadline, gpus, init, optio
     if cfg.env.device.startswith("cuda"):
         check_device(f"cuda:{gpus - 1}", param_hint="'--gpus'")
     try:  # this process holds the folder's lock for the run: the workers (rank 0 among them) do not take it again
-        launch(cfg, out, gpus, resume, save_interval or cfg.save_interval, _seconds_left(deadline),
-               init, options)
+        launch(cfg, out, gpus, resume, save_interval or cfg.save_interval, deadline, init, options)
     except WorkerFailed as exc:
         raise click.ClickException(f"a training process failed: {exc}") from None
     from crossloco.learn.plots import plot_training

@@ -76,15 +76,15 @@ def test_max_minutes_counts_the_setup(run, tmp_path, monkeypatch):
     """--max-minutes runs from the command's start: a setup that took 2 of 1 minutes leaves time for one iteration
     only (a caller's time limit would otherwise be overrun by the setup)."""
     import shutil
+    import time
     import types
 
     from crossloco.cli import train as train_cmd
 
     out = tmp_path / "run"
     shutil.copytree(run[0], out)
-    calls = []
-    clock = types.SimpleNamespace(monotonic=lambda: calls.append(None) or (0.0 if len(calls) == 1 else 120.0))
-    monkeypatch.setattr(train_cmd, "time", clock, raising=False)
+    real = time.monotonic  # the command reads its start 2 minutes early, as if its setup had taken that long
+    monkeypatch.setattr(train_cmd, "time", types.SimpleNamespace(monotonic=lambda: real() - 120.0), raising=False)
     r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(out), "--iterations", "4", "--max-minutes", "1",
                                  "--device", "cpu", "--quiet"])
     assert r.exit_code == 0, r.output

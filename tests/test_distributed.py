@@ -1,6 +1,7 @@
 """Data-parallel training on the CPU (gloo): 2 processes x N/2 envs update exactly like 1 process x N envs."""
 
 import socket
+import time
 
 import pytest
 import torch
@@ -119,3 +120,45 @@ def test_cli_two_process_run_resumes_with_any_process_count(tmp_path):
     assert load(new)["iteration"] == 2 and load(new)["init_from"] == str(out)
     r = CliRunner().invoke(cli, ["train", "--gpus", "3", "--num-envs", "4", "--out", str(tmp_path / "x")])
     assert r.exit_code != 0 and "split evenly" in r.output
+
+
+def _any_worker(rank, world, port, path):
+    D.setup(rank, world, "gloo", port)
+    try:
+        torch.save([D.any_rank(rank == 1, "cpu"), D.any_rank(False, "cpu"), D.any_rank(True, "cpu")], f"{path}.{rank}")
+    finally:
+        D.teardown()
+
+
+def test_any_rank_gives_every_rank_the_same_answer(tmp_path):
+    mp.spawn(_any_worker, args=(2, _free_port(), str(tmp_path / "any")), nprocs=2, join=True)
+    assert [torch.load(tmp_path / f"any.{r}") for r in range(2)] == [[True, False, True]] * 2
+    assert D.any_rank(True, "cpu") and not D.any_rank(False, "cpu")  # one process: the flag itself
+
+
+def _deadline_worker(rank, world, port, out):
+    from crossloco.learn.runner import Runner, make_config
+
+    D.setup(rank, world, "gloo", port)
+    try:
+        cfg = make_config("crossloco", env__num_envs=2, env__device="cpu", num_iterations=4, network=NET,
+                          ppo__num_steps_per_env=4)
+        runner = Runner(cfg, out, log=lambda s: None)
+        # rank 1 is out of time after its first iteration, rank 0 has minutes left: both must stop there
+        runner.learn(4, 10, 1e-3 if rank == 1 else 600.0, lock=False)
+        torch.save(runner.iteration, f"{out}/iteration.{rank}")
+    finally:
+        D.teardown()
+
+
+def test_ranks_stop_at_the_same_iteration_when_one_runs_out_of_time(tmp_path):
+    """A time limit that one rank passes before the others ends the run on every rank at that iteration (a rank that
+    went on would wait for the others at its next all-reduce for ever)."""
+    ctx = mp.spawn(_deadline_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=False)
+    deadline = time.monotonic() + 240
+    while not ctx.join(timeout=5):
+        if time.monotonic() > deadline:
+            for p in ctx.processes:
+                p.kill()
+            pytest.fail("the ranks did not stop together: one waited for the other")
+    assert [torch.load(tmp_path / f"iteration.{r}") for r in range(2)] == [1, 1]

@@ -22,7 +22,7 @@ import torch
 import torch.distributed as dist
 
 __all__ = ["active", "rank", "world_size", "setup", "teardown", "average_gradients", "mean_over_ranks",
-           "global_mean_std", "global_moments", "broadcast_module"]
+           "any_rank", "global_mean_std", "global_moments", "broadcast_module"]
 
 
 def active() -> bool:
@@ -71,6 +71,16 @@ def mean_over_ranks(x: torch.Tensor) -> torch.Tensor:
     y = x.detach().clone()
     dist.all_reduce(y)
     return y / dist.get_world_size()
+
+
+def any_rank(flag: bool, device) -> bool:
+    """Whether ``flag`` holds on any rank, the same answer on every rank (one collective): a decision that ends the
+    loop must be shared, or a rank that goes on waits for the others at its next all-reduce."""
+    if not active():
+        return flag
+    t = torch.tensor([1.0 if flag else 0.0], device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return bool(t.item() > 0.0)
 
 
 def global_mean_std(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

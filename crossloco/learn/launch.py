@@ -13,7 +13,7 @@ import torch.multiprocessing as mp
 from crossloco.config import TrainConfig
 from crossloco.core import distributed as dist
 
-from .runner import Runner
+from .runner import Runner, seconds_left
 
 __all__ = ["launch", "train_worker", "WorkerFailed"]
 
@@ -23,22 +23,25 @@ class WorkerFailed(RuntimeError):
 
 
 def launch(cfg: TrainConfig, out_dir: str, processes: int, resume: bool, save_interval: int | None,
-           max_seconds: float | None, init: tuple | None = None, learn_options: dict | None = None) -> None:
-    """Run ``cfg`` in ``processes`` processes on a free loopback port until every one ends."""
+           deadline: float | None, init: tuple | None = None, learn_options: dict | None = None) -> None:
+    """Run ``cfg`` in ``processes`` processes on a free loopback port until every one ends, or until the first
+    iteration that ends past ``deadline`` (``time.monotonic()``, one clock for every process of the host; None: no
+    limit), the workers' own setup included."""
     with socket.socket() as s:  # a free port for the process group's rendezvous
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     try:
-        mp.spawn(train_worker, args=(processes, port, cfg, str(out_dir), resume, save_interval, max_seconds, print, init,
+        mp.spawn(train_worker, args=(processes, port, cfg, str(out_dir), resume, save_interval, deadline, print, init,
                                      {**(learn_options or {}), "lock": False}), nprocs=processes, join=True)
     except mp.ProcessRaisedException as exc:
         raise WorkerFailed(str(exc).strip().splitlines()[-1]) from None
 
 
 def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: str, resume: bool,
-                 save_interval: int | None, max_seconds: float | None, log=print, init: tuple | None = None,
+                 save_interval: int | None, deadline: float | None, log=print, init: tuple | None = None,
                  learn_options: dict | None = None) -> None:
     """One process of a data-parallel run (``crossloco train --gpus N`` spawns N): NCCL on CUDA, gloo on the CPU.
+    ``deadline``: as :func:`launch` takes it.
     ``init``: ``(state, source)`` for :meth:`Runner.init_from`; ``learn_options``: :meth:`Runner.learn`'s
     ``keep_last``, ``logger`` and ``lock``."""
     backend = "nccl" if cfg.env.device.startswith("cuda") else "gloo"
@@ -51,6 +54,6 @@ def train_worker(rank: int, world: int, port: int, cfg: TrainConfig, out_dir: st
             runner.resume()
         elif init is not None:
             runner.init_from(*init)
-        runner.learn(cfg.num_iterations, save_interval, max_seconds, **(learn_options or {}))
+        runner.learn(cfg.num_iterations, save_interval, seconds_left(deadline), **(learn_options or {}))
     finally:
         dist.teardown()

@@ -53,7 +53,7 @@ from .run_folder import RunLock
 from .tally import Tally
 
 __all__ = ["PRESETS", "METRICS", "make_config", "resolve_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
-           "config_from_checkpoint", "seed_all"]
+           "config_from_checkpoint", "seed_all", "seconds_left"]
 
 
 class TrainingError(RuntimeError):
@@ -66,6 +66,12 @@ def resolve_config(cfg: TrainConfig) -> TrainConfig:
     :func:`crossloco.motion.clips.resolve_split`), which config.json and every checkpoint record. A new config;
     ``cfg`` is not changed."""
     return dataclasses.replace(cfg, motion=resolve_split(cfg.motion))
+
+
+def seconds_left(deadline: float | None) -> float | None:
+    """:meth:`Runner.learn`'s ``max_seconds`` from a ``time.monotonic()`` deadline (None: no limit); at least one
+    iteration runs, however late."""
+    return None if deadline is None else max(deadline - time.monotonic(), 1e-3)
 
 
 def seed_all(seed: int) -> None:
@@ -188,6 +194,8 @@ class Runner:
                     report(pending)
                 pending = row
                 out_of_time = max_seconds is not None and time.time() - t0 > max_seconds
+                if max_seconds is not None and self.world > 1:  # the ranks' clocks differ: all stop together
+                    out_of_time = dist.any_rank(out_of_time, self.device)
                 if self._mapper_stream is None or out_of_time or self.iteration % save_interval == 0 \
                         or self.iteration == num_iterations:
                     report(pending)
