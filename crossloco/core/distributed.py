@@ -8,7 +8,8 @@ stay identical is made so here, at the few points where the ranks' data meet:
   so the average is the gradient of the mean loss over all shards);
 * per-mini-batch advantage statistics and the KL estimate that drives the adaptive learning rate are
   global (:func:`global_mean_std`, :func:`mean_over_ranks`);
-* running normalisers merge the moments of all ranks' batches (:func:`global_moments`).
+* running normalisers merge the moments of all ranks' batches (:func:`global_moments`);
+* a time limit's stop is decided together (:func:`any_rank`): the ranks' clocks differ.
 
 With one process (or no process group) every helper is the identity, so single-device code pays nothing.
 NCCL on CUDA (``NCCL_NVLS_ENABLE=0``: NVLink multicast off), gloo on the CPU (tests).
