@@ -290,8 +290,9 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             feats[t] = torch.cat([s_r[:, S_R_LIN_VEL], s_r[:, S_R_JOINT_POS]], 1)
             alive_log[t] = alive
             obs, _, dones, info = task.step(policy.act_inference(obs, noise))
+            landed = None if kick is None else kick.abs().sum(1) > 0  # (N,) a push reached the base this step
             if recorder is not None:
-                recorder.record(t, alive, info, env.final_obs)
+                recorder.record(t, alive, info, env.final_obs, kick, landed)
             if observe:
                 obs = observe(task)
             p_r_log[t], p_h_log[t] = info["p_r"], info["p_h"]
@@ -308,8 +309,8 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             sums["base_speed"] += m * v_base
             sums["reference_speed"] += m * v_ref
             sums["moving_steps"] += m * torch.ones_like(a)
-            if kick is not None:
-                sums["pushes"] += a * (kick.abs().sum(1) > 0).float()
+            if landed is not None:
+                sums["pushes"] += a * landed.float()
             steps += a
             upright |= alive & dones & info["time_outs"]
             alive &= ~dones
@@ -350,7 +351,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
     fall_rows = recorder.reports(motion, clip.cpu().numpy(), start.cpu().numpy(), cfg.env.contact_margin, dt,
-                                 splits, ranges) if recorder is not None else []
+                                 splits, ranges, pushes=sums_np["pushes"]) if recorder is not None else []
     return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
                       actions=f"sampled, seed {seed}" if stochastic else "mean", features=features,

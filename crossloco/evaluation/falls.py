@@ -88,26 +88,23 @@ class FallRecorder:
         self.s_r = z(n, env.s_r_dim)
         self.root, self.root_ref = z(n, 5), z(n, 5)
         self.clearance = z(n, len(env.watched_bodies))
-        dr = env.randomization
-        self.kick = dr.kick if dr is not None and dr.pushes else None  # (N, 2) this step's push [m/s], 0 where none
-        # the pushes while the env is in its first episode: how many, the last one's step, kick and the base heading
-        self.pushes = torch.zeros(n, dtype=torch.long, device=dev)
+        # the last push while the env is in its first episode: its step, kick and the base heading
         self.push_step = torch.full((n,), -1, dtype=torch.long, device=dev)
         self.push_kick, self.push_psi = z(n, 2), z(n)
 
-    def record(self, t: int, alive: torch.Tensor, result_info: dict, final_obs: dict) -> None:
-        """Step ``t`` (0-based) ended; ``alive``: the envs still in their first episode before it."""
+    def record(self, t: int, alive: torch.Tensor, result_info: dict, final_obs: dict, kick=None, landed=None) -> None:
+        """Step ``t`` (0-based) ended; ``alive``: the envs still in their first episode before it; ``kick`` (N, 2) this
+        step's push [m/s] and ``landed`` (N,) where one reached the base (both None when the env does not push)."""
         env, w = self.env, t % self.W
         tau, q = self.tau, final_obs["s_r"][:, S_R_JOINT_POS]
         step = torch.stack([tau.norm(dim=1), (tau.abs() / self.effort).amax(dim=1),
                             ((q < self.lower) | (q > self.upper)).float().sum(dim=1)])
         self.hist[:, w] = torch.where(alive, step, self.hist[:, w])
         self.valid[w] |= alive
-        if self.kick is not None:
-            hit = alive & (self.kick.abs().sum(dim=1) > 0)
-            self.pushes += hit.long()
+        if landed is not None:
+            hit = alive & landed
             self.push_step = torch.where(hit, torch.full_like(self.push_step, t), self.push_step)
-            self.push_kick = torch.where(hit[:, None], self.kick, self.push_kick)
+            self.push_kick = torch.where(hit[:, None], kick, self.push_kick)
             self.push_psi = torch.where(hit, final_obs["root"][:, 4], self.push_psi)
         new = alive & result_info["falls"]
         self.fall_step = torch.where(new, torch.full_like(self.fall_step, t), self.fall_step)
@@ -119,18 +116,19 @@ class FallRecorder:
         self.clearance = torch.where(col, env.watched_clearance(), self.clearance)
 
     def reports(self, motion, clip_of_env, start_frame, margin: float, policy_dt: float, splits,
-                ranges: dict | None = None) -> list[dict]:
+                ranges: dict | None = None, pushes=None) -> list[dict]:
         """One row (:data:`FALL_COLUMNS`) per env that fell, in env order. ``clip_of_env`` / ``start_frame``: each
         env's clip index and first frame; ``margin``: the contact margin [m] of ``ground_contacts``; ``ranges``:
         the policy's training ranges (:func:`crossloco.motion.coverage.training_ranges`; None: those of
-        ``motion``'s training split)."""
+        ``motion``'s training split); ``pushes`` (N,): the pushes each env's first episode received (None: 0)."""
         fall = self.fall_step.cpu().numpy()
         if not (fall >= 0).any():
             return []
         bits, s_r = self.bits.cpu().numpy(), self.s_r.cpu().numpy()
         root, ref, clear = self.root.cpu().numpy(), self.root_ref.cpu().numpy(), self.clearance.cpu().numpy()
         hist, valid = self.hist.cpu().numpy(), self.valid.cpu().numpy()
-        pushes, push_step = self.pushes.cpu().numpy(), self.push_step.cpu().numpy()
+        pushes = np.zeros(len(fall)) if pushes is None else np.asarray(pushes)
+        push_step = self.push_step.cpu().numpy()
         push_kick, push_psi = self.push_kick.cpu().numpy(), self.push_psi.cpu().numpy()
         ranges = ranges if ranges is not None else training_ranges(motion.clips, splits)
         rate = motion.cfg.rate_hz

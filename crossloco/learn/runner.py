@@ -193,9 +193,8 @@ class Runner:
                 if pending is not None:  # its mapper update finished before this iteration's r_cpd
                     report(pending)
                 pending = row
-                out_of_time = max_seconds is not None and time.time() - t0 > max_seconds
-                if max_seconds is not None and self.world > 1:  # the ranks' clocks differ: all stop together
-                    out_of_time = dist.any_rank(out_of_time, self.device)
+                # the ranks' clocks differ: they decide together (with one process, any_rank is the flag itself)
+                out_of_time = max_seconds is not None and dist.any_rank(time.time() - t0 > max_seconds, self.device)
                 if self._mapper_stream is None or out_of_time or self.iteration % save_interval == 0 \
                         or self.iteration == num_iterations:
                     report(pending)
