@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One GPU call of the robust runs (docs/gpu.md, "Left for the next visits"): benchmarks/gpu_runs.sh with the
+# One GPU call of the robust runs (docs/gpu.md, "Procedure" and "Next visits"): benchmarks/gpu_runs.sh with the
 # variants below, each measured against `dr` (its absence) at an equal budget, on the clips a shipped policy may
 # train on (.gpu-work/motions_ship.tgz: CMU, Bandai Namco, synthetic; MOTIONS_TGZ names another path, e.g. a copy an
 # earlier call left in /tmp when the tree leaves no room to carry it beside the code), from the checkout after the

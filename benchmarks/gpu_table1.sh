@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# One GPU call of the paper's Table 1 (docs/gpu.md, "Table 1 at 150M env steps"): benchmarks/gpu_runs.sh with the
-# table's runs, from the checkout on the lent machine after the dependency parts have arrived:
+# One GPU call of the paper's Table 1 (docs/gpu.md, "Procedure"; "Table 1 at 150M env steps" in its log):
+# benchmarks/gpu_runs.sh with the table's runs, from the checkout on the lent machine after the dependency parts
+# have arrived:
 #
 #   bash benchmarks/gpu_table1.sh PART SEED MINUTES [METHOD...]
 #
