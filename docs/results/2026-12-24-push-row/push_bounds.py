@@ -10,7 +10,6 @@ before each held-out fall under the pushes (three draws, both seeds), the larges
 (torque_peak_ratio, 1 is saturation) and the joint-steps beyond a joint limit (limit_steps).
 """
 
-import csv
 import statistics
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from crossloco.evaluation.falls import PUSHED_S, push_side
 from crossloco.robot.description import load_robot
+from push_falls import rows  # this folder's reader of falls.csv and per_clip.csv
 
 HERE = Path(__file__).resolve().parent
 G = 9.81
@@ -48,11 +48,6 @@ def stance(name: str) -> dict:
     feet = feet + np.array([0.0, 0.0, base_z])
     efforts = {kind: art.joint(robot.joints[i]).effort for i, kind in enumerate(("hip", "thigh", "calf"))}
     return {"mass": mass, "com": com, "feet": feet, "efforts": efforts}
-
-
-def rows(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def main() -> None:
