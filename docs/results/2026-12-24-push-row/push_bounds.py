@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crossloco.core.rotations import axis_rotation
 from crossloco.evaluation.falls import PUSHED_S, push_side
 from crossloco.robot.description import load_robot
 from push_falls import rows  # this folder's reader of falls.csv and per_clip.csv
@@ -24,28 +25,21 @@ G = 9.81
 RUNS = {"aliengo": ["augment_push15_s1", "augment_push15_s2"], "go2": ["go2_all_s1", "go2_all_s2"]}
 
 
-def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues: the rotation by ``angle`` about the unit ``axis``."""
-    a = axis / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
-
 def stance(name: str) -> dict:
     """Whole-body centre of mass and feet of the default pose, trunk level, feet on the ground (base frame axes)."""
     robot = load_robot(name)
     art = robot.articulation()
+    legs = robot.leg_geometry(model=art)  # also checks that every leg joint turns about +x or +y
     q = dict(zip(robot.joints, robot.default_joint_pos))
-    base_z = robot.leg_geometry(model=art).standing_height(robot.default_joint_pos)
+    base_z = legs.standing_height(robot.default_joint_pos)
     world = {art.bodies[0].name: (np.eye(3), np.array([0.0, 0.0, base_z]))}
     for j in art.joints:  # topological order: the parent's pose is known
         R_p, p_p = world[j.parent]
-        R_j = R_p @ j.frame.R @ rotation(j.axis, q.get(j.name, 0.0))
-        world[j.child] = (R_j, p_p + R_p @ j.frame.p)
+        turn = axis_rotation(int(np.argmax(j.axis)), q.get(j.name, 0.0))
+        world[j.child] = (R_p @ j.frame.R @ turn, p_p + R_p @ j.frame.p)
     mass = sum(b.mass for b in art.bodies)
     com = sum(b.mass * (world[b.name][1] + world[b.name][0] @ b.com) for b in art.bodies) / mass
-    feet = robot.leg_geometry(model=art).feet(robot.default_joint_pos)  # trunk frame, FR FL RR RL
-    feet = feet + np.array([0.0, 0.0, base_z])
+    feet = legs.feet(robot.default_joint_pos) + np.array([0.0, 0.0, base_z])  # trunk frame, FR FL RR RL
     efforts = {kind: art.joint(robot.joints[i]).effort for i, kind in enumerate(("hip", "thigh", "calf"))}
     return {"mass": mass, "com": com, "feet": feet, "efforts": efforts}
 
