@@ -166,8 +166,8 @@ def table(report: dict) -> str:
                 cells += ["–"] * 6
                 continue
             delta = p["RTR"] - p0["RTR"] if p0 is not None and p["RTR"] is not None and p0["RTR"] is not None else None
-            cells += [f"{p['upright']:.0%}", _pushed_cell(p, is_push(r["name"])), f"{p['completion']:.0%}", number_cell(p["RTR"]),
-                      "" if r is nominal else number_cell(delta, "+.3f"), number_cell(p["ACR"])]
+            cells += [f"{p['upright']:.0%}", _pushed_cell(p, is_push(r["name"])), f"{p['completion']:.0%}",
+                      number_cell(p["RTR"]), "" if r is nominal else number_cell(delta, "+.3f"), number_cell(p["ACR"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
