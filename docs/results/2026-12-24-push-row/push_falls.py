@@ -22,22 +22,21 @@ def rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def main() -> None:
-    print("| clips | method | run | episodes | falls, nominal | falls under pushes | within 0.5 s of a push | 0.5-1 s "
-          "| later, or no push | kick forwards | to the left | to the right | backwards | |roll| at the fall, median |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+def table(runs: dict[str, list[tuple[str, Path, Path]]]) -> str:
+    """The markdown table: per method, its runs as (name, held-out robustness folder, LaFAN1 robustness folder)."""
+    lines = ["| clips | method | run | episodes | falls, nominal | falls under pushes | within 0.5 s of a push | 0.5-1 s "
+             "| later, or no push | kick forwards | to the left | to the right | backwards | |roll| at the fall, median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for clips in ("held-out, 3 draws", "LaFAN1, unseen"):
-        for method, runs in RUNS.items():
-            for run in runs:
+        for method, method_runs in runs.items():
+            for run, heldout, lafan in method_runs:
                 if clips.startswith("held-out"):
-                    folder = HERE / run
-                    falls = [r for s in range(3) for r in rows(folder / "push-1.0" / f"seed-{s}" / "falls.csv")]
-                    episodes = 3 * len(rows(folder / "nominal" / "per_clip.csv"))
-                    nominal = 3 * len(rows(folder / "nominal" / "falls.csv"))  # the same episodes each draw
+                    falls = [r for s in range(3) for r in rows(heldout / "push-1.0" / f"seed-{s}" / "falls.csv")]
+                    episodes = 3 * len(rows(heldout / "nominal" / "per_clip.csv"))
+                    nominal = 3 * len(rows(heldout / "nominal" / "falls.csv"))  # the same episodes each draw
                 else:
-                    folder = HERE / "unseen-lafan1" / run
-                    falls = rows(folder / "push-1.0" / "falls.csv")
-                    episodes, nominal = len(rows(folder / "nominal" / "per_clip.csv")), len(rows(folder / "nominal" / "falls.csv"))
+                    falls = rows(lafan / "push-1.0" / "falls.csv")
+                    episodes, nominal = len(rows(lafan / "nominal" / "per_clip.csv")), len(rows(lafan / "nominal" / "falls.csv"))
                 since = [float(r["since_push_s"]) if r["since_push_s"] else None for r in falls]
                 sides = [push_side(float(r["push_heading_deg"])) for r in falls if r["push_heading_deg"]]
                 rolls = sorted(abs(float(r["roll_deg"])) for r in falls)
@@ -45,8 +44,14 @@ def main() -> None:
                          sum(t is not None and 0.5 < t <= 1.0 for t in since),
                          sum(t is None or t > 1.0 for t in since)]
                 cells += [sides.count(name) for name in ("forwards", "to the left", "to the right", "backwards")]
-                print(f"| {clips} | {method} | {run} | " + " | ".join(map(str, cells))
-                      + f" | {rolls[len(rolls) // 2]:.0f}° |")
+                median = f"{rolls[len(rolls) // 2]:.0f}°" if rolls else "–"
+                lines.append(f"| {clips} | {method} | {run} | " + " | ".join(map(str, cells)) + f" | {median} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    print(table({method: [(run, HERE / run, HERE / "unseen-lafan1" / run) for run in runs]
+                 for method, runs in RUNS.items()}))
 
 
 if __name__ == "__main__":
