@@ -18,7 +18,7 @@ import numpy as np
 from crossloco.core.rotations import axis_rotation
 from crossloco.evaluation.falls import PUSHED_S, push_side
 from crossloco.robot.description import load_robot
-from push_falls import rows  # this folder's reader of falls.csv and per_clip.csv
+from push_falls import push_falls  # this folder's reader of the push row's falls.csv
 
 HERE = Path(__file__).resolve().parent
 G = 9.81
@@ -37,7 +37,7 @@ def stance(name: str) -> dict:
         R_p, p_p = world[j.parent]
         turn = axis_rotation(int(np.argmax(j.axis)), q.get(j.name, 0.0))
         world[j.child] = (R_p @ j.frame.R @ turn, p_p + R_p @ j.frame.p)
-    mass = sum(b.mass for b in art.bodies)
+    mass = art.total_mass
     com = sum(b.mass * (world[b.name][1] + world[b.name][0] @ b.com) for b in art.bodies) / mass
     feet = legs.feet(robot.default_joint_pos) + np.array([0.0, 0.0, base_z])  # trunk frame, FR FL RR RL
     efforts = {kind: art.joint(robot.joints[i]).effort for i, kind in enumerate(("hip", "thigh", "calf"))}
@@ -65,7 +65,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for name, runs in RUNS.items():
         for run in runs:
-            falls = [r for d in range(3) for r in rows(HERE / run / "push-1.0" / f"seed-{d}" / "falls.csv")
+            falls = [r for r in push_falls(HERE / run, draws=3)
                      if r["since_push_s"] and float(r["since_push_s"]) <= PUSHED_S]
             ratios = [float(r["torque_peak_ratio"]) for r in falls]
             sideways = sum(push_side(float(r["push_heading_deg"])) in ("to the left", "to the right") for r in falls)

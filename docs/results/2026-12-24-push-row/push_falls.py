@@ -22,21 +22,26 @@ def rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def push_falls(folder: Path, draws: int) -> list[dict]:
+    """The falls.csv rows of a robustness folder's 1 m/s push row: over its ``seed-N`` draws, or its one draw."""
+    push = folder / "push-1.0"
+    if draws == 1:
+        return rows(push / "falls.csv")
+    return [r for s in range(draws) for r in rows(push / f"seed-{s}" / "falls.csv")]
+
+
 def table(runs: dict[str, list[tuple[str, Path, Path]]]) -> str:
     """The markdown table: per method, its runs as (name, held-out robustness folder, LaFAN1 robustness folder)."""
     lines = ["| clips | method | run | episodes | falls, nominal | falls under pushes | within 0.5 s of a push | 0.5-1 s "
              "| later, or no push | kick forwards | to the left | to the right | backwards | |roll| at the fall, median |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for clips in ("held-out, 3 draws", "LaFAN1, unseen"):
+    for clips, draws in (("held-out, 3 draws", 3), ("LaFAN1, unseen", 1)):
         for method, method_runs in runs.items():
             for run, heldout, lafan in method_runs:
-                if clips.startswith("held-out"):
-                    falls = [r for s in range(3) for r in rows(heldout / "push-1.0" / f"seed-{s}" / "falls.csv")]
-                    episodes = 3 * len(rows(heldout / "nominal" / "per_clip.csv"))
-                    nominal = 3 * len(rows(heldout / "nominal" / "falls.csv"))  # the same episodes each draw
-                else:
-                    falls = rows(lafan / "push-1.0" / "falls.csv")
-                    episodes, nominal = len(rows(lafan / "nominal" / "per_clip.csv")), len(rows(lafan / "nominal" / "falls.csv"))
+                folder = heldout if draws == 3 else lafan
+                falls = push_falls(folder, draws)
+                episodes = draws * len(rows(folder / "nominal" / "per_clip.csv"))
+                nominal = draws * len(rows(folder / "nominal" / "falls.csv"))  # the same episodes each draw
                 since = [float(r["since_push_s"]) if r["since_push_s"] else None for r in falls]
                 sides = [push_side(float(r["push_heading_deg"])) for r in falls if r["push_heading_deg"]]
                 rolls = sorted(abs(float(r["roll_deg"])) for r in falls)
