@@ -409,6 +409,9 @@ class MapperConfig:
     # how e_r2h and e_cycle are measured: "standardized", the mean squared error over standardised dimensions (a
     # temperature of 1/D); "raw", the sum in raw units as Eqs. 6-8 write it (crossloco/learn/mappers.py)
     pose_distance: str = "standardized"
+    # lambda, the cycle term's weight in the reward of cpd_mode "crossloco": r_cpd = exp(-e_r2h - lambda e_cycle);
+    # 1 is Eq. 8, 0 rewards R2H alone while the mappers still train on L_r2r (the mapper loss does not change)
+    cycle_weight: float = 1.0
     amp: str = "bf16"  # "bf16": the mapper update under bf16 autocast (CUDA only); "none": fp32/TF32; r_cpd is always fp32
     use_cuda_graph: bool = True  # replay each mini-batch step as a CUDA graph (one GPU only), as PPOConfig.use_cuda_graph
     # one GPU: the mapper update of iteration k on a second CUDA stream, beside the rollout of k+1 (same result)
@@ -560,7 +563,8 @@ RULES: dict[str, dict[str, object]] = {
                   "desired_kl": POSITIVE, "max_grad_norm": POSITIVE, "reward_scale": POSITIVE, "amp": OneOf(AMP_MODES)},
     "MapperConfig": {"learning_rate": POSITIVE, "num_epochs": POSITIVE, "num_mini_batches": POSITIVE,
                      "max_grad_norm": POSITIVE, "cpd_mode": OneOf(CPD_MODES), "cycle_gradient": OneOf(CYCLE_GRADIENTS),
-                     "pose_distance": OneOf(POSE_DISTANCES), "amp": OneOf(AMP_MODES)},
+                     "pose_distance": OneOf(POSE_DISTANCES), "cycle_weight": NON_NEGATIVE,
+                     "amp": OneOf(AMP_MODES)},
     "TrainConfig": {"preset": OneOf(tuple(PRESETS)), "num_iterations": POSITIVE, "seed": Range(0, 2**32 - 1),
                     "save_interval": POSITIVE},
 }

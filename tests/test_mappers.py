@@ -98,6 +98,28 @@ def test_correspondence_reward_matches_numpy():
         m.correspondence_reward(p_h, p_r, mode="cycle")
 
 
+def test_cycle_weight_scales_the_cycle_term_in_the_reward_alone():
+    from crossloco.learn.mappers import score_pairs
+
+    rng = np.random.default_rng(1)
+    m = make()
+    m.update_normalizers(*poses(rng, 500))
+    p_h, p_r = poses(rng, 64)
+    p_h = p_h + 0.3 * torch.randn(p_h.shape)
+    _, ref_r2h, e_r2h, e_cycle = numpy_reward(m, p_h, p_r)
+    for lam in (0.0, 0.25, 1.0, 2.0):  # exp(-e_r2h - lambda e_cycle); lambda = 0 is R2H-only's reward
+        r, _ = score_pairs(m, p_h, p_r, "crossloco", cycle_weight=lam)
+        np.testing.assert_allclose(r.numpy(), np.exp(-e_r2h - lam * e_cycle), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(score_pairs(m, p_h, p_r, "crossloco", cycle_weight=0.0)[0].numpy(), ref_r2h, rtol=1e-5)
+    # the mapper loss (Eq. 7) does not change with the knob
+    loss, _ = m.loss(p_h, p_r)
+    assert np.isclose(float(loss.detach()), e_r2h.mean() + e_cycle.mean(), rtol=1e-4)
+    with pytest.raises(ValueError, match="cycle_weight"):
+        from crossloco.config import make_config
+
+        make_config("crossloco", mapper__cycle_weight=-0.5)
+
+
 def test_loss_is_the_batch_mean_of_the_reward_exponent():
     rng = np.random.default_rng(1)
     m = make()

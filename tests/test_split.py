@@ -11,7 +11,7 @@ from crossloco.cli.main import cli
 from crossloco.config import MotionConfig, make_config
 from crossloco.learn.runner import Runner, load_checkpoint
 from crossloco.learn.trained import load_trained
-from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, held_out
+from crossloco.motion.clips import HELD_OUT, TRAIN, default_motions, held_out, recording_key
 from crossloco.sim.motion_library import MotionLibrary
 
 SYNTHETIC = ["crouch", "run", "side_step", "sway", "turn_left", "turn_right", "walk", "walk_back"]
@@ -45,6 +45,22 @@ def test_held_out_keeps_one_of_each_and_takes_an_explicit_list():
         held_out(["a", "b"], 0.2, ("a", "b"))
     with pytest.raises(ValueError, match="fraction"):
         held_out(SYNTHETIC, 1.0)
+
+
+def test_one_recording_falls_on_one_side():
+    # the actors of one LaFAN1 take, and one CMU take in two exports, are one recording each
+    assert recording_key("dance1_subject2") == recording_key("dance1_subject1") == "dance1"
+    assert recording_key("05_20-daz") == recording_key("05_20-mb") == "05_20"
+    assert recording_key("dataset-1_walk_normal_001") == "dataset-1_walk_normal_001"
+    takes = [f"take{i}_subject{j}" for i in range(300) for j in (1, 2, 3)]
+    flags = held_out(takes, 0.3)
+    for i in range(300):
+        assert len(set(flags[3 * i : 3 * i + 3])) == 1  # all three actors on one side
+        assert flags[3 * i] == (_key(f"take{i}") < 0.3)  # the recording's name decides, by the same hash
+    # a set of one recording, however many copies, is too small to split: it trains on all of it
+    for one in (["dance"], ["walk"], ["turn_left"], ["dance1_subject1", "dance1_subject2"]):
+        assert held_out(one, 0.2) == [False] * len(one)
+    assert _key("turn_left") < 0.2  # the case that held a one-clip set out entirely
 
 
 def test_library_parts_and_labels(tmp_path):

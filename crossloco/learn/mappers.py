@@ -7,6 +7,10 @@
     e_cycle = ||p_r - mu_h2r(mu_r2h(p_r))||^2   L_r2r = L_r2h + E[e_cycle]     (Eq. 7, the mapper loss)
     r_cpd   = exp(-e_r2h - e_cycle)                                            (Eq. 8, the correspondence reward)
 
+The cycle term's weight lambda (``MapperConfig.cycle_weight``) scales it in the reward alone, r_cpd = exp(-e_r2h -
+lambda e_cycle): lambda = 1 is Eq. 8, lambda = 0 R2H-only's reward with CrossLoco's mapper training. Evaluation
+always scores Eq. 8 as written (lambda = 1), so ACR does not move with the knob it measures.
+
 Where the cycle loss's gradient goes (``MapperConfig.cycle_gradient``):
 
 * "stop", the authors' released code: R2H is trained on L_r2h alone and H2R on
@@ -98,17 +102,17 @@ class Mappers(nn.Module):
 
     @torch.no_grad()
     def correspondence_reward(self, p_h: torch.Tensor, p_r: torch.Tensor, mode: str = "crossloco",
-                              return_terms: bool = False):
+                              return_terms: bool = False, cycle_weight: float = 1.0):
         """r_cpd (N,) for human pose p_h (N, 23) and robot pose p_r (N, 17).
 
-        ``mode`` "crossloco": exp(-e_r2h - e_cycle); "r2h-only": exp(-e_r2h). With ``return_terms``,
+        ``mode`` "crossloco": exp(-e_r2h - lambda e_cycle), lambda = ``cycle_weight``; "r2h-only": exp(-e_r2h). With ``return_terms``,
         returns ``(r_cpd, {"err_r2h": (N,), "err_cycle": (N,)})`` (both terms in either mode, for logging).
         """
         if mode not in CPD_MODES:
             raise ValueError(f"mode must be one of {CPD_MODES}, not {mode!r}")
         crossloco = mode == "crossloco"
         e_r2h, e_cycle = self.errors(p_h, p_r, cycle=crossloco or return_terms)
-        r_cpd = torch.exp(-(e_r2h + e_cycle)) if crossloco else torch.exp(-e_r2h)
+        r_cpd = torch.exp(-(e_r2h + cycle_weight * e_cycle)) if crossloco else torch.exp(-e_r2h)
         if return_terms:
             return r_cpd, {"err_r2h": e_r2h, "err_cycle": e_cycle}
         return r_cpd
@@ -219,13 +223,15 @@ class MapperTrainer:
         self._step.reset()
 
 
-def score_pairs(mappers: Mappers, p_h: torch.Tensor, p_r: torch.Tensor, mode: str, return_terms: bool = False):
-    """r_cpd (Eq. 8) of pairs p_h (..., 23), p_r (..., 17) with ``mappers``, and how many were non-finite: those
+def score_pairs(mappers: Mappers, p_h: torch.Tensor, p_r: torch.Tensor, mode: str, return_terms: bool = False,
+                cycle_weight: float = 1.0):
+    """r_cpd (Eq. 8, the cycle term weighted by ``cycle_weight``) of pairs p_h (..., 23), p_r (..., 17) with
+    ``mappers``, and how many were non-finite: those
     score 0 (a NaN would poison the returns of every env it reaches through the value function). With
     ``return_terms``, also ``{"err_r2h", "err_cycle"}`` (...) from the same pass (:func:`cpd_factors`)."""
     shape = p_h.shape[:-1]
     out = mappers.correspondence_reward(p_h.reshape(-1, p_h.shape[-1]), p_r.reshape(-1, p_r.shape[-1]), mode,
-                                        return_terms=return_terms)
+                                        return_terms=return_terms, cycle_weight=cycle_weight)
     r_cpd, terms = out if return_terms else (out, None)
     r_cpd = r_cpd.view(shape)
     finite = torch.isfinite(r_cpd)

@@ -300,7 +300,8 @@ class Runner:
         """r_cpd of the rollout's T x N pairs with the current mappers (waiting for their update in flight), added
         to the stored rewards as w_cpd r_cpd and to ``sums``. Returns how many were non-finite (scored 0)."""
         self._join_mapper_update()
-        r_cpd, nonfinite = score_pairs(self.mappers, self.pairs_h, self.pairs_r, self.cfg.mapper.cpd_mode)
+        r_cpd, nonfinite = score_pairs(self.mappers, self.pairs_h, self.pairs_r, self.cfg.mapper.cpd_mode,
+                                       cycle_weight=self.cfg.mapper.cycle_weight)
         self.ppo.add_rewards(reward_terms.total({"r_cpd": r_cpd}, self.reward_weights))
         summed = r_cpd.sum()
         sums["reward"] += reward_terms.total({"r_cpd": summed}, self.reward_weights)

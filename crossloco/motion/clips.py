@@ -6,7 +6,9 @@ A motion set is one BVH or HumanML3D ``.npy`` file, a folder of them or a ``.txt
 side, every clip on the env's device and each env's place in its clip, is :mod:`crossloco.sim.motion_library`.
 
 Held-out split (:func:`held_out`): a share of every motion set is never trained on, chosen by each clip's name
-alone, so the same clip is held out in every run, seed and preset; evaluation reports both parts.
+alone, so the same clip is held out in every run, seed and preset; evaluation reports both parts. Clips of one
+recording (:func:`recording_key`: one take by several actors, one take in several exports) fall on one side
+together, so a held-out clip is never a near-copy of a trained one.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from .bvh import load_bvh
 from .human import HumanClip, clip_from_motion, physical_problems
 from .skeleton import resolve
 
-__all__ = ["find_clips", "clip_names", "clip_file_stem", "load_clips", "load_motion_file", "default_motions", "held_out", "TRAIN", "HELD_OUT", "SPLITS"]
+__all__ = ["find_clips", "clip_names", "clip_file_stem", "load_clips", "load_motion_file", "default_motions", "held_out", "recording_key", "TRAIN", "HELD_OUT", "SPLITS"]
 
 CACHE_VERSION = 2  # bump when HumanClip's preparation changes
 TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
@@ -98,13 +101,24 @@ def _name_key(name: str) -> float:
     return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big") / 2**64
 
 
+# the name suffixes that mark one recording's copies: LaFAN1's actors (``dance1_subject1`` / ``dance1_subject2``
+# perform one take) and CMU's exports of one take for different tools (``05_20-daz``, ``05_20-mb``, ``05_20-max``)
+_COPY_SUFFIX = re.compile(r"(_subject\d+|-(daz|mb|max|3dsmax))$")
+
+
+def recording_key(name: str) -> str:
+    """The recording a clip comes from: its name without an actor or export suffix (:data:`_COPY_SUFFIX`)."""
+    return _COPY_SUFFIX.sub("", name)
+
+
 def held_out(names: list[str], fraction: float = 0.2, explicit: tuple[str, ...] = ()) -> list[bool]:
     """Which clips of a motion set are held out of training (one flag per name).
 
-    ``explicit`` names the held-out clips (each must be in ``names``). Otherwise a clip is held out when its name's
-    hash (:func:`_name_key`) falls below ``fraction``: a property of the name, not of the set, so a clip held out
-    in one run is held out in every run. With ``fraction > 0`` and two or more clips, at least one clip is held
-    out (the lowest hash) and at least one trains (the highest).
+    ``explicit`` names the held-out clips (each must be in ``names``). Otherwise a recording
+    (:func:`recording_key`) is held out when its key's hash (:func:`_name_key`) falls below ``fraction``, and with it
+    every clip of that recording: a property of the name, not of the set, so a clip held out in one run is held out
+    in every run. With ``fraction > 0`` and two or more recordings, at least one recording is held out (the lowest
+    hash) and at least one trains (the highest); a set of one recording trains on all of it.
     """
     if explicit:
         unknown = sorted(set(explicit) - set(names))
@@ -116,9 +130,11 @@ def held_out(names: list[str], fraction: float = 0.2, explicit: tuple[str, ...] 
         return flags
     if not 0.0 <= fraction < 1.0:
         raise ValueError(f"holdout fraction must be in [0, 1), not {fraction}")
-    keys = [_name_key(n) for n in names]
+    keys = [_name_key(recording_key(n)) for n in names]
+    if len(set(keys)) < 2:
+        return [False] * len(names)  # too small to split: train on all of it
     flags = [k < fraction for k in keys]
-    if fraction > 0 and len(set(names)) >= 2:
+    if fraction > 0:
         if not any(flags):
             flags = [k == min(keys) for k in keys]
         if all(flags):
