@@ -62,7 +62,8 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--overwrite", is_flag=True,
               help="Delete the earlier run's files in --out (config.json, metrics.csv, checkpoints/, tensorboard/, "
-                   "wandb/, previews/, training.png; nothing else) and start a new run there.")
+                   "wandb/, previews/, training.png; only the files its run recorded writing, in "
+                   "RUN/.crossloco-manifest.json: any other file there refuses it) and start a new run there.")
 @click.option("--init-from", "init_from", default=None, metavar="CHECKPOINT",
               type=click.Path(exists=True, path_type=Path),
               help="Start a new run (iteration 0, fresh optimisers and learning rate) from the policy, critic (if the "
@@ -103,13 +104,15 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     (Algorithm 1). With --resume, --robot is only checked against the run's.
 
     Writes to the run folder: config.json, metrics.csv, TensorBoard events (tensorboard/), checkpoints
-    (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end. A killed run continues
+    (checkpoints/ckpt_<it>.pt and last.pt, atomic) and training.png at the end, each recorded in
+    .crossloco-manifest.json (all that --overwrite removes). A killed run continues
     with --resume and repeats exactly what an uninterrupted run would have done. One run at a time writes a
     folder: it holds RUN/run.lock while it runs.
     """
     # the clock starts here, so that a caller's time limit also covers the setup (envs, compilation)
     deadline = time.monotonic() + max_minutes * 60 if max_minutes else None
-    from crossloco.learn.run_folder import RunFolderBusy, RunLock
+    from crossloco.core.io import WriteError
+    from crossloco.learn.run_folder import RunFolderError, RunLock
 
     if resume and (overwrite or init_from):
         raise click.UsageError(f"--resume continues the run in --out; it cannot be combined with "
@@ -140,7 +143,7 @@ def train(preset, motions, skeleton_map, holdout_fraction, holdout, num_envs, it
     try:
         with RunLock(out):  # held until the run ends: a second run into this folder is refused, not interleaved
             _train(cfg, out, **args)
-    except RunFolderBusy as exc:
+    except (RunFolderError, WriteError) as exc:  # another run's folder, a file in the way, a full disk: one line
         raise click.ClickException(str(exc)) from None
 
 
@@ -196,7 +199,7 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
     from crossloco.config import changed_keys, override
     from crossloco.learn import runner as R
     from crossloco.learn.cuda_graph import GraphCaptureError
-    from crossloco.learn.run_folder import clear_run, earlier_run_files
+    from crossloco.learn.run_folder import check_clearable, clear_run, earlier_run_files
 
     init, earlier = None, []
     if resume:
@@ -246,6 +249,8 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
         if earlier and not overwrite:
             raise click.ClickException(f"{out} holds an earlier run ({', '.join(earlier)}); pass --resume to continue "
                                        "it, --overwrite to replace it, or choose another --out")
+        if earlier:
+            check_clearable(out)  # before anything is built: a file no run recorded writing refuses --overwrite
         if init_from is not None:
             from crossloco.learn.checkpoint import load
 

@@ -18,7 +18,7 @@ from crossloco.cli.main import cli
 from crossloco.learn.checkpoint import load, load_latest, load_policy
 from crossloco.learn.logger import METRICS
 from crossloco.learn.networks import ActorCritic
-from crossloco.learn.run_folder import RunFolderBusy, RunLock, default_run_dir
+from crossloco.learn.run_folder import RunFolderBusy, RunLock, default_run_dir, record_written
 from crossloco.learn.runner import Runner, config_from_checkpoint
 
 SMALL = ["--set", "network.actor_hidden=[32,32]", "--set", "network.critic_hidden=[32,32]",
@@ -83,7 +83,8 @@ def test_the_lock_is_refused_while_any_descriptor_holds_it_and_reentrant_in_its_
 def test_a_folder_with_an_earlier_run_is_refused_and_overwrite_replaces_it(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    # a run killed before its first checkpoint: config.json and two rows, no checkpoint
+    # a run killed before its first checkpoint: config.json and two rows, no checkpoint, both recorded as written
+    record_written(run, run / "config.json", run / "metrics.csv")
     (run / "config.json").write_text("{}\n")
     (run / "metrics.csv").write_text(",".join(METRICS) + "\n" + "1," * (len(METRICS) - 1) + "1\n")
     (run / "notes.txt").write_text("mine\n")

@@ -1,4 +1,7 @@
-"""Atomic file writes: a temp file in the target's folder, then ``os.replace``. Never half a file."""
+"""Atomic file writes: a temp file in the target's folder, then ``os.replace``. Never half a file.
+
+A write that fails (a full disk, a read-only folder) raises :class:`WriteError`, one line naming the file.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +9,27 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+
+class WriteError(OSError):
+    """A file could not be written; ``str()`` is one line: ``cannot write PATH: No space left on device``."""
+
+    def __str__(self) -> str:
+        return f"cannot write {self.filename}: {self.strerror}"
+
+
+@contextmanager
+def writing(path: str | Path):
+    """Run a block that writes ``path``: an OSError in it comes out as :class:`WriteError` naming ``path`` (a
+    failed ``write()`` names no file, and a failed temp file names the temp, not what the user asked for)."""
+    try:
+        yield
+    except WriteError:
+        raise
+    except OSError as exc:
+        if exc.errno is None:  # not a system error (a library's own message): leave it as it is
+            raise
+        raise WriteError(exc.errno, exc.strerror, str(path)) from exc
 
 
 @contextmanager
@@ -34,12 +58,13 @@ def _umask() -> int:
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+    with writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path) as tmp:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
     return path
 
 

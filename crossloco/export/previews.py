@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from crossloco.core.io import write_text_atomic
+from crossloco.learn.run_folder import record_written
 from crossloco.learn.trained import playback_task
 
 from .html_player import page_html, rollout_page
@@ -46,5 +47,7 @@ class TrainingPreviews:
             _, data = rollout_page(self._task, runner.policy, runner.mappers, clip, self.seconds,
                                    source=f"{runner.out} iteration {runner.iteration}")
             if data is not None:  # a robot down on its first step has nothing to play
-                written.append(write_text_atomic(folder / f"it{runner.iteration:06d}_{clip}.html", page_html(data)))
+                page = folder / f"it{runner.iteration:06d}_{clip}.html"
+                record_written(runner.out, page)
+                written.append(write_text_atomic(page, page_html(data)))
         return written

@@ -16,6 +16,7 @@ naming it; nothing of it runs.
 
 from __future__ import annotations
 
+import os
 import pickle
 import re
 from dataclasses import dataclass
@@ -24,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crossloco.core.io import atomic_output
+from crossloco.core.io import atomic_output, writing
 
-__all__ = ["load", "load_latest", "prune_checkpoints", "slim", "save_policy", "load_policy", "policy_from_state",
-           "slim_checkpoint",
+__all__ = ["save", "load", "load_latest", "prune_checkpoints", "slim", "save_policy", "load_policy",
+           "policy_from_state", "slim_checkpoint",
            "SlimResult", "CheckpointError"]
 
 TRAINING_FORMAT = "crossloco-checkpoint-1"
@@ -60,6 +61,24 @@ def _why(exc: Exception) -> str:
     lines = [line.strip() for line in text.splitlines() if line.strip()]
     said = [line for line in lines if not line.startswith(("Weights only load failed", "Check the documentation"))]
     return f"cannot read checkpoint ({(said or lines or [type(exc).__name__])[0]})"
+
+
+def save(state: dict, path: str | Path) -> Path:
+    """``torch.save(state)`` to ``path``, atomically: the file is whole or not replaced. A full disk or a read-only
+    folder raises :class:`crossloco.core.io.WriteError` naming ``path``, and an earlier file there stays."""
+    path = Path(path)
+    with writing(path), atomic_output(path) as tmp, open(tmp, "wb") as f:
+        try:  # through a Python file, whose failed write is an OSError (torch's own file writer's is not)
+            torch.save(state, f)
+        except RuntimeError as exc:
+            # torch's zip writer, closing after that failed write, reports only "unexpected pos ...": the write's
+            # error is the one to tell
+            if isinstance(exc.__context__, OSError):
+                raise exc.__context__ from None
+            raise
+        f.flush()
+        os.fsync(f.fileno())  # the data is on disk before the rename replaces the previous checkpoint
+    return path
 
 
 def load(path: str | Path) -> dict:
@@ -202,9 +221,7 @@ def save_policy(state: dict, path: str | Path, note: str = "", half_weights: boo
             return {k: v.half() if v.is_floating_point() and "norm" not in k else v for k, v in sd.items()}
 
         policy = {**policy, "actor": halve(policy["actor"]), "mappers": halve(policy["mappers"])}
-    with atomic_output(path) as tmp:
-        torch.save(policy, tmp)
-    return path
+    return save(policy, path)
 
 
 def load_policy(path: str | Path, device: str | torch.device = "cpu", robot: str | None = None):

@@ -14,11 +14,14 @@ import csv
 import math
 import os
 import secrets
+import socket
 import time
 from pathlib import Path
 
-from crossloco.core.io import atomic_output
+from crossloco.core.io import atomic_output, writing
 from crossloco.sim.reward_terms import NAMES as TERM_NAMES
+
+from .run_folder import files_under, record_written
 
 __all__ = ["METRICS", "EPISODE_STATS", "TAG_GROUPS", "TAGS", "LOGGERS", "LoggerUnavailable", "RunLogger",
            "episode_metrics", "progress_line"]
@@ -93,60 +96,100 @@ class RunLogger:
         if logger not in LOGGERS:
             raise ValueError(f"logger {logger!r}: choose one of {', '.join(LOGGERS)}")
         self.out, self.log, self.logger, self.config = Path(out_dir), log, logger, config
-        self._writer = None
+        self._events = None  # (path, tensorboardX RecordWriter) of this run's TensorBoard event file
         self._wandb = None
+        self._wandb_before: set[str] = set()  # the files in wandb/ before this run's W&B run started
 
     def __enter__(self) -> "RunLogger":
         try:
-            from tensorboardX import SummaryWriter
+            from tensorboardX.record_writer import RecordWriter
         except ImportError:  # pragma: no cover - a declared dependency
             self.log("tensorboardX not installed: no TensorBoard events")
         else:
-            self._writer = SummaryWriter(str(self.out / "tensorboard"))
+            self._events = self._open_events(RecordWriter)
         if self.logger == "wandb":
             self._wandb = self._start_wandb()
         return self
 
+    def _open_events(self, RecordWriter):
+        """A new event file in ``tensorboard/``, written in this thread (tensorboardX's SummaryWriter writes from a
+        thread of its own, where a full disk becomes tracebacks at exit instead of one error here)."""
+        from tensorboardX.proto.event_pb2 import Event
+
+        name = f"events.out.tfevents.{int(time.time())}.{socket.gethostname()}.{os.getpid()}"  # tensorboardX's, + pid
+        path = self.out / "tensorboard" / name
+        record_written(self.out, path)
+        with writing(path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            events = RecordWriter(str(path))
+            events.write(Event(wall_time=time.time(), file_version="brain.Event:2").SerializeToString())
+            events.flush()
+        return path, events
+
     def _start_wandb(self):
         wandb = wandb_module()
         folder = self.out / "wandb"
+        self._wandb_before = set(files_under(self.out, "wandb"))
         folder.mkdir(parents=True, exist_ok=True)
         id_file = folder / "run_id"
         run_id = id_file.read_text().strip() if id_file.is_file() else secrets.token_hex(4)
         run = wandb.init(project=os.environ.get("WANDB_PROJECT", "crossloco"), name=self.out.name, id=run_id,
                          resume="allow", dir=str(self.out), config=self.config)
+        record_written(self.out, id_file)
         id_file.write_text(run_id + "\n")
         # the iteration is the x axis of every panel: a resumed run's replayed iterations then need no step rewind
         run.define_metric("iteration")
         run.define_metric("*", step_metric="iteration")
         return run
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, error, *_) -> None:
+        try:
+            self.close()
+        except OSError:
+            if error is None:
+                raise
+            # the error that stopped the run (a full disk, say) is the one to report, not its echo on closing
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        if self._events is not None:
+            path, events = self._events
+            self._events = None
+            with writing(path):
+                events.close()
         if self._wandb is not None:
             self._wandb.finish()
             self._wandb = None
+            # W&B names its own files (a folder per run, logs, links): the ones that appeared are this run's
+            new = set(files_under(self.out, "wandb")) - self._wandb_before
+            record_written(self.out, *(self.out / f for f in new))
 
     def write(self, row: dict) -> None:
         """One iteration's row (keys of :data:`METRICS`; missing ones are left empty)."""
         path = self.out / "metrics.csv"
         new = not path.exists()
-        with open(path, "a", newline="") as f:
+        if new:
+            record_written(self.out, path)
+        with writing(path), open(path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=METRICS, extrasaction="ignore")
             if new:
                 w.writeheader()
             w.writerow({k: row.get(k, "") for k in METRICS})
         scalars = {TAGS[k]: v for k in METRICS[1:] if isinstance(v := row.get(k), (int, float)) and math.isfinite(v)}
-        if self._writer is not None:
-            for tag, v in scalars.items():
-                self._writer.add_scalar(tag, v, row["iteration"])
+        if self._events is not None:
+            self._write_events(row["iteration"], scalars)
         if self._wandb is not None:
             self._wandb.log({"iteration": row["iteration"], **scalars})
+
+    def _write_events(self, step: int, scalars: dict[str, float]) -> None:
+        """One TensorBoard event holding the row's scalars, on disk before the next row."""
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.proto.summary_pb2 import Summary
+
+        path, events = self._events
+        values = [Summary.Value(tag=tag, simple_value=float(v)) for tag, v in scalars.items()]
+        with writing(path):
+            events.write(Event(wall_time=time.time(), step=step, summary=Summary(value=values)).SerializeToString())
+            events.flush()
 
     def truncate(self, iteration: int) -> None:
         """Drop what was logged after ``iteration`` (the rows and events a killed run wrote after its last checkpoint)."""

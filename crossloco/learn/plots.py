@@ -49,7 +49,9 @@ def plot_training(run: str | Path | list, out: str | Path | None = None, labels:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from crossloco.core.io import atomic_output
+    from crossloco.core.io import atomic_output, writing
+
+    from .run_folder import record_written
 
     runs = [Path(r) for r in run] if isinstance(run, (list, tuple)) else [Path(run)]
     if len(runs) > 1 and out is None:
@@ -78,8 +80,11 @@ def plot_training(run: str | Path | list, out: str | Path | None = None, labels:
         fig.suptitle(f"{runs[0].name}: {count(int(m['iteration'][-1]), 'iteration')}, {m['wall_s'][-1] / 60:.1f} min", fontsize=11)
     else:
         fig.suptitle(", ".join(f"{n} {int(m['iteration'][-1])} it" for n, m in zip(labels, metrics)), fontsize=10)
-    out = Path(out) if out else runs[0] / "training.png"
-    with atomic_output(out) as tmp:
+    if out is None:  # the run's own file, which --overwrite may remove
+        out = runs[0] / "training.png"
+        record_written(runs[0], out)
+    out = Path(out)
+    with writing(out), atomic_output(out) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return out

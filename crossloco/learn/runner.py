@@ -35,7 +35,7 @@ import torch
 
 from crossloco.config import PRESETS, TrainConfig, config_from_checkpoint, config_to_dict, make_config
 from crossloco.core import distributed as dist
-from crossloco.core.io import atomic_output, write_text_atomic
+from crossloco.core.io import write_text_atomic
 from crossloco.motion.clips import TRAIN, resolve_split
 from crossloco.motion.coverage import training_ranges
 from crossloco.motion.human import P_H_DIM
@@ -44,12 +44,13 @@ from crossloco.sim.task import CrossLocoTask
 
 from .cuda_graph import GraphedStep, graphs_usable
 from .checkpoint import CheckpointError, load as load_checkpoint, load_latest, prune_checkpoints, slim
+from .checkpoint import save as save_checkpoint
 from .logger import EPISODE_STATS, METRICS, RunLogger, episode_metrics, progress_line
 from .mappers import MapperTrainer, Mappers, score_pairs
 from .networks import ActorCritic
 from .ppo import PPO
 from .rollout_log import RolloutLog
-from .run_folder import RunLock
+from .run_folder import RunLock, record_written
 from .tally import Tally
 
 __all__ = ["PRESETS", "METRICS", "make_config", "resolve_config", "Runner", "TrainingError", "CheckpointError", "load_checkpoint",
@@ -167,6 +168,7 @@ class Runner:
         self.out.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir(exist_ok=True)
         if self.rank == 0:  # one process logs and writes
+            record_written(self.out, self.out / "config.json")
             write_text_atomic(self.out / "config.json", json.dumps(config_to_dict(self.cfg), indent=2) + "\n")
         start_iter, t0 = self.iteration, time.time()
         pending: dict | None = None  # the last row, while its (overlapped) mapper update may still run
@@ -362,13 +364,14 @@ class Runner:
         state = self.state_dict()
         state["world_size"] = self.world
         if self.rank > 0:
-            with atomic_output(self.ckpt_dir / f"env_rank{self.rank}.pt") as tmp:
-                torch.save({"format": state["format"], **{k: state[k] for k in ("env", "motion", "ep_len", "rng", "iteration")}}, tmp)
-            return self.ckpt_dir / f"env_rank{self.rank}.pt"
+            own = {k: state[k] for k in ("format", "env", "motion", "ep_len", "rng", "iteration")}
+            return save_checkpoint(own, self.ckpt_dir / f"env_rank{self.rank}.pt")
         path = self.ckpt_dir / f"ckpt_{self.iteration:06d}.pt"
-        for p in (path, self.ckpt_dir / "last.pt"):
-            with atomic_output(p) as tmp:
-                torch.save(state, tmp)
+        # rank 0 records the other ranks' files too: one process writes the manifest
+        record_written(self.out, path, self.ckpt_dir / "last.pt",
+                       *(self.ckpt_dir / f"env_rank{r}.pt" for r in range(1, self.world)))
+        for p in (path, self.ckpt_dir / "last.pt"):  # ckpt first: a full disk then leaves the previous last.pt
+            save_checkpoint(state, p)
         if keep_last is not None:
             prune_checkpoints(self.ckpt_dir, keep_last)
         return path
