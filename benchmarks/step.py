@@ -33,7 +33,7 @@ def bench_step(device: str, sizes: list[int], steps: int, warmup: int, out_dir, 
              f"versions: python {info['python']}, numpy {info['numpy']}, torch {info['torch']}, warp {info['warp']}, "
              f"newton {info['newton']}, mujoco-warp {info['mujoco_warp']}; commit {info['git_commit']}",
              f"crossloco.sim.bench.bench (as `crossloco sim bench`): solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
-             f"nconmax {s.nconmax}, njmax {s.njmax}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps, {warmup} warm-up",
+             f"nconmax {s.nconmax or 'worst case'}, njmax {s.njmax or 'worst case'}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps, {warmup} warm-up",
              "rates: policy env-steps/s (one = decimation physics steps of one robot)"]
     payload = {"benchmark": "step", "meta": {**info, "sizes": sizes, "steps": steps, "warmup": warmup}, "columns": STEP_COLUMNS, "rows": rows}
     write_outputs(out_dir, name, f"Environment step ({device})", intro, "\n".join([HEADER, *lines]), payload, log=log)

@@ -45,9 +45,9 @@ def _solver():
 @click.option("--ls-iterations", default=None, type=positive_int, cls=DeferredHelp,
               help=lambda: f"Line-search iterations (default {_solver().ls_iterations}).")
 @click.option("--nconmax", default=None, type=positive_int, cls=DeferredHelp,
-              help=lambda: f"Contact capacity per world (default {_solver().nconmax}).")
+              help=lambda: "Contact capacity per world (default: the robot's worst case).")
 @click.option("--njmax", default=None, type=positive_int, cls=DeferredHelp,
-              help=lambda: f"Constraint-row capacity per world (default {_solver().njmax}).")
+              help=lambda: "Constraint-row capacity per world (default: the robot's worst case).")
 @click.option("--out", type=click.Path(), default=None, help="Also write the table (Markdown) to this file.")
 @quiet_option
 def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nconmax, njmax, out, quiet):
@@ -63,7 +63,7 @@ def bench(num_envs, robot, device, steps, warmup, iterations, ls_iterations, nco
     cfg = override(EnvConfig(), **changes, **({"robot": robot} if robot is not None else {}))
     s = cfg.solver
     head = (f"robot {Path(cfg.robot).stem}; device {wp.get_device(device).name} ({device}); solver {s.solver}, {s.iterations} it, {s.ls_iterations} ls it, "
-            f"nconmax {s.nconmax}, njmax {s.njmax}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps")
+            f"nconmax {s.nconmax or 'worst case'}, njmax {s.njmax or 'worst case'}; {cfg.decimation} x {cfg.sim_dt * 1e3:g} ms substeps; {steps} timed steps")
     click.echo(head)
     click.echo(HEADER)
     lines = []

@@ -31,10 +31,13 @@ class SolverConfig:
     solver: str = "newton"
     iterations: int = 10
     ls_iterations: int = 20  # 10 hits the limit in falling robots; 20 costs nothing measurable (RESULTS.md)
-    # Contact and constraint rows per world. MuJoCo Warp's default (48 contacts) overflows for a robot lying on the
-    # ground (boxes give up to 8 points each); an overflow is detected per world, counted and reset (TERM_OVERFLOW).
-    nconmax: int = 96
-    njmax: int = 320
+    # Contact slots and constraint rows per world; None: the robot's worst case, every collision shape under the ground
+    # (crossloco/sim/scene.py contact_budget; the Aliengo 92 and 380, the Go2 113 and 464), which no world can exceed.
+    # MuJoCo Warp's contacts are one pool of nconmax x worlds; its rows are per world. Each row costs ~150 B per world
+    # and each slot ~156 B (Aliengo 106 KiB of solver arrays per world, 6.6 GiB at 65,536 envs; 96 / 320, the sizes
+    # before, 98 KiB and 6.1 GiB). Smaller values can overflow: that world is reset before the learner sees its step.
+    nconmax: int | None = None
+    njmax: int | None = None
     cone: str = "pyramidal"
     # MuJoCo contact time constant [s] (solref = (timeconst, 1)); 0 keeps Newton's 0.02. 0.01 (= 2 dt, the
     # stiffest MuJoCo allows) halves foot penetration, which decides whether the sagging rear knees touch.

@@ -12,6 +12,11 @@ TERM_OVERFLOW = wp.constant(8)  # the solver ran out of contact/constraint rows 
 TERM_TIMEOUT = wp.constant(16)  # episode length reached (a truncation, not a failure)
 TERM_ROOT_DISTANCE = wp.constant(32)  # the root is farther than allowed from s̄_root (a tracking failure, not a fall)
 FALL_BITS = wp.constant(TERM_CONTACT | TERM_LOW_BASE | TERM_NONFINITE | TERM_OVERFLOW)  # the robot did not stay up
+# the step's outcome is not physics (rows were dropped, or the state is lost): the learner must not see it
+LOST_BITS = wp.constant(TERM_NONFINITE | TERM_OVERFLOW)
+# |coordinate| or |velocity| beyond this (m, rad, m/s, rad/s) counts as non-finite: no robot gets there, and a value
+# this large squared overflows float32 in the learners' running statistics as surely as a NaN poisons them
+STATE_LIMIT = wp.constant(1.0e6)
 
 # Newton's GeoType values for the primitives the asset uses.
 GEO_SPHERE = wp.constant(3)
@@ -114,7 +119,8 @@ def check_state(
     term: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int64),
 ):
-    """Per env: non-finite state, solver overflow, low base, time-out -> ``term`` bits (launch dim N).
+    """Per env: non-finite state (NaN, inf or beyond STATE_LIMIT), solver overflow, low base, time-out -> ``term``
+    bits (launch dim N).
 
     ``overflow`` is the step's OR of the solver's per-world bitmask: ``capacity_bits`` mean contacts or
     constraint rows were dropped (the world's physics is wrong: terminate), ``iteration_bits`` only that
@@ -127,10 +133,12 @@ def check_state(
     bits = term[i]
     finite = int(1)
     for k in range(coords_per_env):
-        if not wp.isfinite(joint_q[i * coords_per_env + k]):
+        x = joint_q[i * coords_per_env + k]
+        if not (wp.isfinite(x) and wp.abs(x) < STATE_LIMIT):
             finite = 0
     for k in range(dofs_per_env):
-        if not wp.isfinite(joint_qd[i * dofs_per_env + k]):
+        x = joint_qd[i * dofs_per_env + k]
+        if not (wp.isfinite(x) and wp.abs(x) < STATE_LIMIT):
             finite = 0
     if finite == 0 or reward_nonfinite[i] != 0:
         bits = bits | TERM_NONFINITE
@@ -229,15 +237,18 @@ def flags_from_term(
     done: wp.array(dtype=wp.bool),
     time_out: wp.array(dtype=wp.bool),
     fall: wp.array(dtype=wp.bool),
+    lost: wp.array(dtype=wp.bool),
 ):
     """From each env's termination bits (launch dim N): the reset mask (1 if any bit is set) and the step's flags
-    done (any bit), time_out (TERM_TIMEOUT) and fall (FALL_BITS), so the step hands them out without torch ops."""
+    done (any bit), time_out (TERM_TIMEOUT), fall (FALL_BITS) and lost (LOST_BITS: the step's outcome is not
+    physics), so the step hands them out without torch ops."""
     i = wp.tid()
     bits = term[i]
     reset[i] = wp.where(bits != 0, 1, 0)
     done[i] = bits != 0
     time_out[i] = (bits & TERM_TIMEOUT) != 0
     fall[i] = (bits & FALL_BITS) != 0
+    lost[i] = (bits & LOST_BITS) != 0
 
 
 @wp.kernel

@@ -88,17 +88,18 @@ def test_per_env_episode_limit_times_out_exactly(env):
     env.episode_limit_t.fill_(env.cfg.max_episode_steps)
 
 
-def test_nan_state_is_detected_counted_and_reset(env):
+@pytest.mark.parametrize("value", [float("nan"), 1e7])  # 1e7 rad/s: finite, but past STATE_LIMIT
+def test_nan_state_is_detected_counted_and_reset(env, value):
     env.reset()
     zeros = torch.zeros(N, 12)
     for _ in range(5):
         env.step(zeros)
     before = env.counts()["nonfinite"]
-    wp.to_torch(env.state_0.joint_qd).view(N, -1)[3, 8] = float("nan")
+    wp.to_torch(env.state_0.joint_qd).view(N, -1)[3, 8] = value
     obs, rew, dones, info = env.step(zeros)
-    assert dones[3] and dones.sum() == 1
+    assert dones[3] and dones.sum() == 1 and info["lost"][3] and info["lost"].sum() == 1
     assert env.counts()["nonfinite"] == before + 1
-    assert rew["total"][3] == 0.0
+    assert rew["total"][3] == 0.0 or value == 1e7
     assert torch.isfinite(obs["s_r"]).all() and torch.isfinite(rew["total"]).all()
     for _ in range(25):  # the reset world simulates normally again (no poisoned solver state)
         obs, rew, dones, info = env.step(zeros)
@@ -243,19 +244,20 @@ def test_root_distance_kernel_matches_numpy():
 
 
 def test_flags_from_term_match_the_bits():
-    """done (any bit), time_out (TERM_TIMEOUT) and fall (any of FALL_BITS) per env, and the reset mask, against
-    NumPy's bit tests over every combination of the six termination bits."""
+    """done (any bit), time_out (TERM_TIMEOUT), fall (any of FALL_BITS) and lost (overflow or non-finite) per env,
+    and the reset mask, against NumPy's bit tests over every combination of the six termination bits."""
     bits = np.arange(64, dtype=np.int32)  # all combinations of the 6 bits
     n = len(bits)
-    out = [wp.zeros(n, dtype=wp.int32, device="cpu")] + [wp.zeros(n, dtype=wp.bool, device="cpu") for _ in range(3)]
+    out = [wp.zeros(n, dtype=wp.int32, device="cpu")] + [wp.zeros(n, dtype=wp.bool, device="cpu") for _ in range(4)]
     wp.launch(term_k.flags_from_term, dim=n, inputs=[wp.array(bits, dtype=wp.int32, device="cpu")], outputs=out,
               device="cpu")
-    reset, done, time_out, fall = (a.numpy() for a in out)
+    reset, done, time_out, fall, lost = (a.numpy() for a in out)
     fall_bits = int(term_k.TERM_CONTACT) | int(term_k.TERM_LOW_BASE) | int(term_k.TERM_NONFINITE) | int(term_k.TERM_OVERFLOW)
     np.testing.assert_array_equal(reset, (bits != 0).astype(np.int32))
     np.testing.assert_array_equal(done, bits != 0)
     np.testing.assert_array_equal(time_out, (bits & int(term_k.TERM_TIMEOUT)) != 0)
     np.testing.assert_array_equal(fall, (bits & fall_bits) != 0)
+    np.testing.assert_array_equal(lost, (bits & (int(term_k.TERM_OVERFLOW) | int(term_k.TERM_NONFINITE))) != 0)
     assert not fall[int(term_k.TERM_ROOT_DISTANCE)] and not fall[int(term_k.TERM_TIMEOUT)]  # neither is a fall
 
 

@@ -42,9 +42,11 @@ def test_sim_bench_help_quotes_the_solver_settings_it_runs_with(monkeypatch):
     solver = used["cfg"].solver
     text = _help("sim", "bench")
     quoted = {k: int(re.search(pattern + r" \(default (\d+)\)", text).group(1)) for k, pattern in
-              [("iterations", "Solver iterations"), ("ls_iterations", "Line-search iterations"),
-               ("nconmax", "Contact capacity per world"), ("njmax", "Constraint-row capacity per world")]}
+              [("iterations", "Solver iterations"), ("ls_iterations", "Line-search iterations")]}
     assert quoted == {k: getattr(solver, k) for k in quoted}
+    for pattern in ("Contact capacity per world", "Constraint-row capacity per world"):  # sized per robot when None
+        assert f"{pattern} (default: the robot's worst case)" in text
+    assert solver.nconmax is None and solver.njmax is None
     assert quoted["ls_iterations"] == SolverConfig().ls_iterations  # and the run's header says the same
     assert f"{solver.ls_iterations} ls it" in r.output
 

@@ -31,7 +31,7 @@ METRICS = (
     "acr", "rtr", "locomotion_distance", "episode_length_s", "episodes", "upright_rate", "loss_r2h", "loss_cycle",
     "value_loss", "surrogate_loss", "entropy", "approx_kl", "learning_rate", "action_std",
     "grad_norm_actor", "grad_norm_critic",
-    "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance",
+    "resets_nonfinite", "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance", "lost_steps",
     "solver_iteration_limits", "nonfinite_r_cpd", "t_rollout_s", "t_ppo_s", "t_mapper_s",
 )  # fmt: skip
 
@@ -46,7 +46,7 @@ TAG_GROUPS = {
     "Perf": ("env_steps", "wall_s", "steps_per_s", "t_rollout_s", "t_ppo_s", "t_mapper_s", "solver_iteration_limits",
              "nonfinite_r_cpd"),
     "Episode": ("episode_length_s", "episodes", "upright_rate", "locomotion_distance", "resets_nonfinite",
-                "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance"),
+                "resets_contact", "resets_low_base", "resets_overflow", "resets_root_distance", "lost_steps"),
     "Reward": ("reward", *TERM_NAMES, "acr", "rtr"),
 }  # fmt: skip
 TAGS = {k: f"{group}/{k}" for group, keys in TAG_GROUPS.items() for k in keys}  # column -> tag
@@ -69,9 +69,10 @@ def wandb_module():
     return wandb
 
 
-# a rollout's episode sums (crossloco.learn.tally.Tally): episodes ended, their steps, falls among them, and the
-# planar distance of the base and of s̄_root over the locomotion steps (s̄_root moving >= LOCOMOTION_SPEED)
-EPISODE_STATS = ("episodes", "episode_steps", "falls", "base_distance", "reference_distance")
+# a rollout's episode sums (crossloco.learn.tally.Tally): episodes ended, their steps, falls among them, the lost steps
+# (solver overflow or non-finite state: kept out of PPO and the mappers), and the planar distance of the base and of
+# s̄_root over the locomotion steps (s̄_root moving >= LOCOMOTION_SPEED)
+EPISODE_STATS = ("episodes", "episode_steps", "falls", "lost", "base_distance", "reference_distance")
 
 
 def episode_metrics(e: dict[str, float], policy_dt: float) -> dict:
@@ -82,6 +83,7 @@ def episode_metrics(e: dict[str, float], policy_dt: float) -> dict:
         "locomotion_distance": e["base_distance"] / e["reference_distance"] if e["reference_distance"] > 0 else float("nan"),
         "episode_length_s": (e["episode_steps"] / ended * policy_dt) if ended else float("nan"),
         "episodes": int(ended), "upright_rate": (1.0 - e["falls"] / ended) if ended else float("nan"),
+        "lost_steps": int(e["lost"]),
     }
 
 
@@ -238,15 +240,17 @@ class RunLogger:
 def progress_line(row: dict, total: int, eta: float, weights: dict[str, float]) -> str:
     """One console line per iteration. The reward is shown as its weighted terms (``weights``: term -> weight),
     which add up to it (per step, before ``ppo.reward_scale``); the episode figures read "-" until an episode
-    has ended."""
+    has ended. "resets" counts the iteration's ended episodes, and of them the solver overflows and non-finite states."""
     eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if math.isfinite(eta) else "?"
     terms = " ".join(f"{k[2:]} {w * row[k]:+.3f}" for k, w in weights.items() if w != 0.0)
     ended = row["episodes"] > 0
     episodes = f"ep {row['episode_length_s']:.1f}s up {row['upright_rate']:.0%}" if ended else "ep - up -"
+    resets = (f"resets {row['episodes']} (overflow {row.get('resets_overflow', 0)}, "
+              f"non-finite {row.get('resets_nonfinite', 0)})")
     loco = f"{row['locomotion_distance']:.0%}" if math.isfinite(row["locomotion_distance"]) else "-"
     return (
         f"it {row['iteration']:>5d}/{total}  {row['steps_per_s']:>9,.0f} steps/s  "
-        f"r {row['reward']:+.3f} = {terms}  {episodes}  "
+        f"r {row['reward']:+.3f} = {terms}  {episodes}  {resets}  "
         f"ACR {row['acr']:.3f} RTR {row['rtr']:.3f} loco {loco}  map {row['loss_r2h']:.3f}/{row['loss_cycle']:.3f}  "
         f"kl {row['approx_kl']:.4f} lr {row['learning_rate']:.1e}  ETA {eta_s}"
     )

@@ -4,7 +4,8 @@ During a rollout each policy step writes one row of ``(channels, N)`` into a ``(
 ``torch.stack`` of what the step gave, as it came (the reward, every logged reward term, whether the env's episode
 ended, fell or timed out, and the planar speeds of the base and of s̄_root), instead of a dozen small reductions
 per step. :meth:`RolloutLog.reduce` then gives the sums the logger needs in a few ops over the whole buffer: the
-falls (ends that were not time-outs), the distances over the locomotion steps (s̄_root at ``locomotion_speed`` or
+reward sums over the steps that were not lost (a lost step, the solver overflowed or the state went non-finite, has
+terms that are not physics, NaN among them), the lost steps, the falls (ends that were not time-outs), the distances over the locomotion steps (s̄_root at ``locomotion_speed`` or
 faster, the episode not ended: an ended env's base is the reset one), and the episode lengths from the done flags
 (a running maximum over time, no host sync):
 
@@ -21,13 +22,13 @@ from crossloco.config import LOCOMOTION_SPEED
 
 __all__ = ["RolloutLog"]
 
-EPISODE_CHANNELS = ("done", "falls", "time_outs", "v_base", "v_ref")
+EPISODE_CHANNELS = ("done", "falls", "time_outs", "lost", "v_base", "v_ref")
 
 
 class RolloutLog:
     """``RolloutLog(terms, steps, num_envs, device)``: ``terms`` the summed reward channels (e.g. "reward" and every
-    term name), then :data:`EPISODE_CHANNELS` (the bools done / falls / time_outs and the planar speeds v_base / v_ref
-    [m/s], whose sums over the locomotion steps are the two distances over the policy step dt)."""
+    term name), then :data:`EPISODE_CHANNELS` (the bools done / falls / time_outs / lost and the planar speeds v_base /
+    v_ref [m/s], whose sums over the locomotion steps are the two distances over the policy step dt)."""
 
     def __init__(self, terms, steps: int, num_envs: int, device=None, locomotion_speed: float = LOCOMOTION_SPEED):
         self.terms = tuple(terms)
@@ -41,14 +42,20 @@ class RolloutLog:
         torch.stack([values[k].float() if values[k].dtype == torch.bool else values[k] for k in self.channels],
                     out=self.buffer[t])
 
+    def lost(self) -> torch.Tensor:
+        """(T, N) bool: the steps written lost (their outcome is not physics)."""
+        return self.buffer[:, self.channels.index("lost")] > 0
+
     def reduce(self, ep_len: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], torch.Tensor]:
-        """(the reward channels summed over steps and envs, the episode sums — "episodes", "episode_steps", "falls",
-        "base_distance", "reference_distance" — and each env's running episode length after the rollout), given
-        ``ep_len`` (N,), the steps each env's episode had before it. All 0-dimensional tensors on the device."""
+        """(the reward channels summed over the steps and envs that were not lost, the episode sums — "episodes",
+        "episode_steps", "falls", "lost", "base_distance", "reference_distance" — and each env's running episode
+        length after the rollout), given ``ep_len`` (N,), the steps each env's episode had before it. All
+        0-dimensional tensors on the device."""
         n_terms = len(self.terms)
-        totals = self.buffer[:, :n_terms + 1].sum(dim=(0, 2))  # the reward channels and the ends
+        done, falls, time_outs, lost, v_base, v_ref = self.buffer[:, n_terms:].unbind(dim=1)
+        kept = torch.where(lost[:, None] > 0, 0.0, self.buffer[:, :n_terms])  # where, not a product: NaN x 0 is NaN
+        totals = torch.cat([kept.sum(dim=(0, 2)), done.sum()[None]])  # the reward channels and the ends
         sums = dict(zip(self.terms, totals[:n_terms]))
-        done, falls, time_outs, v_base, v_ref = self.buffer[:, n_terms:].unbind(dim=1)
         moving = (v_ref >= self.locomotion_speed) & (done == 0)
         T = done.shape[0]
         before = -1.0 - ep_len[None]  # where each env's running episode "ended" before the rollout
@@ -57,5 +64,5 @@ class RolloutLog:
         last_excl = torch.cat([before, last_incl[:-1]], dim=0)  # ... u < t
         lengths = self._steps - last_excl
         ep = {"episodes": totals[n_terms], "episode_steps": (lengths * done).sum(), "falls": (falls * (1 - time_outs)).sum(),
-              "base_distance": (v_base * moving).sum(), "reference_distance": (v_ref * moving).sum()}
+              "lost": lost.sum(), "base_distance": (v_base * moving).sum(), "reference_distance": (v_ref * moving).sum()}
         return sums, ep, (T - 1) - last_incl[-1]

@@ -25,7 +25,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import math
 import random
 import time
 from pathlib import Path
@@ -50,6 +49,7 @@ from .mappers import MapperTrainer, Mappers, score_pairs
 from .networks import ActorCritic
 from .ppo import PPO
 from .rollout_log import RolloutLog
+from .storage import stand_ins
 from .run_folder import RunLock, record_written
 from .tally import Tally
 
@@ -95,6 +95,19 @@ def _rng_kept(device: torch.device):
         torch.set_rng_state(states[2])
         if cuda is not None:
             torch.cuda.set_rng_state(cuda, device)
+
+
+@contextlib.contextmanager
+def _failures_said(failures: dict[str, int], log):
+    """On leaving (a stop included): one line if any world's physics failed, from ``failures``, the sums of the rows'
+    resets_overflow, resets_nonfinite and lost_steps."""
+    try:
+        yield
+    finally:
+        if any(failures.values()):
+            log(f"physics failures: {failures['resets_overflow']} world resets after a solver overflow, "
+                f"{failures['resets_nonfinite']} after a non-finite state; their {failures['lost_steps']} steps were "
+                "kept out of PPO and the mappers (metrics.csv: resets_overflow, resets_nonfinite, lost_steps)")
 
 
 class Runner:
@@ -173,9 +186,12 @@ class Runner:
         start_iter, t0 = self.iteration, time.time()
         pending: dict | None = None  # the last row, while its (overlapped) mapper update may still run
         row: dict | None = None
+        failures = dict.fromkeys(("resets_overflow", "resets_nonfinite", "lost_steps"), 0)  # over the reported rows
 
         def report(row: dict) -> None:
             self._finish_row(row)
+            for k in failures:
+                failures[k] += row[k]
             eta = (time.time() - t0) / (row["iteration"] - start_iter) * (num_iterations - row["iteration"])
             if logger is not None:
                 logger.write(row)
@@ -185,7 +201,7 @@ class Runner:
 
         obs = self.task.observations()
         run_logger = RunLogger(self.out, self.log, logger_name, config_to_dict(self.cfg)) if self.rank == 0 else None
-        with run_logger or contextlib.nullcontext() as logger:
+        with run_logger or contextlib.nullcontext() as logger, _failures_said(failures, log):
             while self.iteration < num_iterations:
                 first = self.iteration == start_iter  # the first one compiles the step's kernels on a cold cache
                 with first_run_note(quiet=not first or bar is None or bool(bar.disable) or self.rank > 0):
@@ -227,8 +243,8 @@ class Runner:
         nonfinite = self.score_rollout(sums)
         self.ppo.compute_returns(self.task.critic_observations(obs))
         losses = self.ppo.update()
-        if not all(math.isfinite(v) for v in losses.values()) or not self._finite(self.policy):
-            raise TrainingError(self._nonfinite_message("PPO loss or policy parameters", self.iteration + 1))
+        if not self._finite(self.policy):  # the learner's own state: bad data is kept out of it, not fatal
+            raise TrainingError(self._nonfinite_message("policy parameters", self.iteration + 1))
         t_ppo = time.time()
         self._start_mapper_update()  # the random mini-batch orders drawn after PPO's, as in Algorithm 1
         t_end = time.time()
@@ -262,6 +278,14 @@ class Runner:
         obs, reward_sums, episode_sums = self._rollout_graph(obs)
         # the storage's write position is host state, which a replay does not advance: the rollout filled it
         self.ppo.storage.step = self.cfg.ppo.num_steps_per_env
+        # the lost steps (the solver overflowed or the state went non-finite; the env reset those worlds) are not
+        # physics: PPO drops their transitions, and a kept pair stands in for each of their pairs, so that neither the
+        # update nor the mappers' statistics see them (a NaN p_r there would poison every later pose)
+        lost = self._log.lost()
+        self.ppo.storage.drop(lost)
+        keep = stand_ins(~lost.flatten())
+        for pairs in (self.pairs_h, self.pairs_r):
+            pairs.copy_(pairs.flatten(0, 1)[keep].view_as(pairs))
         sums = Tally(("reward", *reward_terms.NAMES), device=self.device)
         sums.buffer += reward_sums
         ep = Tally(EPISODE_STATS, device=self.device)
@@ -284,7 +308,8 @@ class Runner:
             terms = extras["terms"]
             v_base, v_ref = task.planar_speeds()
             self._log.write(t, {"reward": rewards, **{k: terms.get(k, zero) for k in reward_terms.NAMES}, "done": dones,
-                                "falls": extras["falls"], "time_outs": extras["time_outs"], "v_base": v_base, "v_ref": v_ref})
+                                "falls": extras["falls"], "time_outs": extras["time_outs"], "lost": extras["lost"],
+                                "v_base": v_base, "v_ref": v_ref})
         reward_sums, episode_sums, ep_len = self._log.reduce(self.ep_len)
         self.ep_len.copy_(ep_len)
         return (obs, torch.stack([reward_sums[k] for k in ("reward", *reward_terms.NAMES)]),
@@ -329,12 +354,14 @@ class Runner:
         self._join_mapper_update()
         losses = row.pop("mapper_losses")
         row["loss_r2h"], row["loss_cycle"] = (float("nan"),) * 2 if losses is None else losses.tolist()
-        if not (math.isfinite(row["loss_r2h"]) and math.isfinite(row["loss_cycle"])) or not self._finite(self.mappers):
-            raise TrainingError(self._nonfinite_message("mapper loss or parameters", row["iteration"]))
+        if not self._finite(self.mappers):
+            raise TrainingError(self._nonfinite_message("mapper parameters", row["iteration"]))
 
     @staticmethod
     def _finite(module: torch.nn.Module) -> bool:
-        return bool(torch.stack([torch.isfinite(p).all() for p in module.parameters()]).all())  # one host sync
+        """Whether the parameters and the statistics (normalisers) of ``module`` are finite (one host sync)."""
+        state = [t for t in module.state_dict().values() if t.is_floating_point()]
+        return bool(torch.stack([torch.isfinite(t).all() for t in state]).all())
 
     def _nonfinite_message(self, what: str, iteration: int) -> str:
         last = self.ckpt_dir / "last.pt"

@@ -4,7 +4,9 @@ Layout: every field is (T, N, ...) with T = ``num_steps`` and N = ``num_envs``; 
 (rewards, dones, values, log-probs, returns, advantages) are (T, N, 1). ``add`` copies into row
 ``self.step`` without leaving the device. Time-outs are not handled here: the caller bootstraps them by
 adding gamma V(s_t) to the reward (:meth:`crossloco.learn.ppo.PPO.process_env_step`), and marks them done,
-which cuts the bootstrap below as for any terminal step.
+which cuts the bootstrap below as for any terminal step. A lost step (:meth:`RolloutStorage.drop`: the solver
+overflowed or the state went non-finite) is cut there too, as a truncation at its start state, and no mini-batch
+holds it.
 """
 
 from __future__ import annotations
@@ -12,6 +14,16 @@ from __future__ import annotations
 from typing import Iterator, NamedTuple
 
 import torch
+
+
+def stand_ins(kept: torch.Tensor) -> torch.Tensor:
+    """For flat samples ``kept`` (M,) bool: the index each one is read from, itself where kept, else a kept one (the
+    (k mod m)-th of the m kept, in order), so that a batch gathered through it holds no dropped sample and keeps its
+    size (no host sync: a CUDA graph replays it). Nothing kept: every index is itself."""
+    k = torch.arange(kept.numel(), device=kept.device)
+    order = torch.argsort((~kept).to(torch.uint8), stable=True)  # the kept ones first, in their order
+    count = kept.sum()
+    return torch.where(kept | (count == 0), k, order[k % count.clamp(min=1)])
 
 
 class MiniBatch(NamedTuple):
@@ -51,6 +63,8 @@ class RolloutStorage:
         self.sigma = buf(action_dim)
         self.returns = buf(1)
         self.advantages = buf(1)
+        self.lost = torch.zeros(num_steps, num_envs, dtype=torch.bool, device=self.device)  # see drop()
+        self._stand_in = torch.arange(num_steps * num_envs, device=self.device)  # compute_returns sets it
         self.step = 0
 
     def add(self, obs, critic_obs, actions, rewards, dones, values, actions_log_prob, mu, sigma) -> None:
@@ -73,6 +87,14 @@ class RolloutStorage:
 
     def clear(self) -> None:
         self.step = 0
+        self.lost.zero_()
+
+    def drop(self, lost: torch.Tensor) -> None:
+        """Keep the transitions ``lost`` (T, N) bool out of the update: steps whose outcome is not physics (the solver
+        dropped constraint rows, or the state went non-finite; the env reset them). Each becomes a truncation at its
+        start state (:meth:`compute_returns`: return V(s_t), advantage 0, nothing flows back through its reward), and
+        the mini-batches read a kept transition in its place (:func:`stand_ins`). Call before compute_returns."""
+        self.lost.copy_(lost)
 
     @torch.no_grad()
     def compute_returns(self, last_values: torch.Tensor, gamma: float, lam: float) -> None:
@@ -85,6 +107,10 @@ class RolloutStorage:
         V(s_T) = ``last_values`` (N, 1) or (N,). A done at t means s_{t+1} is the next episode's first
         state (the env has reset), so neither the value nor the advantage flows back across it.
         """
+        lost = self.lost[..., None]
+        self.rewards.copy_(torch.where(lost, self.values, self.rewards))  # r_t = V(s_t) and done: A_t = 0
+        self.dones.masked_fill_(lost, 1.0)
+        self._stand_in = stand_ins(~self.lost.flatten())
         advantage = torch.zeros_like(self.values[0])
         next_values = last_values.view(-1, 1)
         for t in reversed(range(self.num_steps)):
@@ -97,13 +123,14 @@ class RolloutStorage:
 
     def mini_batch_indices(self, num_mini_batches: int, num_epochs: int) -> Iterator[torch.Tensor]:
         """``num_epochs`` passes over the T*N transitions, each in a fresh random order, split into
-        ``num_mini_batches`` index tensors of (T*N) // num_mini_batches each (a remainder is left out)."""
+        ``num_mini_batches`` index tensors of (T*N) // num_mini_batches each (a remainder is left out); a lost
+        transition's place is taken by a kept one (:meth:`drop`)."""
         batch_size = self.num_steps * self.num_envs
         mini_batch_size = batch_size // num_mini_batches
         if mini_batch_size == 0:
             raise ValueError(f"{num_mini_batches} mini-batches for {batch_size} transitions")
         for _ in range(num_epochs):
-            order = torch.randperm(batch_size, device=self.device)
+            order = self._stand_in[torch.randperm(batch_size, device=self.device)]
             for i in range(num_mini_batches):
                 yield order[i * mini_batch_size : (i + 1) * mini_batch_size]
 

@@ -53,7 +53,9 @@ class StepResult:
     obs: dict[str, torch.Tensor]  # "s_r" (N, 47), "p_r" (N, 17), "root" (N, 5); after resets
     rewards: dict[str, torch.Tensor]  # "total" and each of reward_terms.ENV_TERMS ("r_root", "r_tor", "r_lim") (N,)
     dones: torch.Tensor  # (N,) bool: the env ended this step and has been reset (views, like the rest: the next step overwrites them)
-    info: dict[str, torch.Tensor]  # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set) (N,) bool
+    # "term_bits" (N,) int32; "time_outs", "falls" (FALL_BITS set), "lost" (LOST_BITS set: the solver overflowed or
+    # the state went non-finite, so the step's final state and rewards are not physics; the env has reset) (N,) bool
+    info: dict[str, torch.Tensor]
     final_obs: dict[str, torch.Tensor]  # "s_r", "p_r", "root" at the step's end, before any reset
 
     def __iter__(self):  # allows ``obs, rewards, dones, info = env.step(a)``
@@ -101,6 +103,7 @@ class QuadrupedEnv:
             self.watched_bodies = sc.watched_bodies  # the body of each shape whose ground contact ends an episode
             self._root_com = wp.vec3(*sc.trunk_com)
             self._capacity_bits, self._iteration_bits = sc.capacity_bits, sc.iteration_bits
+            self.nconmax, self.njmax = sc.nconmax, sc.njmax  # contact slots and constraint rows per world
             self._allocate()
             # domain randomisation (EnvConfig.randomization), seeded with ``seed``; None: off, the step untouched
             self.randomization = DomainRandomization(self, cfg.randomization, seed) if cfg.randomization.enabled else None
@@ -153,7 +156,8 @@ class QuadrupedEnv:
         self.overflow = z(n, dtype=wp.int32)
         self.term = z(n, dtype=wp.int32)
         self.reset_mask = z(n, dtype=wp.int32)
-        self.done, self.time_out, self.fall = (z(n, dtype=wp.bool) for _ in range(3))  # the step's flags, from term
+        # the step's flags, from term; lost: the step's outcome is not physics (solver overflow, non-finite state)
+        self.done, self.time_out, self.fall, self.lost = (z(n, dtype=wp.bool) for _ in range(4))
         self.episode_step = z(n, dtype=wp.int32)
         # per-env time-out in policy steps: the episode length, lowered by the motion library to the steps
         # left in each env's clip (episodes end at the clip's end)
@@ -175,6 +179,7 @@ class QuadrupedEnv:
             "done": t(self.done),
             "time_out": t(self.time_out),
             "fall": t(self.fall),
+            "lost": t(self.lost),
         }
         s_r = self._torch["s_r"]
         self.obs = {"s_r": s_r, "p_r": s_r[:, : self.p_r_dim], "root": self._torch["root"]}
@@ -279,7 +284,7 @@ class QuadrupedEnv:
         )
         wp.launch(term_k.count_flags, dim=n, inputs=[self.bad_action], outputs=[self.bad_action_count])
         wp.launch(term_k.flags_from_term, dim=n, inputs=[self.term],
-                  outputs=[self.reset_mask, self.done, self.time_out, self.fall])
+                  outputs=[self.reset_mask, self.done, self.time_out, self.fall, self.lost])
         self._reset_masked()
 
     def _reset_masked(self) -> None:
@@ -319,7 +324,7 @@ class QuadrupedEnv:
             with self._scope():
                 self._step()
         tt = self._torch  # the flags are views that the next step overwrites, as the observations are
-        info = {"term_bits": tt["term"], "time_outs": tt["time_out"], "falls": tt["fall"]}
+        info = {"term_bits": tt["term"], "time_outs": tt["time_out"], "falls": tt["fall"], "lost": tt["lost"]}
         return StepResult(self.obs, self.rewards, tt["done"], info, self.final_obs)
 
     def pd_targets(self, actions: torch.Tensor) -> torch.Tensor:

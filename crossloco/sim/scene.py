@@ -47,6 +47,37 @@ class Scene:
     watched_bodies: tuple[str, ...]  # the body of each watched shape
     capacity_bits: int  # solver overflow bits that mean lost contacts or constraint rows
     iteration_bits: int  # solver overflow bits that mean only "stopped at the iteration limit"
+    nconmax: int  # contact slots per world (the configured value, or the robot's worst case)
+    njmax: int  # constraint rows per world (likewise)
+
+
+# The most contacts MuJoCo Warp's collision function writes for one shape against a plane: a shape entirely below it
+# (every corner of a box, the rim points of a cylinder, both ends of a capsule); tests/test_overflow.py checks them
+# against MuJoCo Warp with the Aliengo sunk under the ground.
+PLANE_CONTACTS = {newton.GeoType.SPHERE: 1, newton.GeoType.CAPSULE: 2, newton.GeoType.ELLIPSOID: 1,
+                  newton.GeoType.CYLINDER: 4, newton.GeoType.BOX: 8, newton.GeoType.MESH: 4,
+                  newton.GeoType.CONVEX_MESH: 4}
+UNLIMITED = 1e9  # a joint bound beyond this is none (Newton writes +-1e10 for an unlimited joint)
+
+
+def contact_budget(model: newton.Model, shapes_per_env: int, dofs_per_env: int, cone: str) -> tuple[int, int]:
+    """(contact slots, constraint rows) that one world of ``model`` can need at most: every colliding shape of the
+    robot against the ground at :data:`PLANE_CONTACTS` (its worst case: the robot under the ground, as a world whose
+    physics broke can be), each contact at its rows (pyramidal cone 2 (condim - 1), elliptic condim), plus a row per
+    limited joint DOF and per DOF with friction loss. Self-collisions are off (build_scene), so the ground is the
+    only shape a robot's shape meets. With these sizes no world can overflow its rows, nor can MuJoCo Warp's one
+    contact pool of ``nconmax`` x worlds (an overflow of the pool is flagged in every world)."""
+    kinds = model.shape_type.numpy()[:shapes_per_env]
+    collides = (model.shape_flags.numpy()[:shapes_per_env] & int(newton.ShapeFlags.COLLIDE_SHAPES)) != 0
+    condim = model.mujoco.condim.numpy()[:shapes_per_env]
+    unknown = sorted({newton.GeoType(k).name for k in kinds[collides] if k not in PLANE_CONTACTS})
+    if unknown:
+        raise ValueError(f"no contact bound for {', '.join(unknown)} shapes: set env.solver.nconmax and env.solver.njmax")
+    per_contact = condim if cone == "elliptic" else np.maximum(1, 2 * (condim - 1))
+    contacts = np.array([PLANE_CONTACTS.get(int(k), 0) for k in kinds]) * collides
+    lower, upper = (a.numpy()[:dofs_per_env] for a in (model.joint_limit_lower, model.joint_limit_upper))
+    dof_rows = ((lower > -UNLIMITED) | (upper < UNLIMITED)).sum() + (model.joint_friction.numpy()[:dofs_per_env] > 0).sum()
+    return int(contacts.sum()), int((contacts * per_contact).sum() + dof_rows)
 
 
 def build_scene(cfg: EnvConfig, robot: EnvRobot, num_envs: int) -> Scene:
@@ -115,9 +146,11 @@ def build_scene(cfg: EnvConfig, robot: EnvRobot, num_envs: int) -> Scene:
         solref = np.tile(np.array([s.contact_timeconst, 1.0], dtype=np.float32), (model.shape_count, 1))
         model.mujoco.solref.assign(solref)
         model.mujoco.solref_mode.fill_(1)  # SOLREF_MODE_RAW: use solref as written
+    worst = contact_budget(model, builder.shape_count, builder.joint_dof_count, s.cone)
+    nconmax, njmax = (worst[0] if s.nconmax is None else s.nconmax), (worst[1] if s.njmax is None else s.njmax)
     solver = newton.solvers.SolverMuJoCo(
-        model, solver=s.solver, iterations=s.iterations, ls_iterations=s.ls_iterations, nconmax=s.nconmax,
-        njmax=s.njmax, cone=s.cone,
+        model, solver=s.solver, iterations=s.iterations, ls_iterations=s.ls_iterations, nconmax=nconmax, njmax=njmax,
+        cone=s.cone,
     )  # fmt: skip
     bits = newton.solvers.SolverMuJoCo.OverflowBits
     mjw_bits = mujoco_warp.OverflowType
@@ -137,5 +170,5 @@ def build_scene(cfg: EnvConfig, robot: EnvRobot, num_envs: int) -> Scene:
         trunk_inertia=np.array(builder.body_inertia[0], dtype=np.float32).reshape(3, 3), watched=watched,
         watched_bodies=tuple(builder.body_label[builder.shape_body[s]].rsplit("/", 1)[-1] for s in watched),
         capacity_bits=capacity_bits | int(bits.CONTACT_PIPELINE | bits.SOLVER_NCONMAX),
-        iteration_bits=int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS),
+        iteration_bits=int(mjw_bits.ITERATIONS | mjw_bits.LS_ITERATIONS), nconmax=nconmax, njmax=njmax,
     )  # fmt: skip
