@@ -26,8 +26,8 @@ from .options import (check_sources, compare_options, device_option, positive_fl
                  "the run's preset / folder")
 @click.option("--baseline", default=None, metavar="NAME",
               help="With --compare: also set every other method against this one (a --name) episode by episode: the "
-                   "mean difference of ACR and RTR over the matched episodes, its bootstrap interval and the share of "
-                   "episodes where the method is the higher.")
+                   "mean difference of ACR and RTR over the matched episodes, its bootstrap interval over clips and "
+                   "the share of episodes where the method is the higher.")
 @robot_option(policy=True)
 @stochastic_option
 @training_motions_option

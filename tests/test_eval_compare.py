@@ -178,3 +178,30 @@ def test_metrics_md_says_which_episodes_repeat_a_start(tmp_path):
     write_report(ev, tmp_path / "short")
     assert ("3 episodes start where another of the same clip does (clip0: too short for several starts)"
             in (tmp_path / "short" / "metrics.md").read_text())
+
+
+def test_the_paired_differences_resample_clips():
+    """--baseline's interval resamples clips: the matched episodes of a clip (several starts) move together, so with
+    the differences equal within each clip it is the bootstrap over the clips' differences (NumPy reference, the
+    clips' sums over their counts), not the narrower one over the episodes drawn one by one."""
+    from crossloco.evaluation.compare import paired_rows
+
+    def ev(method, acr):
+        eps = [EpisodeResult(c, s, 100, 100, acr[c] + 0.01 * s, 0.5, True, 20.0, 0.0, split="held-out")
+               for c in acr for s in ((0.0, 2.0, 4.0) if c != "short" else (0.0,))]
+        return Evaluation("fake", method, eps, 1.0, 0.02, 100, 10)
+
+    base = ev("base", {"walk": 0.5, "run": 0.6, "turn": 0.4, "jump": 0.7, "short": 0.5})
+    mine = ev("mine", {"walk": 0.9, "run": 0.5, "turn": 0.7, "jump": 0.6, "short": 0.8})
+    cell = paired_rows([mine, base], "base", resamples=1000, seed=3)[0]["splits"]["held-out"]["ACR"]
+    d = {"jump": -0.1, "run": -0.1, "short": 0.3, "turn": 0.3, "walk": 0.4}  # clips in sorted order
+    n = np.array([3.0, 3.0, 1.0, 3.0, 3.0])
+    s = np.array(list(d.values())) * n
+    idx = np.random.default_rng(3).integers(0, 5, size=(1000, 5))
+    ref = np.percentile(s[idx].sum(1) / n[idx].sum(1), [2.5, 97.5])
+    assert cell["mean_diff"] == pytest.approx(s.sum() / n.sum())
+    assert cell["bootstrap95"] == pytest.approx(list(ref), abs=1e-9)
+    per_episode = np.repeat(list(d.values()), n.astype(int))
+    idx = np.random.default_rng(3).integers(0, 13, size=(1000, 13))
+    lo, hi = np.percentile(per_episode[idx].mean(1), [2.5, 97.5])
+    assert hi - lo < 0.8 * (cell["bootstrap95"][1] - cell["bootstrap95"][0])

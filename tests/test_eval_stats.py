@@ -10,7 +10,7 @@ import pytest
 
 from crossloco.evaluation.evaluate import EpisodeResult, Evaluation
 from crossloco.evaluation.report import load_evaluation, write_report
-from crossloco.evaluation.stats import bootstrap_interval, seed_interval, t_quantile
+from crossloco.evaluation.stats import bootstrap_interval, bootstrap_mean_interval, seed_interval, t_quantile
 
 
 def _episode(clip, steps, planned, acr, rtr, split="train", upright=None):
@@ -66,7 +66,9 @@ def test_seed_interval_is_mean_plus_minus_t_s_over_root_n():
     assert seed_interval([0.71, float("nan"), 0.78, None, 0.74]) == pytest.approx((mean, half))  # missing ones left out
 
 
-def test_bootstrap_interval_over_episodes():
+def test_bootstrap_interval_with_one_episode_per_clip():
+    """One episode per clip: the clip bootstrap is the plain one over episodes, whose percentile interval of a mean
+    tends to the normal limit."""
     same = [_episode(f"c{i}", 40, 50, 0.5, 0.5) for i in range(20)]
     assert bootstrap_interval([same]) == pytest.approx((0.4, 0.4))  # every resample is the same: falls counted
     # many episodes of equal length: the percentile interval of a mean tends to mean +- 1.96 sd / sqrt(n)
@@ -85,6 +87,129 @@ def test_bootstrap_interval_over_episodes():
     assert (lo + hi) / 2 == pytest.approx((x.mean() + y.mean()) / 2, abs=0.15 * half)
     assert hi - lo == pytest.approx(2 * half, rel=0.15)
     assert all(math.isnan(v) for v in bootstrap_interval([[]]))
+
+
+def _ref_episode_bootstrap(eps, key="acr_played", resamples=1000, seed=0):
+    """An independent NumPy reference of the OLD unit: episodes drawn one by one, sum T x / sum P."""
+    num = np.array([getattr(e, key) * e.steps for e in eps], dtype=float)
+    den = np.array([e.planned_steps for e in eps], dtype=float)
+    idx = np.random.default_rng(seed).integers(0, len(eps), size=(resamples, len(eps)))
+    return tuple(np.percentile(num[idx].sum(1) / den[idx].sum(1), [2.5, 97.5]))
+
+
+def _ref_clip_bootstrap(groups, key="acr_played", resamples=1000, seed=0, paired=True):
+    """An independent NumPy reference of the clip bootstrap: per group and clip (sorted by name) N_c = sum T x and
+    D_c = sum P over its episodes; a resample draws clip indices (one draw for all groups when ``paired``, else one
+    per group in turn) and takes the mean over groups of sum N / sum D."""
+    rng = np.random.default_rng(seed)
+    sums = []
+    for g in groups:
+        names = sorted({e.clip for e in g})
+        sums.append((np.array([sum(getattr(e, key) * e.steps for e in g if e.clip == c) for c in names]),
+                     np.array([sum(e.planned_steps for e in g if e.clip == c) for c in names], dtype=float)))
+    shared = rng.integers(0, len(sums[0][0]), size=(resamples, len(sums[0][0]))) if paired else None
+    stat = np.zeros(resamples)
+    for n, d in sums:
+        idx = shared if paired else rng.integers(0, len(n), size=(resamples, len(n)))
+        stat += n[idx].sum(1) / d[idx].sum(1)
+    return tuple(np.percentile(stat / len(groups), [2.5, 97.5]))
+
+
+def _clips_of(values, per_clip=4, names=None, shuffle=0, steps=50, planned=50):
+    """``per_clip`` identical episodes of each clip (value v: acr_played = rtr_played = v), in shuffled order."""
+    names = names or [f"clip{k:02d}" for k in range(len(values))]
+    eps = [_episode(c, steps, planned, v, v) for c, v in zip(names, values) for _ in range(per_clip)]
+    order = np.random.default_rng(shuffle).permutation(len(eps))
+    return [eps[k] for k in order]
+
+
+def test_the_bootstrap_resamples_clips_not_episodes():
+    """4 identical episodes per clip: the clip bootstrap is the bootstrap over the per-clip values (one episode per
+    clip gives exactly the same interval; the NumPy reference too), twice as wide as the bootstrap that draws the 24
+    episodes one by one. One clip: every resample holds that clip, so the interval is a point, where the episode
+    bootstrap is not. A fall weighs by its steps: the clip's unit is sum T x / sum P over its episodes."""
+    v = np.array([0.9, 0.3, 0.75, 0.5, 0.62, 0.2])
+    four = _clips_of(v)
+    one = _clips_of(v, per_clip=1)
+    clip = bootstrap_interval([four], seed=5)
+    assert clip == pytest.approx(bootstrap_interval([one], seed=5), abs=1e-12)
+    assert clip == pytest.approx(_ref_clip_bootstrap([four], seed=5), abs=1e-12)
+    # the same per-clip values, drawn directly
+    idx = np.random.default_rng(5).integers(0, 6, size=(1000, 6))
+    assert clip == pytest.approx(tuple(np.percentile(v[idx].mean(1), [2.5, 97.5])), abs=1e-12)
+    lo, hi = _ref_episode_bootstrap(four, seed=5)
+    assert hi - lo < 0.7 * (clip[1] - clip[0])  # episodes drawn one by one: about half as wide
+    # one clip, its episodes different (one fell after 30 of 50 steps): the interval collapses to sum T x / sum P
+    single = [_episode("walk", 50, 50, 0.2, 0.4), _episode("walk", 30, 50, 0.9, 0.1), _episode("walk", 50, 50, 0.6, 0.7),
+              _episode("walk", 50, 50, 0.8, 0.5)]
+    point = (50 * 0.2 + 30 * 0.9 + 50 * 0.6 + 50 * 0.8) / 200
+    assert bootstrap_interval([single], seed=2) == pytest.approx((point, point), abs=1e-12)
+    lo, hi = _ref_episode_bootstrap(single, seed=2)
+    assert hi - lo > 0.2
+    # unequal lengths and falls over three clips: against the reference with the same draws
+    mixed = [_episode("b", 40, 50, 0.7, 0.6), _episode("a", 50, 50, 0.3, 0.2), _episode("b", 50, 50, 0.9, 0.8),
+             _episode("c", 10, 80, 0.5, 0.9), _episode("a", 20, 50, 0.1, 0.4), _episode("c", 80, 80, 0.6, 0.3)]
+    for key in ("acr_played", "rtr_played"):
+        assert bootstrap_interval([mixed], key, seed=7) == pytest.approx(_ref_clip_bootstrap([mixed], key, seed=7), abs=1e-12)
+
+
+def test_correlated_episodes_within_a_clip_widen_the_interval():
+    """Episodes of a clip share its difficulty (x = u_clip + small noise): the interval over clips has the half width
+    1.96 sd(clip means) / sqrt(clips), about twice the width of the one that draws the episodes as independent."""
+    rng = np.random.default_rng(11)
+    u = rng.uniform(0.2, 0.9, 150)
+    eps = [_episode(f"clip{c:03d}", 50, 50, x, x) for c in range(150)
+           for x in np.clip(u[c] + rng.normal(0, 0.02, 4), 0, 1)]
+    lo, hi = bootstrap_interval([eps], resamples=4000, seed=1)
+    means = np.array([np.mean([e.acr_played for e in eps if e.clip == f"clip{c:03d}"]) for c in range(150)])
+    half = 1.96 * means.std() / math.sqrt(150)
+    assert (hi - lo) / 2 == pytest.approx(half, rel=0.15)
+    elo, ehi = _ref_episode_bootstrap(eps, resamples=4000, seed=1)
+    assert (hi - lo) > 1.7 * (ehi - elo)
+
+
+def test_the_seeds_of_one_method_draw_the_same_clips():
+    """Seeds with the same clips are paired: one draw of clip indices serves every seed in a resample. A second seed
+    with the values 1 - v makes every resample's mean over seeds 0.5 exactly (independent draws would not); one with
+    v + 0.1 shifts the one seed's interval by 0.05 and leaves its width. Seeds whose clips differ draw in turn,
+    each its own (against the reference)."""
+    v = np.array([0.9, 0.3, 0.75, 0.5, 0.62, 0.2, 0.45, 0.8])
+    g1 = _clips_of(v, shuffle=1)
+    g2 = _clips_of(1 - v, shuffle=2)
+    assert bootstrap_interval([g1, g2], seed=4) == pytest.approx((0.5, 0.5), abs=1e-12)
+    assert bootstrap_interval([g1, g2], seed=4) == pytest.approx(_ref_clip_bootstrap([g1, g2], seed=4), abs=1e-12)
+    lo, hi = _ref_clip_bootstrap([g1, g2], seed=4, paired=False)
+    assert hi - lo > 0.1  # what per-seed draws would give
+    shifted = _clips_of(v + 0.1, per_clip=3, shuffle=3)  # another count per clip: the clips, not the episodes, pair
+    one = bootstrap_interval([g1], seed=4)
+    assert bootstrap_interval([g1, shifted], seed=4) == pytest.approx((one[0] + 0.05, one[1] + 0.05), abs=1e-12)
+    # a seed without one of the clips: each seed draws its own clips, in turn
+    partial = [e for e in g2 if e.clip != "clip07"]
+    assert bootstrap_interval([g1, partial], seed=4) == pytest.approx(
+        _ref_clip_bootstrap([g1, partial], seed=4, paired=False), abs=1e-12)
+    renamed = _clips_of(1 - v, names=[f"other{k}" for k in range(8)])
+    assert bootstrap_interval([g1, renamed], seed=4) == pytest.approx(
+        _ref_clip_bootstrap([g1, renamed], seed=4, paired=False), abs=1e-12)
+
+
+def test_the_mean_interval_resamples_clips_when_given_them():
+    """bootstrap_mean_interval with a clip label per value: the unit is the clip, sum of its values over their count
+    (the reference with unequal counts); one clip: a point; without labels every value is drawn on its own (as the
+    correct-rate credits are); labels that do not match the values are refused."""
+    d = np.array([0.3, -0.1, 0.2, 0.25, -0.4, 0.05])
+    clips = ["b", "a", "b", "b", "c", "c"]
+    s, n = np.array([-0.1, 0.75, -0.35]), np.array([1.0, 3.0, 2.0])  # clips a, b, c
+    idx = np.random.default_rng(9).integers(0, 3, size=(1000, 3))
+    ref = tuple(np.percentile(s[idx].sum(1) / n[idx].sum(1), [2.5, 97.5]))
+    assert bootstrap_mean_interval([d], seed=9, clips=[clips]) == pytest.approx(ref, abs=1e-12)
+    idx = np.random.default_rng(9).integers(0, 6, size=(1000, 6))
+    plain = tuple(np.percentile(d[idx].mean(1), [2.5, 97.5]))
+    assert bootstrap_mean_interval([d], seed=9) == pytest.approx(plain, abs=1e-12)
+    assert bootstrap_mean_interval([d], seed=9, clips=[["x"] * 6]) == pytest.approx((d.mean(), d.mean()), abs=1e-12)
+    with pytest.raises(ValueError, match="5 clip labels for 6 values"):
+        bootstrap_mean_interval([d], clips=[clips[:5]])
+    with pytest.raises(ValueError, match="clip labels for 2 groups, values for 1"):
+        bootstrap_mean_interval([d], clips=[clips, clips])
 
 
 def test_reports_round_trip_and_old_metrics_files_still_load(tmp_path):

@@ -2,7 +2,7 @@
 
 Evaluations (:class:`crossloco.evaluation.evaluate.Evaluation`) with the same method name are seeds of one method
 (:func:`method_rows`): per method and split the mean over seeds with a 95% t interval, and for ACR and RTR a 95%
-percentile bootstrap interval over episodes (:mod:`crossloco.evaluation.stats`). :func:`compare_table` writes them as
+percentile bootstrap interval over clips (:mod:`crossloco.evaluation.stats`). :func:`compare_table` writes them as
 compare.md, compare.json and compare.png.
 
 Paired against a baseline (:func:`paired_rows`): every evaluation on one motion set plays the same episodes (clip and
@@ -161,7 +161,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     ``{"method", "seeds", "splits": {split: {"episodes", KEY: {"mean", "ci95", ...}}}, "extras": {...}}`` with
     split "all" and each split present. Each KEY of :data:`ROW_KEYS` (and "correct_rate" when given) has the mean
     over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
-    ``bootstrap95`` (:func:`bootstrap_interval` over the episodes of every seed); DIV also ``sd_repeats``, the mean
+    ``bootstrap95`` (:func:`bootstrap_interval` over clips, paired over seeds); DIV also ``sd_repeats``, the mean
     s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its mean and ``ci95`` too."""
     rows = []
     for method, ks in _by_method(evaluations).items():
@@ -200,7 +200,7 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
     episodes of a clip that start at the same time (a clip too short for several starts) count once; an episode's
     value for a method is the mean over its seeds and such repeats. Per split and key of
     :data:`PAIRED_KEYS`: ``mean_diff``, the mean over matched episodes of method - baseline; ``bootstrap95``, a 95%
-    percentile bootstrap interval of that mean (episodes resampled with replacement); ``share_higher``, the share of
+    percentile bootstrap interval of that mean (clips resampled with replacement); ``share_higher``, the share of
     matched episodes where the method's value is the higher. ValueError (one line) for a baseline that is not a
     method, a method that shares no episode with it, or one that puts a clip in another split."""
     by_method = {m: [evaluations[k] for k in ks] for m, ks in _by_method(evaluations).items()}
@@ -235,7 +235,8 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
             for key in PAIRED_KEYS:
                 d = np.array([mine[k][key] - base[k][key] for k in keys])
                 cell[key.upper()] = {"mean_diff": float(d.mean()), "share_higher": float((d > 0).mean()),
-                                     "bootstrap95": list(bootstrap_mean_interval([d], resamples, seed))}
+                                     "bootstrap95": list(bootstrap_mean_interval([d], resamples, seed,
+                                                                                 clips=[[k[0] for k in keys]]))}
             splits[name] = cell
         rows.append({"method": method, "baseline": baseline, "splits": splits})
     return rows
@@ -299,7 +300,7 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
               "over the played steps only). DIV: mean paired distance of the raw features (root velocity [m/s], joint "
               "angles [rad]) of two random subsets of steps (crossloco/evaluation/evaluate.py). Each cell: the mean over seeds; "
               "± the half width of its 95% t interval over seeds (mean ± t_{0.975,n-1} s/√n, with several seeds); in "
-              f"brackets a 95% percentile bootstrap interval over episodes ({resamples} resamples); DIV with one seed: "
+              f"brackets a 95% percentile bootstrap interval over clips ({resamples} resamples); DIV with one seed: "
               "(s.d.) over its subset repetitions. clips: train = the clips the policy trained on, held-out = never "
               "trained on."]
     if any(k in extras for k in ("RTR_locomotion", "speed_ratio_locomotion")):
@@ -328,7 +329,7 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                     for k in ("ACR", "RTR")) + " |")
         lines += ["", "Δ: the mean over the matched episodes of the method's value minus the baseline's (each episode's "
                   "mean over its planned steps, a fall's unplayed steps counting 0), in brackets a 95% percentile "
-                  f"bootstrap interval over those episodes ({resamples} resamples); higher in: the share of the matched "
+                  f"bootstrap interval over their clips ({resamples} resamples); higher in: the share of the matched "
                   "episodes where the method's value is the higher. crossloco/evaluation/compare.py `paired_rows`."]
     for note in notes:
         lines += ["", note]
@@ -343,7 +344,7 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
 
 def _compare_chart(rows: list[dict], png: Path, plt) -> None:
     """ACR, DIV, RTR per method, one bar per split; error bars: the 95% t interval over seeds (several seeds),
-    else the bootstrap interval over episodes (ACR, RTR) or the s.d. over subset repetitions (DIV)."""
+    else the bootstrap interval over clips (ACR, RTR) or the s.d. over subset repetitions (DIV)."""
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), constrained_layout=True)
     splits = [s for s in dict.fromkeys(n for row in rows for n in row["splits"]) if s != "all"] or ["all"]
     x = np.arange(len(rows))
@@ -367,7 +368,7 @@ def _compare_chart(rows: list[dict], png: Path, plt) -> None:
         ax.set_xticks(x, [f"{row['method']} (n={row['seeds']})" for row in rows], rotation=20)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("95% intervals: t over seeds (n ≥ 2), else bootstrap over episodes (DIV: s.d. over repetitions)", fontsize=9)
+    fig.suptitle("95% intervals: t over seeds (n ≥ 2), else bootstrap over clips (DIV: s.d. over repetitions)", fontsize=9)
     with atomic_output(png) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -83,9 +83,10 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         f"{summary['planned_steps']} planned steps played "
         f"({'deterministic policy' if ev.actions == 'mean' else 'actions ' + ev.actions + ', as in training'}).", "",
         *([f"{count(repeats, 'episode')} start where another of the same clip does ({', '.join(short)}: too short for "
-           "several starts); the bootstrap intervals count them as independent.", ""] if repeats else []),
+           "several starts); they count in their clip's value, which the bootstrap intervals resample as one unit.",
+           ""] if repeats else []),
         "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
-        f"over episodes ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
+        f"over clips ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
         f"features in raw units ({DIV_FEATURES}), subset S_d = {ev.div_subset} (over all clips), "
         f"{ev.div_repeats} repetitions, mean ± s.d. Definitions: crossloco/evaluation/evaluate.py.", "",
         "| | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts),

@@ -1,8 +1,13 @@
-"""Uncertainty of evaluation figures: Student's t intervals over seeds and bootstrap intervals over episodes.
+"""Uncertainty of evaluation figures: Student's t intervals over seeds and bootstrap intervals over clips.
 
 The comparison of methods (:mod:`crossloco.evaluation.compare`) reports each figure as the mean over seeds with a 95% t
 interval, mean +- t_{0.975, n-1} s / sqrt(n) (s: the seeds' sample standard deviation), and ACR and RTR also
-with a 95% percentile bootstrap interval over episodes.
+with a 95% percentile bootstrap interval over clips (:func:`bootstrap_groups`): an evaluation plays ``--episodes``
+episodes of each clip (4 in docs/RESULTS.md's runs), which are not independent, so the resampled unit is the clip, all its
+episodes drawn together (numerator sum_i T_i x_i and denominator sum_i P_i over them), and the seeds of one method
+draw the same clips in each resample. The paired differences against a baseline resample clips too
+(:func:`bootstrap_mean_interval` with clip labels); the correct-rate stand-in's credits carry no clip and are
+resampled trial by trial.
 """
 
 from __future__ import annotations
@@ -74,36 +79,73 @@ def seed_cell(values, level: float = 0.95) -> dict:
     return {"mean": mean if ok else None, "ci95": [mean - half, mean + half] if ok and math.isfinite(half) else None}
 
 
-def bootstrap_groups(groups: list[tuple[np.ndarray, np.ndarray]], resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+def _clip_sums(num: np.ndarray, den: np.ndarray, clips) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One group's items aggregated into its resampled units: with ``clips`` (one label per item), per clip c
+    N_c = sum_{i in c} num_i and D_c = sum_{i in c} den_i, clips in sorted label order, and the labels; without,
+    every item is a unit of its own (labels None)."""
+    if clips is None:
+        return num, den, None
+    labels = np.asarray(clips)
+    if labels.shape != num.shape:
+        raise ValueError(f"bootstrap: {len(labels)} clip labels for {len(num)} values")
+    names, inv = np.unique(labels, return_inverse=True)
+    return (np.bincount(inv, weights=num, minlength=len(names)), np.bincount(inv, weights=den, minlength=len(names)),
+            names)
+
+
+def bootstrap_groups(groups: list[tuple], resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
                      level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval of a mean of ratios over groups (the seeds of one method): each group is
-    (numerators, denominators) of its items; each resample draws, within every group, as many items as it has (with
-    replacement) and takes sum num / sum den; the statistic is the mean of the groups' values, like the mean over
-    seeds it brackets. Seeded (``numpy.random.default_rng(seed)``); (nan, nan) without items."""
-    groups = [(np.asarray(n, dtype=float), np.asarray(d, dtype=float)) for n, d in groups if len(n)]
-    if not groups:
+    """Percentile bootstrap interval of a mean over groups (the seeds of one method) of ratios, resampling clips.
+
+    Each group g is ``(numerators, denominators)`` or ``(numerators, denominators, clips)`` of its items (episodes),
+    ``clips`` one label per item. The resampled unit is the clip: a clip's items become one unit with
+    N_gc = sum_{i in c} num_i and D_gc = sum_{i in c} den_i (:func:`_clip_sums`); without labels (``clips`` None, or a
+    2-tuple) each item is a unit of its own. One resample draws, within every group, as many units as it has, with
+    replacement (indices j_1..j_C), and takes R*_g = sum_k N_{g,j_k} / max(sum_k D_{g,j_k}, 1); the statistic is
+    the mean over groups (1/G) sum_g R*_g, like the mean over seeds it brackets; the interval is its
+    (1 - level)/2 and (1 + level)/2 quantiles over ``resamples`` resamples.
+
+    Seeds are paired: when every group is labelled and holds the same clips, one resample draws the same clip
+    indices for every group (a clip in, or out, for all seeds at once), so the interval reflects the spread of
+    the clips, not independent redraws per seed; otherwise each group draws its own. Seeded
+    (``numpy.random.default_rng(seed)``); (nan, nan) without items. Groups without items are left out."""
+    units = [_clip_sums(np.asarray(g[0], dtype=float), np.asarray(g[1], dtype=float), g[2] if len(g) > 2 else None)
+             for g in groups if len(g[0])]
+    if not units:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
+    names = units[0][2]
+    paired = names is not None and all(u[2] is not None and np.array_equal(u[2], names) for u in units)
+    shared = rng.integers(0, len(names), size=(resamples, len(names))) if paired else None
     stat = np.zeros(resamples)
-    for num, den in groups:
-        idx = rng.integers(0, len(num), size=(resamples, len(num)))
+    for num, den, _ in units:
+        idx = shared if paired else rng.integers(0, len(num), size=(resamples, len(num)))
         stat += num[idx].sum(1) / np.maximum(den[idx].sum(1), 1.0)
-    stat /= len(groups)
+    stat /= len(units)
     lo, hi = np.percentile(stat, [50 * (1 - level), 50 * (1 + level)])
     return float(lo), float(hi)
 
 
 def bootstrap_interval(groups: list[list], key: str = "acr_played",
                        resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap interval over episodes (:class:`crossloco.evaluation.evaluate.EpisodeResult`) of the primary
-    (planned-step) mean of ``key``, sum T_i x_i / sum P_i, averaged over ``groups`` (the seeds of one method):
-    :func:`bootstrap_groups`."""
-    return bootstrap_groups([([getattr(e, key) * e.steps for e in g], [e.planned_steps for e in g]) for g in groups],
-                            resamples, seed, level)
+    """Percentile bootstrap interval over clips of the primary (planned-step) mean of ``key``, sum_i T_i x_i /
+    sum_i P_i over the episodes (:class:`crossloco.evaluation.evaluate.EpisodeResult`: T_i = ``steps``, P_i =
+    ``planned_steps``, x_i = ``key``), averaged over ``groups`` (the seeds of one method): :func:`bootstrap_groups`
+    with each clip's episodes one unit (numerator sum T_i x_i, denominator sum P_i over the clip's episodes), the
+    same clips drawn for every seed when the seeds hold the same clips."""
+    return bootstrap_groups([([getattr(e, key) * e.steps for e in g], [e.planned_steps for e in g], [e.clip for e in g])
+                             for g in groups], resamples, seed, level)
 
 
 def bootstrap_mean_interval(groups: list, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
-                            level: float = 0.95) -> tuple[float, float]:
+                            level: float = 0.95, clips: list | None = None) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean of plain values (e.g. paired differences, a judge's credits),
-    averaged over ``groups`` (the seeds of one method, or one group): :func:`bootstrap_groups` with unit weights."""
-    return bootstrap_groups([(g, np.ones(len(g))) for g in groups], resamples, seed, level)
+    averaged over ``groups`` (the seeds of one method, or one group): :func:`bootstrap_groups` with unit weights,
+    so each resample's value of a group is its mean over the drawn values. With ``clips`` (per group, one clip
+    label per value) the clip is the resampled unit, numerator sum_{i in c} v_i and denominator n_c (its count of
+    values), so a resample's value is the mean over the drawn clips' values; paired over groups like
+    :func:`bootstrap_interval`. Without, every value is resampled on its own (the correct-rate credits)."""
+    if clips is not None and len(clips) != len(groups):
+        raise ValueError(f"bootstrap_mean_interval: clip labels for {len(clips)} groups, values for {len(groups)}")
+    return bootstrap_groups([(g, np.ones(len(g)), None if clips is None else clips[k]) for k, g in enumerate(groups)],
+                            resamples, seed, level)
