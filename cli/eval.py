@@ -22,18 +22,22 @@ from .options import (check_sources, compare_options, device_option, positive_fl
               help="Output folder. Default: <run>/eval for a run folder, ./eval/<name> for a file, ./compare with --compare "
                    "(each one's own report in a sub-folder named after its method; seeds: <name>, <name>-2, ...).")
 @compare_options("Evaluate (or read the eval folder of) every RUN_OR_CHECKPOINT and write one table (compare.md, "
-                 "compare.json, compare.png), with the correct-rate stand-in when there are two methods or more.",
+                 "compare.json, compare.png), with the correct-rate stand-in and the common judge's ACR (one R2H / H2R "
+                 "pair fitted on every method's training-clip rollouts, crossloco/evaluation/judge.py) beside each "
+                 "method's own ACR when there are two methods or more.",
                  "the run's preset / folder")
 @click.option("--baseline", default=None, metavar="NAME",
               help="With --compare: also set every other method against this one (a --name) episode by episode: the "
                    "mean difference of ACR and RTR over the matched episodes, its bootstrap interval over clips and "
                    "the share of episodes where the method is the higher.")
+@click.option("--judge-steps", type=click.IntRange(min=0), default=None, metavar="N",
+              help="With --compare: Adam steps of the common judge (default 1500; 0: no judge).")
 @robot_option(policy=True)
 @stochastic_option
 @training_motions_option
 @quiet_option
-def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, baseline, robot, stochastic,
-             training_motions, quiet):
+def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, baseline, judge_steps, robot,
+             stochastic, training_motions, quiet):
     """Roll a trained policy out deterministically (with --stochastic: as in training) on every clip and write
     metrics.json, metrics.md and per_clip.csv: ACR (average correspondence reward, from the run's own
     mappers) and RTR (average root-tracking reward), both over the planned steps with the steps after a fall
@@ -61,6 +65,8 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
     check_sources(sources, compare, names)
     if baseline is not None and not compare:
         raise click.UsageError("--baseline needs --compare")
+    if judge_steps is not None and not compare:
+        raise click.UsageError("--judge-steps needs --compare")
     if baseline is not None and names and baseline not in names:  # before any evaluation
         raise click.BadParameter(f"'{baseline}' is none of the --name values ({', '.join(dict.fromkeys(names))})",
                                  param_hint="--baseline")
@@ -100,7 +106,14 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
                 paired = C.paired_rows(evaluations, baseline)
             except ValueError as exc:
                 raise click.BadParameter(str(exc), param_hint="--baseline") from None
-        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes, paired=paired)
+        judged = None
+        if not missing and not one and judge_steps != 0:
+            from crossloco.evaluation.judge import JUDGE_STEPS, judge_scores
+
+            click.echo("fitting the common judge on every method's training-clip rollouts (and one per method without "
+                       "it, with three methods or more) ...")
+            judged = judge_scores(evaluations, steps=JUDGE_STEPS if judge_steps is None else judge_steps)
+        md, png = C.compare_table(evaluations, out or Path("compare"), rates, notes=notes, paired=paired, judged=judged)
         click.echo(md.read_text())
         click.echo(f"wrote {md}, {md.with_suffix('.json')} and {png}")
 

@@ -51,7 +51,7 @@ def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, m
 
     monkeypatch.setattr(matplotlib.axes.Axes, "bar", spy)
     names = ["--name", "CrossLoco"] * 3 + ["--name", "Task-only"]
-    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--out", str(tmp_path / "cmp")])
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", *folders, *names, "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
     # these reports hold no poses: the correct rate is left out, and the output names the folders
     note = f"Correct rate: left out, no poses.npz in {', '.join(folders)} (it needs every evaluation's poses)."
@@ -102,7 +102,7 @@ def test_compare_groups_seeds_by_name_with_t_and_bootstrap_intervals(tmp_path, m
     assert (lo1, hi1) == pytest.approx((single["mean"] - single["bootstrap95"][0], single["bootstrap95"][1] - single["mean"]))
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
     # one method (three seeds): no other methods to train its correct-rate judge on
-    r = CliRunner().invoke(cli, ["eval", "--compare", *folders[:3], "--out", str(tmp_path / "one")])
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", *folders[:3], "--out", str(tmp_path / "one")])
     assert r.exit_code == 0 and "undefined with one method" in r.output, r.output
     assert json.loads((tmp_path / "one" / "compare.json").read_text())["methods"][0]["seeds"] == 3  # named by the runs
 
@@ -125,7 +125,7 @@ def test_baseline_sets_each_method_against_it_episode_by_episode(tmp_path):
         folders.append(str(tmp_path / f"run{k}"))
         write_report(ev, folders[-1])
     names = ["--name", "CrossLoco", "--name", "CrossLoco", "--name", "R2H-only"]
-    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--baseline", "R2H-only", "--out", str(tmp_path / "cmp")])
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", *folders, *names, "--baseline", "R2H-only", "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
     paired = json.loads((tmp_path / "cmp" / "compare.json").read_text())["paired"]
     assert [(row["method"], row["baseline"]) for row in paired] == [("CrossLoco", "R2H-only")]
@@ -144,19 +144,19 @@ def test_baseline_sets_each_method_against_it_episode_by_episode(tmp_path):
     c = paired[0]["splits"]["held-out"]["ACR"]
     assert f"| CrossLoco | held-out | 2 | {c['mean_diff']:+.3f} [{c['bootstrap95'][0]:+.3f}, {c['bootstrap95'][1]:+.3f}] |" in table
     # the same runs under two names: every difference is exactly 0, no episode higher
-    r = CliRunner().invoke(cli, ["eval", "--compare", folders[0], folders[0], "--name", "a", "--name", "b",
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", folders[0], folders[0], "--name", "a", "--name", "b",
                                  "--baseline", "a", "--out", str(tmp_path / "self")])
     assert r.exit_code == 0, r.output
     cell = json.loads((tmp_path / "self" / "compare.json").read_text())["paired"][0]["splits"]["all"]["ACR"]
     assert cell == {"mean_diff": 0.0, "share_higher": 0.0, "bootstrap95": [0.0, 0.0]}
-    r = CliRunner().invoke(cli, ["eval", "--compare", *folders, *names, "--baseline", "Task-only", "--out", str(tmp_path / "bad")])
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", *folders, *names, "--baseline", "Task-only", "--out", str(tmp_path / "bad")])
     assert r.exit_code != 0 and "'Task-only' is none of the --name values (CrossLoco, R2H-only)" in r.output
     assert not (tmp_path / "bad").exists()
     # a clip held out by one method and trained on by the other: refused, not mixed into one split's row
     other = _seed("task-only", 8)
     other.episodes[0].split = "held-out"
     write_report(other, tmp_path / "other")
-    r = CliRunner().invoke(cli, ["eval", "--compare", folders[2], str(tmp_path / "other"), "--name", "R2H-only",
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", folders[2], str(tmp_path / "other"), "--name", "R2H-only",
                                  "--name", "Task-only", "--baseline", "R2H-only", "--out", str(tmp_path / "apart")])
     assert r.exit_code != 0 and "'Task-only' and the baseline 'R2H-only' split the clips differently (clip0)" in r.output
     assert not (tmp_path / "apart").exists()

@@ -186,11 +186,11 @@ def test_cli_eval_and_compare(tmp_path, one_torch_thread):
     assert f"ACR {sampled['ACR']:.3f}  RTR {sampled['RTR']:.3f} (falls counted" in sampled_output  # the console line
     assert all(f"{name} ({part['episodes']} episodes): ACR {part['ACR']:.3f}" in sampled_output
                for name, part in sampled["splits"].items())
-    r = CliRunner().invoke(cli, ["eval", "--compare", str(a), str(b), "--name", "run A", "--name", "run B",
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", str(a), str(b), "--name", "run A", "--name", "run B",
                                  "--out", str(tmp_path / "cmp")])
     assert r.exit_code == 0, r.output
     table = (tmp_path / "cmp" / "compare.md").read_text().splitlines()
-    assert table[0].startswith("| method | clips | seeds | ACR | DIV | RTR | correct rate* |")
+    assert table[0].startswith("| method | clips | seeds | own ACR | judge-ACR‡ | DIV | RTR | MF§ | correct rate* |")
     assert table[2].startswith("| run A | ") and table[2].split(" | ")[2] == "1"  # one seed
     assert any(line.startswith("| run B | ") for line in table[3:5])
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
@@ -199,7 +199,7 @@ def test_cli_eval_and_compare(tmp_path, one_torch_thread):
     assert rows[0]["splits"]["all"]["ACR"]["mean"] == pytest.approx(summary["ACR"])
     assert 0 <= rows[0]["splits"]["all"]["correct_rate"]["mean"] <= 1
     # sources evaluated inside --compare keep their reports in the table's folder, one per method
-    r = CliRunner().invoke(cli, ["eval", "--compare", str(SHIPPED), str(a), "--name", "shipped (fresh)", "--name", "run A",
+    r = CliRunner().invoke(cli, ["eval", "--compare", "--judge-steps", "40", str(SHIPPED), str(a), "--name", "shipped (fresh)", "--name", "run A",
                                  "--seconds", "0.5", "--out", str(tmp_path / "cmp2")])
     assert r.exit_code == 0, r.output
     fresh = json.loads((tmp_path / "cmp2" / "shipped-fresh" / "metrics.json").read_text())["summary"]

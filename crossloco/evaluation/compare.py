@@ -25,6 +25,7 @@ from crossloco.config import LOCOMOTION_SPEED
 from crossloco.core.io import atomic_output, write_text_atomic
 
 from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
+from .judge import planned_acr
 from .report import format_interval
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, bootstrap_mean_interval, seed_cell, seed_interval
 
@@ -142,7 +143,8 @@ def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
 
 
 # the per-split figures of the comparison (mean over seeds, t interval) and the extras over all clips
-ROW_KEYS = ("ACR", "DIV", "RTR", "ACR_played", "RTR_played", "upright", "completion")
+ROW_KEYS = ("ACR", "DIV", "RTR", "MF", "ACR_played", "RTR_played", "upright", "completion")
+JUDGE_KEYS = {"judge_ACR": "judge", "judge_ACR_lomo": "lomo"}  # method_rows' cell -> judge_scores' episodes
 EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor", "RTR_locomotion",
               "speed_ratio_locomotion")
 
@@ -156,13 +158,15 @@ def _by_method(evaluations: list[Evaluation]) -> dict[str, list[int]]:
 
 
 def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None = None,
-                resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> list[dict]:
+                resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, judged: dict | None = None) -> list[dict]:
     """One row per method (evaluations with the same ``method`` are its seeds, in the order they first come):
     ``{"method", "seeds", "splits": {split: {"episodes", KEY: {"mean", "ci95", ...}}}, "extras": {...}}`` with
     split "all" and each split present. Each KEY of :data:`ROW_KEYS` (and "correct_rate" when given) has the mean
     over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
     ``bootstrap95`` (:func:`bootstrap_interval` over clips, paired over seeds); DIV also ``sd_repeats``, the mean
-    s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its mean and ``ci95`` too."""
+    s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its mean and ``ci95`` too.
+    With ``judged`` (:func:`crossloco.evaluation.judge.judge_scores`), "judge_ACR" (and "judge_ACR_lomo") likewise:
+    the common judge's ACR per seed, with the bootstrap over clips."""
     rows = []
     for method, ks in _by_method(evaluations).items():
         evs = [evaluations[k] for k in ks]
@@ -176,8 +180,13 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
             keys = ROW_KEYS + (("correct_rate",) if correct_rates else ())
             for key in keys:
                 vals = ([correct_rates[k].get(name, float("nan")) for k, p in zip(ks, parts) if p] if key == "correct_rate"
-                        else [nan_if_none(p[key]) for p in seeds])
+                        else [nan_if_none(p.get(key)) for p in seeds])
                 cell[key] = seed_cell(vals)
+            for key, which in JUDGE_KEYS.items():
+                if judged and judged.get(which):
+                    eps = [[e for e in judged[which][k] if name == "all" or e.split == name] for k in ks]
+                    cell[key] = seed_cell([planned_acr(g) for g in eps if g])
+                    cell[key]["bootstrap95"] = list(bootstrap_interval([g for g in eps if g], "acr_played", resamples, seed))
             for key, attr in (("ACR", "acr_played"), ("RTR", "rtr_played")):
                 eps = [[e for e in ev.episodes if name == "all" or e.split == name] for ev in evs]
                 cell[key]["bootstrap95"] = list(bootstrap_interval(eps, attr, resamples, seed))
@@ -260,11 +269,12 @@ def _cell(c: dict, spec: str = ".3f", pct: bool = False) -> str:
 
 def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_rates: list[dict] | None = None,
                   resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, notes: tuple[str, ...] = (),
-                  paired: list[dict] = ()) -> tuple[Path, Path]:
+                  paired: list[dict] = (), judged: dict | None = None) -> tuple[Path, Path]:
     """The paper's layout (rows: methods, one per split; columns: ACR, DIV, RTR, then the extras) over seeds
     (:func:`method_rows`) as ``compare.md``, the same numbers as ``compare.json``, and a bar chart with the 95%
     intervals ``compare.png`` in ``out_dir``; with ``paired`` (:func:`paired_rows`) also every other method against
-    the baseline episode by episode; ``notes`` end the table's text (e.g. why a column is absent). Returns the paths
+    the baseline episode by episode; with ``judged`` (:func:`crossloco.evaluation.judge.judge_scores`) the common
+    judge's ACR beside each method's own, and the judge's fit in compare.json; ``notes`` end the table's text (e.g. why a column is absent). Returns the paths
     of the table and the chart."""
     import matplotlib
 
@@ -273,17 +283,24 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = method_rows(evaluations, correct_rates, resamples, seed)
+    rows = method_rows(evaluations, correct_rates, resamples, seed, judged)
     cr = bool(correct_rates)
-    lines = ["| method | clips | seeds | ACR | DIV | RTR |" + (" correct rate* |" if cr else "")
+    jk = [k for k, which in JUDGE_KEYS.items() if judged and judged.get(which)]  # the judge's columns present
+    mf = any(row["splits"]["all"]["MF"]["mean"] is not None for row in rows)
+    heads = {"judge_ACR": "judge-ACR‡", "judge_ACR_lomo": "judge-ACR, LOMO‡"}
+    lines = ["| method | clips | seeds | own ACR | " + "".join(f"{heads[k]} | " for k in jk) + "DIV | RTR |"
+             + (" MF§ |" if mf else "") + (" correct rate* |" if cr else "")
              + " ACR, played | RTR, played | upright | completion | episodes |",
-             "|---|---|---|---|---|---|" + ("---|" if cr else "") + "---|---|---|---|---|"]
+             "|---|---|---|---|" + "---|" * len(jk) + "---|---|" + ("---|" if mf else "") + ("---|" if cr else "")
+             + "---|---|---|---|---|"]
     for row in rows:
         for name, c in row["splits"].items():
             if name == "all":
                 continue  # every episode is in one split; compare.json keeps the figures over all clips
             lines.append(f"| {row['method']} | {name} | {c['seeds']} | {_cell(c['ACR'])} | "
-                         f"{_cell(c['DIV'], '.2f')} | {_cell(c['RTR'])} |" + (f" {_cell(c['correct_rate'], pct=True)} |" if cr else "")
+                         + "".join(f"{_cell(c[k])} | " for k in jk)
+                         + f"{_cell(c['DIV'], '.2f')} | {_cell(c['RTR'])} |" + (f" {_cell(c['MF'])} |" if mf else "")
+                         + (f" {_cell(c['correct_rate'], pct=True)} |" if cr else "")
                          + f" {_cell(c['ACR_played'])} | {_cell(c['RTR_played'])} | {_cell(c['upright'], pct=True)} | "
                          f"{_cell(c['completion'], pct=True)} | {c['episodes']} |")
     extras = [k for k in EXTRA_KEYS if all(row["extras"][k]["mean"] is not None for row in rows)]
@@ -331,15 +348,33 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                   "mean over its planned steps, a fall's unplayed steps counting 0), in brackets a 95% percentile "
                   f"bootstrap interval over their clips ({resamples} resamples); higher in: the share of the matched "
                   "episodes where the method's value is the higher. crossloco/evaluation/compare.py `paired_rows`."]
+    if jk:
+        fit = judged["fit"]
+        lines += ["", "‡ the common judge (crossloco/evaluation/judge.py): one R2H / H2R pair fitted after the "
+                  f"policies on the pooled rollouts of every compared method on the training clips ({fit['pairs_per_method']} "
+                  "pairs from each), frozen, scoring every method's episodes with Eq. 8 like ACR; \"own ACR\" is scored by "
+                  "each method's own mappers. LOMO: each method scored by a judge fitted on the other methods alone. "
+                  "The judge's fit (mean e_r2h / e_cycle, standardised, 1 = the mean pose's error): "
+                  f"{_errors_text(fit['validation'])} on training-clip pairs it did not fit"
+                  + (f", {_errors_text(fit['held_out'])} on the held-out clips." if fit.get("held_out") else ".")]
+    if mf:
+        lines += ["", "§ MF, motion following (crossloco/evaluation/following.py), no learned model: the mean over the "
+                  "forward velocity, lateral velocity and heading rate of Lin's concordance between the robot's root "
+                  "signal and s̄_root's over the played steps (1 = equal, 0 = unrelated, e.g. standing still)."]
     for note in notes:
         lines += ["", note]
     md = out / "compare.md"
     write_text_atomic(md, "\n".join(lines) + "\n")
-    table = {"methods": rows, **({"paired": list(paired)} if paired else {})}
+    table = {"methods": rows, **({"paired": list(paired)} if paired else {}),
+             **({"judge_fit": judged["fit"], "judge_lomo_fits": judged.get("lomo_fits", {})} if jk else {})}
     write_text_atomic(out / "compare.json", json.dumps(table, indent=2) + "\n")
     png = out / "compare.png"
     _compare_chart(rows, png, plt)
     return md, png
+
+
+def _errors_text(e: dict) -> str:
+    return "–" if e.get("e_r2h") is None else f"{e['e_r2h']:.3f} / {e['e_cycle']:.3f} ({e['pairs']} pairs)"
 
 
 def _compare_chart(rows: list[dict], png: Path, plt) -> None:

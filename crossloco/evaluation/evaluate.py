@@ -31,6 +31,10 @@ every evaluated step, in raw units, form the pool of generated motion; two rando
 repeated ``div_repeats`` times, reported as mean +- std. S_d defaults to 300 (Guo et al. use 200-300) or half
 the pool if smaller. A pool of one repeated state scores 0, and DIV has the units of its features.
 
+MF (motion following, :mod:`crossloco.evaluation.following`): how the robot's forward and lateral velocity and
+heading rate follow s̄_root's over the played steps (Lin's concordance, 1 = equal, 0 = unrelated), with no learned
+model, so that correspondence is not judged by the mappers alone; a bootstrap interval over clips.
+
 The reports (metrics.json, metrics.md, per_clip.csv, falls.csv, poses.npz) are written and read back by
 :mod:`crossloco.evaluation.report`. Methods are compared over seeds, with the correct-rate stand-in, in
 :mod:`crossloco.evaluation.compare`; the intervals come from :mod:`crossloco.evaluation.stats`.
@@ -51,9 +55,10 @@ from crossloco.learn.networks import action_noise
 from crossloco.learn.tally import Tally
 from crossloco.motion.clips import SPLITS, TRAIN
 from crossloco.motion.human import P_H_DIM
-from crossloco.sim.layout import S_R_JOINT_POS, S_R_LIN_VEL
+from crossloco.sim.layout import S_R, S_R_JOINT_POS, S_R_LIN_VEL
 
 from .falls import FallRecorder
+from .following import FOLLOW_CHANNELS, following_by_split
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
 
 __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS"]
@@ -62,6 +67,10 @@ __all__ = ["EpisodeResult", "Evaluation", "evaluate", "diversity", "EPISODE_SUMS
 # their limits; over the played steps that did not end the episode, the planar speed of the base and of s̄_root, and
 # how many such steps; the pushes the base received while the episode played
 EPISODE_SUMS = ("r_cpd", "r_root", "torque", "limit_count", "base_speed", "reference_speed", "moving_steps", "pushes")
+
+# the columns of Evaluation.follow, the root signals of crossloco.evaluation.following: the robot's, then s̄_root's
+FOLLOW_COLUMNS = ("robot_forward", "robot_lateral", "robot_heading_rate", "human_forward", "human_lateral",
+                  "human_heading_rate")
 
 FALL_WINDOW_S = 1.0  # how far back a fall's diagnosis looks (torques, joint limits, the human's speed and turns)
 
@@ -164,6 +173,9 @@ class Evaluation:
     div_by_split: dict = field(default_factory=dict)
     # per fallen episode: why and how it fell (crossloco.evaluation.falls.FALL_COLUMNS)
     falls: list = field(default_factory=list, repr=False)
+    # per episode: the root signals of its played steps, (T, 6): the robot's forward and lateral velocity (m/s, in its
+    # own heading frame) and heading rate (rad/s), then s̄_root's (FOLLOW_COLUMNS)
+    follow: list = field(default_factory=list, repr=False)
 
     def locomotion(self, min_ref_speed: float = LOCOMOTION_SPEED) -> list[EpisodeResult]:
         """The episodes whose s̄_root moves at ``min_ref_speed`` m/s or more on average."""
@@ -188,14 +200,15 @@ class Evaluation:
     def summary(self) -> dict:
         """The figures of the module docstring over all episodes, and per split under ``"splits"``."""
         splits = {}
+        follow = following_by_split(self)  # {} without root signals
         for name in self.split_names():
             div = self.div_by_split.get(name, {})
-            splits[name] = {**_step_means([e for e in self.episodes if e.split == name]),
+            splits[name] = {**_step_means([e for e in self.episodes if e.split == name]), **_mf(follow.get(name)),
                             "DIV": finite_or_none(div.get("DIV", float("nan"))),
                             "DIV_std": finite_or_none(div.get("DIV_std", float("nan"))),
                             "div_subset": div.get("div_subset", 0)}
         return {
-            "method": self.method, "source": self.source, **_step_means(self.episodes),
+            "method": self.method, "source": self.source, **_step_means(self.episodes), **_mf(follow.get("all")),
             "DIV": finite_or_none(self.div_mean), "DIV_std": finite_or_none(self.div_std),
             "torque_Nm": _played_mean(self.episodes, "torque_nm"),
             "limit_violations_per_s": _played_mean(self.episodes, "limit_violations_per_s"),
@@ -204,6 +217,14 @@ class Evaluation:
             "div_subset": self.div_subset, "div_repeats": self.div_repeats, "div_features": DIV_FEATURES,
             "actions": self.actions, **self.totals, "splits": splits,
         }  # fmt: skip
+
+
+def _mf(follow: dict | None) -> dict:
+    """The summary's motion-following figures (:mod:`crossloco.evaluation.following`); none without root signals."""
+    if not follow:
+        return {}
+    return {"MF": follow["MF"], "MF_bootstrap95": follow["MF_bootstrap95"],
+            **{f"MF_{c}": follow[c] for c in FOLLOW_CHANNELS}}
 
 
 def ordered_splits(labels) -> list[str]:
@@ -278,6 +299,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     feats = torch.zeros(T, n, 15, device=dev)
     p_r_log, p_h_log = torch.zeros(T, n, env.p_r_dim, device=dev), torch.zeros(T, n, P_H_DIM, device=dev)
     alive_log = torch.zeros(T, n, dtype=torch.bool, device=dev)
+    follow_log = torch.zeros(T, n, len(FOLLOW_COLUMNS), device=dev)
     obs = observe(task) if observe else task.observations()
     t_end = T
     noise = action_noise(stochastic, dev, seed)
@@ -296,6 +318,7 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
             if observe:
                 obs = observe(task)
             p_r_log[t], p_h_log[t] = info["p_r"], info["p_h"]
+            follow_log[t] = _root_signals(env.final_obs["s_r"], env.root_reference)
             a = alive.float()
             terms = info["terms"]
             limit_count = -terms["r_lim"] if not cfg.env.reward.soft_limits else (terms["r_lim"] < 0).float()
@@ -350,10 +373,33 @@ def evaluate(task, policy, mappers, episodes: int = 1, method: str | None = None
     totals = cpd_factors(cpd_terms, alive_log[:t_end])
     p_r, p_h = p_r_log[:t_end].cpu(), p_h_log[:t_end].cpu()
     poses = [(p_r[live[:, i], i].numpy(), p_h[live[:, i], i].numpy()) for i in range(n)]
+    follow_np = follow_log[:t_end].cpu()
+    follow = [_with_heading_rate(follow_np[live[:, i], i].numpy(), dt) for i in range(n)]
     fall_rows = recorder.reports(motion, clip.cpu().numpy(), start.cpu().numpy(), cfg.env.contact_margin, dt,
                                  splits, ranges, pushes=sums_np["pushes"]) if recorder is not None else []
     return Evaluation(str(cfg.motion.motions or "synthetic"), method or cfg.preset, results,
                       div_mean, div_std, subset, div_repeats, totals=totals, poses=poses,
                       actions=f"sampled, seed {seed}" if stochastic else "mean", features=features,
-                      div_by_split=div_by_split, falls=fall_rows)
+                      div_by_split=div_by_split, falls=fall_rows, follow=follow)
+
+
+def _root_signals(s_r: torch.Tensor, root_ref: torch.Tensor) -> torch.Tensor:
+    """(N, 6) of one step: the base's planar velocity in its heading frame and its heading rate, from s_r (N, 47) at
+    the step's end (before any reset); s̄_root's velocity rotated into its heading psi's frame and psi itself (made a
+    rate by :func:`_with_heading_rate`), from the step's target (N, 5) = [x, y, vx, vy, psi]."""
+    psi = root_ref[:, 4]
+    c, s = torch.cos(psi), torch.sin(psi)
+    vx, vy = root_ref[:, 2], root_ref[:, 3]
+    v_r, w_r = s_r[:, S_R["root_lin_vel"]], s_r[:, S_R["root_ang_vel"]]
+    return torch.stack([v_r[:, 0], v_r[:, 1], w_r[:, 2], c * vx + s * vy, -s * vx + c * vy, psi], dim=1)
+
+
+def _with_heading_rate(signals: np.ndarray, dt: float) -> np.ndarray:
+    """One episode's (T, 6) root signals with s̄_root's heading psi (last column) replaced by its rate, the wrapped
+    forward difference wrap(psi_{t+1} - psi_t) / dt (the last step repeats the one before; a 1-step episode: 0)."""
+    out = signals.copy()
+    psi = signals[:, 5]
+    rate = np.angle(np.exp(1j * np.diff(psi))) / dt if len(psi) > 1 else np.zeros(0)
+    out[:, 5] = np.concatenate([rate, rate[-1:]]) if len(rate) else 0.0
+    return out
 

@@ -115,8 +115,12 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     else:
         with atomic_output(out / "poses.npz") as tmp:
             with open(tmp, "wb") as f:
+                # the DIV features and the root signals too, so that a new measure needs no new rollout
+                extra = {k: np.concatenate(v) for k, v in (("features", ev.features), ("follow", ev.follow))
+                         if len(v) == len(ev.poses)}
                 np.savez_compressed(f, p_r=np.concatenate([p for p, _ in ev.poses]), p_h=np.concatenate([h for _, h in ev.poses]),
-                                    lengths=np.array([len(p) for p, _ in ev.poses]), clips=np.array([e.clip for e in ev.episodes]))
+                                    lengths=np.array([len(p) for p, _ in ev.poses]), clips=np.array([e.clip for e in ev.episodes]),
+                                    **extra)
     with atomic_output(out / "per_clip.csv") as tmp:
         with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
@@ -187,11 +191,13 @@ def load_evaluation(out_dir: str | Path) -> Evaluation:
     data = json.loads((out / "metrics.json").read_text())
     summ = data["summary"]
     episodes = [_episode_from_json(e) for e in data["episodes"]]
-    poses = []
+    poses, features, follow = [], [], []
     if (out / "poses.npz").is_file():
-        z = np.load(out / "poses.npz")
+        z = np.load(out / "poses.npz")  # allow_pickle stays False: an object array is refused
         cuts = np.cumsum(z["lengths"])[:-1]
         poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
+        features = np.split(z["features"], cuts) if "features" in z else []
+        follow = np.split(z["follow"], cuts) if "follow" in z else []
     totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
     if "div_features" in summ:
         div_mean, div_std = nan_if_none(summ["DIV"]), nan_if_none(summ["DIV_std"])
@@ -203,4 +209,4 @@ def load_evaluation(out_dir: str | Path) -> Evaluation:
         totals["DIV_standardised"] = summ["DIV"]
     return Evaluation(summ["source"], summ["method"], episodes, div_mean, div_std, summ["div_subset"],
                       summ["div_repeats"], totals=totals, poses=poses, actions=summ.get("actions", "mean"),
-                      div_by_split=div_by_split)
+                      div_by_split=div_by_split, features=features, follow=follow)
