@@ -170,6 +170,7 @@ def test_compare_table_reports_the_judge_beside_own_acr(methods, tmp_path):
         assert lo <= held["judge_ACR"]["mean"] <= hi
         assert held["MF"]["mean"] == pytest.approx(following_by_split(ev)["held-out"]["MF"])
     md, _ = compare_table(methods, tmp_path, judged=judged)
+    assert (tmp_path / "tradeoff.png").stat().st_size > 1000
     text = md.read_text()
     assert "| own ACR | judge-ACR‡ | judge-ACR, LOMO‡ | DIV | RTR | MF§ |" in text and "the common judge" in text
     table = json.loads((tmp_path / "compare.json").read_text())

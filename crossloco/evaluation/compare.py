@@ -370,7 +370,34 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
     write_text_atomic(out / "compare.json", json.dumps(table, indent=2) + "\n")
     png = out / "compare.png"
     _compare_chart(rows, png, plt)
+    if jk:
+        _tradeoff_chart(rows, out / "tradeoff.png", plt)
     return md, png
+
+
+def _tradeoff_chart(rows: list[dict], png: Path, plt, split: str = "held-out") -> None:
+    """What the correspondence costs: the common judge's ACR of each method against its RTR, DIV and MF on
+    ``split``'s clips (all clips where there is no such split), means over seeds with their 95% t intervals."""
+    keys = [k for k in ("RTR", "DIV", "MF") if any(r["splits"].get(split, r["splits"]["all"])[k]["mean"] is not None
+                                                   for r in rows)]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8), constrained_layout=True, squeeze=False)
+    for ax, key in zip(axes[0], keys):
+        for j, row in enumerate(rows):
+            c = row["splits"].get(split, row["splits"]["all"])
+            x, y = c[key], c["judge_ACR"]
+            if x["mean"] is None or y["mean"] is None:
+                continue
+            err = lambda v: None if not v.get("ci95") else [[v["mean"] - v["ci95"][0]], [v["ci95"][1] - v["mean"]]]  # noqa: E731
+            ax.errorbar(x["mean"], y["mean"], xerr=err(x), yerr=err(y), fmt="o", capsize=3, color=plt.cm.tab10(j % 10),
+                        label=f"{row['method']} (n={row['seeds']})")
+        ax.set_xlabel(f"{key}, {split}")
+        ax.set_ylabel(f"judge-ACR, {split}")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Higher is better on every axis; error bars: 95% t intervals over seeds (n >= 2)", fontsize=9)
+    with atomic_output(png) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
 
 
 def _errors_text(e: dict) -> str:
