@@ -54,8 +54,9 @@ def _stop_on_signals():
 
 Every 50 Hz step the policy gets the human feature predicted from the recent past (constant-twist
 extrapolation, crossloco/apps/drive.py) and the simulated robot's state, and one JSON line with the joint
-targets goes to --out. Bad, late or out-of-order frames, and frames timed more than 5 s ahead of the
-stream's clock, are dropped and counted; when no frame has been accepted for --stale seconds (of this
+targets goes to --out. Bad, late or out-of-order frames, frames timed more than 5 s ahead of the
+stream's clock, and all but the newest 8 of the frames that arrive within one step (a flood), are dropped
+and counted; a busy machine delays the next step, never bursts to catch up; when no frame has been accepted for --stale seconds (of this
 machine's clock) the last command is held. SIGTERM or Ctrl-C stops the loop cleanly: the --record stage
 and the summary are still written (a second signal ends the process at once). Sources:
 
@@ -122,5 +123,6 @@ def drive(checkpoint, source, seconds, realtime, stale, out, skeleton_map, recor
                 raise click.ClickException(f"{record}: {exc}") from None
         restarts = f", {count(stats.restarts, 'restart')}" if stats.restarts else ""
         click.echo(f"drive: {count(stats.frames, 'frame')}, dropped {stats.malformed} malformed / {stats.nonfinite} non-finite / "
-                   f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead; {count(stats.held_steps, 'step')} held"
+                   f"{stats.out_of_order} out of order / {stats.far_ahead} far ahead / {stats.superseded} superseded; "
+                   f"{count(stats.held_steps, 'step')} held"
                    f"{restarts}", err=True)

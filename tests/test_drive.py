@@ -447,3 +447,57 @@ def test_a_collapsed_skeleton_is_dropped_not_fatal():
     clip = make_clip(rigid_motion(5, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
     assert not stream.push(0.0, np.zeros((15, 3))) and stream.stats.malformed == 1 and stream.root_reference() is None
     assert stream.push(0.02, clip.canonical[1]) and np.isfinite(stream.root_reference()).all()
+
+
+_FLOODER = r"""
+import socket, sys, time
+port, seconds, positions = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+print("go", flush=True)
+end = time.monotonic() + seconds
+while time.monotonic() < end:  # well-formed frames in bursts of 100, about 10k/s (the slow-down was seen at 5k-9k/s)
+    for _ in range(100):
+        s.sendto(b'{"t": %.6f, "positions": %s}' % (time.monotonic(), positions.encode()), ("127.0.0.1", port))
+    time.sleep(0.01)
+"""
+
+
+def test_a_local_flood_neither_slows_the_live_loop_nor_makes_it_burst():
+    """Another process on this machine floods a udp:: source with well-formed frames for the first 1.4 s of a
+    2.2 s live loop: commands keep their 50/s during the flood (each step parses a bounded number of frames,
+    the rest are counted as superseded) and no catch-up burst follows it. The controller's step is a stand-in
+    (the stream's features and reference, no simulation: a CPU sim step alone can be slower than 20 ms here),
+    so what is measured is the loop's own work."""
+    import subprocess
+    import sys
+    import time
+
+    from crossloco.apps.drive_io import open_source
+
+    stream = FeatureStream(OFFSETS, robot_base_height=0.42)
+
+    class Stepper:  # what DriveController.step asks of the stream, without the physics
+        def __init__(self):
+            self.stream = stream
+
+        def step(self, now):
+            stream.features(), stream.root_reference()
+            return {"t": now}
+
+    clip = make_clip(rigid_motion(5, 50.0, lambda t: 0.0, lambda t: np.array([t, 0.0, 0.0])))
+    with open_source("udp::0") as src:
+        flooder = subprocess.Popen([sys.executable, "-c", _FLOODER, str(src.address[1]), "1.4",
+                                    json.dumps(clip.canonical[0].tolist())], stdout=subprocess.PIPE)
+        try:
+            assert flooder.stdout.readline().strip() == b"go"
+            start, emitted = time.perf_counter(), []
+            stats = live(Stepper(), src.poll, emit=lambda c: emitted.append(time.perf_counter() - start), max_seconds=2.2)
+        finally:
+            flooder.kill()
+            flooder.wait()
+    during = [w for w in emitted if 0.2 < w < 1.3]
+    rate = (len(during) - 1) / (during[-1] - during[0])
+    assert 45 <= rate <= 55, f"{rate:.1f} commands/s under the flood, not 50"
+    busiest = max(sum(1 for v in emitted if w <= v < w + 0.1) for w in emitted)
+    assert busiest <= 7, f"{busiest} commands in 100 ms (50/s gives 5): a catch-up burst"
+    assert stats.frames > 50 and stats.superseded > 10 * stats.frames  # the flood was received, and mostly skipped

@@ -20,7 +20,8 @@ Input frames (JSON lines on stdin or as UDP datagrams, one frame each)::
 
 ``t`` in seconds (any origin, increasing), positions in metres, Z up. Malformed lines, NaN/inf, missing
 joints, positions beyond 10 km, times beyond 1e10 s, frames older than the newest one and frames more than
-5 s ahead of the stream's clock (:class:`FeatureStream`) are dropped and counted, never fatal: whatever
+5 s ahead of the stream's clock (:class:`FeatureStream`), and on a live source all but the newest
+:data:`MAX_FRAMES_PER_STEP` frames of one control step (:func:`live`), are dropped and counted, never fatal: whatever
 bytes arrive are a frame or a counted drop. A frame is at most 16 kB long (``drive_io.MAX_FRAME_BYTES``)
 and holds at most :data:`MAX_BRACKETS` brackets, which bounds its nesting before it is parsed; a number
 that does not fit a float (a 400-digit integer) makes it malformed. When no frame has been accepted for
@@ -60,6 +61,7 @@ MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dro
 MAX_BRACKETS = 64  # '[' and '{' in a frame (17 in either format): bounds its nesting before json parses it
 MAX_COORD = 1e4  # [m] a frame with a position farther than this from the origin is dropped as malformed
 MAX_TIME = 1e10  # [s] |t| beyond this is refused like NaN (Unix time is 1.8e9 s; float keeps 2 us up to here)
+MAX_FRAMES_PER_STEP = 8  # live frames parsed per control step, the newest; more (a flood) would slow the loop down
 def usable_time(t: float) -> bool:
     """A frame time the stream can order: finite and within ±:data:`MAX_TIME`."""
     return math.isfinite(t) and abs(t) <= MAX_TIME
@@ -75,12 +77,13 @@ class StreamStats:
     nonfinite: int = 0  # NaN or inf in the time or a position, or |t| > MAX_TIME
     out_of_order: int = 0  # not after the newest accepted frame
     far_ahead: int = 0  # more than FeatureStream.max_ahead_s ahead of the stream's clock
+    superseded: int = 0  # a live source sent more than MAX_FRAMES_PER_STEP frames in one control step: the older ones
     held_steps: int = 0  # control steps that held the last command
     restarts: int = 0  # a stale stream started again at a frame out of its order (FeatureStream.push)
 
     @property
     def dropped(self) -> int:
-        return self.malformed + self.nonfinite + self.out_of_order + self.far_ahead
+        return self.malformed + self.nonfinite + self.out_of_order + self.far_ahead + self.superseded
 
 
 def parse_frame(line: str | bytes | dict) -> tuple[float, np.ndarray]:
@@ -422,23 +425,31 @@ def live(controller: DriveController, poll, rate_hz: float = 50.0, emit=print, m
     """Drive from a live source: ``poll()`` returns the raw frames that arrived since the last call (maybe none).
     Steps run on the wall clock; stream time is aligned to it at the first accepted frame (again when a stale
     stream restarts), and each frame is pushed with its arrival on that clock, which the stream's far-ahead and
-    stale checks use (:class:`FeatureStream`). ``should_stop()`` (if given) is asked before every step; True
-    ends the loop there."""
+    stale checks use (:class:`FeatureStream`). Of the frames that arrived since the last step only the newest
+    :data:`MAX_FRAMES_PER_STEP` are parsed, the others counted (``superseded``), so a flood costs the loop a bounded
+    time per step. A step that starts late (the machine was busy) delays the ones after it: missed ticks are
+    dropped, never caught up in a burst. ``should_stop()`` (if given) is asked before every step; True ends the
+    loop there."""
     stream, dt = controller.stream, 1.0 / rate_hz
     wall0 = time.perf_counter()
     offset = None  # stream time - wall time
-    k = 0
+    tick = 0.0  # wall time (since wall0) the next step is due
     stop = should_stop or (lambda: False)
-    while (max_seconds is None or k * dt < max_seconds) and not stop():
-        for line in poll():
+    while (max_seconds is None or tick < max_seconds) and not stop():
+        arrived = poll()
+        if len(arrived) > MAX_FRAMES_PER_STEP:
+            stream.stats.superseded += len(arrived) - MAX_FRAMES_PER_STEP
+            arrived = arrived[-MAX_FRAMES_PER_STEP:]
+        for line in arrived:
             arrival, restarts = time.perf_counter() - wall0, stream.stats.restarts
             accepted = stream.push_line(line, None if offset is None else arrival + offset)
             if accepted and (offset is None or stream.stats.restarts != restarts):
                 offset = stream.latest_time - arrival
         now = (time.perf_counter() - wall0) + (offset if offset is not None else 0.0)
         emit(controller.step(now))
-        k += 1
-        delay = k * dt - (time.perf_counter() - wall0)
+        # the next tick from the schedule, or from now if that is past: a late loop never catches up in a burst
+        tick = max(tick + dt, time.perf_counter() - wall0)
+        delay = tick - (time.perf_counter() - wall0)
         if delay > 0:
             time.sleep(delay)
     return stream.stats

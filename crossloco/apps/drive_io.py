@@ -91,6 +91,7 @@ class StdinSource(_Closing):
     stays bounded whatever is written."""
 
     max_line = MAX_FRAME_BYTES + 1  # a cut line is never a frame
+    max_reads = 16  # 64 kB reads per poll at most: a writer faster than the loop cannot hold it in poll()
 
     def __init__(self, file=None):
         file = sys.stdin if file is None else file
@@ -107,7 +108,9 @@ class StdinSource(_Closing):
         # read the descriptor itself: a buffered readline() can pull several lines into Python's buffer,
         # where select() no longer sees them, so they would wait for the next write
         data = b""
-        while not self._eof and select.select([self._fd], [], [], 0)[0]:
+        for _ in range(self.max_reads):
+            if self._eof or not select.select([self._fd], [], [], 0)[0]:
+                break
             chunk = os.read(self._fd, 65536)
             if not chunk:
                 self._eof = True
@@ -150,14 +153,20 @@ class UdpSource(_Closing):
     def address(self) -> tuple[str, int]:
         return self._sock.getsockname()
 
+    max_reads = 1024
+    """Datagrams one :meth:`poll` reads at most: a flood cannot hold the control loop in here; what it leaves waits
+    in the kernel's buffer (which drops the overflow itself)."""
+
     def poll(self) -> list[bytes]:
-        """The datagrams received since the last call, oldest first."""
+        """The datagrams received since the last call (at most :attr:`max_reads`), oldest first. A datagram longer
+        than a frame may be is cut one byte past the limit, so the parser drops it as too long."""
         out = []
-        while True:
+        while len(out) < self.max_reads:
             try:
-                out.append(self._sock.recv(65536))
+                out.append(self._sock.recv(MAX_FRAME_BYTES + 1))
             except BlockingIOError:
-                return out
+                break
+        return out
 
     def close(self) -> None:
         self._sock.close()
