@@ -70,7 +70,7 @@ def inspect(paths: tuple[Path, ...], skeleton_map: str | None):
     for p in paths:
         try:
             found = find_clips(p)
-        except FileNotFoundError as exc:
+        except (FileNotFoundError, ValueError) as exc:  # a missing path, an unreadable .txt list
             raise click.ClickException(str(exc)) from None
         files += found
         labels += [n + f.suffix if not n.endswith(f.suffix) else n for n, f in zip(clip_names(p, found), found)]

@@ -660,6 +660,9 @@ def _flatten(table: dict, prefix: str = "") -> dict:
     return out
 
 
+MAX_CONFIG_BYTES = 2**20  # a run's config.json is a few kB
+
+
 def read_config_file(path: str | Path) -> dict:
     """The :func:`override` keywords of a config file: TOML with the keys of ``--set`` as tables (``[ppo]``,
     ``learning_rate = 3e-4``; ``[env.reward]`` ...), or JSON of the same shape, which is what a run's ``config.json``
@@ -668,9 +671,11 @@ def read_config_file(path: str | Path) -> dict:
     import json
     import tomllib
 
+    from crossloco.core.io import read_bounded
+
     path = Path(path)
     try:
-        text = path.read_bytes()
+        text = read_bounded(path, MAX_CONFIG_BYTES, "a config file")  # not /dev/zero read until memory runs out
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the config file ({exc.strerror or type(exc).__name__})") from None
     try:

@@ -22,9 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
+from crossloco.core.io import read_bounded
 from crossloco.core.rotations import euler_to_matrix
 
-__all__ = ["BVHError", "Motion", "load_bvh", "parse_bvh"]
+__all__ = ["BVHError", "Motion", "load_bvh", "read_bvh_bytes", "parse_bvh", "MAX_BVH_BYTES", "MAX_CLIP_S"]
+
+# Limits that keep a small or endless input from taking unbounded memory or time: the largest clips of the
+# mocap sets in shared/data are a few MiB and minutes long; resampling allocates by duration, not by frames.
+MAX_BVH_BYTES = 256 * 2**20
+FRAME_TIME_RANGE = (1e-4, 1.0)  # [s] 10 kHz to one frame a second
+MAX_CLIP_S = 3600.0  # [s] a clip's duration (also HumanML3D's)
 
 _POS_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
 _ROT_CHANNELS = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
@@ -82,15 +89,20 @@ class Motion:
 def load_bvh(path: str | Path) -> Motion:
     """Read a BVH file (any mix of CRLF/LF line endings, tabs or spaces)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise BVHError(f"{path}: cannot read ({e.strerror or e})") from e
+    data = read_bvh_bytes(path)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         text = data.decode("latin-1")
     return parse_bvh(text, source=path)
+
+
+def read_bvh_bytes(path: Path) -> bytes:
+    """The bytes of a BVH file, at most :data:`MAX_BVH_BYTES` of a regular file; :class:`BVHError` naming it."""
+    try:
+        return read_bounded(path, MAX_BVH_BYTES, "a BVH file")
+    except OSError as e:
+        raise BVHError(f"{path}: cannot read ({e.strerror or e})") from e
 
 
 def parse_bvh(text: str, source: str | Path | None = None) -> Motion:
@@ -121,8 +133,12 @@ def parse_bvh(text: str, source: str | Path | None = None) -> Motion:
     frame_time, i = _header_value(lines, i, ("frame", "time:"), err, float)
     if n_frames < 0:
         raise err(f"line {i - 1}: negative frame count {n_frames}")
-    if not (np.isfinite(frame_time) and frame_time > 0):
-        raise err(f"line {i}: Frame Time must be positive, got {frame_time}")
+    lo, hi = FRAME_TIME_RANGE
+    if not lo <= frame_time <= hi:  # NaN fails too
+        raise err(f"line {i}: Frame Time must be {lo:g} to {hi:g} s, got {frame_time:g}")
+    if (n_frames - 1) * frame_time > MAX_CLIP_S:
+        raise err(f"line {i}: {n_frames} frames of {frame_time:g} s are {(n_frames - 1) * frame_time / 3600:.3g} hours; "
+                  f"a clip may be at most {MAX_CLIP_S / 3600:g} hour long (cut it into shorter clips)")
 
     values = _parse_frames(lines, i, n_frames, n_ch, err)  # (F, C)
 

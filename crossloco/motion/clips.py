@@ -24,7 +24,7 @@ import numpy as np
 
 from crossloco.config import REPO_ROOT
 
-from .bvh import load_bvh
+from .bvh import load_bvh, read_bvh_bytes
 from .human import HumanClip, clip_from_motion, physical_problems
 from .skeleton import resolve
 
@@ -34,6 +34,7 @@ CACHE_VERSION = 2  # bump when HumanClip's preparation changes
 TRAIN, HELD_OUT = "train", "held-out"  # the two parts of a motion set (MotionLibrary.splits)
 SPLITS = (TRAIN, HELD_OUT)
 MOTION_SUFFIXES = (".bvh", ".npy")  # matched whatever their case (WALK.BVH)
+MAX_LIST_BYTES = 16 * 2**20  # a .txt list of clips: a million paths
 
 
 def default_motions() -> Path:
@@ -54,8 +55,14 @@ def find_clips(path: str | Path) -> list[Path]:
             raise FileNotFoundError(f"{path}: folder contains no .bvh files (nor HumanML3D .npy files)")
         return files
     if path.suffix.lower() == ".txt":
+        from crossloco.core.io import read_bounded
+
+        try:
+            text = read_bounded(path, MAX_LIST_BYTES, "a list of clips").decode("utf-8", "replace")
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
         files = []
-        for n, line in enumerate(path.read_text().splitlines(), 1):
+        for n, line in enumerate(text.splitlines(), 1):
             line = line.split("#", 1)[0].strip()
             if line:
                 f = (path.parent / line).resolve()
@@ -166,7 +173,7 @@ def resolve_split(cfg):
 
 
 def _cache_key(file: Path, skeleton_map, rate_hz: float) -> str:
-    h = hashlib.sha256(file.read_bytes())
+    h = hashlib.sha256(read_bvh_bytes(file))  # bounded: a device or an endless file is refused here, not hashed
     h.update(json.dumps([CACHE_VERSION, str(skeleton_map), rate_hz]).encode())
     return h.hexdigest()[:24]
 

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import load_bvh
+from .bvh import MAX_CLIP_S, load_bvh
 from .human import HumanClip, resample
 from .kinematics import Y_UP_TO_Z_UP, forward_kinematics, to_z_up_metres
 from .skeleton import CANONICAL
@@ -64,6 +64,7 @@ __all__ = [
 
 HUMANML3D_FPS = 20.0
 SKELETON_NAME = "humanml3d"
+MAX_NPY_BYTES = 256 * 2**20  # an hour at 20 fps is 38 MB of float64 joints
 
 SMPL22 = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -130,14 +131,37 @@ def as_joints(arr, source: str | Path = "array") -> np.ndarray:
 
 
 def _read_npy(path: Path) -> np.ndarray:
+    """The array of a ``.npy`` file, its header checked before anything is allocated: a header may claim any shape
+    (np.load would allocate what (1e11, 22, 3) needs), so its size must be the bytes the file holds."""
+    import io
+
+    from numpy.lib import format as npy
+
+    from crossloco.core.io import read_bounded
+
     try:
-        return np.load(path, allow_pickle=False)
-    except ValueError as e:
-        if "pickle" in str(e).lower():
-            raise ValueError(f"{path}: holds a pickled object, not a HumanML3D joint array (MDM's results.npy is a "
-                             "dict: save one sample motion[i].transpose(2, 0, 1) as (F, 22, 3))") from None
-        raise ValueError(f"{path}: cannot read as .npy: {e}") from None
+        data = read_bounded(path, MAX_NPY_BYTES, "a HumanML3D .npy file")
     except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e.strerror or e})") from None
+    f = io.BytesIO(data)
+    try:
+        version = npy.read_magic(f)
+        read_header = {(1, 0): npy.read_array_header_1_0, (2, 0): npy.read_array_header_2_0}.get(version)
+        if read_header is None:
+            raise ValueError(f"unsupported .npy format version {version}")
+        shape, fortran, dtype = read_header(f)
+    except (ValueError, SyntaxError, TypeError) as e:
+        raise ValueError(f"{path}: cannot read as .npy: {e}") from None
+    if dtype.hasobject:
+        raise ValueError(f"{path}: holds a pickled object, not a HumanML3D joint array (MDM's results.npy is a "
+                         "dict: save one sample motion[i].transpose(2, 0, 1) as (F, 22, 3))")
+    count = int(np.prod(shape, dtype=object))  # Python ints: a claimed shape may overflow int64
+    if count * dtype.itemsize != len(data) - f.tell():
+        raise ValueError(f"{path}: its header claims shape {tuple(shape)} ({count * dtype.itemsize} bytes of data) "
+                         f"but it holds {len(data) - f.tell()}: truncated or not a .npy file")
+    try:
+        return np.frombuffer(data, dtype, count, offset=f.tell()).reshape(shape, order="F" if fortran else "C")
+    except ValueError as e:  # a zero-size dtype, say
         raise ValueError(f"{path}: cannot read as .npy: {e}") from None
 
 
@@ -156,6 +180,9 @@ def load_humanml3d(path: str | Path, rate_hz: float = 50.0, fps: float = HUMANML
     if up not in ("y", "z"):
         raise ValueError(f"{path}: up must be \"y\" or \"z\", got {up!r}")
     pos = as_joints(_read_npy(path), path)
+    if (pos.shape[0] - 1) / fps > MAX_CLIP_S:  # resampling allocates by duration
+        raise ValueError(f"{path}: {pos.shape[0]} frames at {fps:g} fps are {(pos.shape[0] - 1) / fps / 3600:.3g} hours; "
+                         f"a clip may be at most {MAX_CLIP_S / 3600:g} hour long (cut it into shorter clips)")
     if up == "y":
         pos, _ = to_z_up_metres(pos, None, scale=1.0)
     F, J = pos.shape[:2]
