@@ -24,6 +24,7 @@ import torch
 from crossloco.config import LOCOMOTION_SPEED
 from crossloco.core.io import atomic_output, write_text_atomic
 
+from .diversity import WINDOW_STEPS
 from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
 from .judge import planned_acr
 from .report import format_interval
@@ -143,7 +144,7 @@ def _identify(ev: Evaluation, judge: _Judge, candidates: int, rng) -> dict:
 
 
 # the per-split figures of the comparison (mean over seeds, t interval) and the extras over all clips
-ROW_KEYS = ("ACR", "DIV", "RTR", "MF", "ACR_played", "RTR_played", "upright", "completion")
+ROW_KEYS = ("ACR", "DIV", "DIV_windows", "RTR", "MF", "ACR_played", "RTR_played", "upright", "completion")
 JUDGE_KEYS = {"judge_ACR": "judge", "judge_ACR_lomo": "lomo"}  # method_rows' cell -> judge_scores' episodes
 EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor", "RTR_locomotion",
               "speed_ratio_locomotion")
@@ -163,8 +164,9 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     ``{"method", "seeds", "splits": {split: {"episodes", KEY: {"mean", "ci95", ...}}}, "extras": {...}}`` with
     split "all" and each split present. Each KEY of :data:`ROW_KEYS` (and "correct_rate" when given) has the mean
     over seeds and ``ci95``, its 95% t interval over seeds (None for one seed); ACR and RTR also have
-    ``bootstrap95`` (:func:`bootstrap_interval` over clips, paired over seeds); DIV also ``sd_repeats``, the mean
-    s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its mean and ``ci95`` too.
+    ``bootstrap95`` (:func:`bootstrap_interval` over clips, paired over seeds); DIV and DIV_windows also
+    ``sd_repeats``, the mean s.d. over its subset repetitions. Each of :data:`EXTRA_KEYS` (over all clips) has its
+    mean and ``ci95`` too.
     With ``judged`` (:func:`crossloco.evaluation.judge.judge_scores`), "judge_ACR" (and "judge_ACR_lomo") likewise:
     the common judge's ACR per seed, with the bootstrap over clips."""
     rows = []
@@ -194,6 +196,8 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
                 trials = [correct_rates[k].get("credits", {}).get(name, []) for k in ks]
                 cell["correct_rate"]["bootstrap95"] = list(bootstrap_mean_interval(trials, resamples, seed))
             cell["DIV"]["sd_repeats"] = finite_or_none(seed_interval([nan_if_none(p["DIV_std"]) for p in seeds])[0])
+            cell["DIV_windows"]["sd_repeats"] = finite_or_none(
+                seed_interval([nan_if_none(p.get("DIV_windows_std")) for p in seeds])[0])
             splits[name] = cell
         extras = {key: seed_cell([nan_if_none(s.get(key)) for s in summaries]) for key in EXTRA_KEYS}
         rows.append({"method": method, "seeds": len(evs), "splits": splits, "extras": extras})
@@ -315,7 +319,9 @@ def compare_table(evaluations: list[Evaluation], out_dir: str | Path, correct_ra
                                                      for k in extras) + " |" for row in rows]
     lines += ["", "ACR, RTR: means over the planned steps of each episode, the steps after a fall counting 0 (\"played\": "
               "over the played steps only). DIV: mean paired distance of the raw features (root velocity [m/s], joint "
-              "angles [rad]) of two random subsets of steps (crossloco/evaluation/evaluate.py). Each cell: the mean over seeds; "
+              "angles [rad]) of two random subsets of steps (crossloco/evaluation/evaluate.py); compare.json also holds "
+              f"DIV_windows, over whole {WINDOW_STEPS}-step windows of locomotion only, as the authors' code computes it "
+              "(crossloco/evaluation/diversity.py). Each cell: the mean over seeds; "
               "± the half width of its 95% t interval over seeds (mean ± t_{0.975,n-1} s/√n, with several seeds); in "
               f"brackets a 95% percentile bootstrap interval over clips ({resamples} resamples); DIV with one seed: "
               "(s.d.) over its subset repetitions. clips: train = the clips the policy trained on, held-out = never "

@@ -30,6 +30,9 @@ every evaluated step, in raw units, form the pool of generated motion; two rando
 ``div_subset`` steps are drawn (without replacement) and DIV = 1/S_d sum_i ||Psi(s_i) - Psi(s'_i)||;
 repeated ``div_repeats`` times, reported as mean +- std. S_d defaults to 300 (Guo et al. use 200-300) or half
 the pool if smaller. A pool of one repeated state scores 0, and DIV has the units of its features.
+DIV_windows is DIV as the authors' code computes it, over the same per-step features: only the steps of whole
+300-step windows of locomotion (s̄_root at >= 0.2 m/s on average over the window), S_d = 500 pairs from two
+independent subsets (:mod:`crossloco.evaluation.diversity`, which defines both and where they differ).
 
 MF (motion following, :mod:`crossloco.evaluation.following`): how the robot's forward and lateral velocity and
 heading rate follow s̄_root's over the played steps (Lin's concordance, 1 = equal, 0 = unrelated), with no learned
@@ -57,6 +60,7 @@ from crossloco.motion.clips import SPLITS, TRAIN
 from crossloco.motion.human import P_H_DIM
 from crossloco.sim.layout import S_R, S_R_JOINT_POS, S_R_LIN_VEL
 
+from .diversity import WINDOW_STEPS, diversity, window_diversity
 from .falls import FallRecorder
 from .following import FOLLOW_CHANNELS, following_by_split
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval
@@ -193,6 +197,22 @@ class Evaluation:
         none): in-place clips, where standing still tracks s̄_root, do not lift it."""
         return _planned_mean(self.locomotion(min_ref_speed), "rtr_played")
 
+    def window_div(self, split: str | None = None) -> dict:
+        """DIV_windows (:func:`crossloco.evaluation.diversity.window_diversity`) over the episodes of ``split``
+        (None: all), from their features and s̄_root's planar speed per step (the root signals; without them, each
+        episode's mean s̄_root speed); None where the features are not one per episode (a file without them)."""
+        if len(self.features) != len(self.episodes):
+            return {"DIV_windows": None, "DIV_windows_std": None, "div_windows": 0, "div_window_pairs": 0}
+        picked = [k for k, e in enumerate(self.episodes) if split is None or e.split == split]
+        fwd, lat = FOLLOW_COLUMNS.index("human_forward"), FOLLOW_COLUMNS.index("human_lateral")
+        if len(self.follow) == len(self.episodes):
+            speeds = [np.hypot(self.follow[k][:, fwd], self.follow[k][:, lat]) for k in picked]
+        else:
+            speeds = [np.full(len(self.features[k]), self.episodes[k].ref_speed_mps) for k in picked]
+        d = window_diversity([self.features[k] for k in picked], reference_speed=speeds)
+        return {"DIV_windows": finite_or_none(d.mean), "DIV_windows_std": finite_or_none(d.std),
+                "div_windows": d.windows, "div_window_pairs": d.pairs}
+
     def split_names(self) -> list[str]:
         """The splits that have episodes (:func:`ordered_splits`)."""
         return ordered_splits(e.split for e in self.episodes)
@@ -206,15 +226,16 @@ class Evaluation:
             splits[name] = {**_step_means([e for e in self.episodes if e.split == name]), **_mf(follow.get(name)),
                             "DIV": finite_or_none(div.get("DIV", float("nan"))),
                             "DIV_std": finite_or_none(div.get("DIV_std", float("nan"))),
-                            "div_subset": div.get("div_subset", 0)}
+                            "div_subset": div.get("div_subset", 0), **self.window_div(name)}
         return {
             "method": self.method, "source": self.source, **_step_means(self.episodes), **_mf(follow.get("all")),
-            "DIV": finite_or_none(self.div_mean), "DIV_std": finite_or_none(self.div_std),
+            "DIV": finite_or_none(self.div_mean), "DIV_std": finite_or_none(self.div_std), **self.window_div(),
             "torque_Nm": _played_mean(self.episodes, "torque_nm"),
             "limit_violations_per_s": _played_mean(self.episodes, "limit_violations_per_s"),
             "speed_ratio_locomotion": finite_or_none(self.speed_ratio()),
             "RTR_locomotion": finite_or_none(self.rtr_locomotion()),
             "div_subset": self.div_subset, "div_repeats": self.div_repeats, "div_features": DIV_FEATURES,
+            "div_window_steps": WINDOW_STEPS,
             "actions": self.actions, **self.totals, "splits": splits,
         }  # fmt: skip
 
@@ -239,23 +260,6 @@ def finite_or_none(x):
 
 def nan_if_none(x) -> float:
     return float("nan") if x is None else float(x)
-
-
-def diversity(features: np.ndarray, subset: int | None = None, repeats: int = 10, seed: int = 0):
-    """DIV (Sec. 5.2) of a pool of features Psi (M, D), in their own units: two disjoint random subsets of
-    S_d = ``subset`` rows, DIV = 1/S_d sum_i ||Psi_i - Psi'_i||, over ``repeats`` draws.
-    Returns ``(mean, std, S_d)``; ``(nan, nan, 0)`` for a pool of fewer than 2."""
-    m = len(features)
-    if m < 2:
-        return float("nan"), float("nan"), 0
-    subset = min(subset or 300, m // 2)
-    f = np.asarray(features, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    vals = []
-    for _ in range(repeats):
-        idx = rng.choice(m, size=2 * subset, replace=False)
-        vals.append(np.linalg.norm(f[idx[:subset]] - f[idx[subset:]], axis=1).mean())
-    return float(np.mean(vals)), float(np.std(vals)), subset
 
 
 def start_frames(length: torch.Tensor, k: torch.Tensor, episodes: int, cfg) -> torch.Tensor:

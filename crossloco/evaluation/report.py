@@ -74,6 +74,8 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
     repeats, short = repeated_starts(ev.episodes)
     rows = [("ACR", lambda p: f"{_f(p['ACR'])} {format_interval(p['ACR_bootstrap95'])}"),
             ("DIV", lambda p: f"{_f(p['DIV'], '.2f')} ± {_f(p['DIV_std'], '.2f')}"),
+            ("DIV, windows", lambda p: f"{_f(p.get('DIV_windows'), '.2f')} ± {_f(p.get('DIV_windows_std'), '.2f')} "
+                                       f"({count(p.get('div_windows', 0), 'window')})"),
             ("RTR", lambda p: f"{_f(p['RTR'])} {format_interval(p['RTR_bootstrap95'])}"),
             ("ACR, played steps", lambda p: _f(p["ACR_played"])), ("RTR, played steps", lambda p: _f(p["RTR_played"])),
             ("upright", lambda p: f"{p['upright']:.0%}"), ("completion", lambda p: f"{p['completion']:.0%}"),
@@ -88,7 +90,10 @@ def write_report(ev: Evaluation, out_dir: str | Path) -> dict:
         "ACR, RTR: means over the planned steps, the steps after a fall counting 0, with a 95% bootstrap interval "
         f"over clips ({BOOTSTRAP_RESAMPLES} resamples); \"played steps\": over the steps played only. DIV: "
         f"features in raw units ({DIV_FEATURES}), subset S_d = {ev.div_subset} (over all clips), "
-        f"{ev.div_repeats} repetitions, mean ± s.d. Definitions: crossloco/evaluation/evaluate.py.", "",
+        f"{ev.div_repeats} repetitions, mean ± s.d. DIV, windows: the same features over the steps of whole "
+        f"{summary['div_window_steps']}-step windows of locomotion only (s̄_root at ≥ {LOCOMOTION_SPEED} m/s over the "
+        f"window), {summary['div_window_pairs']} pairs from two independent subsets, as the authors' code computes it "
+        "(crossloco/evaluation/diversity.py). Definitions: crossloco/evaluation/evaluate.py.", "",
         "| | " + " | ".join(parts) + " |", "|---|" + "---|" * len(parts),
         *[f"| {label} | " + " | ".join(cell(p) for p in parts.values()) + " |" for label, cell in rows], "",
         f"Over the played steps of all clips: torque {summary['torque_Nm']:.1f} N m, "
