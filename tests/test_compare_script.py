@@ -1,4 +1,4 @@
-"""benchmarks/gpu_compare.sh on the CPU: the presets train side by side, resume, and their policy files are all
+"""tools/offline-gpu/gpu_compare.sh on the CPU: the presets train side by side, resume, and their policy files are all
 taken at the last iteration every preset saved (the device sessions depend on it)."""
 
 import json
@@ -10,7 +10,8 @@ import tarfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SCRIPT = REPO / "benchmarks" / "gpu_compare.sh"
+TOOLS = REPO / "tools" / "offline-gpu"  # the scripts for a GPU host without network access
+SCRIPT = TOOLS / "gpu_compare.sh"
 
 
 def _run(tmp_path, minutes, iterations, *presets, stagger=True):
@@ -66,14 +67,14 @@ def test_side_by_side_runs_resume_and_export_at_a_common_iteration(tmp_path):
 
 
 def _specs(script, *args, env=None):
-    r = subprocess.run(["bash", str(REPO / "benchmarks" / script), "--list", *args], cwd=REPO, capture_output=True,
+    r = subprocess.run(["bash", str(TOOLS / script), "--list", *args], cwd=REPO, capture_output=True,
                        text=True, timeout=60, env={**os.environ, **(env or {})})
     assert r.returncode == 0, r.stdout + r.stderr
     return dict(line.split("=", 1) for line in r.stdout.split())
 
 
 def test_every_robust_variant_is_a_run_train_accepts():
-    """benchmarks/gpu_robust.sh's table, read as `crossloco train --preset P --set ...` reads it: every variant is a
+    """tools/offline-gpu/gpu_robust.sh's table, read as `crossloco train --preset P --set ...` reads it: every variant is a
     valid config, each differs from `dr` in exactly what its name says, and ROBOT, ROBOT/VARIANT and VARIANT:SEED reach the specs."""
     from crossloco.config import config_to_dict, make_config, parse_sets
 
@@ -124,14 +125,14 @@ def test_every_robust_variant_is_a_run_train_accepts():
 def test_the_run_scripts_take_their_motion_archive_from_motions_tgz(tmp_path):
     """gpu_robust.sh and gpu_table1.sh hand gpu_runs.sh their own archive unless MOTIONS_TGZ names another one (a
     copy an earlier call left on the machine when the tree leaves no room to carry it beside the code)."""
-    bench = tmp_path / "benchmarks"
-    bench.mkdir()
+    bench = tmp_path / "tools" / "offline-gpu"
+    bench.mkdir(parents=True)
     for script in ("gpu_robust.sh", "gpu_table1.sh"):
-        shutil.copy(REPO / "benchmarks" / script, bench / script)
+        shutil.copy(TOOLS / script, bench / script)
     (bench / "gpu_runs.sh").write_text('echo "motions=$MOTIONS_TGZ iterations=$3"\n')  # stands in for the runs
 
     def motions(script, method, env=None):
-        r = subprocess.run(["bash", f"benchmarks/{script}", "-", "1", "1", method], cwd=tmp_path, capture_output=True,
+        r = subprocess.run(["bash", f"tools/offline-gpu/{script}", "-", "1", "1", method], cwd=tmp_path, capture_output=True,
                            text=True, timeout=60, env={**os.environ, **(env or {})})
         assert r.returncode == 0, r.stdout + r.stderr
         return r.stdout.split()[0]
@@ -155,7 +156,7 @@ def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
         with tarfile.open(archives[name], "w:gz") as tar:
             for c in clips:
                 tar.add(src / c, arcname=c)
-    helper = REPO / "benchmarks" / "gpu_archives.sh"
+    helper = TOOLS / "gpu_archives.sh"
     script = (f"set -euo pipefail; source {helper}; motions_folder {archives['table']}; motions_folder {archives['ship']}; "
               f"motions_folder {archives['table']}")
     r = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60,
@@ -171,19 +172,19 @@ def test_each_motion_archive_unpacks_into_a_folder_of_its_own(tmp_path):
 
 
 def test_gpu_runs_runs_the_code_archive_it_is_given_and_says_when_a_resume_changes_it(tmp_path):
-    """benchmarks/gpu_runs.sh on the CPU: the code archive (.gpu-work/src.tgz) unpacks into a folder named by its
+    """tools/offline-gpu/gpu_runs.sh on the CPU: the code archive (.gpu-work/src.tgz) unpacks into a folder named by its
     checksum, so an archive rebuilt within a visit is the code that runs (the first one used to stay, silently); a
     run resumed under another archive says so."""
     checkout = tmp_path / "checkout"
     (checkout / ".gpu-work" / "extra-site").mkdir(parents=True)
-    shutil.copytree(REPO / "benchmarks", checkout / "benchmarks")
+    shutil.copytree(TOOLS, checkout / "tools" / "offline-gpu")
     with tarfile.open(checkout / ".gpu-work" / "motions.tgz", "w:gz") as tar:
         tar.add(REPO / "data" / "synthetic", arcname=".")
 
     def archive(mark):  # the scripts (gpu_runs.sh runs gpu_compare.sh from the archive) and a mark to tell it by
         src = tmp_path / f"code_{mark}"
-        shutil.copytree(REPO / "benchmarks", src / "benchmarks")
-        script = src / "benchmarks" / "gpu_compare.sh"
+        shutil.copytree(TOOLS, src / "tools" / "offline-gpu")
+        script = src / "tools" / "offline-gpu" / "gpu_compare.sh"
         script.write_text(script.read_text().replace("set -euo pipefail\n", f"set -euo pipefail\necho 'code mark: {mark}'\n", 1))
         (src / "MARK").write_text(mark)
         with tarfile.open(checkout / ".gpu-work" / "src.tgz", "w:gz") as tar:
@@ -197,7 +198,7 @@ def test_gpu_runs_runs_the_code_archive_it_is_given_and_says_when_a_resume_chang
     spec = "a=crossloco+network.actor_hidden=[32]+network.critic_hidden=[32]+network.mapper_hidden=[32]+ppo.num_steps_per_env=4"
 
     def call(iterations):
-        r = subprocess.run(["bash", "benchmarks/gpu_runs.sh", "-", "1", str(iterations), spec], cwd=checkout, env=env,
+        r = subprocess.run(["bash", "tools/offline-gpu/gpu_runs.sh", "-", "1", str(iterations), spec], cwd=checkout, env=env,
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stdout + r.stderr
         return r.stdout
@@ -249,7 +250,7 @@ def test_gpu_runs_refuses_minutes_that_leave_no_time_to_unpack_the_last_part_and
     def run(part, minutes, limit):
         env = {**os.environ, "CALL_LIMIT_S": str(limit), "OUT": str(tmp_path)}
         env.pop("MOTIONS_TGZ", None)  # a call past the check stops at once for want of motions
-        return subprocess.run(["bash", "benchmarks/gpu_runs.sh", part, str(minutes), "400", "a=crossloco"], cwd=REPO,
+        return subprocess.run(["bash", "tools/offline-gpu/gpu_runs.sh", part, str(minutes), "400", "a=crossloco"], cwd=REPO,
                               env=env, capture_output=True, text=True, timeout=60)
 
     refused = run(str(tmp_path / "part4"), 5, 400)  # 5 x 60 + 60 = 360 s fits 400 s, + 90 s to unpack does not

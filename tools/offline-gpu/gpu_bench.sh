@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
-# The CUDA benchmarks in one device call (after the three gpu-deps calls, see docs/gpu.md):
-#   [LIMIT_S=420] [WHAT="rewards iteration step observations"] [BENCH_ARGS=--no-compile] bash benchmarks/gpu_bench.sh
+# The CUDA benchmarks in one device call (after the three gpu-deps calls, see tools/offline-gpu/README.md):
+#   [LIMIT_S=420] [WHAT="rewards iteration step observations"] [BENCH_ARGS=--no-compile] bash tools/offline-gpu/gpu_bench.sh
 #   -> $OUT/bench.tgz (*.md, *.json), $OUT/bench.log and the printed tables
 # WHAT runs in order (the targets' measurements first), each under what is left of LIMIT_S seconds; one archive
 # comes back because a call returns at most 8 files, and the tables finished before the limit come back in it.
 # Reward and observation kernels at 1k..256k envs with the measured copy bandwidth, the env step at 1k..16k,
 # one training iteration broken down at 1k..16k with peak GPU memory per env.
 set -uo pipefail
-bash benchmarks/gpu_setup.sh || exit 1
+bash tools/offline-gpu/gpu_setup.sh || exit 1
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site PYTHONUNBUFFERED=1
 repo=$(pwd)
 cd /tmp  # the checkout's crossloco/ would shadow the installed package

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# One GPU call of the robust runs (docs/gpu.md, "Procedure" and "Next visits"): benchmarks/gpu_runs.sh with the
+# One GPU call of the robust runs (tools/offline-gpu/README.md, "Procedure" and "Next visits"): tools/offline-gpu/gpu_runs.sh with the
 # variants below, each measured against `dr` (its absence) at an equal budget, on the clips a shipped policy may
 # train on (.gpu-work/motions_ship.tgz: CMU, Bandai Namco, synthetic; MOTIONS_TGZ names another path, e.g. a copy an
 # earlier call left in /tmp when the tree leaves no room to carry it beside the code), from the checkout after the
 # dependency parts:
 #
-#   bash benchmarks/gpu_robust.sh PART SEED MINUTES [VARIANT...]
-#   bash benchmarks/gpu_robust.sh --list [VARIANT...]      # the runs' specs, nothing run
+#   bash tools/offline-gpu/gpu_robust.sh PART SEED MINUTES [VARIANT...]
+#   bash tools/offline-gpu/gpu_robust.sh --list [VARIANT...]      # the runs' specs, nothing run
 #
 # VARIANT: a name of the table below (default: dr privileged history), at seed SEED, or at its own seed as
 # VARIANT:SEED (e.g. `dr:2 privileged:2`), on the robot ROBOT (aliengo by default) or its own as ROBOT/VARIANT
@@ -48,4 +48,4 @@ for entry in "${chosen[@]}"; do
   specs+=("$prefix${v}_s$s=${VARIANTS[$v]}$robot_set+seed=$s")
 done
 if [ $list = 1 ]; then printf '%s\n' "${specs[@]}"; exit 0; fi
-MOTIONS_TGZ=${MOTIONS_TGZ:-.gpu-work/motions_ship.tgz} bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-763}" "${specs[@]}"
+MOTIONS_TGZ=${MOTIONS_TGZ:-.gpu-work/motions_ship.tgz} bash tools/offline-gpu/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-763}" "${specs[@]}"

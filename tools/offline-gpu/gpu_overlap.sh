@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The training iteration before and after a change, on one GPU (after the three gpu-deps calls, docs/gpu.md):
-#   [ENVS=16384] [ITERS=30] [WHAT="bench train" | "ops train" | ...] bash benchmarks/gpu_overlap.sh NAME=TGZ[,SET=VALUE] ...
+# The training iteration before and after a change, on one GPU (after the three gpu-deps calls, tools/offline-gpu/README.md):
+#   [ENVS=16384] [ITERS=30] [WHAT="bench train" | "ops train" | ...] bash tools/offline-gpu/gpu_overlap.sh NAME=TGZ[,SET=VALUE] ...
 # e.g. old=.gpu-work/old.tgz new=.gpu-work/new.tgz new:seq=.gpu-work/new.tgz,mapper.overlap_rollout=False
 # TGZ is a `git archive` of the code to run (crossloco kernels cli assets benchmarks data pyproject.toml README.md
 # tests). Per version: the iteration benchmark at ENVS envs, with WHAT=ops the graphed rollout's device time

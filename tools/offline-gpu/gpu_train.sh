@@ -1,21 +1,21 @@
 #!/usr/bin/env bash
 # One piece of a GPU training run on the lent machine (see benchmarks/RESULTS.md, "Training on the H100").
 #
-#   [MOTIONS=DIR] bash benchmarks/gpu_train.sh MINUTES [extra crossloco-train options]
+#   [MOTIONS=DIR] bash tools/offline-gpu/gpu_train.sh MINUTES [extra crossloco-train options]
 #
 # Needs /tmp/gpu-site (../shared/tools/gpu-deps) and .gpu-work/motions.tgz (the local mocap, packed here
 # from ../shared/data; never committed). Resumes from a checkpoint split in 3 pieces (as this script
-# returns it), carried as .gpu-work/ck1..ck3 in one call after the dependency parts (docs/gpu.md). Writes the run's logs, metrics and the split
+# returns it), carried as .gpu-work/ck1..ck3 in one call after the dependency parts (tools/offline-gpu/README.md). Writes the run's logs, metrics and the split
 # checkpoint to $OUT.
 set -euo pipefail
 minutes=$1; shift
 repo=$(pwd)
-bash benchmarks/gpu_setup.sh
-# TensorBoard events need tensorboardX, which the image lacks: .gpu-work/tb-site (docs/gpu.md), carried or left in /tmp
+bash tools/offline-gpu/gpu_setup.sh
+# TensorBoard events need tensorboardX, which the image lacks: .gpu-work/tb-site (tools/offline-gpu/README.md), carried or left in /tmp
 tb=""
 for d in /tmp/tb-site "$repo/.gpu-work/tb-site"; do if [ -d "$d/tensorboardX" ]; then tb=":$d"; break; fi; done
 export PYTHONPATH=/tmp/proj:/tmp/gpu-site$tb PYTHONUNBUFFERED=1
-source benchmarks/gpu_archives.sh  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
+source tools/offline-gpu/gpu_archives.sh  # MOTIONS=$PWD/data/synthetic trains on the shipped clips
 motions=${MOTIONS:-$(motions_folder .gpu-work/motions.tgz)}
 run=/tmp/run
 resume=()

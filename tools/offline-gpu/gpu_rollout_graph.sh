@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The rollout replayed as one CUDA graph against the eager rollout, on one GPU, after the gpu-deps calls (docs/gpu.md):
+# The rollout replayed as one CUDA graph against the eager rollout, on one GPU, after the gpu-deps calls (tools/offline-gpu/README.md):
 #
-#   [ENVS=16384] [ITERS=15] bash benchmarks/gpu_rollout_graph.sh
+#   [ENVS=16384] [ITERS=15] bash tools/offline-gpu/gpu_rollout_graph.sh
 #
 # Installs the checkout into /tmp/proj-graph (its own folder: /tmp/proj may hold another commit's code), then
 #  1. the CUDA tests of the graphs (tests/test_cuda_graph.py; the graphed rollout against an eager runner of one seed);
@@ -16,7 +16,7 @@ proj=/tmp/proj-graph
 ENVS=${ENVS:-16384}
 ITERS=${ITERS:-15}
 export PYTHONUNBUFFERED=1
-bash benchmarks/gpu_setup.sh $proj || exit 1
+bash tools/offline-gpu/gpu_setup.sh $proj || exit 1
 cp -r benchmarks $proj/
 export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site
 rm -rf /tmp/graph-tests && mkdir -p /tmp/graph-tests && cp -r tests /tmp/graph-tests/

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# One GPU call of the paper's Table 1 (docs/gpu.md, "Procedure"; "Table 1 at 150M env steps" in its log):
-# benchmarks/gpu_runs.sh with the table's runs, from the checkout on the lent machine after the dependency parts
+# One GPU call of the paper's Table 1 (tools/offline-gpu/README.md, "Procedure"; "Table 1 at 150M env steps" in its log):
+# tools/offline-gpu/gpu_runs.sh with the table's runs, from the checkout on the lent machine after the dependency parts
 # have arrived:
 #
-#   bash benchmarks/gpu_table1.sh PART SEED MINUTES [METHOD...]
+#   bash tools/offline-gpu/gpu_table1.sh PART SEED MINUTES [METHOD...]
 #
 # PART: the last dependency part's folder (e.g. .gpu/s40/part4; its take.sh unpacks all parts), or "-" when they are
 # unpacked already. The code that trains is .gpu-work/src.tgz (a `git archive` of a commit, so the run is that
@@ -25,4 +25,4 @@ for entry in "${methods[@]}"; do
   m=${entry%%:*}; s=$seed; [ "$m" = "$entry" ] || s=${entry#*:}
   specs+=("${m//-/_}_s$s=$m+seed=$s${SETS:-}")
 done
-MOTIONS_TGZ=${MOTIONS_TGZ:-.gpu-work/motions_table.tgz} bash benchmarks/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-382}" "${specs[@]}"
+MOTIONS_TGZ=${MOTIONS_TGZ:-.gpu-work/motions_table.tgz} bash tools/offline-gpu/gpu_runs.sh "$part" "$minutes" "${ITERATIONS:-382}" "${specs[@]}"

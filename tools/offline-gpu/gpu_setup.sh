@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# On the GPU machine (see README "GPU"): the project on top of the packed dependencies in /tmp/gpu-site.
-#   bash benchmarks/gpu_setup.sh [TARGET]      # default /tmp/proj; another TARGET keeps another commit's code apart
+# On the GPU machine (tools/offline-gpu/README.md): the project on top of the packed dependencies in /tmp/gpu-site.
+#   bash tools/offline-gpu/gpu_setup.sh [TARGET]      # default /tmp/proj; another TARGET keeps another commit's code apart
 # A TARGET other than /tmp/proj also gets the checkout's data/ beside the package (the shipped clips and policies).
 set -eu
 target=${1:-/tmp/proj}

@@ -1,4 +1,4 @@
-# Sourced by the GPU scripts (benchmarks/gpu_compare.sh, gpu_sweep.sh): with MPS=1, the training processes that
+# Sourced by the GPU scripts (tools/offline-gpu/gpu_compare.sh, gpu_sweep.sh): with MPS=1, the training processes that
 # follow share the GPU through CUDA MPS (one server, instead of time slices), if the machine has
 # nvidia-cuda-mps-control; the daemon is stopped when the script exits.
 if [ "${MPS:-0}" = 1 ]; then

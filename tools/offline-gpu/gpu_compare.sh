@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The methods of the paper's Table 1 trained side by side on one GPU, one resumable piece:
 #
-#   bash benchmarks/gpu_compare.sh MINUTES ITERATIONS [RUN...]
+#   bash tools/offline-gpu/gpu_compare.sh MINUTES ITERATIONS [RUN...]
 #
 # A RUN is a preset (crossloco, crossloco-paper, r2h-only, task-only, deepmimic) or a variant NAME=PRESET[+KEY=VALUE...], whose
 # KEY=VALUE pairs go to `crossloco train --set`, e.g. `wroot2=crossloco+env.reward.w_root=2.0` (an ablation sweep) or
@@ -24,7 +24,7 @@
 # keep them in ignored folders); the policy files then stay on the machine in /tmp/policies (KEEP_POLICIES=1 returns them too, where
 # the 8 files allow). ROBUST="RUN ..." then runs `crossloco robustness` on those policies (every perturbation, all clips)
 # into robust.tgz (without poses). Motions: MOTIONS (a folder), else MOTIONS_TGZ (default .gpu-work/motions.tgz,
-# carried) unpacked into a folder of its own (benchmarks/gpu_archives.sh). Env: NUM_ENVS (16384), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
+# carried) unpacked into a folder of its own (tools/offline-gpu/gpu_archives.sh). Env: NUM_ENVS (16384), DEVICE (cuda:0), RUNS (/tmp/runs), PYTHON (python3).
 # On CUDA the processes share the GPU through CUDA MPS (one server, instead of time slices; MPS=0 turns it off), if the
 # machine has nvidia-cuda-mps-control; the daemon is stopped at the end. MPS is the default: it was the fastest
 # layout measured for 3, 6 and 15 runs, and few large runs share a card better than many small ones
@@ -41,15 +41,15 @@ python=${PYTHON:-python3}
 repo=$(pwd)
 if [[ $device == cuda* ]]; then
   proj=${PROJ:-/tmp/proj}  # PROJ: where this code is installed (gpu_runs.sh: one folder per code archive)
-  bash benchmarks/gpu_setup.sh "$proj"
-  export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (docs/gpu.md)
+  bash tools/offline-gpu/gpu_setup.sh "$proj"
+  export PYTHONPATH=$proj:/tmp/gpu-site:$repo/.gpu-work/extra-site  # tqdm, tensorboardX (tools/offline-gpu/README.md)
 fi
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=$(( $(nproc) / ${#presets[@]} > 0 ? $(nproc) / ${#presets[@]} : 1 ))
-source benchmarks/gpu_archives.sh
+source tools/offline-gpu/gpu_archives.sh
 motions=${MOTIONS:-$(motions_folder "${MOTIONS_TGZ:-.gpu-work/motions.tgz}")}
 mkdir -p "$runs"
 [[ $device != cuda* ]] || MPS=${MPS:-1}
-source benchmarks/gpu_mps.sh  # MPS: 1 by default on CUDA (above)
+source tools/offline-gpu/gpu_mps.sh  # MPS: 1 by default on CUDA (above)
 cd /tmp  # the checkout's crossloco/ would shadow the installed package
 pids=()
 for spec in "${specs[@]}"; do
