@@ -60,6 +60,15 @@ class LazyChoice(click.Choice):
     def choices(self, value):  # click.Choice.__init__ sets the (empty) eager ones; the loaded ones stand
         pass
 
+    def get_invalid_choice_message(self, value, ctx):
+        """click's message, with the nearest choice where one is close (``--preset crosloco``: did you mean
+        'crossloco'?)."""
+        import difflib
+
+        close = difflib.get_close_matches(str(value), [str(c) for c in self.choices], n=1)
+        hint = f" Did you mean '{close[0]}'?" if close else ""
+        return super().get_invalid_choice_message(value, ctx) + hint
+
 
 class DeferredHelp(click.Option):
     """A ``click.Option`` whose ``help`` is a function, called when the help is shown: help that quotes a config

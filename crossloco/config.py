@@ -513,7 +513,15 @@ class OneOf:
     choices: tuple[str, ...]
 
     def problem(self, value) -> str | None:
-        return None if value in self.choices else f"must be one of {', '.join(self.choices)}"
+        return None if value in self.choices else f"must be one of {', '.join(self.choices)}{did_you_mean(value, self.choices)}"
+
+
+def did_you_mean(value, choices) -> str:
+    """``" (did you mean 'crossloco'?)"`` for the choice nearest ``value`` where one is close, else ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 @dataclass(frozen=True)
@@ -763,6 +771,6 @@ def config_from_checkpoint(state: dict) -> TrainConfig:
 def make_config(preset: str = "crossloco", **overrides) -> TrainConfig:
     """The preset's :class:`TrainConfig` with ``overrides`` (``section__field=value``) applied on top."""
     if preset not in PRESETS:
-        raise ConfigError(f"preset={preset!r}: must be one of {', '.join(PRESETS)}")
+        raise ConfigError(f"preset={preset!r}: must be one of {', '.join(PRESETS)}{did_you_mean(preset, PRESETS)}")
     cfg = override(TrainConfig(preset=preset), **PRESETS[preset])
     return check_config(override(cfg, **overrides) if overrides else cfg)

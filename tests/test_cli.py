@@ -37,3 +37,14 @@ def test_train_rejects_bad_options(tmp_path):
     assert r.exit_code != 0 and "no such motion file or folder" in r.output
     r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(tmp_path / "none")])
     assert r.exit_code != 0 and "no checkpoint" in r.output
+
+
+def test_a_mistyped_choice_gets_the_nearest_one():
+    """`--preset crosloco` and `--robot go3` list the choices and name the nearest one (issue 56); a value near none
+    gets the list alone."""
+    r = CliRunner().invoke(cli, ["train", "--preset", "crosloco"])
+    assert r.exit_code == 2 and "is not one of" in r.output and "Did you mean 'crossloco'?" in r.output
+    r = CliRunner().invoke(cli, ["train", "--preset", "xyz"])
+    assert r.exit_code == 2 and "is not one of" in r.output and "Did you mean" not in r.output
+    r = CliRunner().invoke(cli, ["train", "--robot", "go3"])
+    assert r.exit_code != 0 and "the shipped ones are a1, aliengo, go1, go2" in r.output and "did you mean 'go2'?" in r.output

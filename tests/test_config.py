@@ -92,3 +92,14 @@ def test_a_config_saved_before_the_robot_field_is_the_aliengo():
     old, new = env_robot(cfg.env), env_robot(EnvConfig())
     assert (old.default_pose, old.action_scale, old.spawn_height, old.kp) == \
         (new.default_pose, new.action_scale, new.spawn_height, new.kp)
+
+
+def test_a_mistyped_choice_in_a_config_names_the_nearest_one():
+    """make_config's preset and every OneOf field (``--set``, ``--config``) name the nearest choice where one is close."""
+    from crossloco.config import ConfigError, did_you_mean, make_config, parse_sets
+
+    with pytest.raises(ConfigError, match=r"preset='task_only': must be one of .* \(did you mean 'task-only'\?\)"):
+        make_config("task_only")
+    with pytest.raises(ConfigError, match=r"must be one of action, torque, torque_squared \(did you mean 'action'\?\)"):
+        make_config("crossloco", **parse_sets(["env.reward.torque_term=actoin"]))
+    assert did_you_mean("zzz", ("crossloco", "deepmimic")) == ""

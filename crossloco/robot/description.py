@@ -271,7 +271,11 @@ def load_robot(name_or_path: str | Path) -> RobotDescription:
     elif text in ROBOTS:
         path = ROBOTS_DIR / f"{text}.toml"
     else:
-        raise RobotError(f"unknown robot '{text}': the shipped ones are {', '.join(ROBOTS)} (or give a .toml file)")
+        import difflib
+
+        close = difflib.get_close_matches(text, ROBOTS, n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise RobotError(f"unknown robot '{text}': the shipped ones are {', '.join(ROBOTS)} (or give a .toml file){hint}")
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)
