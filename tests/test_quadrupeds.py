@@ -20,8 +20,8 @@ from crossloco.sim.env import QuadrupedEnv
 from .conftest import REPO
 
 # Standing at zero action for 4 s with the description's gains (CPU backend, 3 envs, all identical): the settled base
-# height [m] and the sag (angle - target) [rad] of hip, thigh, calf per leg FR, FL, RR, RL. README.md and
-# docs/robots.md give this table; the test holds the simulation to it.
+# height [m] and the sag (angle - target) [rad] of hip, thigh, calf per leg FR, FL, RR, RL. docs/robots.md gives
+# this table; the test holds the simulation to it.
 STANDING = {
     "a1": (0.242, [[-0.108, -0.044, -0.216], [0.111, -0.052, -0.228], [-0.199, -0.043, -0.296], [0.203, -0.048, -0.312]]),
     "aliengo": (0.305, [[-0.017, -0.097, -0.123], [0.015, -0.100, -0.125], [-0.177, -0.366, -0.343], [0.186, -0.365, -0.343]]),

@@ -347,9 +347,9 @@ def test_low_base_height_is_the_descriptions_or_a_share_of_its_standing_height()
 
 
 def test_the_readme_example_description_loads_and_builds(tmp_path):
-    """The TOML README shows for a user's own robot is a valid description: it loads, derives what it leaves out
-    from the URDF, and builds an asset."""
-    readme = (REPO / "README.md").read_text()
+    """The TOML docs/robots.md shows for a user's own robot is a valid description: it loads, derives what it leaves
+    out from the URDF, and builds an asset."""
+    readme = (REPO / "docs" / "robots.md").read_text()
     text = re.search(r"```toml\n(name = \"my_go1\".*?)```", readme, re.S).group(1)
     path = tmp_path / "my_go1.toml"
     path.write_text(text)
