@@ -11,6 +11,7 @@ from .asset import asset
 from .data import data
 from .drive import drive
 from .eval import eval_cmd
+from .experiment import experiment
 from .export import export
 from .options import Interrupted
 from .robustness import robustness
@@ -57,6 +58,7 @@ def cli():
     crossloco plot          a run's training curves (training.png)
     crossloco eval          ACR, DIV, RTR of a trained policy; --compare for the paper's table
     crossloco robustness    the same under pushes, friction, latency and payload changes
+    crossloco experiment    an experiment file's runs side by side, resumed, evaluated and recorded
     crossloco export        deployable policies, USD trajectories, videos, HTML players
     crossloco view          play a rollout in the browser (an HTML player page)
     crossloco sim2sim       the exported policy in C MuJoCo (ONNX Runtime), eval's table
@@ -71,6 +73,7 @@ cli.add_command(train)
 cli.add_command(plot)
 cli.add_command(eval_cmd)
 cli.add_command(robustness)
+cli.add_command(experiment)
 cli.add_command(drive)
 cli.add_command(export)
 cli.add_command(view)

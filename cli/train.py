@@ -41,7 +41,9 @@ def _parse_set(values: tuple[str, ...]) -> dict:
                    "paper's text literally (235 inputs, unscaled rewards, no such termination, Eq. 8 in raw units); "
                    "task-only: no correspondence reward (w_cpd = 0); r2h-only: r_cpd without the cycle term; "
                    "deepmimic: the baseline, tracking an engineered retargeting (crossloco/robot/retarget.py); "
-                   "crossloco-dr: crossloco with domain randomisation.")
+                   "crossloco-dr: crossloco with domain randomisation; crossloco-robust: the shipped policies' recipe, "
+                   "crossloco-dr with mirrored and speed-scaled clips, pushes to 1.5 m/s every 2-5 s and a "
+                   "200-iteration curriculum (data/checkpoints/README.md).")
 @click.option("--motions", default=None, metavar="PATH",
               help="BVH or HumanML3D .npy file, folder or .txt list. Default: the shipped synthetic clips (data/synthetic).")
 @click.option("--skeleton-map", default=None, metavar="NAME|FILE.json", help="Skeleton map (default: detected).")

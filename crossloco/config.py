@@ -457,6 +457,12 @@ PRESETS: dict[str, dict] = {
                   "motion__retarget": True},
     # ours with domain randomisation (friction, mass, motor strength, latency, noise, pushes: RandomizationConfig)
     "crossloco-dr": {"env__randomization__enabled": True},
+    # the shipped policies' recipe (data/checkpoints/README.md): crossloco-dr with each training clip's mirror image
+    # and the clips at 0.8 and 1.25 times their speed, pushes of up to 1.5 m/s every 2-5 s, and a 200-iteration
+    # curriculum on the pushes and the friction; the Go2's file is the same with env.robot=go2
+    "crossloco-robust": {"env__randomization__enabled": True, "motion__mirror": True, "motion__speed_scales": (0.8, 1.25),
+                         "env__randomization__push_velocity": (0.0, 1.5), "env__randomization__push_interval_s": (2.0, 5.0),
+                         "env__randomization__curriculum_iterations": 200},
 }
 
 

@@ -68,7 +68,7 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
 
 def test_presets():
     assert set(PRESETS) == {"crossloco", "crossloco-joint", "crossloco-paper", "task-only", "r2h-only", "deepmimic",
-                            "crossloco-dr"}
+                            "crossloco-dr", "crossloco-robust"}
     from crossloco.cli.train import train
 
     preset_option = next(o for o in train.params if o.name == "preset")
