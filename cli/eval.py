@@ -74,7 +74,10 @@ def eval_cmd(sources, motions, episodes, seconds, device, out, compare, names, b
     for k, src in enumerate(sources):
         path = Path(src)
         if compare and (path / "metrics.json").is_file():
-            ev = R.load_evaluation(path)
+            try:
+                ev = R.load_evaluation(path)
+            except ValueError as exc:  # its metrics.json or poses.npz is damaged: the file named
+                raise click.ClickException(f"{path}: cannot compare this evaluation: {exc}") from None
         else:
             try:
                 # with --compare every source's own report goes into the table's folder, one sub-folder each

@@ -283,7 +283,10 @@ def _train(cfg, out, robot, device, iterations, resume, overwrite, init_from, ke
     click.echo(f"motions: {count(runner.task.motion.num_clips, 'clip')} for training, {runner.task.motion.total_seconds / 60:.1f} min "
                f"({cfg.motion.motions or 'shipped synthetic set'}); {_held_out_line(runner)}")
     if resume:
-        runner.resume(state)
+        try:
+            runner.resume(state)
+        except ValueError as exc:  # a damaged metrics.csv, its file and line named
+            raise click.ClickException(str(exc)) from None
         click.echo(f"resumed at iteration {runner.iteration}")
     elif init is not None:
         try:

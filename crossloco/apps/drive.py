@@ -47,7 +47,8 @@ import warp as wp
 
 from crossloco.core.rotations import heading_of_matrix, yaw_matrix
 from crossloco.learn.mappers import score_pairs
-from crossloco.motion.human import angular_velocity, human_pose, pelvis_frame, reference_root, standing_hip_height
+from crossloco.motion.human import (MIN_HIP_HEIGHT, angular_velocity, human_pose, pelvis_frame, reference_root,
+                                    standing_hip_height)
 from crossloco.motion.skeleton import CANONICAL
 from crossloco.sim import reward_terms
 from crossloco.sim.history import SRHistory
@@ -57,7 +58,6 @@ from .drive_io import MAX_FRAME_BYTES
 
 __all__ = ["parse_frame", "FeatureStream", "DriveController", "StreamStats", "extrapolated_features", "replay", "live", "recording"]
 
-MIN_HIP_HEIGHT = 0.1  # [m] a frame whose skeleton stands lower than this is dropped as malformed
 MAX_BRACKETS = 64  # '[' and '{' in a frame (17 in either format): bounds its nesting before json parses it
 MAX_COORD = 1e4  # [m] a frame with a position farther than this from the origin is dropped as malformed
 MAX_TIME = 1e10  # [s] |t| beyond this is refused like NaN (Unix time is 1.8e9 s; float keeps 2 us up to here)

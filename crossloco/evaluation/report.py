@@ -188,22 +188,73 @@ def _episode_from_json(e: dict) -> EpisodeResult:
     return EpisodeResult(**{k: v for k, v in e.items() if k in names})
 
 
+class EvaluationFileError(ValueError):
+    """An evaluation folder's file that is not what :func:`write_report` writes; ``str()`` names the file."""
+
+
+# the types an episode's fields are declared with (evaluate.py's annotations are strings): what a file must hold
+_FIELD_TYPES = {"str": str, "float": (int, float), "int": int, "bool": (bool, int), "int | None": (int, type(None))}
+
+
+def _typed(ep: EpisodeResult) -> EpisodeResult:
+    for f in fields(EpisodeResult):
+        v = getattr(ep, f.name)
+        if not isinstance(v, _FIELD_TYPES[f.type]) or (isinstance(v, bool) and f.type in ("float", "int")):
+            raise TypeError(f"episode field {f.name!r} is {type(v).__name__}, not {f.type}")
+    return ep
+
+
 def load_evaluation(out_dir: str | Path) -> Evaluation:
     """An :class:`Evaluation` back from the folder :func:`write_report` wrote (episodes, DIV, poses). A
     metrics.json from before DIV was measured in raw units gets DIV NaN and keeps its number as
-    ``DIV_standardised`` (a different quantity, see :mod:`crossloco.evaluation.evaluate`)."""
+    ``DIV_standardised`` (a different quantity, see :mod:`crossloco.evaluation.evaluate`). A file that is not
+    what write_report writes (not JSON, ``{}``, values of the wrong type, an object array in poses.npz):
+    :class:`EvaluationFileError` naming it, one line."""
     out = Path(out_dir)
+    try:
+        return _read_evaluation(out)
+    except EvaluationFileError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as exc:
+        why = f"{type(exc).__name__}: {exc}" if isinstance(exc, (KeyError, AttributeError, IndexError)) else str(exc)
+        raise EvaluationFileError(f"{out / 'metrics.json'}: not an evaluation's metrics.json ({why.splitlines()[0][:200]})") from None
+
+
+def _read_poses(path: Path, episodes: int) -> tuple[list, list, list]:
+    """poses.npz's per-episode arrays: (p_r, p_h) pairs, DIV features, root signals; EvaluationFileError unless
+    they are numeric arrays of one row per step, cut into ``episodes`` parts."""
+    import zipfile
+
+    try:
+        with np.load(path) as z:  # allow_pickle stays False: an object array is refused
+            arrays = {k: z[k] for k in ("lengths", "p_r", "p_h", "features", "follow") if k in z}
+        missing = [k for k in ("lengths", "p_r", "p_h") if k not in arrays]
+        if missing:
+            raise ValueError(f"no {', '.join(missing)}")
+        lengths = arrays["lengths"]
+        if lengths.ndim != 1 or len(lengths) != episodes or not np.issubdtype(lengths.dtype, np.integer) or (lengths < 0).any():
+            raise ValueError(f"lengths must be one step count per episode ({episodes}), got {lengths.dtype} {lengths.shape}")
+        for k, a in arrays.items():
+            if k != "lengths" and (a.ndim != 2 or len(a) != lengths.sum() or not np.issubdtype(a.dtype, np.number)):
+                raise ValueError(f"{k} must be a numeric array of {lengths.sum()} rows, got {a.dtype} {a.shape}")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise EvaluationFileError(f"{path}: not an evaluation's poses.npz ({str(exc).splitlines()[0][:200]})") from None
+    cuts = np.cumsum(lengths)[:-1]
+    split = lambda k: np.split(arrays[k], cuts) if k in arrays else []  # noqa: E731
+    return list(zip(split("p_r"), split("p_h"))), split("features"), split("follow")
+
+
+def _read_evaluation(out: Path) -> Evaluation:
     data = json.loads((out / "metrics.json").read_text())
     summ = data["summary"]
-    episodes = [_episode_from_json(e) for e in data["episodes"]]
+    episodes = [_typed(_episode_from_json(e)) for e in data["episodes"]]
+    if not (isinstance(summ["source"], str) and isinstance(summ["method"], str)
+            and isinstance(summ["div_subset"], int) and isinstance(summ["div_repeats"], int)):
+        raise TypeError("the summary's source and method must be strings, div_subset and div_repeats whole numbers")
     poses, features, follow = [], [], []
     if (out / "poses.npz").is_file():
-        z = np.load(out / "poses.npz")  # allow_pickle stays False: an object array is refused
-        cuts = np.cumsum(z["lengths"])[:-1]
-        poses = list(zip(np.split(z["p_r"], cuts), np.split(z["p_h"], cuts)))
-        features = np.split(z["features"], cuts) if "features" in z else []
-        follow = np.split(z["follow"], cuts) if "follow" in z else []
-    totals = {k: summ[k] for k in ("r2h_factor", "cycle_factor") if k in summ}
+        poses, features, follow = _read_poses(out / "poses.npz", len(episodes))
+    totals = {k: float(summ[k]) for k in ("r2h_factor", "cycle_factor") if k in summ}
     if "div_features" in summ:
         div_mean, div_std = nan_if_none(summ["DIV"]), nan_if_none(summ["DIV_std"])
         div_by_split = {name: {"DIV": nan_if_none(p["DIV"]), "DIV_std": nan_if_none(p["DIV_std"]),

@@ -202,9 +202,9 @@ class RunLogger:
         path = self.out / "metrics.csv"
         if not path.exists():
             return
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-        keep = [r for r in rows if int(r["iteration"]) <= iteration]
+        from .plots import metrics_rows
+
+        keep = [r for r in metrics_rows(path) if int(r["iteration"]) <= iteration]
         with atomic_output(path) as tmp:
             with open(tmp, "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=METRICS, extrasaction="ignore")

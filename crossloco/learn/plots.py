@@ -8,7 +8,7 @@ from pathlib import Path
 
 from crossloco.core.words import count
 
-__all__ = ["read_metrics", "plot_training"]
+__all__ = ["metrics_rows", "read_metrics", "plot_training"]
 
 PANELS = (
     ("ACR (mean r_cpd)", ("acr",)),
@@ -20,12 +20,27 @@ PANELS = (
 )
 
 
+def metrics_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a metrics.csv; a row whose iteration is no whole number (a line appended by hand, a damaged
+    file) is a ValueError naming the file and line, which says what to do."""
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = []
+        for row in reader:
+            try:
+                row["iteration"] = str(int(row.get("iteration")))
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}: line {reader.line_num}: {str(row.get('iteration'))[:40]!r} is no iteration "
+                                 "number; remove that line (the file is damaged) and try again") from None
+            rows.append(row)
+    return rows
+
+
 def read_metrics(run: str | Path) -> dict[str, list[float]]:
     path = Path(run) / "metrics.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no metrics (has the run finished an iteration?)")
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = metrics_rows(path)
     if not rows:
         raise ValueError(f"{path}: no rows")
 

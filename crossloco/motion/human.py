@@ -106,11 +106,15 @@ class HumanClip:
 # moves at 12 m/s and a thrown hand near 30; a joint faster than 50 m/s between two frames is a jump in the data.
 MAX_EXTENT_M = 1000.0
 MAX_JOINT_SPEED = 50.0  # [m/s]
+# A standing hip height below this (a toddler's is 0.3 m) is legs of no length: every joint at one point, an
+# all-zero array. Nothing can be scaled by it (s̄_root divides by it), so such a clip is no human either.
+MIN_HIP_HEIGHT = 0.1  # [m]
 
 
 def physical_problems(clip: HumanClip) -> list[str]:
     """What makes ``clip`` no human motion, one phrase each (empty if nothing): non-finite values, joints farther
-    than :data:`MAX_EXTENT_M` from the origin, a joint moving faster than :data:`MAX_JOINT_SPEED` between frames."""
+    than :data:`MAX_EXTENT_M` from the origin, a standing hip height below :data:`MIN_HIP_HEIGHT`, a joint moving
+    faster than :data:`MAX_JOINT_SPEED` between frames."""
     c = np.asarray(clip.canonical, dtype=np.float64)
     problems = []
     finite = np.isfinite(c).all(axis=(1, 2))
@@ -122,6 +126,11 @@ def physical_problems(clip: HumanClip) -> list[str]:
         frame = int(np.abs(c).max(axis=(1, 2)).argmax())
         problems.append(f"a joint {far:.3g} m from the origin at frame {frame} (more than {MAX_EXTENT_M:g} m: "
                         "wrong units or damaged data)")
+        return problems
+    hip = standing_hip_height(c)
+    if not hip > MIN_HIP_HEIGHT:
+        problems.append(f"a standing hip height of {hip:.3g} m (less than {MIN_HIP_HEIGHT:g} m: the legs have no "
+                        "length, all joints at one point?)")
         return problems
     if c.shape[0] > 1:
         speed = np.linalg.norm(np.diff(c, axis=0), axis=-1).max(axis=1) * clip.rate_hz  # (T-1,) fastest joint
@@ -189,12 +198,14 @@ def resample(t_src: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: floa
 
 
 def pelvis_frame(c: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) root frames from canonical joints (T, 15, 3): x forward, y left, z up."""
+    """(T, 3, 3) root frames from canonical joints (T, 15, 3): x forward, y left, z up (NaN where the hips or the
+    spine have no length: physical_problems and the callers' finiteness checks refuse those, silently here)."""
     y = c[:, _J["left_hip"]] - c[:, _J["right_hip"]]
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
     up = c[:, _J["spine"]] - c[:, _J["root"]]
-    x = np.cross(y, up)
-    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        x = np.cross(y, up)
+        x /= np.linalg.norm(x, axis=-1, keepdims=True)
     z = np.cross(x, y)
     return np.stack([x, y, z], -1)  # columns are the frame's axes
 

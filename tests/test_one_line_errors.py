@@ -1,0 +1,89 @@
+"""Damaged or hostile files where a traceback used to come: each is one line naming the file. An all-zero
+HumanML3D array (zero-length legs), a garbage line in a run's metrics.csv, an eval folder whose metrics.json or
+poses.npz is not what eval writes, a sim2sim model or sidecar that is not one, a policy file that is not one,
+and a refused run's folder left behind."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from crossloco.cli.main import cli
+from tests.test_hostile_folders import TINY
+from tests.test_hostile_inputs import _one_line_error
+
+
+# ------------------------------------------------------------------ an all-zero clip
+def test_an_all_zero_humanml3d_clip_is_unusable_in_inspect_and_refused_by_training(tmp_path):
+    """np.zeros((40, 22, 3)): data inspect called it usable, training died with ZeroDivisionError (the clip's
+    standing hip height, which s̄_root's scale divides by, is 0)."""
+    z = tmp_path / "z.npy"
+    np.save(z, np.zeros((40, 22, 3), "f4"))
+    r = CliRunner().invoke(cli, ["data", "inspect", str(z)])
+    assert r.exit_code == 1 and "unusable: a standing hip height of 0 m" in r.output, r.output
+    assert r.output.splitlines()[-1].startswith("0 usable clips")
+    r = CliRunner().invoke(cli, ["train", *TINY, "--iterations", "1", "--motions", str(z), "--out", str(tmp_path / "run"),
+                                 "--set", f"motion.cache_dir={tmp_path / 'cache'}"])
+    _one_line_error(r, f"{z}: a standing hip height of 0 m")
+    assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------ metrics.csv
+def test_a_garbage_line_in_metrics_csv_is_one_line_naming_file_and_line(tmp_path):
+    """--resume cuts metrics.csv back to the checkpoint's iteration (and plot reads it): a line appended by hand
+    was a ValueError traceback (resume) or 'cannot convert float NaN to integer' (plot)."""
+    from crossloco.learn.logger import RunLogger
+
+    run = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["train", *TINY, "--iterations", "1", "--out", str(run)])
+    assert r.exit_code == 0, r.output
+    metrics = run / "metrics.csv"
+    with open(metrics, "a") as f:
+        f.write("garbage,line,here\n")
+    where = f"{metrics}: line 3: 'garbage' is no iteration number; remove that line (the file is damaged) and try again"
+    with pytest.raises(ValueError, match=f"^{re.escape(where)}$"):
+        RunLogger(run, log=lambda *a: None).truncate(0)
+    _one_line_error(CliRunner().invoke(cli, ["plot", str(run)]), where)
+    r = CliRunner().invoke(cli, ["train", "--resume", "--out", str(run), "--iterations", "2", "--device", "cpu", "--quiet"])
+    _one_line_error(r, where)
+
+
+# ------------------------------------------------------------------ eval --compare of damaged folders
+def _evaluation(folder: Path) -> Path:
+    from crossloco.evaluation.report import write_report
+    from tests.test_eval_compare import _seed
+
+    write_report(_seed("crossloco", 1), folder)
+    return folder
+
+
+@pytest.mark.parametrize("damage", ["garbage", "empty", "wrong types", "wrong episode types", "object poses",
+                                    "garbage poses", "short poses"])
+def test_eval_compare_of_a_damaged_folder_is_one_line_naming_the_file(tmp_path, damage):
+    a, b = _evaluation(tmp_path / "A"), _evaluation(tmp_path / "B")
+    metrics = json.loads((a / "metrics.json").read_text())
+    bad = a / "metrics.json"
+    if damage == "garbage":
+        bad.write_text("{not json")
+    elif damage == "empty":
+        bad.write_text("{}")
+    elif damage == "wrong types":
+        metrics["summary"]["div_subset"] = "many"
+        bad.write_text(json.dumps(metrics))
+    elif damage == "wrong episode types":
+        metrics["episodes"][0]["steps"] = "x"
+        bad.write_text(json.dumps(metrics))
+    else:
+        bad = a / "poses.npz"
+        if damage == "object poses":
+            np.savez(bad, lengths=np.array([1] * 8), p_r=np.array([{"x": 1}] * 8, dtype=object), p_h=np.zeros((8, 23)))
+        elif damage == "garbage poses":
+            bad.write_bytes(b"PK\x03\x04 not a zip")
+        else:
+            np.savez(bad, lengths=np.array([5] * 8), p_r=np.zeros((8, 17)), p_h=np.zeros((8, 23)))
+    r = CliRunner().invoke(cli, ["eval", str(a), str(b), "--compare", "--out", str(tmp_path / "cmp")])
+    _one_line_error(r, f"{a}: cannot compare this evaluation: {bad}: not an evaluation's {bad.name}")
+    assert not (tmp_path / "cmp").exists()
