@@ -97,8 +97,11 @@ def violations(sources: dict[str, Path] = SOURCES) -> list[str]:
                 out.append(f"{at}: {name} imports {target} (nothing below the command line imports it)")
             if where in RANK and theirs in RANK and RANK[theirs] > RANK[where]:
                 out.append(f"{at}: {name} ({where}) imports {target} ({theirs}), a later layer")
-            if name == "crossloco.config" and target not in ("crossloco", "crossloco.config"):
-                out.append(f"{at}: crossloco.config imports {target} (config imports nothing of crossloco)")
+            # config reads its files with core's bounded reader; core never reads config, so the two cannot cycle
+            if name == "crossloco.config" and target not in ("crossloco", "crossloco.config") and theirs != "core":
+                out.append(f"{at}: crossloco.config imports {target} (config imports nothing of crossloco but core)")
+            if name.startswith("crossloco.core") and target == "crossloco.config":
+                out.append(f"{at}: {name} imports crossloco.config (core sits below config)")
     return out
 
 
