@@ -120,7 +120,7 @@ def acr_true_vs_predicted(checkpoint, motions, seconds, quiet=False):
 
 
 def main(argv=None):
-    from crossloco.learn.checkpoint import load_policy
+    from crossloco.learn.checkpoint import CheckpointError, load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=str(REPO / "data" / "checkpoints" / "crossloco_synthetic.pt"))
@@ -134,7 +134,10 @@ def main(argv=None):
     if a.smoke:
         a.steps, a.seconds = 20, 0.2
         a.motions = a.motions or str(REPO / "data" / "synthetic" / "walk.bvh")
-    cfg, policy, _ = load_policy(a.checkpoint)
+    try:
+        cfg, policy, _ = load_policy(a.checkpoint)
+    except (FileNotFoundError, CheckpointError) as exc:  # the file named, one line, exit status 1
+        raise SystemExit(f"bench_drive: {exc}") from None
     lat = measure_latency(policy, cfg, a.steps, warmup=5 if a.smoke else 100, quiet=a.quiet)
     print(f"control step, one CPU thread: features {lat['features_ms']:.3f} ms + policy {lat['policy_ms']:.3f} ms "
           f"= {lat['total_ms']:.3f} ms median ({lat['total_p99_ms']:.3f} ms p99)")

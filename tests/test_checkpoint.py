@@ -30,7 +30,7 @@ def test_policy_file_round_trip(tmp_path):
 def test_damaged_and_foreign_files(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="bad.pt: cannot read"):
+    with pytest.raises(CheckpointError, match=r"bad.pt: not a policy file or checkpoint \(a text file, "):
         load(bad)
     cut = tmp_path / "cut.pt"  # a policy file cut short (a full disk): damaged, one line, not "refused"
     cut.write_bytes(SHIPPED.read_bytes()[:100_000])

@@ -87,3 +87,70 @@ def test_eval_compare_of_a_damaged_folder_is_one_line_naming_the_file(tmp_path, 
     r = CliRunner().invoke(cli, ["eval", str(a), str(b), "--compare", "--out", str(tmp_path / "cmp")])
     _one_line_error(r, f"{a}: cannot compare this evaluation: {bad}: not an evaluation's {bad.name}")
     assert not (tmp_path / "cmp").exists()
+
+
+# ------------------------------------------------------------------ a policy file that is not one
+@pytest.mark.parametrize("kind, data", [("a raw pickle", __import__("pickle").dumps({"actor": [1, 2]})),
+                                        ("bytes of no known format", bytes(range(256)) * 20),
+                                        ("a text file", b"hello, I am a policy\n"), ("an empty file", b"")])
+def test_a_policy_that_is_no_zip_archive_is_not_a_policy_file(tmp_path, kind, data):
+    """torch's weights-only loader answered a raw pickle or random bytes with 'Please file an issue ... WeightsUnpickler
+    error', a text file with '(101)'."""
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(data)
+    r = CliRunner().invoke(cli, ["drive", str(bad), "--source", "scripted:1,1,0"])
+    _one_line_error(r, f"{bad}: not a policy file or checkpoint ({kind}, where torch.save writes a zip archive)")
+
+
+def test_bench_drive_with_a_bad_checkpoint_is_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "BAD.pt"
+    bad.write_bytes(b"not a checkpoint")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_drive.py"
+    for path in (bad, tmp_path / "missing.pt"):
+        p = subprocess.run([sys.executable, str(script), "--checkpoint", str(path), "--smoke", "--quiet"],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+        assert p.stderr.strip().splitlines() == [p.stderr.strip()] and p.stderr.startswith(f"bench_drive: {path}: "), p.stderr
+
+
+# ------------------------------------------------------------------ sim2sim of a model or sidecar that is not one
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    pytest.importorskip("onnxruntime")
+    folder = tmp_path_factory.mktemp("onnx")
+    shipped = Path(__file__).resolve().parents[1] / "data" / "checkpoints" / "crossloco_synthetic.pt"
+    r = CliRunner().invoke(cli, ["export", "policy", str(shipped), "--out", str(folder / "good.onnx")])
+    assert r.exit_code == 0, r.output
+    return folder / "good.onnx"
+
+
+@pytest.mark.parametrize("damage", ["random model", "empty model", "sidecar {}", "sidecar wrong types",
+                                    "sidecar garbage", "sidecar wrong lengths"])
+def test_sim2sim_of_a_model_or_sidecar_that_is_not_one_is_one_line_naming_it(tmp_path, exported, damage):
+    model, sidecar = tmp_path / "p.onnx", tmp_path / "p.onnx.json"
+    model.write_bytes(exported.read_bytes())
+    meta = json.loads(Path(f"{exported}.json").read_text())
+    sidecar.write_text(json.dumps(meta))
+    if damage == "random model":
+        model.write_bytes(np.random.default_rng(0).bytes(3000))
+        bad, why = model, "not an ONNX model onnxruntime can load ("
+    elif damage == "empty model":
+        model.write_bytes(b"")
+        bad, why = model, "not an ONNX model onnxruntime can load ("
+    elif damage == "sidecar {}":
+        sidecar.write_text("{}")
+        bad, why = sidecar, "not a policy's metadata (no observation; `crossloco export policy` writes it)"
+    elif damage == "sidecar wrong types":
+        sidecar.write_text(json.dumps({**meta, "joint_names": 7}))
+        bad, why = sidecar, "not a policy's metadata (joint_names is int)"
+    elif damage == "sidecar garbage":
+        sidecar.write_text("{garbage")
+        bad, why = sidecar, "not a policy's metadata (not JSON: "
+    else:
+        sidecar.write_text(json.dumps({**meta, "joint_names": meta["joint_names"][:3]}))
+        bad, why = sidecar, "not a policy's metadata (joint_names, action.default_pose"
+    r = CliRunner().invoke(cli, ["sim2sim", str(model), "--seconds", "0.2", "--out", str(tmp_path / "out")])
+    _one_line_error(r, f"{bad}: {why}")

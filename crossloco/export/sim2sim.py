@@ -117,12 +117,21 @@ def load_sim2sim_policy(source: str | Path, workdir: str | Path, robot: str | No
 
         model = export_policy(source, Path(workdir) / "policy.onnx", "onnx", robot=robot).model
         cfg, _, mappers = load_policy(source)
-    meta = json.loads(metadata_path(model).read_text())
+    meta = _read_metadata(metadata_path(model))
     if cfg is None:
         cfg, mappers = _source_run(meta.get("source", {}))
-    run, runner = load_exported(model, "onnx")
+    try:
+        run, runner = load_exported(model, "onnx")
+    except Exception as exc:  # onnxruntime's own error types (InvalidProtobuf, ...): a file that is no ONNX model
+        raise ValueError(f"{model}: not an ONNX model onnxruntime can load ({_first_line(exc)})") from None
     if runner != "onnxruntime":
         raise ExportError(f"sim2sim runs the policy with onnxruntime, which is not installed ({SIM2SIM_INSTALL})")
+    try:  # one observation through it: a model of another layout is refused here, not at the first step
+        out = run(np.zeros((1, meta["observation"]["size"]), np.float32))
+        if np.shape(out) != (1, len(meta["joint_names"])):
+            raise ValueError(f"gives actions of shape {np.shape(out)}, not (1, {len(meta['joint_names'])})")
+    except Exception as exc:
+        raise ValueError(f"{model}: does not run as its metadata describes ({_first_line(exc)})") from None
     from crossloco.robot.embodiment import check_robot, env_robot
 
     policy = Sim2SimPolicy(run, model, meta, cfg, mappers)
@@ -131,6 +140,58 @@ def load_sim2sim_policy(source: str | Path, workdir: str | Path, robot: str | No
     if list(meta["joint_names"]) != list(joints):
         raise ValueError(f"{model}: joint order {meta['joint_names']} is not {policy.robot}'s {list(joints)}")
     return policy
+
+
+def _first_line(exc: Exception) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+
+
+_NUMBER = (int, float)
+# what sim2sim reads of a policy's metadata (crossloco.export.policy.policy_metadata writes more), with the types it
+# must have: a hand-edited or foreign file is refused naming itself, not deep inside the playback
+_METADATA = {("observation",): dict, ("observation", "x_h"): dict, ("action",): dict, ("pd",): dict,
+             ("observation", "size"): int, ("observation", "groups"): dict, ("observation", "x_h", "future_offsets_s"): list,
+             ("joint_names",): list, ("action", "default_pose"): list, ("action", "scale"): _NUMBER,
+             ("action", "clip"): _NUMBER, ("policy_dt",): _NUMBER, ("pd", "kp"): (*_NUMBER, list), ("pd", "kd"): (*_NUMBER, list)}
+_METADATA_OPTIONAL = {("observation", "s_r_history"): int, ("robot",): dict, ("robot", "description"): str, ("source",): dict}
+
+
+def _read_metadata(path: Path) -> dict:
+    """A policy's ``.onnx.json``, its fields checked (:data:`_METADATA`); ValueError naming it, one line."""
+    from crossloco.config import MAX_CONFIG_BYTES
+    from crossloco.core.io import read_bounded
+
+    try:
+        meta = json.loads(read_bounded(path, MAX_CONFIG_BYTES, "a policy's metadata"))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except (ValueError, RecursionError) as exc:  # not JSON (UnicodeDecodeError is a ValueError)
+        raise ValueError(f"{path}: not a policy's metadata (not JSON: {_first_line(exc)})") from None
+
+    def field(keys):
+        value = meta
+        for k in keys:
+            if not isinstance(value, dict) or k not in value:
+                return KeyError
+            value = value[k]
+        return value
+
+    for keys, kind in [*_METADATA.items(), *_METADATA_OPTIONAL.items()]:
+        value = field(keys)
+        if value is KeyError and keys in _METADATA_OPTIONAL:
+            continue
+        name = ".".join(keys)
+        if value is KeyError:
+            raise ValueError(f"{path}: not a policy's metadata (no {name}; `crossloco export policy` writes it)")
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ValueError(f"{path}: not a policy's metadata ({name} is {type(value).__name__})")
+    numbers = [*meta["observation"]["x_h"]["future_offsets_s"], *meta["action"]["default_pose"], meta["policy_dt"]]
+    if not all(isinstance(v, _NUMBER) and not isinstance(v, bool) and math.isfinite(v) for v in numbers) \
+            or not meta["policy_dt"] > 0 or not all(isinstance(j, str) for j in meta["joint_names"]) \
+            or len(meta["action"]["default_pose"]) != len(meta["joint_names"]):
+        raise ValueError(f"{path}: not a policy's metadata (joint_names, action.default_pose, policy_dt or "
+                         "observation.x_h.future_offsets_s of the wrong types or lengths)")
+    return meta
 
 
 def _source_run(source: dict):

@@ -81,6 +81,24 @@ def save(state: dict, path: str | Path) -> Path:
     return path
 
 
+def _not_a_zip(path: Path) -> str | None:
+    """What the file is if it does not start as a zip archive does (None if it does): a raw pickle, text, bytes."""
+    with open(path, "rb") as f:
+        head = f.read(512)
+    if head.startswith(b"PK\x03\x04"):
+        return None
+    if head[:1] == b"\x80" or head[:1] in (b"(", b"]", b"}"):  # a pickle's protocol marker or a protocol-0 opening
+        return "a raw pickle"
+    if not head:
+        return "an empty file"
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 3:  # not merely a character cut at the end of the 512 bytes
+            return "bytes of no known format"
+    return "a text file"
+
+
 def load(path: str | Path) -> dict:
     """A checkpoint or policy file (a run folder means its ``checkpoints/last.pt``), on the CPU. The load is safe
     (``weights_only=True``; module docstring): a file holding anything else raises :class:`CheckpointError` with
@@ -90,6 +108,9 @@ def load(path: str | Path) -> dict:
         path = path / "checkpoints" / "last.pt"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint")
+    not_zip = _not_a_zip(path)
+    if not_zip:  # torch.save writes a zip archive; anything else gets torch's "Please file an issue" text
+        raise CheckpointError(f"{path}: not a policy file or checkpoint ({not_zip}, where torch.save writes a zip archive)")
     try:
         with torch.serialization.safe_globals(_numpy_rng_globals()):
             state = torch.load(path, map_location="cpu", weights_only=True)
