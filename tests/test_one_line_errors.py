@@ -154,3 +154,48 @@ def test_sim2sim_of_a_model_or_sidecar_that_is_not_one_is_one_line_naming_it(tmp
         bad, why = sidecar, "not a policy's metadata (joint_names, action.default_pose"
     r = CliRunner().invoke(cli, ["sim2sim", str(model), "--seconds", "0.2", "--out", str(tmp_path / "out")])
     _one_line_error(r, f"{bad}: {why}")
+
+
+# ------------------------------------------------------------------ a refused run leaves no folder behind
+def _robot_with_a_bad_urdf(tmp_path: Path) -> Path:
+    shipped = Path(__file__).resolve().parents[1] / "crossloco" / "robot" / "descriptions" / "a1.toml"
+    (tmp_path / "bad.urdf").write_text("<robot name='x'><link name=")  # cut off: no URDF
+    toml = tmp_path / "badurdf.toml"
+    toml.write_text(shipped.read_text().replace('file = "a1/a1.urdf"', f'file = "{tmp_path / "bad.urdf"}"'))
+    return toml
+
+
+@pytest.mark.parametrize("why", ["init-from", "robot", "urdf"])
+def test_a_refused_run_removes_the_folder_it_made_and_nothing_else(tmp_path, why):
+    """A run refused after it took its folder's lock (--init-from a file that is no checkpoint, an env.robot that is
+    not there, a robot TOML whose URDF does not parse) left a folder holding only run.lock."""
+    bad = tmp_path / "bad.pt"
+    bad.write_text("no checkpoint")
+    args = {"init-from": ["--init-from", str(bad)], "robot": ["--set", f"env.robot={tmp_path / 'none.toml'}"],
+            "urdf": ["--set", f"env.robot={_robot_with_a_bad_urdf(tmp_path)}"]}[why]
+    run = tmp_path / "runs" / "new"  # neither it nor its parent exists
+    r = CliRunner().invoke(cli, ["train", *TINY, "--iterations", "1", "--out", str(run), *args])
+    assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+    assert not (tmp_path / "runs").exists(), sorted(p.name for p in (tmp_path / "runs").rglob("*"))
+    mine = tmp_path / "mine"  # a folder that was there before, and what it held, stay
+    (mine / "notes").mkdir(parents=True)
+    r = CliRunner().invoke(cli, ["train", *TINY, "--iterations", "1", "--out", str(mine), *args])
+    assert r.exit_code == 1 and (mine / "notes").is_dir(), r.output
+    empty = tmp_path / "empty"  # an empty folder that was there: the lock the run made goes, the folder stays
+    empty.mkdir()
+    r = CliRunner().invoke(cli, ["train", *TINY, "--iterations", "1", "--out", str(empty), *args])
+    assert r.exit_code == 1 and empty.is_dir() and list(empty.iterdir()) == [], r.output
+
+
+def test_a_lock_made_and_released_unused_leaves_nothing_but_a_used_one_stays(tmp_path):
+    from crossloco.learn.run_folder import LOCK_FILE, RunLock
+
+    with RunLock(tmp_path / "a" / "b"):
+        assert (tmp_path / "a" / "b" / LOCK_FILE).is_file()
+    assert list(tmp_path.iterdir()) == []
+    with RunLock(tmp_path / "c"):
+        (tmp_path / "c" / "metrics.csv").write_text("iteration\n")
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["metrics.csv", LOCK_FILE]
+    with RunLock(tmp_path / "d"), RunLock(tmp_path / "d"):  # re-entrant: removed once, when the outer one ends
+        pass
+    assert not (tmp_path / "d").exists()

@@ -68,7 +68,7 @@ def test_the_lock_is_refused_while_any_descriptor_holds_it_and_reentrant_in_its_
     run = tmp_path / "run"
     with RunLock(run):
         with RunLock(run):  # the CLI holds it, the runner takes it again
-            pass
+            (run / "config.json").write_text("{}\n")  # a run that wrote something: its folder and lock stay
         with open(run / "run.lock") as other:  # another open file (as another process has): refused at once
             with pytest.raises(BlockingIOError):
                 fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -40,13 +40,15 @@ class RunFolderBusy(RunFolderError):
     """Another process holds the run folder's lock."""
 
 
-_held: dict[Path, list] = {}  # folder -> [open lock file, depth]: the lock is re-entrant within one process
+_held: dict[Path, list] = {}  # folder -> [open lock file, depth, folders the lock made]: re-entrant within a process
 
 
 class RunLock:
     """``with RunLock(folder):`` holds ``folder/run.lock`` exclusively (the folder is made if need be), or raises
     :class:`RunFolderBusy` at once, naming the folder and the holder's pid. Re-entrant within a process (the CLI
-    takes it before checking the folder; the runner takes it again for its training loop)."""
+    takes it before checking the folder; the runner takes it again for its training loop). A folder the lock made
+    that holds nothing but the lock when it is released (a run refused before it wrote anything: a bad
+    ``--init-from``, robot or URDF) is removed again, with the parents the lock made for it."""
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
@@ -56,6 +58,8 @@ class RunLock:
         if key in _held:
             _held[key][1] += 1
             return self
+        # what this lock makes (the lock file, the folder, its missing parents: deepest first), removed again if unused
+        made = [d for d in (self.folder / LOCK_FILE, self.folder, *self.folder.parents) if not os.path.lexists(d)]
         f = _open_lock(self.folder)
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -74,7 +78,7 @@ class RunLock:
             f.truncate()
             f.write(f"{os.getpid()}\n".encode())
             f.flush()
-        _held[key] = [f, 1]
+        _held[key] = [f, 1, made]
         return self
 
     def __exit__(self, *exc) -> None:
@@ -83,9 +87,29 @@ class RunLock:
         entry[1] -= 1
         if entry[1] == 0:
             del _held[key]
-            # the file stays: removing it would let a process that opened it before the unlink lock a dead inode
+            # the file stays in a folder of use: removing it would let a process that opened it before the unlink
+            # lock a dead inode. A folder this lock made and nothing else wrote into goes, unlinked while still held.
+            if entry[2] and _only_the_lock(self.folder):
+                _remove_made(entry[2])
             fcntl.flock(entry[0], fcntl.LOCK_UN)
             entry[0].close()
+
+
+def _only_the_lock(folder: Path) -> bool:
+    try:
+        return sorted(os.listdir(folder)) == [LOCK_FILE] and not (folder / LOCK_FILE).is_symlink()
+    except OSError:
+        return False
+
+
+def _remove_made(made: list[Path]) -> None:
+    """Remove what the lock made: its lock file, then the folders, deepest first; a folder that is no longer
+    empty (another process wrote there meanwhile) stays, and so do those above it."""
+    try:
+        for path in made:
+            os.unlink(path) if path.name == LOCK_FILE else os.rmdir(path)
+    except OSError:
+        pass
 
 
 def _open_lock(folder: Path):
