@@ -198,8 +198,8 @@ _FIELD_TYPES = {"str": str, "float": (int, float), "int": int, "bool": (bool, in
 
 def _typed(ep: EpisodeResult) -> EpisodeResult:
     for f in fields(EpisodeResult):
-        v = getattr(ep, f.name)
-        if not isinstance(v, _FIELD_TYPES[f.type]) or (isinstance(v, bool) and f.type in ("float", "int")):
+        v, kind = getattr(ep, f.name), _FIELD_TYPES.get(f.type, object)  # a type not listed here: not checked
+        if not isinstance(v, kind) or (isinstance(v, bool) and f.type in ("float", "int")):
             raise TypeError(f"episode field {f.name!r} is {type(v).__name__}, not {f.type}")
     return ep
 
