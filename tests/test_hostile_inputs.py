@@ -96,6 +96,8 @@ def test_dev_zero_and_fifos_are_refused_not_read_forever(tmp_path):
             open_source(f"bvh:{bad}")
         with pytest.raises(BVHError, match=rf"^{bad}: cannot read \(not a regular file"):
             load_clips([bad], cache_dir=tmp_path / "cache")
+        with pytest.raises(ValueError, match=rf"^{bad}: cannot read \(not a regular file, so not read as a HumanML3D"):
+            load_humanml3d(bad)
     run = ["train", "--num-envs", "2", "--iterations", "1", "--device", "cpu", "--out", str(tmp_path / "run")]
     _one_line_error(CliRunner().invoke(cli, [*run, "--motions", "/dev/zero"]), "/dev/zero: cannot read", "not a regular file")
     _one_line_error(CliRunner().invoke(cli, [*run, "--config", "/dev/zero"]), "/dev/zero: cannot read the config file")

@@ -172,7 +172,7 @@ def load_humanml3d(path: str | Path, rate_hz: float = 50.0, fps: float = HUMANML
     already Z-up, taken as they are). Heights are not changed. Errors name the file.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():  # a device or FIFO is there, and refused in one line by the bounded read
         raise FileNotFoundError(f"{path}: no such HumanML3D file")
     if not fps > 0:
         raise ValueError(f"{path}: fps must be positive, got {fps}")
