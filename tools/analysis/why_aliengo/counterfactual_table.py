@@ -1,6 +1,6 @@
 """Tables of counterfactual/: per clip, the locomotion distance (sum speed x steps / sum ref speed x steps over the
 episodes with ref speed >= 0.2 m/s) and the upright count, per condition, from the committed per_clip.csv files.
-    python docs/results/2026-12-25-why-aliengo/counterfactual_table.py > docs/results/2026-12-25-why-aliengo/counterfactual.md
+    python tools/analysis/why_aliengo/counterfactual_table.py > docs/results/2026-12-25-why-aliengo/counterfactual.md
 """
 
 import csv
@@ -8,7 +8,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-HERE = Path(__file__).parent / "counterfactual"
+HERE = Path(__file__).resolve().parents[3] / "docs/results/2026-12-25-why-aliengo" / "counterfactual"
 ORDER = ("dr-nominal", "effort-1.2", "effort-0.8", "kd-0.8", "kp-1.2", "kp-0.8", "kp-1.2-kd-0.8")
 
 

@@ -2,7 +2,7 @@
 
 Reads only the repository: crossloco/robot/descriptions/{aliengo,go2}.toml through crossloco.robot.description
 (the URDFs under assets/urdf/, merged as the simulator gets them). Run from the repository root:
-    python docs/results/2026-12-25-why-aliengo/physics.py > docs/results/2026-12-25-why-aliengo/physics.txt
+    python tools/analysis/why_aliengo/physics.py > docs/results/2026-12-25-why-aliengo/physics.txt
 Static standing: trunk level, feet of the default pose on the ground, vertical ground forces only, split over the
 four feet by the minimum-norm solution of force and moment balance about the whole-robot centre of mass; the
 joint torque holds the distal links' weight and the foot's ground force. [CL] rows: CrossLoco's own Aliengo

@@ -2,7 +2,7 @@
 effort_scale, kp_scale, kd_scale in [0.8, 1.2]), so the policy has met each one in training. Everything else at the
 asset's nominal value (crossloco.sim.randomization.NOMINAL: friction 1, no pushes, no noise, no latency).
 Uses only the project's API (load_trained, evaluate, write_report); changes no code. Run from the repository root:
-    python docs/results/2026-12-25-why-aliengo/counterfactual.py POLICY OUT CONDITION...
+    python tools/analysis/why_aliengo/counterfactual.py POLICY OUT CONDITION...
 CONDITION: dr-nominal, effort-1.2, effort-0.8, kd-0.8, kp-1.2, kp-0.8, kp-1.2-kd-0.8. Each is played on the shipped synthetic clips (the
 default motions) into OUT/synthetic/CONDITION and on heldout_real_clips.txt into OUT/heldout-real/CONDITION, 2 episodes
 per clip, mean action, CPU.
@@ -26,7 +26,7 @@ CONDITIONS = {
     "kp-0.8": {"kp_scale": (0.8, 0.8)},
     "kp-1.2-kd-0.8": {"kp_scale": (1.2, 1.2), "kd_scale": (0.8, 0.8)},
 }
-SETS = {"synthetic": None, "heldout-real": Path(__file__).parent / "heldout_real_clips.txt"}
+SETS = {"synthetic": None, "heldout-real": Path(__file__).resolve().parents[3] / "docs/results/2026-12-25-why-aliengo" / "heldout_real_clips.txt"}
 EPISODES = 2
 
 policy, out, names = sys.argv[1], Path(sys.argv[2]), sys.argv[3:]

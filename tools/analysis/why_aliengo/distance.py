@@ -1,7 +1,7 @@
 """Per-clip locomotion distance from the committed per_clip.csv files: the base's distance over the human's scaled
 distance, sum(speed_mps x steps) / sum(ref_speed_mps x steps) over a clip's episodes with ref_speed_mps >= 0.2
 (the evaluator's rule, crossloco/evaluation/evaluate.py). Run from the repository root:
-    python docs/results/2026-12-25-why-aliengo/distance.py > docs/results/2026-12-25-why-aliengo/distance.md
+    python tools/analysis/why_aliengo/distance.py > docs/results/2026-12-25-why-aliengo/distance.md
 """
 
 import csv
@@ -9,7 +9,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parents[3] / "docs/results/2026-12-25-why-aliengo"
 SETS = (("synthetic", "aliengo-synthetic", "go2-synthetic"), ("held-out real", "aliengo-heldout-real", "go2-heldout-real"))
 
 
