@@ -158,3 +158,27 @@ def test_comparison_catches_wrong_values():
     c[:, 4], a[:, 4] = math.pi, -math.pi
     assert not compare({"x": a}, {"x": c})[1]
     assert compare({"x": a}, {"x": c}, angles={"x": [4]})[1]
+
+
+def test_throughput_record_reads_a_real_training_run(tmp_path):
+    """benchmarks.throughput on 4 CPU envs: the record's rate is the median of the run's own metrics.csv rates after
+    the warm-up, and its split adds up to the iteration."""
+    import csv
+    import json
+    import statistics
+
+    from benchmarks.throughput import throughput, training_row
+
+    path = throughput("cpu", [4], None, iterations=2, warmup=1, physics_steps=5, out_dir=tmp_path, log=lambda s: None)
+    record = json.loads(path.read_text())
+    (row,) = record["rows"]
+    assert record["meta"]["git_commit"] is not None and record["meta"]["warp"]
+    assert row["num_envs"] == 4 and row["iterations_timed"] == 2 and row["exit_code"] == 0
+    assert row["overflow_warnings"] == 0 and row["nonfinite_stops"] == 0 and row["physics_steps_per_s"] > 0
+    split = row["split_ms"]
+    assert sum(split[k] for k in ("rollout", "ppo", "mappers", "other")) >= split["iteration"] * 0.999
+    # the median against the run's own file, read independently
+    run = tmp_path / "again"
+    again = training_row(4, "cpu", None, iterations=2, warmup=1, run_dir=run)
+    rates = [float(r["steps_per_s"]) for r in csv.DictReader(open(run / "metrics.csv")) if int(r["iteration"]) > 1]
+    assert again["end_to_end_steps_per_s"] == statistics.median(rates) and len(rates) == 2
