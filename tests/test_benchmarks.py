@@ -167,10 +167,10 @@ def test_throughput_record_reads_a_real_training_run(tmp_path):
     import json
     import statistics
 
-    from benchmarks.throughput import throughput, training_row
+    from benchmarks.throughput import main, training_row
 
-    path = throughput("cpu", [4], None, iterations=2, warmup=1, physics_steps=5, out_dir=tmp_path, log=lambda s: None)
-    record = json.loads(path.read_text())
+    assert main(["--device", "cpu", "--num-envs", "4", "--iterations", "2", "--warmup", "1", "--out", str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "throughput.json").read_text())
     (row,) = record["rows"]
     assert record["meta"]["git_commit"] is not None and record["meta"]["warp"]
     assert row["num_envs"] == 4 and row["iterations_timed"] == 2 and row["exit_code"] == 0

@@ -18,6 +18,7 @@ SMOKE = {
     "chart.py": "tests/test_benchmarks.py",  # its main() on merged iteration files, and the smoke run's chart
     "rollout_ops.py": "tests/test_rollout_ops.py",  # its main() at 2 envs, the counts checked
     "sweep_rate.py": "tests/test_sweep_rate.py",  # its main() on metrics.csv files with known clocks
+    "throughput.py": "tests/test_benchmarks.py",  # its main() on 4 CPU envs, against the run's own metrics.csv
 }
 
 
