@@ -32,6 +32,16 @@ def _parse_set(values: tuple[str, ...]) -> dict:
         raise click.BadParameter(str(exc), param_hint="--set") from None
 
 
+class _RunFolder(click.Path):
+    """A run folder's path; an empty one is refused (it used to train into the current directory: issue 58)."""
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and not value.strip():
+            self.fail("an empty path names no folder; give the run folder (or leave --out out for runs/<date>_...)",
+                      param, ctx)
+        return super().convert(value, param, ctx)
+
+
 @click.command()
 @click.option("--preset", default="crossloco", show_default=True,
               type=LazyChoice(_presets),
@@ -58,7 +68,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 @robot_option()
 @device_option()
 @click.option("--seed", type=int, default=1, show_default=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("--out", type=_RunFolder(file_okay=False, path_type=Path), default=None,
               help="Run folder. Default: runs/<date>_<time>_<preset>_<robot>. A folder that holds an earlier run is "
                    "refused unless --resume or --overwrite; one that another run is writing is always refused.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")

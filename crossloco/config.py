@@ -493,11 +493,14 @@ class Range:
     open_hi: bool = False
     pair: bool = False  # a (low, high) range: low <= high too
     nonempty: bool = False  # a tuple that must hold at least one number
+    max_len: int | None = None  # a tuple of at most this many numbers
 
     def problem(self, value) -> str | None:
         items = value if isinstance(value, tuple) else (value,)
         if self.nonempty and not items:
             return "must not be empty"
+        if self.max_len is not None and isinstance(value, tuple) and len(items) > self.max_len:
+            return f"must hold at most {self.max_len} numbers, each {self.text()}"
         if self.pair and items[0] > items[1]:
             return "must be a (low, high) range with low <= high"
         for x in items:
@@ -507,11 +510,17 @@ class Range:
         return None
 
     def text(self) -> str:
+        lo, hi = _bound(self.lo), _bound(self.hi)
         if self.lo is not None and self.hi is not None:
-            return f"in {'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}{')' if self.open_hi else ']'}"
+            return f"in {'(' if self.open_lo else '['}{lo}, {hi}{')' if self.open_hi else ']'}"
         if self.lo is not None:
-            return f"{'>' if self.open_lo else '>='} {self.lo:g}"
-        return f"{'<' if self.open_hi else '<='} {self.hi:g}"
+            return f"{'>' if self.open_lo else '>='} {lo}"
+        return f"{'<' if self.open_hi else '<='} {hi}"
+
+
+def _bound(x) -> str:
+    """A range's end as the user types it: whole numbers exactly (1048576, not 1.04858e+06), others as %g."""
+    return str(int(x)) if x is not None and float(x).is_integer() and abs(x) < 1e16 else f"{x:g}" if x is not None else ""
 
 
 @dataclass(frozen=True)
@@ -546,39 +555,73 @@ NON_NEGATIVE = Range(0)
 PROBABILITY = Range(0, 1)
 SHARE = Range(0, 1, open_hi=True)
 LAYERS = Range(1, nonempty=True)  # hidden layer widths
+LAYERS_8x8192 = Range(1, 8192, nonempty=True, max_len=8)  # at most 8 hidden layers, each 1..8192 wide
 NON_NEGATIVE_RANGE = Range(0, pair=True)
 POSITIVE_RANGE = Range(0, open_lo=True, pair=True)
 
+# Upper bounds: what a run can survive, not what is sensible. A value the rules accepted but the run could not hold
+# (a 1e9-wide layer, 1e9 envs, a 1e300 s episode) was a traceback or a hang after the envs were built (issue 58).
+COUNT_1000 = Range(1, 1000)  # epochs, mini-batches, solver iterations: the defaults are 4 to 20
+MAX_ENVS = 2**20  # 1,048,576 worlds: 16x the largest run measured (65,536 on one H200, ~7 GiB of solver arrays)
+
 RULES: dict[str, dict[str, object]] = {
-    "SolverConfig": {"solver": OneOf(SOLVERS), "iterations": POSITIVE, "ls_iterations": POSITIVE, "nconmax": POSITIVE,
-                     "njmax": POSITIVE, "cone": OneOf(CONES), "contact_timeconst": NON_NEGATIVE},
+    "SolverConfig": {"solver": OneOf(SOLVERS), "iterations": COUNT_1000, "ls_iterations": COUNT_1000,
+                     # slots and rows per world: the worst case is 113 / 464 (Go2); 1e5 is ~15 MB per world already
+                     "nconmax": Range(1, 100_000), "njmax": Range(1, 100_000), "cone": OneOf(CONES),
+                     "contact_timeconst": Range(0, 1)},  # [s]; Newton's is 0.02, ours 0.01: 1 s is no contact
     "RewardConfig": {"w_cpd": NON_NEGATIVE, "w_root": NON_NEGATIVE, "w_tor": NON_NEGATIVE, "w_lim": NON_NEGATIVE,
                      "w_imitation": NON_NEGATIVE, "torque_term": OneOf(TORQUE_TERMS), "soft_limit_ratio": Range(0, 1, open_lo=True)},
     "ImitationConfig": {f.name: NON_NEGATIVE for f in dataclasses.fields(ImitationConfig)},
     "RandomizationConfig": {
         "friction": NON_NEGATIVE_RANGE, "kp_scale": POSITIVE_RANGE, "kd_scale": NON_NEGATIVE_RANGE,
-        "effort_scale": POSITIVE_RANGE, "joint_damping": NON_NEGATIVE_RANGE, "latency_s": NON_NEGATIVE_RANGE,
+        "effort_scale": POSITIVE_RANGE, "joint_damping": NON_NEGATIVE_RANGE,
+        "latency_s": Range(0, 1, pair=True),  # [s] a per-env buffer of latency / sim_dt substeps: 1 s is 200 of them
         "push_velocity": NON_NEGATIVE_RANGE, "push_interval_s": POSITIVE_RANGE, "base_mass_kg": Range(pair=True),
         "base_com_m": NON_NEGATIVE, "joint_armature": NON_NEGATIVE_RANGE, "noise_level": NON_NEGATIVE,
         "noise_lin_vel": NON_NEGATIVE, "noise_ang_vel": NON_NEGATIVE, "noise_dof_pos": NON_NEGATIVE,
         "noise_dof_vel": NON_NEGATIVE, "noise_orientation": NON_NEGATIVE, "curriculum_iterations": NON_NEGATIVE},
-    "EnvConfig": {"num_envs": POSITIVE, "device": Pattern(r"cpu|cuda(:\d+)?", "cpu, cuda or cuda:N"),
+    "EnvConfig": {"num_envs": Range(1, MAX_ENVS), "device": Pattern(r"cpu|cuda(:\d+)?", "cpu, cuda or cuda:N"),
                   "robot": Pattern(r".*\S.*", "a robot name or a description .toml"),
-                  "sim_dt": POSITIVE, "decimation": POSITIVE, "action_scale": POSITIVE, "action_clip": POSITIVE,
-                  "stiffness": NON_NEGATIVE, "damping": NON_NEGATIVE, "spawn_height": POSITIVE, "env_spacing": NON_NEGATIVE,
-                  "episode_length_s": POSITIVE, "min_base_height": NON_NEGATIVE, "max_root_distance": NON_NEGATIVE,
-                  "contact_margin": NON_NEGATIVE, "s_r_history": NON_NEGATIVE},
-    "MotionConfig": {"rate_hz": POSITIVE, "future_offsets_s": Range(0, open_lo=True, nonempty=True),
-                     "robot_base_height": POSITIVE, "min_remaining_s": NON_NEGATIVE, "root_smoothing_s": NON_NEGATIVE,
-                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE, "speed_scales": Range(0, open_lo=True),
-                     "fast_turn_boost": NON_NEGATIVE, "fast_turn_dps": POSITIVE, "fast_turn_window_s": NON_NEGATIVE},
-    "NetworkConfig": {"actor_hidden": LAYERS, "critic_hidden": LAYERS, "mapper_hidden": LAYERS,
-                      "activation": OneOf(ACTIVATIONS), "mapper_activation": OneOf(ACTIVATIONS), "init_noise_std": POSITIVE},
-    "PPOConfig": {"num_steps_per_env": POSITIVE, "num_learning_epochs": POSITIVE, "num_mini_batches": POSITIVE,
+                  "sim_dt": Range(1e-4, 0.05),  # [s] 0.1 ms .. 50 ms (10x the 5 ms default either way): 1e-300 hung
+                  "decimation": Range(1, 100),  # physics steps per policy step: 100 x 5 ms is a 2 Hz policy
+                  "action_scale": Range(0, 10, open_lo=True),  # [rad per unit action]
+                  "action_clip": POSITIVE,
+                  "stiffness": NON_NEGATIVE, "damping": NON_NEGATIVE,
+                  "spawn_height": Range(0, 10, open_lo=True),  # [m]; a 1e308 m drop is no reset
+                  "env_spacing": Range(0, 1000),  # [m]; world positions stay float32-exact
+                  # [s] 1e6 (what drive runs with: an episode that does not end); the step count must fit int32 too,
+                  # which check_config tests with sim_dt and decimation
+                  "episode_length_s": Range(0, 1e6, open_lo=True),
+                  "min_base_height": Range(0, 10),  # [m]
+                  "max_root_distance": NON_NEGATIVE,
+                  "contact_margin": Range(0, 1),  # [m]
+                  "s_r_history": Range(0, 100)},  # k x 47 more inputs per network: 100 is 4,700
+    "MotionConfig": {"rate_hz": Range(1, 1000),  # [Hz] the clips are resampled to this: 1e7 was a traceback
+                     # [s] x_h's look-ahead; beyond 10 s it looks past most clips (1e300 was accepted)
+                     "future_offsets_s": Range(0, 10, open_lo=True, nonempty=True, max_len=64),
+                     "robot_base_height": Range(0, 10, open_lo=True),  # [m]
+                     "min_remaining_s": Range(0, 3600),  # [s]
+                     "root_smoothing_s": Range(0, 60),  # [s] a Gaussian's std: its kernel is ~8 std of frames
+                     "retarget_gait": OneOf(GAITS), "holdout_fraction": SHARE,
+                     # x clip speed: 1e-9 makes a clip 1e9 times longer (a traceback)
+                     "speed_scales": Range(0.1, 10, max_len=16),
+                     "fast_turn_boost": NON_NEGATIVE, "fast_turn_dps": POSITIVE,
+                     "fast_turn_window_s": Range(0, 3600)},  # [s]
+    # each hidden layer 1..8192 wide, at most 8 of them (the paper's 3 x 512): [1000000000] was a traceback
+    "NetworkConfig": {"actor_hidden": LAYERS_8x8192, "critic_hidden": LAYERS_8x8192, "mapper_hidden": LAYERS_8x8192,
+                      "activation": OneOf(ACTIVATIONS), "mapper_activation": OneOf(ACTIVATIONS),
+                      "init_noise_std": Range(0, 100, open_lo=True)},  # an action std in action units
+    "PPOConfig": {"num_steps_per_env": Range(1, 10_000),  # the rollout buffer: num_envs x this x ~600 floats
+                  "num_learning_epochs": COUNT_1000, "num_mini_batches": COUNT_1000,
                   "gamma": PROBABILITY, "lam": PROBABILITY, "clip_param": POSITIVE, "value_loss_coef": NON_NEGATIVE,
-                  "entropy_coef": NON_NEGATIVE, "learning_rate": POSITIVE, "schedule": OneOf(SCHEDULES),
-                  "desired_kl": POSITIVE, "max_grad_norm": POSITIVE, "reward_scale": POSITIVE, "amp": OneOf(AMP_MODES)},
-    "MapperConfig": {"learning_rate": POSITIVE, "num_epochs": POSITIVE, "num_mini_batches": POSITIVE,
+                  "entropy_coef": NON_NEGATIVE,
+                  "learning_rate": Range(0, 1, open_lo=True),  # the defaults are 1e-3; above 1 is no training
+                  "schedule": OneOf(SCHEDULES),
+                  "desired_kl": POSITIVE, "max_grad_norm": POSITIVE,
+                  "reward_scale": Range(0, 1e6, open_lo=True),  # float32 returns: 1e300 x a reward is inf
+                  "amp": OneOf(AMP_MODES)},
+    "MapperConfig": {"learning_rate": Range(0, 1, open_lo=True),  # as PPOConfig.learning_rate
+                     "num_epochs": COUNT_1000, "num_mini_batches": COUNT_1000,
                      "max_grad_norm": POSITIVE, "cpd_mode": OneOf(CPD_MODES), "cycle_gradient": OneOf(CYCLE_GRADIENTS),
                      "pose_distance": OneOf(POSE_DISTANCES), "cycle_weight": NON_NEGATIVE,
                      "amp": OneOf(AMP_MODES)},
@@ -623,6 +666,9 @@ def check_config(cfg, prefix: str = ""):
             check_config(value, f"{prefix}{f.name}.")
         else:
             _checked(type(cfg), f.name, _coerce(prefix + f.name, value, hints[f.name]), prefix + f.name)
+    if isinstance(cfg, EnvConfig) and cfg.episode_length_s / cfg.policy_dt > 2**31 - 1:  # the env counts in int32
+        raise ConfigError(f"{prefix}episode_length_s={cfg.episode_length_s!r}: more than 2^31-1 policy steps of "
+                          f"{prefix}sim_dt x {prefix}decimation = {cfg.policy_dt:g} s; must be <= {(2**31 - 1) * cfg.policy_dt:g}")
     if isinstance(cfg, TrainConfig):  # what one field cannot say alone: a mini-batch must hold a sample
         samples = cfg.env.num_envs * cfg.ppo.num_steps_per_env
         for key, n in (("ppo.num_mini_batches", cfg.ppo.num_mini_batches), ("mapper.num_mini_batches", cfg.mapper.num_mini_batches)):

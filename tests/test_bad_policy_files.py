@@ -52,7 +52,7 @@ DAMAGE = {
                                   "needs (512, 512)"),
     "unknown_robot": (_unknown_robot, "its robot cannot be loaded here (unknown robot 'nosuchbot'"),
     "nan_weight": (_nan_weight, "actor weight actor.0.weight holds 1 non-finite value (NaN or inf)"),
-    "bad_config_value": (_bad_config_value, "its config is unusable (ppo.learning_rate=-1.0: must be > 0)"),
+    "bad_config_value": (_bad_config_value, "its config is unusable (ppo.learning_rate=-1.0: must be in (0, 1])"),
     "config_not_a_table": (_config_not_a_table, "its config is unusable (the config is str, not a table of keys)"),
     "no_mapper_stats": (_no_mappers_stats, "its mappers have no norm_r.mean"),
 }

@@ -134,7 +134,7 @@ def test_env_steps_become_whole_iterations(tmp_path):
     (GOOD + '\n[evaluation]\nseconds = 1.5\nconditions = ["push-1.0"]\n', ["evaluation.conditions", "seconds"]),
     (GOOD.replace("num_envs = 8", 'num_envs = 8\npreset = "crosloco"'), ["preset='crosloco'", "must be one of"]),
     (GOOD.replace("num_envs = 8", 'num_envs = 8\nset = ["ppo.lr=1e-3"]'), ["(a)", "'ppo.lr'"]),
-    (GOOD.replace("num_envs = 8", 'num_envs = 8\nset = ["ppo.learning_rate=-1"]'), ["ppo.learning_rate=-1.0", "> 0"]),
+    (GOOD.replace("num_envs = 8", 'num_envs = 8\nset = ["ppo.learning_rate=-1"]'), ["ppo.learning_rate=-1.0", "in (0, 1]"]),
     (GOOD.replace("num_envs = 8", 'num_envs = 8\nset = ["seed=2"]'), ["set seed", "seeds"]),
     (GOOD.replace("num_envs = 8", 'num_envs = 8\nseeds = "1"'), ["seeds must be", "'1'"]),
     (GOOD.replace("num_envs = 8", "num_envs = 8\nseeds = [1, 1]"), ["a seed is given twice"]),
