@@ -33,7 +33,7 @@ def _parse_set(values: tuple[str, ...]) -> dict:
 
 
 class _RunFolder(click.Path):
-    """A run folder's path; an empty one is refused (it used to train into the current directory: issue 58)."""
+    """A run folder's path; an empty one is refused (it would train into the current directory)."""
 
     def convert(self, value, param, ctx):
         if isinstance(value, str) and not value.strip():

@@ -559,8 +559,8 @@ LAYERS_8x8192 = Range(1, 8192, nonempty=True, max_len=8)  # at most 8 hidden lay
 NON_NEGATIVE_RANGE = Range(0, pair=True)
 POSITIVE_RANGE = Range(0, open_lo=True, pair=True)
 
-# Upper bounds: what a run can survive, not what is sensible. A value the rules accepted but the run could not hold
-# (a 1e9-wide layer, 1e9 envs, a 1e300 s episode) was a traceback or a hang after the envs were built (issue 58).
+# Upper bounds: what a run can survive, not what is sensible. Without them a value such as a 1e9-wide layer, 1e9 envs
+# or a 1e300 s episode passes the rules and ends in a traceback or a hang after the envs are built.
 COUNT_1000 = Range(1, 1000)  # epochs, mini-batches, solver iterations: the defaults are 4 to 20
 MAX_ENVS = 2**20  # 1,048,576 worlds: 16x the largest run measured (65,536 on one H200, ~7 GiB of solver arrays)
 

@@ -1,4 +1,4 @@
-# python docs/results/2026-12-16-cycle-term/probe_gradients.py  (CPU, ~4 min): output in output_gradients.txt beside it
+# python tools/analysis/cycle_term/probe_gradients.py  (CPU, ~4 min): output in docs/results/2026-12-16-cycle-term/output_gradients.txt
 # probe.py's pairs with both cycle gradients (MapperConfig.cycle_gradient): does exp(-e_cycle) still close to ~1
 # when p_h carries nothing of p_r?
 import torch

@@ -1,6 +1,6 @@
 """Where the shipped Aliengo policy's falls sit in the human motion it trained on.
 
-    python docs/results/2026-12-16-falls/analyse.py EVAL_FOLDER MOTIONS
+    python tools/analysis/falls/analyse.py EVAL_FOLDER MOTIONS
 
 EVAL_FOLDER: `crossloco eval data/checkpoints/crossloco_aliengo.pt --motions MOTIONS --out EVAL_FOLDER` (falls.csv);
 MOTIONS: the 48 clips the policy file names (CMU, Bandai Namco, data/synthetic; docs/gpu.md, motions_ship). Prints,

@@ -1,4 +1,4 @@
-# python docs/results/2026-12-16-cycle-term/probe.py  (CPU, 2 min): output in output.txt beside it
+# python tools/analysis/cycle_term/probe.py  (CPU, 2 min): output in docs/results/2026-12-16-cycle-term/output.txt
 # Why exp(-e_cycle) ~ 1: the cycle p_r -> r2h -> h2r passes a 17-d robot pose through a 23-d human pose.
 import torch
 from crossloco.config import MapperConfig, NetworkConfig
