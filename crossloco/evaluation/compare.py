@@ -25,7 +25,7 @@ from crossloco.config import LOCOMOTION_SPEED
 from crossloco.core.io import atomic_output, write_text_atomic
 
 from .diversity import WINDOW_STEPS
-from .evaluate import Evaluation, finite_or_none, nan_if_none, ordered_splits
+from .evaluate import Evaluation, finite_or_none, method_groups, nan_if_none, ordered_splits
 from .judge import planned_acr
 from .report import format_interval
 from .stats import BOOTSTRAP_RESAMPLES, bootstrap_interval, bootstrap_mean_interval, seed_cell, seed_interval
@@ -104,7 +104,7 @@ def correct_rate(evaluations: list[Evaluation], candidates: int = 4, epochs: int
 
     Returns, per evaluation, ``{"all": rate, <split>: rate, ...}`` (the trials whose human clip is in that split).
     """
-    methods = list(_by_method(evaluations))
+    methods = list(method_groups(evaluations))
     out = [{"all": float("nan")} for _ in evaluations]
     if len(methods) < 2:
         return out
@@ -150,14 +150,6 @@ EXTRA_KEYS = ("torque_Nm", "limit_violations_per_s", "r2h_factor", "cycle_factor
               "speed_ratio_locomotion")
 
 
-def _by_method(evaluations: list[Evaluation]) -> dict[str, list[int]]:
-    """The indices of each method's evaluations (its seeds), methods in the order they first come."""
-    groups: dict[str, list[int]] = {}
-    for k, ev in enumerate(evaluations):
-        groups.setdefault(ev.method, []).append(k)
-    return groups
-
-
 def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None = None,
                 resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0, judged: dict | None = None) -> list[dict]:
     """One row per method (evaluations with the same ``method`` are its seeds, in the order they first come):
@@ -170,7 +162,7 @@ def method_rows(evaluations: list[Evaluation], correct_rates: list[dict] | None 
     With ``judged`` (:func:`crossloco.evaluation.judge.judge_scores`), "judge_ACR" (and "judge_ACR_lomo") likewise:
     the common judge's ACR per seed, with the bootstrap over clips."""
     rows = []
-    for method, ks in _by_method(evaluations).items():
+    for method, ks in method_groups(evaluations).items():
         evs = [evaluations[k] for k in ks]
         summaries = [ev.summary() for ev in evs]
         names = ["all", *ordered_splits(s for ev in evs for s in ev.split_names())]
@@ -216,7 +208,7 @@ def paired_rows(evaluations: list[Evaluation], baseline: str, resamples: int = B
     percentile bootstrap interval of that mean (clips resampled with replacement); ``share_higher``, the share of
     matched episodes where the method's value is the higher. ValueError (one line) for a baseline that is not a
     method, a method that shares no episode with it, or one that puts a clip in another split."""
-    by_method = {m: [evaluations[k] for k in ks] for m, ks in _by_method(evaluations).items()}
+    by_method = {m: [evaluations[k] for k in ks] for m, ks in method_groups(evaluations).items()}
     if baseline not in by_method:
         raise ValueError(f"baseline '{baseline}' is none of the methods compared ({', '.join(by_method)})")
 

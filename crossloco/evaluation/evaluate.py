@@ -240,6 +240,14 @@ class Evaluation:
         }  # fmt: skip
 
 
+def method_groups(evaluations: list[Evaluation]) -> dict[str, list[int]]:
+    """The indices of each method's evaluations (its seeds), methods in the order they first come."""
+    groups: dict[str, list[int]] = {}
+    for k, ev in enumerate(evaluations):
+        groups.setdefault(ev.method, []).append(k)
+    return groups
+
+
 def _mf(follow: dict | None) -> dict:
     """The summary's motion-following figures (:mod:`crossloco.evaluation.following`); none without root signals."""
     if not follow:

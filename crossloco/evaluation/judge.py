@@ -27,7 +27,6 @@ predicting the mean pose.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,8 +35,10 @@ import torch
 from crossloco.config import NetworkConfig
 from crossloco.learn.mappers import ACR_MODE, Mappers, score_pairs
 from crossloco.motion.clips import HELD_OUT, TRAIN
+from crossloco.motion.human import P_H_DIM
+from crossloco.sim.layout import P_R_DIM
 
-from .evaluate import EpisodeResult, Evaluation
+from .evaluate import EpisodeResult, Evaluation, _planned_mean, method_groups
 
 __all__ = ["JudgeFit", "fit_judge", "judge_episodes", "judge_scores", "JUDGE_STEPS"]
 
@@ -68,16 +69,13 @@ def _split_pairs(ev: Evaluation, split: str) -> tuple[np.ndarray, np.ndarray]:
     pr = [p for (p, _), e in zip(ev.poses, ev.episodes) if e.split == split and len(p)]
     ph = [h for (p, h), e in zip(ev.poses, ev.episodes) if e.split == split and len(p)]
     if not pr:
-        return np.zeros((0, 17), np.float32), np.zeros((0, 23), np.float32)
+        return np.zeros((0, P_R_DIM), np.float32), np.zeros((0, P_H_DIM), np.float32)
     return np.concatenate(pr), np.concatenate(ph)
 
 
 def _by_method(evaluations: list[Evaluation]) -> dict[str, list[Evaluation]]:
     """The evaluations of each method (its seeds), methods in the order they first come."""
-    groups: dict[str, list[Evaluation]] = {}
-    for ev in evaluations:
-        groups.setdefault(ev.method, []).append(ev)
-    return groups
+    return {m: [evaluations[k] for k in ks] for m, ks in method_groups(evaluations).items()}
 
 
 def _errors(mappers: Mappers, p_r: np.ndarray, p_h: np.ndarray) -> dict:
@@ -178,5 +176,4 @@ def judge_scores(evaluations: list[Evaluation], steps: int = JUDGE_STEPS, seed: 
 
 def planned_acr(episodes: list[EpisodeResult]) -> float:
     """sum_i T_i acr_i / sum_i P_i: the planned-step mean of a list of (judged) episodes (NaN for none)."""
-    planned = sum(e.planned_steps for e in episodes)
-    return float(sum(e.acr_played * e.steps for e in episodes) / planned) if planned > 0 else math.nan
+    return _planned_mean(episodes, "acr_played")
